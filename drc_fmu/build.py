@@ -1,0 +1,133 @@
+"""Build the project's FMUs with pythonfmu.
+
+    python -m drc_fmu.build                # both FMUs into fmus/
+    python -m drc_fmu.build --only FlexibleFourBar --out /tmp/fmus --force
+
+Each FMU embeds the `drc_fmu` package (its model code), a
+``resources/requirements.txt`` naming the numeric packages it imports, and a
+``documentation/index.html`` generated from its variable table, and declares
+``needsExecutionTool="false"``: it runs in any Python environment that has
+those packages, with no trace of this project installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+import importlib.util
+import sys
+import tempfile
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+PROJECT_DIR = PACKAGE_DIR.parent
+FMU_SOURCES = PROJECT_DIR / "fmus"
+
+# model identifier -> FMU script (module and class names are unique per FMU, since all
+# pythonfmu FMUs loaded in one process share one interpreter and one sys.modules)
+FMUS = {
+    "DelayedReferenceControl": "delayed_reference_control.py",
+    "FlexibleFourBar": "flexible_four_bar.py",
+}
+
+REQUIREMENTS = ["numpy>=1.24", "scipy>=1.10"]
+
+PAPER = ("R. Caracciolo, D. Richiedei, A. Trevisani, \"Deformation Control in Rest-to-Rest Motion of "
+         "Mechanisms with Flexible Links\", Shock and Vibration, 2018.")
+
+BUILD_OPTIONS = dict(
+    needsExecutionTool="false",
+    canGetAndSetFMUstate="true",
+    canSerializeFMUstate="true",
+    canHandleVariableCommunicationStepSize="true",
+)
+
+
+def _load_class(script: Path, name: str):
+    spec = importlib.util.spec_from_file_location(f"_drc_build_{script.stem}", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return getattr(module, name)
+
+
+def documentation_html(cls) -> str:
+    """An index.html describing the FMU's variables, units, defaults and ranges."""
+    rows = []
+    for var in cls.VARIABLES:
+        start = var.start if var.size is None else f"{var.size} values"
+        allowed = var.range_text() if var.causality != "output" else ""
+        rows.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in (
+            var.name + ("" if var.size is None else f"[1..{var.size}]"), var.causality, var.unit or "",
+            start, allowed, var.description)) + "</tr>")
+    doc = html.escape((cls.__doc__ or "").strip()).replace("\n\n", "</p><p>")
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{cls.__name__}</title>
+<style>body{{font-family:sans-serif;max-width:60em}} td,th{{border:1px solid #ccc;padding:2px 6px}}
+table{{border-collapse:collapse}}</style></head><body>
+<h1>{cls.__name__}</h1><p>{doc}</p>
+<p>Part of drc-cosim. Reference: {html.escape(PAPER)}</p>
+<h2>Requirements</h2><p>An FMI 2.0 co-simulation importer running in a CPython process (for example FMPy)
+with these packages installed: {", ".join(REQUIREMENTS)} (also listed in resources/requirements.txt).
+The model code and pythonfmu's Python part travel inside resources/.</p>
+<h2>Errors</h2><p>Bad values are logged at error level with the variable name and its allowed range and
+are rejected; the next fmi2DoStep then returns fmi2Discard. Outputs never become NaN.</p>
+<h2>Variables</h2>
+<table><tr><th>name</th><th>causality</th><th>unit</th><th>start</th><th>allowed</th><th>description</th></tr>
+{chr(10).join(rows)}
+</table></body></html>
+"""
+
+
+def is_stale(fmu: Path, script: Path) -> bool:
+    """True when `fmu` is missing or older than its script or any file of `drc_fmu`."""
+    if not fmu.exists():
+        return True
+    built = fmu.stat().st_mtime
+    sources = [script, *PACKAGE_DIR.rglob("*.py"), *PACKAGE_DIR.rglob("*.json")]
+    return any(p.stat().st_mtime > built for p in sources)
+
+
+def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet: bool = False) -> list[Path]:
+    """Build the named FMUs (default: all) into `out`; skip up-to-date ones unless `force`."""
+    from pythonfmu.builder import FmuBuilder
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    built = []
+    for name in names or FMUS:
+        if name not in FMUS:
+            raise ValueError(f"unknown FMU {name!r}; choose from {', '.join(FMUS)}")
+        script = FMU_SOURCES / FMUS[name]
+        fmu = out / f"{name}.fmu"
+        if not force and not is_stale(fmu, script):
+            built.append(fmu)
+            continue
+        cls = _load_class(script, name)
+        with tempfile.TemporaryDirectory(prefix="drc_build_") as tmp:
+            tmp = Path(tmp)
+            docs = tmp / "documentation"
+            docs.mkdir()
+            (docs / "index.html").write_text(documentation_html(cls), encoding="utf-8")
+            requirements = tmp / "requirements.txt"
+            requirements.write_text("\n".join(REQUIREMENTS) + "\n", encoding="utf-8")
+            FmuBuilder.build_FMU(script, dest=fmu, project_files=[PACKAGE_DIR, requirements],
+                                 documentation_folder=docs, **BUILD_OPTIONS)
+        if not quiet:
+            print(f"built {fmu}", file=sys.stderr)
+        built.append(fmu)
+    return built
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m drc_fmu.build", description=__doc__.splitlines()[0])
+    parser.add_argument("--only", action="append", choices=sorted(FMUS), help="build only this FMU (repeatable)")
+    parser.add_argument("--out", default=str(FMU_SOURCES), help="output folder (default: fmus/)")
+    parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    args = parser.parse_args(argv)
+    for path in build(args.only, args.out, args.force):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

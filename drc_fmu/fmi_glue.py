@@ -1,0 +1,367 @@
+"""FMI 2.0 co-simulation glue shared by the project's FMUs.
+
+This is the only module of `drc_fmu` that imports pythonfmu. An FMU script
+declares its variables as data (`VARIABLES`, a tuple of `Var`) and implements
+three small hooks on top of `FmuModel`:
+
+``setup()``
+    called when initialization mode is left, after every value passed its
+    range check; builds the maths objects from ``self.v`` and returns a list
+    of error strings for cross-parameter problems (empty when fine).
+``step(t, h)``
+    advances from ``t`` by ``h`` and writes the outputs into ``self.v``.
+``internal_state()`` / ``restore_internal_state(s)``
+    a deep-copyable snapshot of everything that is not an FMI variable, so
+    that fmi2GetFMUstate / fmi2SetFMUstate roll back bit-exactly.
+
+Error handling, and why it looks the way it does
+-----------------------------------------------
+pythonfmu turns *any* Python exception into ``fmi2Fatal`` (the instance is
+dead, and so, by the standard, every instance of the FMU), and a ``False``
+returned by ``do_step`` into ``fmi2Discard``. Discard is therefore the only
+non-fatal failure status a pythonfmu FMU can give. The glue never raises:
+
+* a bad value passed to fmi2SetReal/Integer/Boolean/String (NaN, inf, out of
+  range, unknown choice, a fixed parameter after initialization) is logged at
+  error level with the variable's name and allowed range, rejected (the
+  previous value stays), and the next fmi2DoStep is refused with Discard;
+  setting the variable again to a valid value clears the error;
+* cross-parameter errors found by ``setup()`` and exceptions it raises (for
+  instance a linkage that does not assemble) are logged the same way when
+  initialization mode is left, and every fmi2DoStep is refused until the
+  parameters are fixed and the FMU is reset;
+* fmi2DoStep called out of order (before initialization, after terminate),
+  with a zero, negative or non-finite step, or with a current time that is
+  not the FMU's own time (time going backwards) is refused with Discard;
+* a step whose outputs would not be finite is refused, the outputs keep their
+  last valid values and the instance stays failed until reset or until an
+  earlier FMU state is restored. No NaN ever reaches the importer.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import traceback
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+# SI base-unit exponents of every unit the project's FMUs use (FMI 2.0 UnitDefinitions).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "1/s": {"s": -1},
+    "s": {"s": 1},
+    "m": {"m": 1},
+    "m2": {"m": 2},
+    "kg": {"kg": 1},
+    "kg/m3": {"kg": 1, "m": -3},
+    "kg.m": {"kg": 1, "m": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m2": {"kg": 1, "m": 3, "s": -2},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+}
+
+_CAUSALITY = {
+    "input": Fmi2Causality.input,
+    "output": Fmi2Causality.output,
+    "parameter": Fmi2Causality.parameter,
+}
+
+# Fraction of the step size by which the master's current time may differ from the FMU's own time.
+_TIME_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMI variable, or an array of them when `size` is given.
+
+    Parameters
+    ----------
+    name : str
+        FMI name; with `size` the scalars are ``name[1]`` .. ``name[size]``.
+    causality : {"input", "output", "parameter"}
+    start : float, int, bool, str or sequence
+        Start value; its Python type sets the FMI type (bool -> Boolean,
+        int -> Integer, str -> String, float -> Real).
+    unit : str, optional
+        A key of `UNITS`; Real variables only.
+    low, high : float, optional
+        Allowed range; `low_open` / `high_open` make a bound exclusive.
+        Reals are always required to be finite.
+    choices : sequence, optional
+        Allowed values of an Integer or String variable.
+    """
+
+    name: str
+    causality: str
+    start: Any
+    unit: str | None = None
+    description: str = ""
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: Sequence | None = None
+    size: int | None = None
+
+    @property
+    def kind(self) -> type:
+        sample = self.start[0] if self.size else self.start
+        if isinstance(sample, (bool, np.bool_)):
+            return bool
+        if isinstance(sample, (int, np.integer)):
+            return int
+        if isinstance(sample, str):
+            return str
+        return float
+
+    def range_text(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind is bool:
+            return "true or false"
+        lo = "-inf" if self.low is None else f"{self.low:g}"
+        hi = "inf" if self.high is None else f"{self.high:g}"
+        left = "(" if self.low is None or self.low_open else "["
+        right = ")" if self.high is None or self.high_open else "]"
+        return f"{left}{lo}, {hi}{right}"
+
+    def check(self, value) -> str | None:
+        """Return why `value` is not allowed, or None when it is."""
+        if self.choices is not None and value not in self.choices:
+            return f"must be {self.range_text()}"
+        if self.kind in (float, int):
+            if self.kind is float and not math.isfinite(value):
+                bounded = self.low is not None or self.high is not None
+                return "must be a finite number" + (f" in {self.range_text()}" if bounded else "")
+            if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+                return f"must be in {self.range_text()}"
+            if self.high is not None and (value > self.high or (self.high_open and value == self.high)):
+                return f"must be in {self.range_text()}"
+        return None
+
+    def scalar_names(self) -> list[str]:
+        if self.size is None:
+            return [self.name]
+        return [f"{self.name}[{i + 1}]" for i in range(self.size)]
+
+
+def _unit_definitions(units: set[str]):
+    from xml.etree.ElementTree import Element, SubElement
+
+    node = Element("UnitDefinitions")
+    for name in sorted(units):
+        unit = SubElement(node, "Unit", {"name": name})
+        SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+    return node
+
+
+class FmuModel(Fmi2Slave):
+    """Base class of the project's FMUs: variables as data, FMI rules enforced once."""
+
+    VARIABLES: tuple[Var, ...] = ()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.v: dict[str, Any] = {}
+        self._spec: dict[str, Var] = {}
+        self._errors: dict[str, str] = {}
+        self._phase = "instantiated"
+        self._time = 0.0
+        self._start_time = 0.0
+        for var in self.VARIABLES:
+            self._spec[var.name] = var
+            self.v[var.name] = np.array(var.start, dtype=float) if var.size and var.kind is float else copy.copy(var.start)
+            for index, scalar in enumerate(var.scalar_names()):
+                self._register(var, scalar, index if var.size else None)
+        self._outputs = [var.name for var in self.VARIABLES if var.causality == "output"]
+
+    # ------------------------------------------------------------------ hooks
+    def setup(self) -> list[str]:
+        return []
+
+    def step(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    def internal_state(self) -> Any:
+        return None
+
+    def restore_internal_state(self, state: Any) -> None:
+        pass
+
+    # -------------------------------------------------------- registration
+    def _register(self, var: Var, scalar: str, index: int | None):
+        fmi_type = {float: Real, int: Integer, bool: Boolean, str: String}[var.kind]
+        if index is None:
+            getter = lambda name=var.name: self.v[name]
+        else:
+            getter = lambda name=var.name, i=index: self.v[name][i]
+        setter = lambda value, var=var, scalar=scalar, index=index: self._set(var, scalar, index, value)
+        kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description or None,
+                      getter=getter, setter=setter)
+        if var.causality == "parameter":
+            kwargs.update(variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact)
+        elif var.causality == "output":
+            kwargs.update(variability=Fmi2Variability.discrete if var.kind is not float else Fmi2Variability.continuous,
+                          initial=Fmi2Initial.exact)
+        else:
+            kwargs.update(variability=Fmi2Variability.continuous if var.kind is float else Fmi2Variability.discrete)
+        self.register_variable(fmi_type(scalar, **kwargs))
+
+    def _set(self, var: Var, scalar: str, index: int | None, value):
+        value = var.kind(value)
+        if var.causality == "output":
+            self._reject(scalar, f"{scalar} is an output and cannot be set")
+            return
+        if var.causality == "parameter" and self._phase not in ("instantiated", "initialization"):
+            self._reject(scalar, f"{scalar} is a fixed parameter: set it before fmi2ExitInitializationMode "
+                                 f"(or after fmi2Reset); value {value!r} ignored")
+            return
+        why = var.check(value)
+        if why is not None:
+            old = self.v[var.name] if index is None else self.v[var.name][index]
+            self._reject(scalar, f"{scalar} = {value!r} rejected: {why}; keeping {old!r}")
+            return
+        self._errors.pop(scalar, None)
+        if index is None:
+            self.v[var.name] = value
+        else:
+            self.v[var.name][index] = value
+
+    def _reject(self, key: str, message: str):
+        self._errors[key] = message
+        self.log(f"[{self.instance_name}] {message}", Fmi2Status.error)
+
+    def _fail(self, message: str) -> bool:
+        self.log(f"[{self.instance_name}] {message}", Fmi2Status.error)
+        return False
+
+    # ------------------------------------------------------- FMI life cycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._start_time = float(start_time or 0.0)
+
+    def enter_initialization_mode(self):
+        self._phase = "initialization"
+
+    def exit_initialization_mode(self):
+        self._time = self._start_time
+        try:
+            problems = list(self.setup())
+        except Exception as exc:  # the maths modules raise ValueError naming the variable
+            problems = [f"{type(exc).__name__}: {exc}"]
+        for problem in problems:
+            self._reject("setup", problem)
+        self._phase = "error" if problems else "stepping"
+
+    def do_step(self, current_time, step_size, no_set_fmu_state_prior=False):
+        if self._phase != "stepping":
+            return self._fail(self._out_of_order())
+        if self._errors:
+            return self._fail("doStep refused: " + "; ".join(self._errors.values()))
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            return self._fail(f"communication step size = {step_size!r} rejected: must be a finite number > 0")
+        if abs(current_time - self._time) > _TIME_TOLERANCE * max(step_size, 1e-3):
+            return self._fail(f"current time {current_time!r} does not match the FMU time {self._time!r}: "
+                              "time must advance without gaps or going backwards "
+                              "(restore an FMU state to roll back)")
+        previous = [copy.copy(self.v[name]) for name in self._outputs]
+        try:
+            self.step(current_time, step_size)
+        except Exception as exc:
+            self._phase = "failed"
+            self._restore_outputs(previous)
+            return self._fail(f"step at t = {current_time:g} s failed ({type(exc).__name__}: {exc}); "
+                              f"reset the FMU or restore a saved state. "
+                              + traceback.format_exc(limit=3).replace("\n", " | "))
+        for name in self._outputs:
+            if not np.all(np.isfinite(self.v[name])):
+                self._phase = "failed"
+                bad = self.v[name]
+                self._restore_outputs(previous)
+                return self._fail(f"step at t = {current_time:g} s produced {name} = {bad!r}; "
+                                  "outputs keep their last finite values; reset the FMU or restore a saved state")
+        self._time = current_time + step_size
+        return True
+
+    def _restore_outputs(self, previous):
+        for name, value in zip(self._outputs, previous):
+            self.v[name] = value
+
+    def _out_of_order(self) -> str:
+        return {
+            "instantiated": "doStep called before initialization: call fmi2SetupExperiment, "
+                            "fmi2EnterInitializationMode and fmi2ExitInitializationMode first",
+            "initialization": "doStep called in initialization mode: call fmi2ExitInitializationMode first",
+            "terminated": "doStep called after fmi2Terminate: call fmi2Reset to start a new run",
+            "error": "doStep refused: initialization failed: " + "; ".join(self._errors.values()),
+            "failed": "doStep refused: an earlier step failed; reset the FMU or restore a saved state",
+        }[self._phase]
+
+    def terminate(self):
+        self._phase = "terminated"
+
+    def reset(self):
+        """fmi2Reset: back to the instantiated state with the declared start values."""
+        for var in self.VARIABLES:
+            self.v[var.name] = (np.array(var.start, dtype=float) if var.size and var.kind is float
+                                else copy.copy(var.start))
+        self._errors.clear()
+        self._phase = "instantiated"
+        self._time = self._start_time = 0.0
+        self.restore_internal_state(None)
+
+    # --------------------------------------------------------- FMU state
+    def _get_fmu_state(self):
+        return {
+            "v": copy.deepcopy(self.v),
+            "errors": dict(self._errors),
+            "phase": self._phase,
+            "time": self._time,
+            "internal": copy.deepcopy(self.internal_state()),
+        }
+
+    def _set_fmu_state(self, state):
+        self.v = copy.deepcopy(state["v"])
+        self._errors = dict(state["errors"])
+        self._phase = state["phase"]
+        self._time = state["time"]
+        self.restore_internal_state(copy.deepcopy(state["internal"]))
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        return pickle.loads(data)
+
+    # ------------------------------------------------- modelDescription.xml
+    def to_xml(self, model_options=dict()):
+        root = super().to_xml(model_options)
+        by_name = {scalar: var for var in self.VARIABLES for scalar in var.scalar_names()}
+        used = set()
+        for node in root.iter("ScalarVariable"):
+            var = by_name[node.get("name")]
+            real = node.find("Real")
+            if real is None:
+                continue
+            if var.unit:
+                real.set("unit", var.unit)
+                used.add(var.unit)
+            if var.low is not None and not var.low_open:
+                real.set("min", f"{var.low:.16g}")
+            if var.high is not None and not var.high_open:
+                real.set("max", f"{var.high:.16g}")
+        if used:
+            position = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(position, _unit_definitions(used))
+        return root

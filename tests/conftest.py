@@ -1,0 +1,19 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from helpers import PROJECT  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """Both FMUs freshly built once per test session into a temporary folder."""
+    from drc_fmu.build import FMU_SOURCES, FMUS, build
+
+    out = tmp_path_factory.mktemp("fmus")
+    names = [name for name, script in FMUS.items() if (FMU_SOURCES / script).exists()]
+    build(names, out=out, force=True, quiet=True)
+    return out

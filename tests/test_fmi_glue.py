@@ -1,0 +1,155 @@
+"""The shared FMI glue: statuses, log messages, call order, units, state, reset.
+
+A probe FMU (tests/glue/glue_probe.py: y integrates gain * u) is built once and driven
+in a subprocess through FMPy's FMU2Slave, the way an importer uses it.
+"""
+
+import xml.etree.ElementTree as ET
+import zipfile
+
+import pytest
+
+from helpers import PROJECT, fmpy_cli, run_json
+
+PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
+
+
+@pytest.fixture(scope="module")
+def probe_fmu(tmp_path_factory):
+    from pythonfmu.builder import FmuBuilder
+
+    from drc_fmu.build import BUILD_OPTIONS, PACKAGE_DIR
+
+    out = tmp_path_factory.mktemp("probe") / "GlueProbe.fmu"
+    FmuBuilder.build_FMU(PROBE, dest=out, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
+    return out
+
+
+DRIVER = """
+import json
+from fmpy import read_model_description, extract
+from fmpy.fmi2 import FMU2Slave, fmi2OK
+md = read_model_description(r"{fmu}")
+vr = {{v.name: v.valueReference for v in md.modelVariables}}
+log = []
+def logger(env, name, status, category, message):
+    log.append((int(status), message.decode()))
+from fmpy.fmi2 import fmi2CallbackLoggerTYPE, fmi2CallbackFunctions, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+from fmpy import calloc, free
+cb = fmi2CallbackFunctions()
+cb.logger = fmi2CallbackLoggerTYPE(logger)
+cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+f = FMU2Slave(guid=md.guid, unzipDirectory=extract(r"{fmu}"), modelIdentifier="GlueProbe", instanceName="probe")
+f.instantiate(callbacks=cb, loggingOn=True)
+out = {{}}
+def call(label, fn):
+    n = len(log)
+    try:
+        fn(); status = 0
+    except Exception as exc:
+        status = getattr(exc, "status", -1)
+    out[label] = [status, [m for _, m in log[n:]]]
+{body}
+print(json.dumps(out))
+"""
+
+
+def drive(fmu, body):
+    return run_json(DRIVER.format(fmu=fmu, body=body))
+
+
+def test_probe_validates_and_declares_units(probe_fmu):
+    proc = fmpy_cli("validate", str(probe_fmu))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    with zipfile.ZipFile(probe_fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    units = {u.get("name") for u in root.iter("Unit")}
+    assert {"rad", "rad/s", "kg", "1"} <= units
+    real = {sv.get("name"): sv.find("Real") for sv in root.iter("ScalarVariable")}
+    assert real["u"].get("unit") == "rad/s" and real["y"].get("unit") == "rad"
+    assert real["gain"].get("min") is None  # open lower bound is not an inclusive FMI min
+    assert root.find("CoSimulation").get("needsExecutionTool") == "false"
+
+
+def test_bad_values_are_rejected_logged_and_refuse_the_next_step(probe_fmu):
+    out = drive(probe_fmu, """
+f.setupExperiment(startTime=0.0)
+call("step_before_init", lambda: f.doStep(0.0, 0.1))
+f.enterInitializationMode()
+call("bad_gain", lambda: f.setReal([vr["gain"]], [-1.0]))
+call("bad_mode", lambda: f.setString([vr["mode"]], ["c"]))
+call("good_mode", lambda: f.setString([vr["mode"]], ["b"]))
+f.exitInitializationMode()
+call("refused_by_gain", lambda: f.doStep(0.0, 0.1))
+""")
+    status, messages = out["step_before_init"]
+    assert status == 2 and "before initialization" in messages[0]
+    status, messages = out["bad_gain"]
+    assert status == 0 and "gain = -1.0" in messages[0] and "(0, inf)" in messages[0]
+    assert "'a', 'b'" in out["bad_mode"][1][0]
+    status, messages = out["refused_by_gain"]
+    assert status == 2 and "gain" in messages[0]
+
+
+def test_nan_input_refuses_step_keeps_outputs_and_recovers(probe_fmu):
+    out = drive(probe_fmu, """
+f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
+f.setReal([vr["u"]], [1.0]); f.doStep(0.0, 0.1)
+call("nan", lambda: f.setReal([vr["u"]], [float("nan")]))
+call("refused", lambda: f.doStep(0.1, 0.1))
+out["y_after_refusal"] = f.getReal([vr["y"]])[0]
+f.setReal([vr["u"]], [1.0])
+call("recovered", lambda: f.doStep(0.1, 0.1))
+out["y_after_recovery"] = f.getReal([vr["y"]])[0]
+call("zero_step", lambda: f.doStep(0.2, 0.0))
+call("backwards", lambda: f.doStep(0.1, 0.1))
+f.terminate()
+call("after_terminate", lambda: f.doStep(0.2, 0.1))
+""")
+    assert "u = nan" in out["nan"][1][0]
+    assert out["refused"][0] == 2
+    assert out["y_after_refusal"] == pytest.approx(0.1)
+    assert out["recovered"][0] == 0 and out["y_after_recovery"] == pytest.approx(0.2)
+    assert out["zero_step"][0] == 2 and "step size" in out["zero_step"][1][0]
+    assert out["backwards"][0] == 2 and "backwards" in out["backwards"][1][0]
+    assert out["after_terminate"][0] == 2 and "fmi2Terminate" in out["after_terminate"][1][0]
+
+
+def test_state_rollback_serialization_and_reset(probe_fmu):
+    out = drive(probe_fmu, """
+f.setupExperiment(startTime=0.0); f.enterInitializationMode()
+f.setReal([vr["gain"]], [2.0]); f.exitInitializationMode()
+f.setReal([vr["u"]], [1.0])
+f.doStep(0.0, 0.1)
+s = f.getFMUstate()
+blob = f.serializeFMUstate(s)
+f.doStep(0.1, 0.1); f.setReal([vr["u"]], [5.0]); f.doStep(0.2, 0.1)
+out["y_first"] = f.getReal([vr["y"]])[0]
+f.setFMUstate(s)
+out["y_restored"] = f.getReal([vr["y"]])[0]
+f.doStep(0.1, 0.1); f.setReal([vr["u"]], [5.0]); f.doStep(0.2, 0.1)
+out["y_replayed"] = f.getReal([vr["y"]])[0]
+f.setFMUstate(f.deSerializeFMUstate(blob))
+out["y_deserialized"] = f.getReal([vr["y"]])[0]
+f.terminate(); f.reset()
+out["gain_after_reset"] = f.getReal([vr["gain"]])[0]
+f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
+f.setReal([vr["u"]], [1.0]); f.doStep(0.0, 0.1)
+out["y_second_run"] = f.getReal([vr["y"]])[0]
+""")
+    assert out["y_restored"] == pytest.approx(0.2)
+    assert out["y_first"] == out["y_replayed"]  # bit-exact replay
+    assert out["y_deserialized"] == pytest.approx(0.2)
+    assert out["gain_after_reset"] == 1.0 and out["y_second_run"] == pytest.approx(0.1)
+
+
+def test_setup_errors_are_logged_and_block_stepping(probe_fmu):
+    out = drive(probe_fmu, """
+f.setupExperiment(startTime=0.0); f.enterInitializationMode()
+f.setReal([vr["w[1]"]], [500.0])
+call("exit", lambda: f.exitInitializationMode())
+call("step", lambda: f.doStep(0.0, 0.1))
+""")
+    assert out["exit"][0] == 0 and "w[1] too big" in out["exit"][1][0]
+    assert out["step"][0] == 2 and "initialization failed" in out["step"][1][0]
