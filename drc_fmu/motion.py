@@ -1,0 +1,211 @@
+"""Rest-to-rest motion laws q_ref(l) for the DRC position planner.
+
+A motion law moves one joint from ``q_start`` to ``q_end`` in ``t_motion``
+seconds, starting at ``t_start``; before the motion it holds ``q_start``, after
+it holds ``q_end`` (exactly, not ``q_start + dq * 1.0``). Its argument is the
+action reference parameter l [s] of the DRC (eq. (7): l = t - tau), not the
+time, so "velocity" means dq_ref/dl = beta [rad/s] and "acceleration" means
+d2q_ref/dl2 [rad/s^2].
+
+Every law is a dimensionless shape s(u), u = (l - t_start) / t_motion in [0, 1],
+with s(0) = 0, s(1) = 1, s'(0) = s'(1) = 0:
+
+- ``trapezoidal``: piecewise constant acceleration (trapezoidal speed), the
+  acceleration and deceleration phases each last ``accel_fraction`` of the
+  motion time; ``accel_fraction = 0.5`` is the triangular speed profile.
+- ``poly345``: s = 10 u^3 - 15 u^4 + 6 u^5 (zero end accelerations).
+- ``cycloidal``: s = u - sin(2 pi u) / (2 pi) (zero end accelerations).
+
+Two evaluation paths share the parameters: :meth:`MotionLaw.evaluate` works on
+arrays (numpy, for analysis and tests) and :meth:`MotionLaw.at` on one float
+(plain ``math``, the controller's hot path); the tests check they agree.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+PROFILES = ("trapezoidal", "poly345", "cycloidal")
+"""Motion law names; the FMU's Integer ``profile`` is the index into this tuple."""
+
+DEFAULT_ACCEL_FRACTION = 1.0 / 3.0
+"""Equal thirds (accelerate, cruise, decelerate): the paper does not give the split."""
+
+_TWO_PI = 2.0 * math.pi
+
+
+def check_motion_parameters(q_start, q_end, t_start, t_motion, profile,
+                            accel_fraction):
+    """Return a list of error messages (empty if the motion law is well posed).
+
+    Each message names the parameter and the allowed range, so the FMU can log
+    it verbatim.
+    """
+    errors = []
+    for name, value in (("q_start", q_start), ("q_end", q_end),
+                        ("t_start", t_start), ("t_motion", t_motion),
+                        ("accel_fraction", accel_fraction)):
+        if not _is_finite_real(value):
+            errors.append(f"{name} = {value!r} must be a finite real number")
+    if _is_finite_real(t_motion) and not t_motion > 0.0:
+        errors.append(f"t_motion = {t_motion!r} s is outside the allowed range (0, inf)")
+    if profile not in PROFILES:
+        errors.append(f"profile = {profile!r} is not one of {PROFILES}")
+    # Checked for every profile so that one declared FMU range holds.
+    if _is_finite_real(accel_fraction) and not 0.0 < accel_fraction <= 0.5:
+        errors.append(f"accel_fraction = {accel_fraction!r} is outside the "
+                      "allowed range (0, 0.5]")
+    return errors
+
+
+def _is_finite_real(value):
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class MotionLaw:
+    """Rest-to-rest motion law q_ref(l).
+
+    Parameters
+    ----------
+    q_start, q_end : float
+        Initial and final position [rad].
+    t_start : float
+        Value of l at which the motion starts [s].
+    t_motion : float
+        Duration of the motion in l [s], > 0.
+    profile : str
+        One of :data:`PROFILES`.
+    accel_fraction : float
+        Trapezoidal: fraction of ``t_motion`` spent accelerating (and the
+        same decelerating), in (0, 0.5]; checked but unused by the others.
+
+    Raises
+    ------
+    ValueError
+        If a parameter is outside its range (message names it and the range).
+    """
+
+    q_start: float = 0.0
+    q_end: float = 0.7
+    t_start: float = 0.5
+    t_motion: float = 0.6
+    profile: str = "trapezoidal"
+    accel_fraction: float = DEFAULT_ACCEL_FRACTION
+
+    def __post_init__(self):
+        errors = check_motion_parameters(self.q_start, self.q_end, self.t_start,
+                                         self.t_motion, self.profile,
+                                         self.accel_fraction)
+        if errors:
+            raise ValueError("; ".join(errors))
+        # Plain-float constants for the scalar hot path.
+        a = float(self.accel_fraction)
+        object.__setattr__(self, "_dq", float(self.q_end) - float(self.q_start))
+        object.__setattr__(self, "_a", a)
+        object.__setattr__(self, "_vmax", 1.0 / (1.0 - a))      # peak of s'(u)
+        object.__setattr__(self, "_amax", 1.0 / (a * (1.0 - a)))  # |s''(u)|
+        object.__setattr__(self, "_kind", PROFILES.index(self.profile))
+
+    @property
+    def t_end(self):
+        """Value of l at which the motion ends [s]."""
+        return self.t_start + self.t_motion
+
+    @property
+    def peak_velocity(self):
+        """Largest |dq_ref/dl| of the law [rad/s]."""
+        peak_shape = (self._vmax, 1.875, 2.0)[self._kind]
+        return abs(self._dq) * peak_shape / self.t_motion
+
+    # ----------------------------------------------------------- scalar path
+    def at(self, l):
+        """Position [rad] and velocity beta [rad/s] at one value of l [s].
+
+        Plain floats (``math``), about a microsecond: the DRC calls it four
+        times per RK4 sample.
+        """
+        u = (l - self.t_start) / self.t_motion
+        if u <= 0.0:
+            return self.q_start, 0.0
+        if u >= 1.0:
+            return self.q_end, 0.0
+        s, ds = _shape_scalar(self._kind, u, self._a, self._vmax, self._amax)
+        return self.q_start + self._dq * s, self._dq * ds / self.t_motion
+
+    def velocity_at(self, l):
+        """Velocity beta = dq_ref/dl [rad/s] at one value of l [s]."""
+        return self.at(l)[1]
+
+    # ------------------------------------------------------------ array path
+    def evaluate(self, l):
+        """Position, velocity and acceleration at l (scalar or array) [s].
+
+        Returns
+        -------
+        q, dq_dl, d2q_dl2 : numpy.ndarray
+            [rad], [rad/s], [rad/s^2], the shape of ``l``.
+        """
+        l = np.asarray(l, dtype=float)
+        u = (l - self.t_start) / self.t_motion
+        inside = (u > 0.0) & (u < 1.0)
+        uc = np.clip(u, 0.0, 1.0)
+        s, ds, dds = _shape_array(self._kind, uc, self._a, self._vmax, self._amax)
+        q = np.where(u <= 0.0, self.q_start,
+                     np.where(u >= 1.0, self.q_end, self.q_start + self._dq * s))
+        qd = np.where(inside, self._dq * ds / self.t_motion, 0.0)
+        qdd = np.where(inside, self._dq * dds / self.t_motion ** 2, 0.0)
+        return q, qd, qdd
+
+    def position(self, l):
+        """q_ref(l) [rad] for scalar or array l [s]."""
+        return self.evaluate(l)[0]
+
+    def velocity(self, l):
+        """dq_ref/dl [rad/s] for scalar or array l [s]."""
+        return self.evaluate(l)[1]
+
+    def acceleration(self, l):
+        """d2q_ref/dl2 [rad/s^2] for scalar or array l [s]."""
+        return self.evaluate(l)[2]
+
+
+def _shape_scalar(kind, u, a, vmax, amax):
+    """Shape s(u) and s'(u) for 0 < u < 1 (plain floats)."""
+    if kind == 0:
+        if u < a:
+            return 0.5 * amax * u * u, amax * u
+        if u > 1.0 - a:
+            w = 1.0 - u
+            return 1.0 - 0.5 * amax * w * w, amax * w
+        return 0.5 * amax * a * a + vmax * (u - a), vmax
+    if kind == 1:
+        u2 = u * u
+        return u2 * u * (10.0 - 15.0 * u + 6.0 * u2), 30.0 * u2 * (1.0 - u) ** 2
+    return u - math.sin(_TWO_PI * u) / _TWO_PI, 1.0 - math.cos(_TWO_PI * u)
+
+
+def _shape_array(kind, u, a, vmax, amax):
+    """Shape s, s', s'' on an array u clipped to [0, 1]."""
+    if kind == 0:
+        w = 1.0 - u
+        accel, decel = u < a, u > 1.0 - a
+        s = np.where(accel, 0.5 * amax * u * u,
+                     np.where(decel, 1.0 - 0.5 * amax * w * w,
+                              0.5 * amax * a * a + vmax * (u - a)))
+        ds = np.where(accel, amax * u, np.where(decel, amax * w, vmax))
+        dds = np.where(accel, amax, np.where(decel, -amax, 0.0))
+        return s, ds, dds
+    if kind == 1:
+        return (u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u),
+                30.0 * u * u * (1.0 - u) ** 2,
+                60.0 * u * (1.0 - u) * (1.0 - 2.0 * u))
+    return (u - np.sin(_TWO_PI * u) / _TWO_PI,
+            1.0 - np.cos(_TWO_PI * u),
+            _TWO_PI * np.sin(_TWO_PI * u))
