@@ -1,0 +1,205 @@
+"""Time integrators for the stiff flexible-link model at the 1 ms communication step.
+
+Two integrators, one per fidelity level:
+
+`GeneralizedAlpha`
+    Chung-Hulbert generalized-alpha in the form of Arnold & Bruls (2007) for
+    ``M(x) x'' = f(x, x') + g(t)`` (nonlinear ERLS, the default). The dynamic
+    equation is enforced exactly at the end of every step, so the step-end
+    accelerations, strains and energy are consistent with the state; the
+    algorithmic acceleration ``a`` carries the numerical damping. With the
+    spectral radius at infinity ``rho_inf`` the parameters are
+
+        alpha_m = (2 rho - 1) / (rho + 1),  alpha_f = rho / (rho + 1),
+        gamma = 1/2 + alpha_f - alpha_m,    beta = (gamma + 1/2)^2 / 4,
+
+    second-order accurate, unconditionally stable for linear problems, with
+    high-frequency dissipation set by ``rho_inf`` and minimal low-frequency
+    damping. The modes of the four-bar span ~50 rad/s to ~4e4 rad/s, i.e.
+    omega h from 0.05 to 40 at h = 1 ms: the top modes cannot be resolved
+    and must not ring, the bottom ones must be reproduced. rho_inf = 0.85
+    damps everything with omega h >> 1 by a factor 0.85 per step
+    (~1e-70 per second), while the added damping ratio of the 60 rad/s mode
+    stays below 1e-5 (see docs/plant-dynamics.md).
+
+    Newton iterations use the model tangent (``C_t``, ``K_t``, ignoring the
+    derivative of M, so it is a quasi-Newton method that converges linearly
+    with a tiny rate). The iteration matrix ``M + gamma' C_t + beta' K_t`` is
+    inverted once and reused across steps while the iterations contract
+    fast; it is refreshed when they do not (or when the step length changes).
+
+`ExactZOH`
+    Exact zero-order-hold discretization ``z+ = Phi z + Gamma w`` of a linear
+    time-invariant system ``z' = A z + B w`` with ``w`` held over the step,
+    from one matrix exponential of the augmented matrix ``[[A, B], [0, 0]] h``,
+    cached by step length. Used for the linearized plant with the current-lag
+    state inside ``z``, so the lag response within a step is exact too.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.linalg import expm
+
+DEFAULT_RHO_INF = 0.85
+"""Spectral radius at infinite frequency: damps unresolved modes, keeps the low ones."""
+
+
+def alpha_parameters(rho_inf: float) -> tuple[float, float, float, float]:
+    """Generalized-alpha coefficients (alpha_m, alpha_f, gamma, beta) for `rho_inf` in [0, 1]."""
+    if not 0.0 <= rho_inf <= 1.0:
+        raise ValueError(f"rho_inf = {rho_inf!r} must be in [0, 1]")
+    alpha_m = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+    alpha_f = rho_inf / (rho_inf + 1.0)
+    gamma = 0.5 + alpha_f - alpha_m
+    beta = 0.25 * (gamma + 0.5) ** 2
+    return alpha_m, alpha_f, gamma, beta
+
+
+class ConvergenceError(RuntimeError):
+    """Newton iterations of a step did not converge."""
+
+
+class GeneralizedAlpha:
+    """Generalized-alpha integrator with a reused quasi-Newton iteration matrix.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(x, v) -> (M, f)``: mass matrix (n, n) and generalized force
+        (n,) without the external load, so that ``M x'' = f + load``.
+    tangent : callable
+        ``tangent(x, v) -> (C_t, K_t)`` with ``C_t ~ -df/dv``, ``K_t ~ -df/dx``.
+    x, v : array_like
+        Initial positions and velocities (n,).
+    load : array_like
+        External load (n,) at the initial time (for the initial acceleration).
+    rho_inf : float
+        Spectral radius at infinity, in [0, 1].
+    tol : float
+        Newton stops when the largest position correction is below `tol`
+        (in the units of x: m and rad).
+    max_iter : int
+        Iterations before the iteration matrix is refreshed and the step is
+        retried once; a second failure raises `ConvergenceError`.
+    refresh_ratio : float
+        Refresh the iteration matrix when one iteration reduces the
+        correction by less than this factor.
+    """
+
+    def __init__(self, evaluate: Callable, tangent: Callable, x, v, load, *, rho_inf=DEFAULT_RHO_INF,
+                 tol=1e-12, max_iter=6, refresh_ratio=0.1):
+        self.evaluate = evaluate
+        self.tangent = tangent
+        self.alpha_m, self.alpha_f, self.gamma, self.beta = alpha_parameters(rho_inf)
+        self.rho_inf = rho_inf
+        self.tol = tol
+        self.max_iter = max_iter
+        self.refresh_ratio = refresh_ratio
+        self._inverse = None
+        self._inverse_h = None
+        self.stats = {"steps": 0, "iterations": 0, "refreshes": 0}
+        self.reset(x, v, load)
+
+    def reset(self, x, v, load) -> None:
+        """Restart from (x, v) with the consistent acceleration under `load`."""
+        self.x = np.array(x, dtype=float)
+        self.v = np.array(v, dtype=float)
+        mass, force = self.evaluate(self.x, self.v)
+        self.acc = np.linalg.solve(mass, force + load)
+        self.a = self.acc.copy()
+
+    def state(self) -> tuple:
+        """Copy of the integrator state (x, v, x'', a)."""
+        return self.x.copy(), self.v.copy(), self.acc.copy(), self.a.copy()
+
+    def set_state(self, state) -> None:
+        self.x, self.v, self.acc, self.a = (np.array(s, dtype=float) for s in state)
+
+    def _refresh(self, x, v, h) -> None:
+        mass, _ = self.evaluate(x, v)
+        damping, stiffness = self.tangent(x, v)
+        scale = (1.0 - self.alpha_f) / (1.0 - self.alpha_m)
+        matrix = mass + (h * self.gamma * scale) * damping + (h * h * self.beta * scale) * stiffness
+        self._inverse = np.linalg.inv(matrix)
+        self._inverse_h = h
+        self.stats["refreshes"] += 1
+
+    def step(self, h: float, load) -> int:
+        """Advance by `h` [s] with the external `load` (n,) at the step end; return iterations."""
+        am, af, gamma, beta = self.alpha_m, self.alpha_f, self.gamma, self.beta
+        scale = (1.0 - af) / (1.0 - am)
+        # Parts of a_{n+1}, x_{n+1}, v_{n+1} known before the iterations (acc_{n+1} enters linearly).
+        a_known = (af * self.acc - am * self.a) / (1.0 - am)
+        x_known = self.x + h * self.v + (h * h * (0.5 - beta)) * self.a + (h * h * beta) * a_known
+        v_known = self.v + (h * (1.0 - gamma)) * self.a + (h * gamma) * a_known
+        dx_dacc = h * h * beta * scale
+        dv_dacc = h * gamma * scale
+        if self._inverse is None or self._inverse_h != h:
+            self._refresh(self.x, self.v, h)
+        for attempt in range(2):
+            acc = self.acc.copy()  # predictor: constant acceleration
+            previous = np.inf
+            for iteration in range(1, self.max_iter + 1):
+                x = x_known + dx_dacc * acc
+                v = v_known + dv_dacc * acc
+                mass, force = self.evaluate(x, v)
+                correction = self._inverse @ (force + load - mass @ acc)
+                acc += correction
+                size = dx_dacc * float(np.max(np.abs(correction)))
+                if size <= self.tol:
+                    break
+                if size > self.refresh_ratio * previous and attempt == 0:
+                    break  # contracting too slowly: refresh and retry from the predictor
+                previous = size
+            else:
+                size = np.inf
+            self.stats["iterations"] += iteration
+            if size <= self.tol:
+                break
+            self._refresh(x, v, h)
+        else:
+            raise ConvergenceError(f"generalized-alpha Newton did not converge in {self.max_iter} iterations "
+                                   f"(last position correction {size:.3e}, tol {self.tol:.1e}) at step h = {h:g} s")
+        self.a = a_known + scale * acc
+        self.x = x_known + dx_dacc * acc
+        self.v = v_known + dv_dacc * acc
+        self.acc = acc
+        self.stats["steps"] += 1
+        return iteration
+
+
+class ExactZOH:
+    """Exact zero-order-hold discretization of ``z' = A z + B w``, cached by step length.
+
+    Parameters
+    ----------
+    A : (m, m) array
+    B : (m, p) array
+    """
+
+    def __init__(self, A, B):
+        self.A = np.asarray(A, dtype=float)
+        self.B = np.asarray(B, dtype=float)
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+    def matrices(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi, Gamma) for step `h` [s]: z(t + h) = Phi z(t) + Gamma w."""
+        found = self._cache.get(h)
+        if found is None:
+            m, p = self.B.shape
+            augmented = np.zeros((m + p, m + p))
+            augmented[:m, :m] = self.A * h
+            augmented[:m, m:] = self.B * h
+            exponential = expm(augmented)
+            found = (exponential[:m, :m].copy(), exponential[:m, m:].copy())
+            if len(self._cache) > 16:  # step lengths of a run are few; bound memory anyway
+                self._cache.clear()
+            self._cache[h] = found
+        return found
+
+    def step(self, z, w, h: float) -> np.ndarray:
+        phi, gamma = self.matrices(h)
+        return phi @ z + gamma @ w
