@@ -1,0 +1,226 @@
+"""One FMU instance in a co-simulation: loading, name resolution, start values, logging.
+
+Everything here is generic FMI 2.0 co-simulation through FMPy's ``FMU2Slave``; nothing
+knows what the FMU models. Names are resolved to value references once, so the
+master's step loop only moves lists of floats.
+"""
+
+from __future__ import annotations
+
+import difflib
+import shutil
+import sys
+from collections.abc import Callable, Mapping
+from ctypes import byref
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+
+STATUS_LABELS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+LogSink = Callable[[str, str, str, str], None]
+"""``sink(component, status_label, category, message)`` receives every FMU log message."""
+
+SETTABLE_CAUSALITIES = ("parameter", "input")
+
+
+class CosimError(Exception):
+    """A scenario or FMU problem detected by the master, with a message meant for the user."""
+
+
+class UnknownNameError(CosimError, KeyError):
+    """An FMU path, component or variable name that does not exist; the message lists what does."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return self.args[0]
+
+
+def suggest(name: str, choices, what: str, limit: int = 40) -> str:
+    """A sentence naming close matches of `name` among `choices`, then (some of) all choices."""
+    choices = sorted(choices)
+    close = difflib.get_close_matches(name, choices, n=3, cutoff=0.6)
+    hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    shown = ", ".join(choices[:limit]) + (f", ... ({len(choices) - limit} more)" if len(choices) > limit else "")
+    return f"{hint} Available {what}: {shown or '(none)'}."
+
+
+def print_log(component: str, status: str, category: str, message: str) -> None:
+    """Default log sink: one line per FMU message on stderr."""
+    print(f"[{component}] {status.upper()} {category}: {message}", file=sys.stderr)
+
+
+def check_fmu_path(path: Path) -> Path:
+    """`path` if it is an existing file, else UnknownNameError listing the FMUs next to it."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    folder = path.parent
+    found = sorted(p.name for p in folder.glob("*.fmu")) if folder.is_dir() else []
+    where = f"in {folder}" if folder.is_dir() else f"(folder {folder} does not exist either)"
+    raise UnknownNameError(f"FMU file {path} not found." + suggest(path.name, found, f"FMUs {where}")
+                           + (" Build the project's FMUs with `drc-cosim build`." if path.suffix == ".fmu" else ""))
+
+
+_LOG_ROUTES: dict[bytes, "Component"] = {}
+_CALLBACKS: list = []
+
+
+def _dispatch_log(_component, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+    comp = _LOG_ROUTES.get(instance or b"")
+    if comp is not None:
+        comp._on_log(status, category, message)
+    else:
+        print_log((instance or b"?").decode("utf-8", "replace"), STATUS_LABELS[status] if 0 <= status < 6
+                  else str(status), (category or b"").decode("utf-8", "replace"),
+                  (message or b"").decode("utf-8", "replace"))
+
+
+def _shared_callbacks() -> fmi2CallbackFunctions:
+    """One callbacks struct for the process, routing messages by instance name.
+
+    FMPy's logger proxy (which formats the variadic message in C) keeps a single Python
+    logger per process, so per-instance callback structs would all end up calling the
+    last one registered; routing by instance name keeps each message with its component.
+    """
+    if not _CALLBACKS:
+        from fmpy.logging import addLoggerProxy
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(_dispatch_log)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(callbacks))
+        _CALLBACKS.append(callbacks)  # ctypes callbacks must outlive every instance
+    return _CALLBACKS[0]
+
+
+class Component:
+    """An FMU loaded under an instance name; instantiate with :meth:`instantiate`.
+
+    Parameters
+    ----------
+    name : str
+        Instance name used in connections ("name.variable") and log lines.
+    fmu_path : path
+        The ``.fmu`` file (FMI 2.0 with co-simulation).
+    log_sink : callable, optional
+        Receives ``(component, status, category, message)`` for each FMU log message.
+    """
+
+    def __init__(self, name: str, fmu_path: Path | str, log_sink: LogSink | None = print_log):
+        self.name = name
+        self.path = check_fmu_path(Path(fmu_path))
+        self.md = read_model_description(str(self.path))
+        if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
+            raise CosimError(f"component {name!r}: {self.path} is not an FMI 2.0 co-simulation FMU "
+                             f"(fmiVersion {self.md.fmiVersion}, co-simulation "
+                             f"{'yes' if self.md.coSimulation else 'no'})")
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.log_sink = log_sink
+        self.last_log: str | None = None
+        self.fmu: FMU2Slave | None = None
+        self._unzip_dir: str | None = None
+
+    # -- names -------------------------------------------------------------------------------
+
+    def variable(self, name: str):
+        """The ScalarVariable called `name`, or UnknownNameError listing this FMU's variables."""
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise UnknownNameError(f"component {self.name!r} ({self.path.name}) has no variable {name!r}."
+                                   + suggest(name, self.variables, "variables")) from None
+
+    def names(self, causalities=("input", "output")) -> list[str]:
+        """Variable names of the given causalities, in modelDescription order."""
+        return [v.name for v in self.md.modelVariables if v.causality in causalities]
+
+    def expand(self, name: str, value) -> list[tuple[str, object]]:
+        """Pairs (scalar name, value); a list value for ``x`` fills ``x[1]..x[n]``."""
+        if isinstance(value, (list, tuple)) and name not in self.variables:
+            scalars = [f"{name}[{i}]" for i in range(1, len(value) + 1)]
+            missing = [s for s in scalars if s not in self.variables]
+            size = sum(1 for n in self.variables if n.startswith(name + "["))
+            if missing or f"{name}[{len(value) + 1}]" in self.variables:
+                if size == 0:
+                    self.variable(name)  # raises with suggestions
+                raise CosimError(f"component {self.name!r}: {name} has {size} elements, got a list of "
+                                 f"{len(value)} values")
+            return list(zip(scalars, value))
+        return [(name, value)]
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def _on_log(self, status: int, category: bytes, message: bytes) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        label = STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else str(status)
+        self.last_log = f"{label}: {text}"
+        if self.log_sink is not None:
+            self.log_sink(self.name, label, (category or b"").decode("utf-8", "replace"), text)
+
+    def instantiate(self, debug_logging: bool = False) -> FMU2Slave:
+        """Unzip, load and instantiate the FMU with a logger forwarding its messages.
+
+        With `debug_logging` all log categories are enabled (also "ok" messages);
+        otherwise the FMU reports warnings and errors only.
+        """
+        self._unzip_dir = extract(str(self.path))
+        callbacks = _shared_callbacks()
+        _LOG_ROUTES[self.name.encode("utf-8")] = self
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip_dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+        self.fmu.instantiate(callbacks=callbacks, loggingOn=True)
+        if debug_logging:
+            categories = [c.name for c in self.md.logCategories or []]
+            self.fmu.setDebugLogging(True, categories)
+        return self.fmu
+
+    def apply_start_values(self, values: Mapping[str, object]) -> None:
+        """Set start values (call in initialization mode, or before it) with type checks."""
+        typed: dict[str, tuple[list[int], list]] = {}
+        for name, value in values.items():
+            for scalar, v in self.expand(name, value):
+                var = self.variable(scalar)
+                if var.causality not in SETTABLE_CAUSALITIES:
+                    raise CosimError(f"component {self.name!r}: {scalar} is a(n) {var.causality}, only "
+                                     f"parameters and inputs take start values")
+                vrs, vals = typed.setdefault(var.type, ([], []))
+                vrs.append(var.valueReference)
+                vals.append(self._coerce(var, v))
+        setters = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Enumeration": self.fmu.setInteger,
+                   "Boolean": self.fmu.setBoolean, "String": self.fmu.setString}
+        for kind, (vrs, vals) in typed.items():
+            setters[kind](vrs, vals)
+
+    def _coerce(self, var, value):
+        kind = var.type
+        ok = {"Real": isinstance(value, (int, float)) and not isinstance(value, bool),
+              "Integer": isinstance(value, int) and not isinstance(value, bool),
+              "Enumeration": isinstance(value, int) and not isinstance(value, bool),
+              "Boolean": isinstance(value, bool),
+              "String": isinstance(value, str)}[kind]
+        if not ok:
+            raise CosimError(f"component {self.name!r}: {var.name} is {kind}, got {value!r} "
+                             f"({type(value).__name__})")
+        return float(value) if kind == "Real" else value
+
+    def free(self, terminate: bool = True) -> None:
+        """Terminate (unless the FMU is in a state that forbids it), free and delete the unzip folder."""
+        if self.fmu is not None:
+            try:
+                if terminate:
+                    self.fmu.terminate()
+            except Exception:  # noqa: BLE001 - freeing must go on whatever terminate says
+                pass
+            try:
+                self.fmu.freeInstance()
+            except Exception:  # noqa: BLE001
+                pass
+            self.fmu = None
+        if _LOG_ROUTES.get(self.name.encode("utf-8")) is self:
+            del _LOG_ROUTES[self.name.encode("utf-8")]
+        if self._unzip_dir is not None:
+            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            self._unzip_dir = None
