@@ -1,0 +1,347 @@
+"""Nonlinear ERLS model of the flexible four-bar (paper eq. (1)-(3), DESIGN.md 2).
+
+Generalized coordinates ``x = [u; q]``: ``u`` (e,) elastic nodal displacements
+on the free DOFs, in global axes [m, rad]; ``q`` the crank angle [rad].  The
+Lagrangian is
+
+    T   = 1/2 v^T M(q) v,            v = E u' + S(q) q'
+    V   = 1/2 u^T K_ff(q) u + V_rig(q) - f_g(q)^T E u,   f_g = M(q) g_nod
+
+with Rayleigh damping ``-(eta M + lam K) E u'`` applied by virtual work and the
+motor torque acting on ``q``.  Lagrange's equations give
+
+    M_gen(q) x'' = f(x, x') + b * torque,   b = (0, ..., 0, 1).
+
+`evaluate` returns ``(M_gen, f)``; ``f`` excludes the torque.  See
+docs/plant-model.md for the derivation and what is neglected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from drc_fmu import fem
+from drc_fmu import fourbar_assembly as asm
+from drc_fmu.fourbar_params import FourBarParams
+from drc_fmu.kinematics import AssemblyError, Kinematics, link_trig, solve
+
+__all__ = ["AssemblyError", "FourBar", "FourBarParams", "Kinematics", "Linearization"]
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Eq. (2) of the paper at ``q``, about the static equilibrium there.
+
+    ``K_ER`` (not in the paper's eq. (2), which drops it) is the exact coupling
+    stiffness ``dK_ff/dq u_static - E^T dM/dq g``; `matrices` includes it so
+    that (M, C, K) is the exact Jacobian of the nonlinear model.
+    Units: SI, x = [u [m, rad]; q - q_e [rad]], input = torque on q [N m].
+    """
+
+    q: float
+    M_EE: np.ndarray
+    M_ER: np.ndarray
+    M_RR: float
+    C_EE: np.ndarray
+    C_RE: np.ndarray
+    K_EE: np.ndarray
+    K_ER: np.ndarray
+    K_RR: float
+    strain_rows: np.ndarray
+    dstrain_dq: np.ndarray
+    u_static: np.ndarray
+    torque_static: float
+    strain_static: np.ndarray
+
+    def matrices(self, include_coupling_stiffness: bool = True):
+        """Full (n, n) ``(M, C, K)`` in ``x = [u; q - q_e]``.
+
+        Parameters
+        ----------
+        include_coupling_stiffness : bool
+            False reproduces the paper's block-diagonal stiffness (K_ER = 0).
+        """
+        e = self.M_EE.shape[0]
+        M = np.zeros((e + 1, e + 1))
+        M[:e, :e], M[:e, e], M[e, :e], M[e, e] = self.M_EE, self.M_ER, self.M_ER, self.M_RR
+        C = np.zeros((e + 1, e + 1))
+        C[:e, :e], C[e, :e] = self.C_EE, self.C_RE
+        K = np.zeros((e + 1, e + 1))
+        K[:e, :e], K[e, e] = self.K_EE, self.K_RR
+        if include_coupling_stiffness:
+            K[:e, e] = K[e, :e] = self.K_ER
+        return M, C, K
+
+    def input_vector(self) -> np.ndarray:
+        """(n,) column mapping the crank torque [N m] into the equations."""
+        b = np.zeros(self.M_EE.shape[0] + 1)
+        b[-1] = 1.0
+        return b
+
+    def strain_output(self) -> np.ndarray:
+        """(3, n) output rows: strain deviation = rows @ [u - u_static; q - q_e]."""
+        return np.hstack([self.strain_rows, self.dstrain_dq[:, None]])
+
+
+class FourBar:
+    """Flexible four-bar linkage, nonlinear ERLS finite-element model.
+
+    Parameters
+    ----------
+    params : FourBarParams, optional
+        Defaults to the paper's values.
+    **overrides
+        Field values replacing those of ``params``.
+    """
+
+    def __init__(self, params: FourBarParams | None = None, **overrides):
+        base = params if params is not None else FourBarParams()
+        names = {f.name for f in dataclasses.fields(FourBarParams)}
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise ValueError(f"unknown FourBarParams field(s) {unknown}; allowed: {sorted(names)}")
+        if "elements" in overrides:
+            overrides["elements"] = tuple(overrides["elements"])
+        self.params = dataclasses.replace(base, **overrides).validate()
+        p = self.params
+        self._geom = (p.frame, p.crank, p.coupler, p.follower)
+        lengths = (p.crank, p.coupler, p.follower)
+        lay = asm.build_layout(p.elements, lengths)
+        self._layout = lay
+        e, n_full = lay.n_free, lay.n_full
+        self.n_elastic = e
+        self.n_dof = e + 1
+        self._link_mass = tuple(p.rho_a * L for L in lengths)
+
+        lumped = np.zeros((n_full, n_full))
+        b_xy = lay.link_nodes[0][-1][:2]
+        c_xy = lay.link_nodes[2][-1][:2]
+        lumped[b_xy, b_xy] += p.mass_B
+        lumped[c_xy, c_xy] += p.mass_C + p.payload_mass
+        lumped[lay.link_nodes[0][0][2], lay.link_nodes[0][0][2]] += p.inertia_A
+        lumped[lay.link_nodes[2][0][2], lay.link_nodes[2][0][2]] += p.inertia_D
+        m_loc = [fem.frame_mass_local(p.rho_a, L / n) for L, n in zip(lengths, p.elements)]
+        k_loc = [fem.frame_stiffness_local(p.EA, p.EI, L / n) for L, n in zip(lengths, p.elements)]
+        stack_m = asm.matrix_stack(lay, m_loc, lumped)
+        stack_k = asm.matrix_stack(lay, k_loc, np.zeros((n_full, n_full)))
+        self._g_nod = p.gravity * lay.gravity_field
+        self._stack_m = stack_m.reshape(asm.N_COEF, -1)
+        self._stack_k = np.ascontiguousarray(stack_k[:, :e, :e]).reshape(asm.N_COEF, -1)
+        self._stack_mg = stack_m @ self._g_nod                     # (N_COEF, N): M g
+        self._G = lay.sensitivity_map
+        gauges = ((0, p.gauge_crank), (2, p.gauge_follower), (1, p.gauge_coupler))
+        self._gauge_links = np.array([g[0] for g in gauges])
+        self._gauge_stack = np.stack([
+            asm.gauge_stack(lay, link, frac, lengths[link], p.elements[link], p.half_thickness)
+            for link, frac in gauges])                             # (3 gauges, 3, e)
+
+    # ------------------------------------------------------------------ kinematics
+    def kinematics(self, q) -> Kinematics:
+        """ERLS configuration at crank angle ``q`` [rad]; raises AssemblyError."""
+        return solve(q, *self._geom)
+
+    def _trig(self, q):
+        """Per-link (cos, sin, dphi/dq, d2phi/dq2) as four 3-tuples."""
+        c1, s1, c2, s2, c3, s3, w2, w3, a2, a3, _, _ = link_trig(q, *self._geom)
+        return (c1, c2, c3), (s1, s2, s3), (1.0, w2, w3), (0.0, a2, a3)
+
+    def _s_pair(self, c, s, w, a):
+        """(N, 2) columns S, dS/dq from the 9 link kinematic quantities."""
+        z = np.empty((9, 2))
+        for l in range(3):
+            cl, sl, wl, al = c[l], s[l], w[l], a[l]
+            z[3 * l:3 * l + 3, 0] = (-wl * sl, wl * cl, wl)
+            z[3 * l:3 * l + 3, 1] = (-al * sl - wl * wl * cl, al * cl - wl * wl * sl, al)
+        return self._G @ z
+
+    def sensitivity(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """ERLS sensitivity over all N nodal DOFs.
+
+        Returns
+        -------
+        (S, dS_dq) : tuple of numpy.ndarray
+            (N,) each; ``r' = S q'`` [m/rad or 1] and its q-derivative.
+        """
+        ss = self._s_pair(*self._trig(float(q)))
+        return ss[:, 0].copy(), ss[:, 1].copy()
+
+    def _matrices(self, c, s, w, a, order):
+        """Full M and free-block K with their q-derivatives up to ``order``-1."""
+        rows = asm.trig_rows(c, s, w, a, order)
+        n, e = self._layout.n_full, self.n_elastic
+        mm = (rows[:2] @ self._stack_m).reshape(-1, n, n)
+        kk = (rows @ self._stack_k).reshape(-1, e, e)
+        mg = rows @ self._stack_mg
+        return mm, kk, mg
+
+    # ------------------------------------------------------------------ dynamics
+    def evaluate(self, q, qd, u, ud) -> tuple[np.ndarray, np.ndarray]:
+        """Generalized mass matrix and right-hand side at a state.
+
+        Parameters
+        ----------
+        q, qd : float
+            Crank angle [rad] and speed [rad/s].
+        u, ud : numpy.ndarray
+            (e,) elastic displacements [m, rad] and their rates.
+
+        Returns
+        -------
+        (M_gen, f) : tuple of numpy.ndarray
+            (n, n) and (n,) with ``M_gen x'' = f + b torque``, ``x = [u; q]``.
+        """
+        e = self.n_elastic
+        c, s, w, a = self._trig(q)
+        mm, kk, mg = self._matrices(c, s, w, a, 2)
+        M, Mp = mm[0], mm[1]
+        ss = self._s_pair(c, s, w, a)
+        S = ss[:, 0]
+        v = S * qd
+        v[:e] += ud
+        cols = np.empty((ss.shape[0], 3))
+        cols[:, 0] = v
+        cols[:, 1:] = ss
+        m_cols = M @ cols                                  # M v, M S, M S'
+        mv, ms, msp = m_cols[:, 0], m_cols[:, 1], m_cols[:, 2]
+        mpv = Mp @ v
+        fg, mpg = mg[0], mg[1]
+        k_u = kk[0] @ np.stack([u, ud], axis=1)
+        kpu = kk[1] @ u
+        meud = mv - qd * ms                                # M E u'
+        p = self.params
+        f = np.empty(e + 1)
+        f[:e] = (-qd * (mpv[:e] + qd * msp[:e]) - k_u[:, 0] + fg[:e]
+                 - p.eta * meud[:e] - p.lam * k_u[:, 1])
+        s_dots = S @ np.stack([mpv, msp, fg, meud], axis=1)
+        f[e] = (-qd * s_dots[0] - qd * qd * s_dots[1] + 0.5 * (v @ mpv) + s_dots[2]
+                - 0.5 * (u @ kpu) + mpg[:e] @ u - p.eta * s_dots[3])
+        m_gen = np.empty((e + 1, e + 1))
+        m_gen[:e, :e] = M[:e, :e]
+        m_gen[:e, e] = m_gen[e, :e] = ms[:e]
+        m_gen[e, e] = S @ ms
+        return m_gen, f
+
+    def tangent(self, q, qd, u, ud) -> tuple[np.ndarray, np.ndarray]:
+        """Damping and stiffness tangents ``C_t = -df/dx'``, ``K_t = -df/dx``.
+
+        ``C_t`` is exact.  ``K_t`` is exact in its u-columns; its q-column
+        neglects the terms of df/dq proportional to ``q'`` (they need d3 r/dq3
+        and are O(q'^2 m) against stiffnesses O(1e3 N/m)), so it is exact at
+        rest, where `linearize` uses it.  Neither includes dM_gen/dq x''.
+        """
+        e = self.n_elastic
+        p = self.params
+        c, s, w, a = self._trig(q)
+        mm, kk, mg = self._matrices(c, s, w, a, 3)
+        M, Mp = mm[0], mm[1]
+        ss = self._s_pair(c, s, w, a)
+        S, Sp = ss[:, 0], ss[:, 1]
+        v = S * qd
+        v[:e] += ud
+        mp_vs = Mp @ np.stack([v, S], axis=1)
+        mpv, mps = mp_vs[:, 0], mp_vs[:, 1]
+        ms_msp = M @ ss
+        ms, msp = ms_msp[:, 0], ms_msp[:, 1]
+        mpeud = mpv - qd * mps                            # M' E u'
+        meud = M[:, :e] @ ud
+        fg, mpg, mppg = mg
+        Kf, Kp, Kpp = kk
+        kpu = Kp @ u
+
+        ct = np.empty((e + 1, e + 1))
+        ct[:e, :e] = qd * Mp[:e, :e] + p.eta * M[:e, :e] + p.lam * Kf
+        ct[:e, e] = mpv[:e] + qd * mps[:e] + 2.0 * qd * msp[:e]
+        ct[e, :e] = qd * mps[:e] - mpv[:e] + p.eta * ms[:e]
+        ct[e, e] = qd * (S @ mps) + 2.0 * qd * (S @ msp)
+
+        kt = np.empty((e + 1, e + 1))
+        kt[:e, :e] = Kf
+        kt[e, :e] = kpu - mpg[:e]
+        kt[:e, e] = kpu - mpg[:e] + p.lam * (Kp @ ud) + p.eta * mpeud[:e]
+        kt[e, e] = -(Sp @ fg + S @ mpg - 0.5 * (u @ Kpp @ u) + mppg[:e] @ u
+                     - p.eta * (Sp @ meud + S @ mpeud))
+        return ct, kt
+
+    def energy(self, q, qd, u, ud) -> float:
+        """Kinetic + elastic + gravity potential energy [J] (consistent with f).
+
+        The gravity zero is the line y = 0 through A and D.
+        """
+        e = self.n_elastic
+        c1, s1, c2, s2, c3, s3, w2, w3, a2, a3, cx, cy = link_trig(q, *self._geom)
+        mm, kk, mg = self._matrices((c1, c2, c3), (s1, s2, s3), (1.0, w2, w3), (0.0, a2, a3), 1)
+        S = self._s_pair((c1, c2, c3), (s1, s2, s3), (1.0, w2, w3), (0.0, a2, a3))[:, 0]
+        v = S * qd
+        v[:e] += ud
+        p = self.params
+        m1, m2, m3 = self._link_mass
+        by = p.crank * s1
+        v_rig = p.gravity * (m1 * 0.5 * by + m2 * (by + 0.5 * (cy - by)) + m3 * 0.5 * cy
+                             + p.mass_B * by + (p.mass_C + p.payload_mass) * cy)
+        return float(0.5 * v @ mm[0] @ v + 0.5 * u @ kk[0] @ u + v_rig - mg[0][:e] @ u)
+
+    # ------------------------------------------------------------------ outputs
+    def _strain_rows(self, c, s):
+        cs = np.array([[1.0, c[l], s[l]] for l in self._gauge_links])
+        return np.einsum("gk,gke->ge", cs, self._gauge_stack)
+
+    def strain_rows(self, q) -> np.ndarray:
+        """(3, e) rows: strains (crank, follower, coupler) [1] = rows @ u."""
+        c, s, _, _ = self._trig(float(q))
+        return self._strain_rows(c, s)
+
+    def strains(self, q, u) -> np.ndarray:
+        """(3,) surface strains (crank, follower, coupler) [1] on the +y face."""
+        return self.strain_rows(q) @ u
+
+    def _dstrain_rows(self, c, s, w):
+        cs = np.array([[0.0, -s[l] * w[l], c[l] * w[l]] for l in self._gauge_links])
+        return np.einsum("gk,gke->ge", cs, self._gauge_stack)
+
+    # ------------------------------------------------------------------ analysis
+    def static_equilibrium(self, q) -> tuple[np.ndarray, float]:
+        """Static deflection under gravity and the holding torque at ``q``.
+
+        Returns
+        -------
+        (u_static, torque) : (numpy.ndarray (e,), float)
+            Elastic displacements [m, rad] and motor torque [N m] with f + b torque = 0.
+        """
+        e = self.n_elastic
+        c, s, w, a = self._trig(float(q))
+        _, kk, mg = self._matrices(c, s, w, a, 2)
+        u_s = scipy.linalg.solve(kk[0], mg[0][:e], assume_a="pos")
+        S = self._s_pair(c, s, w, a)[:, 0]
+        f_q = S @ mg[0] - 0.5 * (u_s @ kk[1] @ u_s) + mg[1][:e] @ u_s
+        return u_s, float(-f_q)
+
+    def linearize(self, q=0.35) -> Linearization:
+        """Exact linearization about the static equilibrium at ``q`` [rad]."""
+        q = float(q)
+        e = self.n_elastic
+        u_s, torque = self.static_equilibrium(q)
+        zero = np.zeros(e)
+        m_gen, _ = self.evaluate(q, 0.0, u_s, zero)
+        ct, kt = self.tangent(q, 0.0, u_s, zero)
+        c, s, w, _ = self._trig(q)
+        rows = self._strain_rows(c, s)
+        return Linearization(
+            q=q, M_EE=m_gen[:e, :e], M_ER=m_gen[:e, e].copy(), M_RR=float(m_gen[e, e]),
+            C_EE=ct[:e, :e], C_RE=ct[e, :e].copy(), K_EE=kt[:e, :e], K_ER=kt[:e, e].copy(),
+            K_RR=float(kt[e, e]), strain_rows=rows, dstrain_dq=self._dstrain_rows(c, s, w) @ u_s,
+            u_static=u_s, torque_static=torque, strain_static=rows @ u_s)
+
+    def clamped_crank_frequencies(self, q=0.35, n=6) -> np.ndarray:
+        """Lowest ``n`` natural frequencies [rad/s] with q held: eig(K_EE, M_EE)."""
+        if not 1 <= int(n) <= self.n_elastic:
+            raise ValueError(f"n must be in [1, {self.n_elastic}], got {n!r}")
+        e = self.n_elastic
+        c, s, w, a = self._trig(float(q))
+        mm, kk, _ = self._matrices(c, s, w, a, 1)
+        lam = scipy.linalg.eigh(kk[0], mm[0][:e, :e], eigvals_only=True,
+                                subset_by_index=[0, int(n) - 1])
+        return np.sqrt(np.abs(lam))
