@@ -1,0 +1,211 @@
+"""DRC core: the law of eq. (16), its RK4 discretization, and the sample-grid semantics."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from drc_fmu.drc import (DelayedReferenceControl, DRCParameters, gain, gain_constants,
+                         gain_peak, simulate)
+
+E = 15
+RNG = np.random.default_rng(7)
+M_ER = RNG.normal(0.0, 0.05, E)          # a generic coupling vector [kg m]
+
+
+def params(**kw):
+    base = dict(k_crank=-2.0, k_follower=-1.5, M_ER=M_ER.copy(), Omega=np.ones(E))
+    base.update(kw)
+    return DRCParameters(**base)
+
+
+def run(p, h, n_steps, strain_fn, t0=0.0):
+    c = DelayedReferenceControl(p, t0)
+    times = t0 + np.arange(n_steps + 1) * h
+    strains = np.array([strain_fn(t) for t in times[:-1]]).reshape(n_steps, 2)
+    return times, simulate(c, times, strains), c
+
+
+def test_zero_strain_keeps_tau_exactly_zero_and_q_ref_is_the_plan():
+    for profile in ("trapezoidal", "poly345", "cycloidal"):
+        p = params(profile=profile)
+        times, out, c = run(p, 1e-3, 2000, lambda t: (0.0, 0.0))
+        assert np.all(out[:, 2] == 0.0)
+        np.testing.assert_array_equal(out[:, 0], [c.motion.at(t)[0] for t in times])
+        np.testing.assert_array_equal(out[:, 3], times)
+
+
+def test_no_delay_before_the_motion_starts_whatever_the_strain():
+    p = params(t_start=0.5)
+    times, out, _ = run(p, 1e-3, 800, lambda t: (RNG.normal(0, 1e-3), RNG.normal(0, 1e-3)))
+    before = times <= 0.5 + 1e-12
+    assert np.all(out[before, 2] == 0.0) and np.all(out[before, 4] == 0.0)
+    assert np.any(out[~before, 2] != 0.0)       # and the strain does act once beta > 0
+
+
+@pytest.mark.parametrize("I_cut", [0.15, 5.0])
+def test_closed_form_for_constant_strain_in_the_cruise_phase(I_cut):
+    # Cruise of the default trapezoid: l in [0.7, 0.9] s, beta = 0.7 / (0.4 s).
+    p = params(I_cut=I_cut)
+    eps = (3e-4, -1e-4)
+    c = DelayedReferenceControl(p)
+    beta = c.motion.velocity_at(0.8)
+    K = gain(beta, (c.a_crank, c.a_follower), c.m2, c.psi)
+    rate = -float(K @ eps)                    # constant while beta is
+    k_scale = 0.4 / rate                      # make -K eps = 0.4 s/s: tau reaches ~0.06 s
+    p = params(I_cut=I_cut, k_crank=-2.0 * k_scale, k_follower=-1.5 * k_scale)
+    t0 = 0.7
+    times, out, c = run(p, 1e-3, 150, lambda t: eps, t0=t0)
+    assert np.all((out[:, 3] >= 0.7) & (out[:, 3] <= 0.9))      # l stayed in the cruise
+    exact = 0.4 * (1.0 - np.exp(-I_cut * (times - t0))) / I_cut
+    # RK4 on this linear ODE errs by ~(I_cut h)^5 / 120 per step: far below 1e-10
+    np.testing.assert_allclose(out[:, 2], exact, rtol=1e-10, atol=1e-15)
+    assert out[-1, 2] > 0.04
+
+
+def test_rk4_converges_at_fourth_order_to_the_ode_solution():
+    p_kw = dict(profile="cycloidal", t_start=0.1, t_motion=0.3, I_cut=2.0)
+    eps = (4e-4, 2e-4)
+    c = DelayedReferenceControl(params(**p_kw))
+
+    def rhs(t, y):
+        return [c.tau_rate(t, y[0], c.a_crank * eps[0] + c.a_follower * eps[1])]
+
+    # make the delay large (peak ~0.1 s) so that discretization errors are well above round-off
+    scale = 0.1 / np.max(np.abs(solve_ivp(rhs, (0, 0.6), [0.0], max_step=1e-3).y))
+    p_kw.update(k_crank=-2.0 * scale, k_follower=-1.5 * scale)
+    c = DelayedReferenceControl(params(**p_kw))
+    ref = solve_ivp(rhs, (0, 0.6), [0.0], method="DOP853", rtol=1e-13, atol=1e-16,
+                    dense_output=True, max_step=2e-3).sol
+    errors = []
+    for h in (2e-3, 1e-3, 0.5e-3):
+        p = params(sample_period=h, **p_kw)
+        n = int(round(0.6 / h))
+        times, out, _ = run(p, h, n, lambda t: eps)
+        errors.append(np.max(np.abs(out[:, 2] - ref(times)[0])))
+    ratios = [errors[0] / errors[1], errors[1] / errors[2]]
+    assert errors[1] < 1e-6
+    print("RK4 errors", errors, "ratios", ratios)
+    assert all(14.0 < r < 20.0 for r in ratios), (errors, ratios)    # 2^4 = 16
+
+
+def _blocks(t):
+    # piecewise constant over 0.37 s blocks: every step size below has a boundary there
+    k = int(math.floor(t / 0.37 + 1e-9))
+    return (2e-4 * math.sin(1.0 + 2.3 * k), -1e-4 * math.cos(0.5 + 1.7 * k))
+
+
+def test_outputs_do_not_depend_on_the_communication_step():
+    p = params(k_crank=-40.0, k_follower=-30.0)
+    _, ref, _ = run(p, 1e-3, 2960, _blocks)
+    for h in (0.25e-3, 10e-3, 3.7e-3):
+        n = int(round(2.96 / h))
+        times, out, _ = run(p, h, n, _blocks)
+        instant = np.floor(times / 1e-3 + 1e-6).astype(int)    # last sample instant <= t
+        np.testing.assert_array_equal(out, ref[instant], err_msg=f"h = {h}")
+    assert np.max(np.abs(ref[:, 2])) > 1e-3
+
+
+def test_quarter_millisecond_steps_sample_a_smooth_signal_like_one_millisecond_steps():
+    p = params()
+    sig = lambda t: (3e-4 * math.sin(60 * t), 2e-4 * math.cos(45 * t))
+    _, ref, _ = run(p, 1e-3, 1500, sig)
+    _, out, _ = run(p, 0.25e-3, 6000, sig)
+    np.testing.assert_array_equal(out[::4], ref)
+
+
+def test_q_ref_reaches_exactly_q_end_and_stays():
+    p = params(k_crank=-80.0, k_follower=-60.0)
+    sig = lambda t: (3e-4 * math.sin(70 * t) * math.exp(-t), 1e-4 * math.cos(70 * t))
+    times, out, c = run(p, 1e-3, 4000, sig)
+    assert np.max(np.abs(out[:, 2])) > 0.01
+    done = out[:, 3] >= c.motion.t_end
+    assert done[-1] and np.all(done[np.argmax(done):])    # l keeps beyond the end once there
+    assert np.all(out[done, 0] == 0.7) and np.all(out[done, 1] == 0.0)
+
+
+def test_drc_disabled_passes_the_plan_through():
+    p = params(drc_enabled=False, k_crank=-1e3)
+    times, out, c = run(p, 1e-3, 1500, lambda t: (1e-3, -1e-3))
+    assert np.all(out[:, 2] == 0.0)
+    np.testing.assert_array_equal(out[:, :2], [c.motion.at(t) for t in times])
+
+
+def test_qd_ref_is_the_time_derivative_of_q_ref():
+    # Constant strain: a varying one is held per sample, so dl/dt jumps at the instants
+    # and qd_ref (the left limit at t_n, no feed-through) is not a smooth derivative.
+    p = params(k_crank=-40.0, k_follower=-30.0, profile="poly345")
+    sig = lambda t: (3e-4, 1e-4)
+    times, out, _ = run(p, 1e-3, 1500, sig)
+    # the backward difference is the derivative at the interval's midpoint to O(h^2)
+    fd = np.diff(out[:, 0]) / 1e-3
+    mid = 0.5 * (out[1:, 1] + out[:-1, 1])
+    assert np.max(np.abs(out[:, 2])) > 0.005
+    np.testing.assert_allclose(fd, mid, atol=2e-5 * np.max(np.abs(out[:, 1])))
+
+
+def test_tau_respects_the_gain_bound_and_the_bound_is_attained():
+    # Worst case: a long cruise at the beta that maximizes |K|, strains of the sign
+    # that add up, held at their bound: tau -> |K|max |eps|max / I_cut.
+    p = params(k_crank=0.5, k_follower=-0.4, I_cut=0.5)
+    c = DelayedReferenceControl(p)
+    beta_star = math.sqrt(c.psi / c.m2)
+    p = params(k_crank=0.5, k_follower=-0.4, I_cut=0.5, t_start=0.0, t_motion=12.0,
+               accel_fraction=0.05, q_end=beta_star * 0.95 * 12.0)
+    eps = (-1e-3 * np.sign(c.a_crank), -1e-3 * np.sign(c.a_follower))
+    times, out, c = run(p, 1e-3, 12000, lambda t: eps)
+    assert c.motion.velocity_at(6.0) == pytest.approx(beta_star, rel=1e-12)
+    bound = c.tau_bound([1e-3, 1e-3])
+    assert 0.95 * bound < np.max(np.abs(out[:, 2])) <= bound
+
+
+def test_gain_peak_is_the_maximum_over_beta():
+    a, m2, psi = gain_constants(M_ER, np.ones(E), None, 2.0, -1.0)[:2], gain_constants(
+        M_ER, np.ones(E), None, 1, 1)[2], 1e-4
+    betas = np.linspace(-5, 5, 200001)
+    K = np.abs(gain(betas, a, m2, psi))
+    np.testing.assert_allclose(K.max(axis=0), gain_peak(a, m2, psi), rtol=1e-6)
+    np.testing.assert_allclose(np.abs(gain(0.01, a, m2, psi)), gain_peak(a, m2, psi, 0.01), rtol=1e-12)
+    assert np.all(gain(0.0, a, m2, 0.0) == 0.0)
+
+
+def test_state_rollback_replays_bit_exactly():
+    p = params(k_crank=-40.0)
+    c = DelayedReferenceControl(p)
+    sig = lambda t: (3e-4 * math.sin(70 * t), -2e-4)
+    for k in range(700):
+        c.step(k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4))
+    saved = c.get_state()
+    first = [c.step(k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4)) for k in range(700, 2500)]
+    c.set_state(saved)
+    again = [c.step(k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4)) for k in range(700, 2500)]
+    assert first == again and first[-1][2] != 0.0
+
+
+@pytest.mark.parametrize("kw, name", [
+    (dict(psi=-1e-6), "psi"), (dict(I_cut=-0.1), "I_cut"), (dict(t_motion=0.0), "t_motion"),
+    (dict(accel_fraction=0.0), "accel_fraction"), (dict(accel_fraction=0.7), "accel_fraction"),
+    (dict(q_end=0.0), "q_end"), (dict(sample_period=0.0), "sample_period"),
+    (dict(sample_period=-1e-3), "sample_period"), (dict(Omega=-np.ones(E)), "Omega"),
+    (dict(k_crank=math.nan), "k_crank"), (dict(M_ER=np.zeros(E)), "M_ER"),
+])
+def test_bad_parameters_raise_value_error_naming_them(kw, name):
+    with pytest.raises(ValueError, match=name):
+        DelayedReferenceControl(params(**kw))
+
+
+def test_hold_position_is_fine_without_drc():
+    c = DelayedReferenceControl(params(q_end=0.0, drc_enabled=False))
+    assert c.step(0.0, 1e-3, (1e-3, 1e-3))[0] == 0.0
+
+
+@pytest.mark.parametrize("bad, name", [((math.nan, 0.0), "strain_crank"),
+                                       ((0.0, math.inf), "strain_follower")])
+def test_non_finite_strain_raises_and_leaves_the_state_alone(bad, name):
+    c = DelayedReferenceControl(params())
+    c.step(0.0, 0.6, (1e-4, 1e-4))
+    before = c.get_state()
+    with pytest.raises(ValueError, match=name):
+        c.step(0.6, 1e-3, bad)
+    assert c.get_state() == before
