@@ -130,9 +130,13 @@ class FourBar:
         stack_k = asm.matrix_stack(lay, k_loc, np.zeros((n_full, n_full)))
         self._g_nod = p.gravity * lay.gravity_field
         self._stack_m = stack_m.reshape(asm.N_COEF, -1)
-        self._stack_k = np.ascontiguousarray(stack_k[:, :e, :e]).reshape(asm.N_COEF, -1)
-        self._stack_mg = stack_m @ self._g_nod                     # (N_COEF, N): M g
+        # K_ff and the gravity load M g share one matmul in the inner loop
+        self._ee = e * e
+        self._stack_kg = np.hstack([stack_k[:, :e, :e].reshape(asm.N_COEF, -1),
+                                    stack_m @ self._g_nod])
         self._G = lay.sensitivity_map
+        self._W = np.zeros((n_full, e + 1))                        # [E, S(q)]
+        self._W[:e, :e] = np.eye(e)
         gauges = ((0, p.gauge_crank), (2, p.gauge_follower), (1, p.gauge_coupler))
         self._gauge_links = np.array([g[0] for g in gauges])
         self._gauge_stack = np.stack([
@@ -151,12 +155,7 @@ class FourBar:
 
     def _s_pair(self, c, s, w, a):
         """(N, 2) columns S, dS/dq from the 9 link kinematic quantities."""
-        z = np.empty((9, 2))
-        for l in range(3):
-            cl, sl, wl, al = c[l], s[l], w[l], a[l]
-            z[3 * l:3 * l + 3, 0] = (-wl * sl, wl * cl, wl)
-            z[3 * l:3 * l + 3, 1] = (-al * sl - wl * wl * cl, al * cl - wl * wl * sl, al)
-        return self._G @ z
+        return self._G @ asm.sensitivity_z(c, s, w, a)
 
     def sensitivity(self, q) -> tuple[np.ndarray, np.ndarray]:
         """ERLS sensitivity over all N nodal DOFs.
@@ -169,14 +168,17 @@ class FourBar:
         ss = self._s_pair(*self._trig(float(q)))
         return ss[:, 0].copy(), ss[:, 1].copy()
 
-    def _matrices(self, c, s, w, a, order):
-        """Full M and free-block K with their q-derivatives up to ``order``-1."""
-        rows = asm.trig_rows(c, s, w, a, order)
+    def _matrices(self, rows):
+        """``[M; M']`` (2N, N) (or M alone), and (K_ff, M g) per row of ``rows``.
+
+        Returns
+        -------
+        (mm, kk, mg) : (numpy.ndarray (k N, N), (r, e, e), (r, N))
+        """
         n, e = self._layout.n_full, self.n_elastic
-        mm = (rows[:2] @ self._stack_m).reshape(-1, n, n)
-        kk = (rows @ self._stack_k).reshape(-1, e, e)
-        mg = rows @ self._stack_mg
-        return mm, kk, mg
+        mm = (rows[:2] @ self._stack_m).reshape(-1, n)
+        kg = rows @ self._stack_kg
+        return mm, kg[:, :self._ee].reshape(-1, e, e), kg[:, self._ee:]
 
     # ------------------------------------------------------------------ dynamics
     def evaluate(self, q, qd, u, ud) -> tuple[np.ndarray, np.ndarray]:
@@ -192,62 +194,59 @@ class FourBar:
         Returns
         -------
         (M_gen, f) : tuple of numpy.ndarray
-            (n, n) and (n,) with ``M_gen x'' = f + b torque``, ``x = [u; q]``.
+            (n, n) and (n,) with ``M_gen x'' = f + b torque``, ``x = [u; q]``;
+            ``f`` holds elastic, gravity, damping and velocity terms.
         """
-        e = self.n_elastic
+        e, n = self.n_elastic, self._layout.n_full
+        p = self.params
         c, s, w, a = self._trig(q)
-        mm, kk, mg = self._matrices(c, s, w, a, 2)
-        M, Mp = mm[0], mm[1]
+        mm, kk, mg = self._matrices(asm.trig_rows(c, s, w, a, 2))
+        M, Mp = mm[:n], mm[n:]
         ss = self._s_pair(c, s, w, a)
         S = ss[:, 0]
+        W = self._W
+        W[:, e] = S
+        m_gen = W.T @ (M @ W)
         v = S * qd
         v[:e] += ud
-        cols = np.empty((ss.shape[0], 3))
-        cols[:, 0] = v
-        cols[:, 1:] = ss
-        m_cols = M @ cols                                  # M v, M S, M S'
-        mv, ms, msp = m_cols[:, 0], m_cols[:, 1], m_cols[:, 2]
-        mpv = Mp @ v
-        fg, mpg = mg[0], mg[1]
-        k_u = kk[0] @ np.stack([u, ud], axis=1)
-        kpu = kk[1] @ u
-        meud = mv - qd * ms                                # M E u'
-        p = self.params
+        # Y = M (q'^2 S' + eta E u') + q' M' v  in one product with [M | M'] = [M; M']^T
+        y = np.empty(2 * n)
+        y[:n] = (qd * qd) * ss[:, 1]
+        y[:e] += p.eta * ud
+        y[n:] = qd * v
+        Y = mm.T @ y
+        fg = mg[0]
         f = np.empty(e + 1)
-        f[:e] = (-qd * (mpv[:e] + qd * msp[:e]) - k_u[:, 0] + fg[:e]
-                 - p.eta * meud[:e] - p.lam * k_u[:, 1])
-        s_dots = S @ np.stack([mpv, msp, fg, meud], axis=1)
-        f[e] = (-qd * s_dots[0] - qd * qd * s_dots[1] + 0.5 * (v @ mpv) + s_dots[2]
-                - 0.5 * (u @ kpu) + mpg[:e] @ u - p.eta * s_dots[3])
-        m_gen = np.empty((e + 1, e + 1))
-        m_gen[:e, :e] = M[:e, :e]
-        m_gen[:e, e] = m_gen[e, :e] = ms[:e]
-        m_gen[e, e] = S @ ms
+        f[:e] = fg[:e] - Y[:e] - kk[0] @ (u + p.lam * ud)
+        f[e] = (S @ (fg - Y) + 0.5 * (v @ (Mp @ v))
+                + u @ (mg[1][:e] - 0.5 * (kk[1] @ u)))
         return m_gen, f
 
     def tangent(self, q, qd, u, ud) -> tuple[np.ndarray, np.ndarray]:
         """Damping and stiffness tangents ``C_t = -df/dx'``, ``K_t = -df/dx``.
 
-        ``C_t`` is exact.  ``K_t`` is exact in its u-columns; its q-column
-        neglects the terms of df/dq proportional to ``q'`` (they need d3 r/dq3
-        and are O(q'^2 m) against stiffnesses O(1e3 N/m)), so it is exact at
-        rest, where `linearize` uses it.  Neither includes dM_gen/dq x''.
+        ``C_t`` is exact, and so are the u-columns of ``K_t``.  The q-column of
+        ``K_t`` neglects the parts of df/dq that are proportional to ``q'``
+        (they would need d3r/dq3; they are O(m q'^2) against stiffnesses of
+        O(1e3 N/m) and up) and the term ``1/2 u'^T E^T M'' E u'``, so it is
+        exact at rest, where `linearize` uses it.  Neither matrix contains
+        ``dM_gen/dq x''``.
         """
-        e = self.n_elastic
+        e, n = self.n_elastic, self._layout.n_full
         p = self.params
         c, s, w, a = self._trig(q)
-        mm, kk, mg = self._matrices(c, s, w, a, 3)
-        M, Mp = mm[0], mm[1]
+        mm, kk, mg = self._matrices(asm.trig_rows(c, s, w, a, 3))
+        M, Mp = mm[:n], mm[n:]
         ss = self._s_pair(c, s, w, a)
         S, Sp = ss[:, 0], ss[:, 1]
-        v = S * qd
-        v[:e] += ud
-        mp_vs = Mp @ np.stack([v, S], axis=1)
-        mpv, mps = mp_vs[:, 0], mp_vs[:, 1]
-        ms_msp = M @ ss
-        ms, msp = ms_msp[:, 0], ms_msp[:, 1]
+        X = np.empty((n, 3))
+        X[:, 0] = S * qd
+        X[:e, 0] += ud
+        X[:, 1:] = ss
+        R = mm @ X                                        # M [v S S'] ; M' [v S S']
+        mv, ms, msp, mpv, mps = R[:n, 0], R[:n, 1], R[:n, 2], R[n:, 0], R[n:, 1]
+        meud = mv - qd * ms                               # M E u'
         mpeud = mpv - qd * mps                            # M' E u'
-        meud = M[:, :e] @ ud
         fg, mpg, mppg = mg
         Kf, Kp, Kpp = kk
         kpu = Kp @ u
@@ -256,14 +255,14 @@ class FourBar:
         ct[:e, :e] = qd * Mp[:e, :e] + p.eta * M[:e, :e] + p.lam * Kf
         ct[:e, e] = mpv[:e] + qd * mps[:e] + 2.0 * qd * msp[:e]
         ct[e, :e] = qd * mps[:e] - mpv[:e] + p.eta * ms[:e]
-        ct[e, e] = qd * (S @ mps) + 2.0 * qd * (S @ msp)
+        ct[e, e] = qd * (S @ (mps + 2.0 * msp))
 
         kt = np.empty((e + 1, e + 1))
         kt[:e, :e] = Kf
         kt[e, :e] = kpu - mpg[:e]
-        kt[:e, e] = kpu - mpg[:e] + p.lam * (Kp @ ud) + p.eta * mpeud[:e]
-        kt[e, e] = -(Sp @ fg + S @ mpg - 0.5 * (u @ Kpp @ u) + mppg[:e] @ u
-                     - p.eta * (Sp @ meud + S @ mpeud))
+        kt[:e, e] = kt[e, :e] + p.lam * (Kp @ ud) + p.eta * mpeud[:e]
+        kt[e, e] = -(Sp @ (fg - p.eta * meud) + S @ (mpg - p.eta * mpeud)
+                     + u @ (mppg[:e] - 0.5 * (Kpp @ u)))
         return ct, kt
 
     def energy(self, q, qd, u, ud) -> float:
@@ -273,8 +272,9 @@ class FourBar:
         """
         e = self.n_elastic
         c1, s1, c2, s2, c3, s3, w2, w3, a2, a3, cx, cy = link_trig(q, *self._geom)
-        mm, kk, mg = self._matrices((c1, c2, c3), (s1, s2, s3), (1.0, w2, w3), (0.0, a2, a3), 1)
-        S = self._s_pair((c1, c2, c3), (s1, s2, s3), (1.0, w2, w3), (0.0, a2, a3))[:, 0]
+        trig = ((c1, c2, c3), (s1, s2, s3), (1.0, w2, w3), (0.0, a2, a3))
+        mm, kk, mg = self._matrices(asm.trig_rows(*trig, 1))
+        S = self._s_pair(*trig)[:, 0]
         v = S * qd
         v[:e] += ud
         p = self.params
@@ -282,7 +282,7 @@ class FourBar:
         by = p.crank * s1
         v_rig = p.gravity * (m1 * 0.5 * by + m2 * (by + 0.5 * (cy - by)) + m3 * 0.5 * cy
                              + p.mass_B * by + (p.mass_C + p.payload_mass) * cy)
-        return float(0.5 * v @ mm[0] @ v + 0.5 * u @ kk[0] @ u + v_rig - mg[0][:e] @ u)
+        return float(0.5 * v @ mm @ v + 0.5 * u @ kk[0] @ u + v_rig - mg[0][:e] @ u)
 
     # ------------------------------------------------------------------ outputs
     def _strain_rows(self, c, s):
@@ -313,7 +313,7 @@ class FourBar:
         """
         e = self.n_elastic
         c, s, w, a = self._trig(float(q))
-        _, kk, mg = self._matrices(c, s, w, a, 2)
+        _, kk, mg = self._matrices(asm.trig_rows(c, s, w, a, 2))
         u_s = scipy.linalg.solve(kk[0], mg[0][:e], assume_a="pos")
         S = self._s_pair(c, s, w, a)[:, 0]
         f_q = S @ mg[0] - 0.5 * (u_s @ kk[1] @ u_s) + mg[1][:e] @ u_s
@@ -341,7 +341,7 @@ class FourBar:
             raise ValueError(f"n must be in [1, {self.n_elastic}], got {n!r}")
         e = self.n_elastic
         c, s, w, a = self._trig(float(q))
-        mm, kk, _ = self._matrices(c, s, w, a, 1)
-        lam = scipy.linalg.eigh(kk[0], mm[0][:e, :e], eigvals_only=True,
+        mm, kk, _ = self._matrices(asm.trig_rows(c, s, w, a, 1))
+        lam = scipy.linalg.eigh(kk[0], mm[:e, :e], eigvals_only=True,
                                 subset_by_index=[0, int(n) - 1])
         return np.sqrt(np.abs(lam))

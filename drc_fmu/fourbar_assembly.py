@@ -163,20 +163,29 @@ def trig_rows(c, s, w, a, order: int) -> np.ndarray:
     numpy.ndarray
         (order, N_COEF).
     """
-    rows = np.zeros((order, N_COEF))
-    rows[0, 0] = 1.0
-    for link in range(3):
-        cl, sl, wl, al = c[link], s[link], w[link], a[link]
+    # plain Python floats then one array: this runs in the integrator's inner loop
+    r0, r1, r2 = [1.0], [0.0], [0.0]
+    for cl, sl, wl, al in zip(c, s, w, a):
         c2, s2 = cl * cl - sl * sl, 2.0 * cl * sl
-        j = 1 + 4 * link
-        rows[0, j:j + 4] = (cl, sl, c2, s2)
-        if order > 1:
-            rows[1, j:j + 4] = (-sl * wl, cl * wl, -2.0 * s2 * wl, 2.0 * c2 * wl)
+        r0 += (cl, sl, c2, s2)
+        r1 += (-sl * wl, cl * wl, -2.0 * s2 * wl, 2.0 * c2 * wl)
         if order > 2:
             w2 = wl * wl
-            rows[2, j:j + 4] = (-cl * w2 - sl * al, -sl * w2 + cl * al,
-                                -4.0 * c2 * w2 - 2.0 * s2 * al, -4.0 * s2 * w2 + 2.0 * c2 * al)
-    return rows
+            r2 += (-cl * w2 - sl * al, -sl * w2 + cl * al,
+                   -4.0 * c2 * w2 - 2.0 * s2 * al, -4.0 * s2 * w2 + 2.0 * c2 * al)
+    return np.array((r0, r1, r2)[:order])
+
+
+def sensitivity_z(c, s, w, a) -> np.ndarray:
+    """(9, 2) link quantities z with ``[S, dS/dq] = G @ z`` (see `build_layout`).
+
+    Per link: ``d/dq`` and ``d2/dq2`` of ``(cos phi, sin phi, phi)``.
+    """
+    z = []
+    for cl, sl, wl, al in zip(c, s, w, a):
+        w2 = wl * wl
+        z += ((-wl * sl, -al * sl - w2 * cl), (wl * cl, al * cl - w2 * sl), (wl, al))
+    return np.array(z)
 
 
 def gauge_stack(layout: Layout, link: int, frac: float, length: float,
