@@ -183,9 +183,6 @@ class Component:
         for name, value in values.items():
             for scalar, v in self.expand(name, value):
                 var = self.variable(scalar)
-                if var.causality not in SETTABLE_CAUSALITIES:
-                    raise CosimError(f"component {self.name!r}: {scalar} is a(n) {var.causality}, only "
-                                     f"parameters and inputs take start values")
                 vrs, vals = typed.setdefault(var.type, ([], []))
                 vrs.append(var.valueReference)
                 vals.append(self._coerce(var, v))
@@ -195,6 +192,10 @@ class Component:
             setters[kind](vrs, vals)
 
     def _coerce(self, var, value):
+        """`value` converted for setting `var` as a start value; CosimError if it cannot be."""
+        if var.causality not in SETTABLE_CAUSALITIES:
+            raise CosimError(f"component {self.name!r}: {var.name} is a(n) {var.causality}, only "
+                             f"parameters and inputs take start values")
         kind = var.type
         ok = {"Real": isinstance(value, (int, float)) and not isinstance(value, bool),
               "Integer": isinstance(value, int) and not isinstance(value, bool),

@@ -151,8 +151,8 @@ class Master:
         self.index = {c.name: i for i, c in enumerate(self.components)}
         for spec, comp in zip(experiment.components, self.components):
             for name, value in spec.start.items():
-                for scalar, _ in comp.expand(name, value):
-                    comp.variable(scalar)
+                for scalar, v in comp.expand(name, value):
+                    comp._coerce(comp.variable(scalar), v)  # types checked before anything runs
         self._resolve()
 
     def component(self, name: str) -> Component:
@@ -265,7 +265,7 @@ class Master:
         tm = {"doStep": [0.0] * len(self.components), "exchange": 0.0, "record": 0.0, "steps": 0}
         t_start_run = clock()
         where = [None, "fmi2Instantiate"]  # component name, FMI function: updated before each call
-        k = 0
+        done = 0
         failure = None
         try:
             for comp, spec in zip(self.components, exp.components):
@@ -345,21 +345,21 @@ class Master:
                 if timing:
                     c0 = clock()
                 emit(t0 + (k + 1) * h)
+                done = k + 1  # rows 0..done are written: where a failure is reported from
                 if timing:
                     tm["record"] += clock() - c0
                     tm["steps"] += 1
-                if progress is not None and (k + 1) % progress_every == 0:
-                    progress(k + 1, n)
-            k = n
+                if progress is not None and done % progress_every == 0:
+                    progress(done, n)
         except FMICallException as e:
             comp = self.component(where[0]) if where[0] else None
             status = STATUS_LABELS[e.status] if 0 <= e.status < len(STATUS_LABELS) else str(e.status)
-            failure = Failure(t0 + k * h, k, where[0], where[1], status, comp.last_log if comp else None, str(e))
+            failure = Failure(t0 + done * h, done, where[0], where[1], status, comp.last_log if comp else None, str(e))
         except KeyboardInterrupt:
-            failure = Failure(t0 + k * h, k, None, where[1], "interrupted", None, "KeyboardInterrupt (Ctrl-C)")
+            failure = Failure(t0 + done * h, done, None, where[1], "interrupted", None, "KeyboardInterrupt (Ctrl-C)")
         except (CosimError, Exception) as e:  # noqa: BLE001 - any FMU/ctypes failure ends the run cleanly
             comp = self.component(where[0]) if where[0] in self.index else None
-            failure = Failure(t0 + k * h, k, where[0], where[1], "exception", comp.last_log if comp else None,
+            failure = Failure(t0 + done * h, done, where[0], where[1], "exception", comp.last_log if comp else None,
                               f"{type(e).__name__}: {e}")
         finally:
             if writer is not None:
@@ -368,14 +368,14 @@ class Master:
                 fatal = failure is not None and failure.component == comp.name and failure.status == "fatal"
                 comp.free(terminate=not fatal)
         if progress is not None:
-            progress(k, n)
+            progress(done, n)
         wall = clock() - t_start_run
         timing_out = None
         if timing:
             timing_out = {"wall": wall, "steps": tm["steps"], "exchange": tm["exchange"], "record": tm["record"],
                           "doStep": dict(zip([c.name for c in self.components], tm["doStep"]))}
         data = np.asarray(memory, dtype=float).reshape(-1, len(self.columns) + 1) if memory is not None else None
-        return RunResult(exp.name, exp.algorithm, failure is None, k, t0 + k * h, ["time", *self.columns],
+        return RunResult(exp.name, exp.algorithm, failure is None, done, t0 + done * h, ["time", *self.columns],
                          exp.output, failure, timing_out, data)
 
 
