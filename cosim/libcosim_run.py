@@ -54,17 +54,18 @@ def to_ns(seconds: float, what: str) -> int:
     return int(ns)
 
 
-def as_experiment(scenario):
+def as_experiment(scenario, fmu_dir: Path | str | None = None):
     """An Experiment-like object from an Experiment, a mapping of its fields, or a scenario TOML path.
 
-    A mapping needs ``components`` (each a mapping with ``name``, ``fmu``, optional ``start``),
-    ``connections`` (pairs "comp.out", "comp.in"), ``step`` and ``stop_time`` [s]; optional
-    ``start_time`` [s], ``record`` and ``algorithm`` (only "jacobi" runs here).
+    A TOML path is read by :func:`cosim.scenario.load_scenario` (with `fmu_dir`, each FMU is
+    taken by file name from that folder). A mapping needs ``components`` (each a mapping with
+    ``name``, ``fmu``, optional ``start``), ``connections`` (pairs "comp.out", "comp.in"),
+    ``step`` and ``stop_time`` [s]; optional ``start_time`` [s], ``record``, ``algorithm``.
     """
     if isinstance(scenario, (str, Path)):
-        from . import scenario as scenario_module  # the scenario file format belongs to cosim.scenario
+        from .scenario import load_scenario
 
-        return scenario_module.load_experiment(scenario)
+        return load_scenario(scenario, fmu_dir=fmu_dir)
     if isinstance(scenario, Mapping):
         comps = [SimpleNamespace(name=c["name"], fmu=Path(c["fmu"]), start=dict(c.get("start", {})))
                  for c in scenario["components"]]
@@ -87,8 +88,8 @@ class LibcosimRun:
         libcosim's own log threshold ("warning" keeps FMU and library chatter off stderr).
     """
 
-    def __init__(self, experiment, log_level: str = "warning"):
-        self.exp = as_experiment(experiment)
+    def __init__(self, experiment, log_level: str = "warning", fmu_dir: Path | str | None = None):
+        self.exp = as_experiment(experiment, fmu_dir)
         if getattr(self.exp, "algorithm", "jacobi") != "jacobi":
             raise CosimError(f"libcosim's fixed-step algorithm exchanges values Jacobi-style; the experiment "
                              f"asks for {self.exp.algorithm!r}")
@@ -246,17 +247,19 @@ class LibcosimRun:
         return Results(["time", *self.columns], data, Path(output) if output else None)
 
 
-def run(experiment, output: Path | str | None = None, log_level: str = "warning") -> Results:
+def run(experiment, output: Path | str | None = None, log_level: str = "warning",
+        fmu_dir: Path | str | None = None) -> Results:
     """Set up `experiment` in libcosim and run it; see :class:`LibcosimRun`."""
-    return LibcosimRun(experiment, log_level).run(output)
+    return LibcosimRun(experiment, log_level, fmu_dir).run(output)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cosim.libcosim_run", description=__doc__.splitlines()[0])
     parser.add_argument("scenario", help="scenario TOML (read by cosim.scenario)")
     parser.add_argument("--out", default=None, help="results CSV")
+    parser.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
     args = parser.parse_args(argv)
-    res = run(args.scenario, args.out)
+    res = run(args.scenario, args.out, fmu_dir=args.fmu_dir)
     print(f"{len(res) - 1} steps to t = {res.time[-1]:g} s" + (f", written to {args.out}" if args.out else ""),
           file=sys.stderr)
     return 0

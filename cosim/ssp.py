@@ -137,11 +137,16 @@ def system_structure(experiment, variables: dict[str, dict], sources: dict[str, 
     return ET.tostring(root, xml_declaration=True, encoding="UTF-8")
 
 
-def export(experiment, path: Path | str, name: str = "drc") -> Path:
-    """Write `experiment` (an Experiment, its mapping, or a scenario TOML) as the .ssp archive `path`."""
+def export(experiment, path: Path | str, name: str | None = None, fmu_dir: Path | str | None = None) -> Path:
+    """Write `experiment` (an Experiment, its mapping, or a scenario TOML) as the .ssp archive `path`.
+
+    `name` names the system (default: the experiment's name); `fmu_dir` as in
+    :func:`cosim.libcosim_run.as_experiment`.
+    """
     from .libcosim_run import as_experiment
 
-    experiment = as_experiment(experiment)
+    experiment = as_experiment(experiment, fmu_dir)
+    name = name or getattr(experiment, "name", None) or "system"
     path = Path(path)
     variables, sources, files = {}, {}, {}
     for spec in experiment.components:
@@ -286,7 +291,8 @@ def add_subcommands(subparsers) -> None:
     p = subparsers.add_parser("export", help="write a scenario as an .ssp archive")
     p.add_argument("scenario", help="scenario TOML")
     p.add_argument("out", help="output .ssp file")
-    p.set_defaults(handler=lambda a: print(export(a.scenario, a.out)) or 0)
+    p.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
+    p.set_defaults(handler=lambda a: print(export(a.scenario, a.out, fmu_dir=a.fmu_dir)) or 0)
     p = subparsers.add_parser("validate", help="check an .ssp against the SSP 1.0 schemas")
     p.add_argument("ssp")
     p.set_defaults(handler=_cli_validate)
