@@ -134,6 +134,7 @@ class FourBar:
         self._ee = e * e
         self._stack_kg = np.hstack([stack_k[:, :e, :e].reshape(asm.N_COEF, -1),
                                     stack_m @ self._g_nod])
+        self._stack_k_full = stack_k.reshape(asm.N_COEF, -1)
         self._G = lay.sensitivity_map
         self._W = np.zeros((n_full, e + 1))                        # [E, S(q)]
         self._W[:e, :e] = np.eye(e)
@@ -152,6 +153,30 @@ class FourBar:
         """Per-link (cos, sin, dphi/dq, d2phi/dq2) as four 3-tuples."""
         c1, s1, c2, s2, c3, s3, w2, w3, a2, a3, _, _ = link_trig(q, *self._geom)
         return (c1, c2, c3), (s1, s2, s3), (1.0, w2, w3), (0.0, a2, a3)
+
+    @property
+    def layout(self) -> asm.Layout:
+        """DOF numbering (free DOFs first; see `drc_fmu.fourbar_assembly`)."""
+        return self._layout
+
+    def rigid_positions(self, q) -> np.ndarray:
+        """(N,) ERLS nodal vector r(q): node positions [m], link angles [rad]."""
+        kin = self.kinematics(q)
+        origins = (np.zeros(2), kin.B, np.array([-self.params.frame, 0.0]))
+        lengths = (self.params.crank, self.params.coupler, self.params.follower)
+        r = np.zeros(self._layout.n_full)
+        for link, nodes in enumerate(self._layout.link_nodes):
+            direction = np.array([np.cos(kin.phi[link]), np.sin(kin.phi[link])])
+            for k, (ix, iy, it) in enumerate(nodes):
+                r[[ix, iy]] = origins[link] + k / (len(nodes) - 1) * lengths[link] * direction
+                r[it] = kin.phi[link]
+        return r
+
+    def nodal_matrices(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Assembled (N, N) mass M(q) [kg, kg m, kg m^2] and stiffness K(q)."""
+        n = self._layout.n_full
+        rows = asm.trig_rows(*self._trig(float(q)), 1)
+        return (rows @ self._stack_m).reshape(n, n), (rows @ self._stack_k_full).reshape(n, n)
 
     def _s_pair(self, c, s, w, a):
         """(N, 2) columns S, dS/dq from the 9 link kinematic quantities."""
