@@ -1,0 +1,49 @@
+"""Write fmus/examples/strains.csv: gauge strains to replay through the DRC FMU.
+
+A synthetic record, not a measurement: what the two gauges of the linearized
+four-bar (q_e = 0.35 rad, default parameters) read when the crank follows the
+paper's planned maneuver exactly with no DRC (0 -> 0.7 rad in 0.6 s from
+t = 0.5 s, trapezoidal speed): the static gravity strain plus the response of
+the first elastic mode to the crank acceleration,
+
+    eta'' + 2 zeta omega_1 eta' + omega_1^2 eta = -(phi_1^T M_ER) q''(t),
+    eps = strain_static + C phi_1 eta,
+
+with zeta from the Rayleigh damping of DESIGN.md (eta = 1 1/s, lambda = 4.5e-5 s).
+Run: python fmus/examples/make_strains.py
+"""
+
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import lsim
+
+from drc_fmu.design import PAPER_MANEUVER, Q_E, model_data
+from drc_fmu.fourbar import FourBar
+from drc_fmu.motion import MotionLaw
+
+RAYLEIGH = (1.0, 4.5e-5)          # eta [1/s], lambda [s]
+T_END, DT = 3.0, 1e-3
+
+
+def main(path=Path(__file__).with_name("strains.csv")):
+    lin = FourBar().linearize(Q_E)
+    data = model_data(lin)
+    w = data["omega_1"]
+    zeta = RAYLEIGH[0] / (2 * w) + RAYLEIGH[1] * w / 2
+    # fine time grid for the ODE, then sampled at DT (the jumps of q'' are resolved)
+    t = np.linspace(0.0, T_END, int(round(T_END / DT)) * 20 + 1)
+    qdd = MotionLaw(**PAPER_MANEUVER).acceleration(t)
+    system = ([-data["phi1_M_ER"]], [1.0, 2 * zeta * w, w * w])
+    _, eta, _ = lsim(system, qdd, t)
+    eps = np.asarray(lin.strain_static[:2])[None, :] + np.outer(eta, data["C_phi1"])
+    every = slice(None, None, 20)
+    table = np.column_stack([t[every], eps[every]])
+    np.savetxt(path, table, delimiter=",", fmt=("%.4f", "%.9e", "%.9e"),
+               header="time,strain_crank,strain_follower", comments="")
+    print(f"wrote {path}: {len(table)} rows, zeta_1 = {zeta:.4f}, omega_1 = {w:.2f} rad/s, "
+          f"peak dynamic crank strain {np.max(np.abs(eps[:, 0] - lin.strain_static[0])):.3g}")
+
+
+if __name__ == "__main__":
+    main()
