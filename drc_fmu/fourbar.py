@@ -128,6 +128,9 @@ class FourBar:
         k_loc = [fem.frame_stiffness_local(p.EA, p.EI, L / n) for L, n in zip(lengths, p.elements)]
         stack_m = asm.matrix_stack(lay, m_loc, lumped)
         stack_k = asm.matrix_stack(lay, k_loc, np.zeros((n_full, n_full)))
+        # the trig fit is exact up to rounding; make M(q), K(q) symmetric bit for bit
+        stack_m = 0.5 * (stack_m + stack_m.transpose(0, 2, 1))
+        stack_k = 0.5 * (stack_k + stack_k.transpose(0, 2, 1))
         self._g_nod = p.gravity * lay.gravity_field
         self._stack_m = stack_m.reshape(asm.N_COEF, -1)
         # K_ff and the gravity load M g share one matmul in the inner loop
@@ -136,8 +139,6 @@ class FourBar:
                                     stack_m @ self._g_nod])
         self._stack_k_full = stack_k.reshape(asm.N_COEF, -1)
         self._G = lay.sensitivity_map
-        self._W = np.zeros((n_full, e + 1))                        # [E, S(q)]
-        self._W[:e, :e] = np.eye(e)
         gauges = ((0, p.gauge_crank), (2, p.gauge_follower), (1, p.gauge_coupler))
         self._gauge_links = np.array([g[0] for g in gauges])
         self._gauge_stack = np.stack([
@@ -229,9 +230,11 @@ class FourBar:
         M, Mp = mm[:n], mm[n:]
         ss = self._s_pair(c, s, w, a)
         S = ss[:, 0]
-        W = self._W
-        W[:, e] = S
-        m_gen = W.T @ (M @ W)
+        ms = M @ S
+        m_gen = np.empty((e + 1, e + 1))
+        m_gen[:e, :e] = M[:e, :e]
+        m_gen[:e, e] = m_gen[e, :e] = ms[:e]
+        m_gen[e, e] = S @ ms
         v = S * qd
         v[:e] += ud
         # Y = M (q'^2 S' + eta E u') + q' M' v  in one product with [M | M'] = [M; M']^T
