@@ -1,0 +1,240 @@
+"""The paper job: section 4 of Caracciolo, Richiedei, Trevisani (2018) end to end.
+
+``drc-cosim paper -o out/paper`` builds missing or stale FMUs, runs the four scenarios of
+``cosim/scenarios/paper.toml`` (inner loop alone, DRC "a", "b", "c") in parallel
+processes (spawned fresh, which also keeps the pythonfmu interpreters apart), and writes
+into one folder: a CSV and status JSON per run, Figs. 4-7 as PNG, ``summary.csv`` and
+``summary.md`` with the metrics of :mod:`cosim.metrics`, and ``eigenvalues.md`` (Table 2).
+
+This is the one module of ``cosim`` that knows the four-bar: it reads the static strain
+curve from ``drc_fmu.fourbar`` and the controller presets from ``drc_fmu.design``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import multiprocessing as mp
+import sys
+import threading
+import time
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .scenario import load_raw
+
+PAPER_FILE = Path(__file__).resolve().parent / "scenarios" / "paper.toml"
+GAUGE_INDEX = {"crank": 0, "follower": 1, "coupler": 2}  # order of FourBar.strains
+
+
+def drc_start_values(name: str) -> dict:
+    """FMU start values of DRC controller `name` ("a", "b", "c") from ``drc_fmu.design``.
+
+    The preset provider the paper scenarios name (``presets = "cosim.paper:drc_start_values"``).
+    """
+    from drc_fmu.design import fmu_start_values, parameter_set
+
+    return fmu_start_values(parameter_set(name))
+
+
+def static_strain_tables(q_grid=None, params=None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Static gravity strain eps_static(q) of each gauge on a crank-angle grid [rad].
+
+    From the plant model: ``u_s = FourBar.static_equilibrium(q)``, ``eps = strains(q, u_s)``.
+    Default grid: -0.1 .. 0.8 rad in 0.01 rad steps (the paper moves over 0 .. 0.7 rad);
+    the curve is smooth, so linear interpolation errs by well under a microstrain.
+    """
+    from drc_fmu.fourbar import FourBar
+
+    q_grid = np.arange(-0.1, 0.8 + 1e-9, 0.01) if q_grid is None else np.asarray(q_grid, dtype=float)
+    model = FourBar(params=params)
+    eps = np.array([model.strains(q, model.static_equilibrium(q)[0]) for q in q_grid])
+    return {name: (q_grid, eps[:, i]) for name, i in GAUGE_INDEX.items()}
+
+
+def load_paper(path: Path | str = PAPER_FILE) -> dict:
+    """The paper job file: runs (name, scenario path, label), signals and metric settings."""
+    path = Path(path).resolve()
+    with open(path, "rb") as f:
+        job = tomllib.load(f)
+    for run in job["runs"]:
+        run["scenario"] = str(path.parent / run["scenario"])
+    return job
+
+
+# -- running (worker processes) ----------------------------------------------------------------
+
+_QUEUE = None
+
+
+def _init_worker(queue) -> None:
+    global _QUEUE
+    _QUEUE = queue
+
+
+def _run_one(name: str, scenario: str, out: str, fmu_dir, stop_time) -> dict:
+    """Run one scenario in this (fresh) process; progress goes to the parent's queue."""
+    from .cli import run_table
+
+    table = load_raw(scenario)
+    if stop_time is not None:
+        table["stop_time"] = float(stop_time)
+    table["name"] = name
+
+    def progress(k, n):
+        if _QUEUE is not None:
+            _QUEUE.put((name, k, n))
+
+    t0 = time.perf_counter()
+    result = run_table(table, Path(out), fmu_dir, progress, timing=True, quiet=True)
+    return {"name": name, "completed": result.completed, "steps": result.steps, "t_end": result.t_end,
+            "csv": str(result.output), "failure": None if result.failure is None else str(result.failure),
+            "wall": time.perf_counter() - t0, "timing": result.timing}
+
+
+def _progress_display(queue, names, stop: threading.Event) -> None:
+    state = {n: "queued" for n in names}
+    last = 0.0
+    while not stop.is_set() or not queue.empty():
+        try:
+            name, k, n = queue.get(timeout=0.1)
+            state[name] = f"{100.0 * k / max(n, 1):3.0f}%"
+        except Exception:  # noqa: BLE001 - queue.Empty, or the queue closing at the end
+            pass
+        now = time.monotonic()
+        if now - last > 0.2 or stop.is_set():
+            print("\r" + "  ".join(f"{n}: {s}" for n, s in state.items()), end="", file=sys.stderr, flush=True)
+            last = now
+    print(file=sys.stderr)
+
+
+def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -> list[dict]:
+    """Run every run of `job` into `out` with `jobs` processes; return their summaries."""
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    stop = threading.Event()
+    names = [r["name"] for r in job["runs"]]
+    display = threading.Thread(target=_progress_display, args=(queue, names, stop), daemon=True)
+    display.start()
+    try:
+        with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker,
+                                 initargs=(queue,), max_tasks_per_child=1) as pool:
+            futures = [pool.submit(_run_one, r["name"], r["scenario"], str(out),
+                                   None if fmu_dir is None else str(fmu_dir), stop_time) for r in job["runs"]]
+            results = [f.result() for f in futures]
+    finally:
+        stop.set()
+        display.join(timeout=2)
+    return results
+
+
+# -- summary ---------------------------------------------------------------------------------
+
+SUMMARY_COLUMNS = [  # (key, header, scale)
+    ("rise_time", "rise 10-90% [s]", 1.0),
+    ("settling_time", "settling [s]", 1.0),
+    ("final_error", "final error [mrad]", 1e3),
+    ("peak_tau", "peak tau [s]", 1.0),
+    ("peak_crank", "peak dyn crank [ue]", 1e6),
+    ("rms_crank", "RMS dyn crank [ue]", 1e6),
+    ("residual_crank", "residual crank [ue]", 1e6),
+    ("peak_follower", "peak dyn follower [ue]", 1e6),
+    ("rms_follower", "RMS dyn follower [ue]", 1e6),
+    ("residual_follower", "residual follower [ue]", 1e6),
+    ("peak_torque", "peak torque [N m]", 1.0),
+]
+
+
+def run_metrics_of(res, job: dict, tables: dict) -> dict:
+    """The metrics of one results table with the paper job's signals and settings."""
+    from .metrics import run_metrics
+
+    sig, cfg = job["signals"], job["metrics"]
+    gauges = {g: (res[col], *tables[g]) for g, col in sig["gauges"].items()}
+    return run_metrics(res[sig.get("time", "time")], res[sig["q"]], res[sig["q_ref"]], res[sig["tau"]], gauges,
+                       q_start=cfg["q_start"], q_end=cfg["q_end"], t_start=cfg["t_start"],
+                       torque=res[sig["torque"]] if "torque" in sig else None,
+                       band=cfg.get("settle_band", 1e-3))
+
+
+def _fmt(value: float) -> str:
+    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.4g}"
+
+
+def write_summary(rows: list[dict], out: Path) -> str:
+    """summary.csv (SI units) and summary.md (scaled, readable); return the Markdown table."""
+    keys = [k for k, _, _ in SUMMARY_COLUMNS if any(k in r for r in rows)]
+    with open(out / "summary.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run", "label", *keys])
+        for r in rows:
+            w.writerow([r["name"], r["label"], *[repr(float(r.get(k, float("nan")))) for k in keys]])
+    heads = [h for k, h, _ in SUMMARY_COLUMNS if k in keys]
+    lines = ["| run | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]
+    for r in rows:
+        cells = [_fmt(r.get(k, float("nan")) * s) for k, _, s in SUMMARY_COLUMNS if k in keys]
+        lines.append(f"| {r['label']} | " + " | ".join(cells) + " |")
+    base = rows[0]
+    notes = []
+    for g in ("crank", "follower"):
+        if f"peak_{g}" in base and base[f"peak_{g}"] > 0:
+            red = ", ".join(f"{r['label']} {100 * (1 - r[f'peak_{g}'] / base[f'peak_{g}']):.0f} %" for r in rows[1:])
+            notes.append(f"Peak dynamic {g} strain reduction vs {base['label']}: {red}.")
+    table = "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
+    (out / "summary.md").write_text(
+        "# Paper section 4 reproduction: metrics\n\n" + table
+        + "\nDynamic strain = gauge strain - static gravity strain at the current crank angle; "
+          "RMS from the motion start; residual = peak after the delayed reference reached 0.7 rad; "
+          "settling: |q - 0.7| <= 1 mrad for good, from t = 0.5 s. ue = microstrain.\n", encoding="utf-8")
+    return table
+
+
+def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_time=None, build: bool = True,
+              job_file: Path | str = PAPER_FILE) -> int:
+    """Build, run the four runs, write metrics, figures and eigenvalues; print the summary; return exit code."""
+    from .plots import paper_figures
+    from .results import read_csv
+
+    t_begin = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if fmu_dir is None and build:
+        from drc_fmu.build import build as build_fmus
+
+        build_fmus(quiet=False)
+    t_built = time.perf_counter()
+    job = load_paper(job_file)
+    results = run_all(job, out, jobs, fmu_dir, stop_time)
+    t_ran = time.perf_counter()
+    failed = [r for r in results if not r["completed"]]
+    for r in failed:
+        print(f"error: run {r['name']} {r['failure']}", file=sys.stderr)
+    tables = static_strain_tables()
+    rows, curves = [], []
+    for run, r in zip(job["runs"], results):
+        res = read_csv(r["csv"])
+        if len(res) < 2:
+            continue
+        rows.append({"name": run["name"], "label": run["label"], **run_metrics_of(res, job, tables)})
+        curves.append((run["label"], res))
+    figures = paper_figures(curves, job["signals"], out) if curves else []
+    table = write_summary(rows, out) if rows else ""
+    try:
+        from .eigen import eigen_report
+
+        (out / "eigenvalues.md").write_text(eigen_report() + "\n", encoding="utf-8")
+        eigen_note = f"eigenvalues: {out / 'eigenvalues.md'}"
+    except Exception as e:  # noqa: BLE001 - the report is an add-on; the runs stand without it
+        eigen_note = f"eigenvalue report skipped: {type(e).__name__}: {e}"
+    t_end = time.perf_counter()
+    print(f"\n{job.get('title', 'paper')}\n\n{table}")
+    for r in results:
+        print(f"  {r['name']}: {r['steps']} steps, {r['wall']:.2f} s wall"
+              + ("" if r["completed"] else f"  FAILED: {r['failure']}"))
+    print(f"figures: {', '.join(p.name for p in figures)}; {eigen_note}")
+    print(f"time: build {t_built - t_begin:.2f} s, runs {t_ran - t_built:.2f} s ({jobs} processes), "
+          f"metrics+plots {t_end - t_ran:.2f} s, total {t_end - t_begin:.2f} s -> {out}")
+    return 1 if failed else 0
