@@ -1,0 +1,169 @@
+"""Scenario files: extends chains, deep-merged overrides, path resolution, presets, paper runs."""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from cosim.component import CosimError, UnknownNameError
+from cosim.scenario import deep_merge, experiment_from_table, load_raw, load_scenario, parse_assignment
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "cosim" / "scenarios"
+
+
+def write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_deep_merge_merges_tables_and_replaces_the_rest():
+    base = {"a": {"x": 1, "y": {"p": 1, "q": 2}}, "lst": [1, 2], "s": "base"}
+    over = {"a": {"y": {"q": 20, "r": 30}}, "lst": [9], "new": 1}
+    merged = deep_merge(base, over)
+    assert merged == {"a": {"x": 1, "y": {"p": 1, "q": 20, "r": 30}}, "lst": [9], "s": "base", "new": 1}
+    assert base["a"]["y"] == {"p": 1, "q": 2}  # inputs untouched
+
+
+def test_extends_chain_with_paths_relative_to_the_defining_file(tmp_path):
+    (tmp_path / "lib" / "fmus").mkdir(parents=True)
+    (tmp_path / "lib" / "fmus" / "M.fmu").write_bytes(b"")
+    write(tmp_path / "lib" / "base.toml", """
+        step = 0.01
+        stop_time = 1.0
+        record = ["A.y"]
+        [components.A]
+        fmu = "fmus/M.fmu"
+        start = { gain = 1.0, x0 = 2.0 }
+        [components.B]
+        fmu = "fmus/M.fmu"
+        [connections]
+        "A.y" = "B.u"
+        """)
+    write(tmp_path / "mid.toml", """
+        extends = "lib/base.toml"
+        stop_time = 2.0
+        [components.A.start]
+        gain = -3.0
+        """)
+    write(tmp_path / "runs" / "top.toml", """
+        extends = ["../mid.toml"]
+        name = "top"
+        algorithm = "gauss-seidel"
+        [connections]
+        "B.y" = ["A.u", "C.u"]
+        """)
+    exp = load_scenario(tmp_path / "runs" / "top.toml", output_dir=tmp_path / "out")
+    assert (exp.name, exp.step, exp.stop_time, exp.algorithm) == ("top", 0.01, 2.0, "gauss-seidel")
+    assert exp.components[0].start == {"gain": -3.0, "x0": 2.0}  # deep-merged, not replaced
+    assert exp.components[0].fmu == (tmp_path / "lib" / "fmus" / "M.fmu").resolve()
+    assert exp.connections == [("A.y", "B.u"), ("B.y", "A.u"), ("B.y", "C.u")]
+    assert exp.record == ["A.y"] and exp.output == tmp_path / "out" / "top.csv"
+    # --fmu-dir: the same FMU file names from another folder
+    exp2 = load_scenario(tmp_path / "runs" / "top.toml", fmu_dir=tmp_path / "elsewhere")
+    assert exp2.components[1].fmu == tmp_path / "elsewhere" / "M.fmu" and exp2.output is None
+
+
+def test_fmu_path_falls_back_to_the_project_folder(tmp_path):
+    write(tmp_path / "pyproject.toml", "[project]\nname = 'x'\n")
+    write(tmp_path / "deep" / "er" / "s.toml", """
+        step = 1.0
+        stop_time = 1.0
+        [components.A]
+        fmu = "fmus/X.fmu"
+        """)
+    exp = load_scenario(tmp_path / "deep" / "er" / "s.toml")
+    assert exp.components[0].fmu == (tmp_path / "fmus" / "X.fmu").resolve()
+
+
+def test_cycles_unknown_keys_and_missing_files_are_reported(tmp_path):
+    write(tmp_path / "a.toml", 'extends = "b.toml"\n')
+    write(tmp_path / "b.toml", 'extends = "a.toml"\n')
+    with pytest.raises(CosimError, match="cycle"):
+        load_raw(tmp_path / "a.toml")
+    write(tmp_path / "c.toml", "stepsize = 1\n")
+    with pytest.raises(CosimError, match="unknown key\\(s\\) stepsize; allowed: .*step"):
+        load_raw(tmp_path / "c.toml")
+    write(tmp_path / "d.toml", '[components.A]\nfmu = "x.fmu"\nstart_values = {}\n')
+    with pytest.raises(CosimError, match="components.A: unknown key\\(s\\) start_values"):
+        load_raw(tmp_path / "d.toml")
+    with pytest.raises(UnknownNameError, match="bb.toml not found.*Did you mean 'b.toml'.*a.toml, b.toml, c.toml"):
+        load_raw(tmp_path / "bb.toml")
+    write(tmp_path / "f.toml", 'step = 1\n[components.A]\nfmu = "x.fmu"\n')
+    with pytest.raises(CosimError, match="missing 'stop_time'"):
+        experiment_from_table(load_raw(tmp_path / "f.toml"))
+    write(tmp_path / "g.toml", 'step = 0.3\nstop_time = 1\n[components.A]\nfmu = "x.fmu"\n')
+    with pytest.raises(CosimError, match="whole number of steps"):
+        experiment_from_table(load_raw(tmp_path / "g.toml"))
+
+
+def test_presets_expand_and_explicit_values_win(tmp_path, monkeypatch):
+    write(tmp_path / "fake_presets_mod.py", """
+        PRESETS = {"soft": {"k": 1.0, "n": 2}, "hard": {"k": 10.0, "n": 2}}
+        def by_name(name):
+            return {"k": {"x": 0.5}[name], "vec": [1.0, 2.0]}
+        """)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    write(tmp_path / "s.toml", """
+        step = 1.0
+        stop_time = 1.0
+        [components.A]
+        fmu = "x.fmu"
+        presets = "fake_presets_mod"
+        start = { preset = "hard", n = 3 }
+        [components.B]
+        fmu = "x.fmu"
+        presets = "fake_presets_mod:by_name"
+        start = { preset = "x" }
+        """)
+    exp = load_scenario(tmp_path / "s.toml")
+    assert exp.components[0].start == {"k": 10.0, "n": 3}
+    assert exp.components[1].start == {"k": 0.5, "vec": [1.0, 2.0]}
+    table = load_raw(tmp_path / "s.toml")
+    table["components"]["A"]["start"]["preset"] = "medium"
+    with pytest.raises(UnknownNameError, match="unknown preset 'medium'.*hard, soft"):
+        experiment_from_table(table)
+    del table["components"]["A"]["presets"]
+    with pytest.raises(CosimError, match="needs components.A.presets"):
+        experiment_from_table(table)
+
+
+def test_command_line_overrides_parse_as_toml():
+    assert parse_assignment("components.DRC.start.k_crank=2.5") == {"components": {"DRC": {"start": {"k_crank": 2.5}}}}
+    assert parse_assignment('connections."A.y"="B.u"') == {"connections": {"A.y": "B.u"}}
+    assert parse_assignment("algorithm=gauss-seidel") == {"algorithm": "gauss-seidel"}
+    assert parse_assignment("record=['a.b', 'c.d']") == {"record": ["a.b", "c.d"]}
+    with pytest.raises(CosimError, match="key.path=value"):
+        parse_assignment("stop_time")
+
+
+def test_the_four_paper_runs_share_everything_but_the_controller():
+    tables = {n: load_raw(SCENARIOS / f"paper_{n}.toml") for n in ("inner", "a", "b", "c")}
+    base = tables["inner"]
+    for name, t in tables.items():
+        assert t["connections"] == {"DRC.q_ref": "plant.q_ref", "plant.strain_crank": "DRC.strain_crank",
+                                    "plant.strain_follower": "DRC.strain_follower"}
+        for key in ("step", "stop_time", "algorithm", "record"):
+            assert t[key] == base[key]
+        assert (t["step"], t["stop_time"], t["algorithm"]) == (1e-3, 4.0, "jacobi")
+        start = t["components"]["DRC"]["start"]
+        assert (start["q_start"], start["q_end"], start["t_start"], start["t_motion"]) == (0.0, 0.7, 0.5, 0.6)
+        assert start["drc_enabled"] is (name != "inner")
+        assert t["components"]["plant"] == base["components"]["plant"]
+    assert [tables[n]["components"]["DRC"]["start"]["preset"] for n in "abc"] == ["a", "b", "c"]
+
+
+def test_paper_presets_come_from_the_design_module():
+    from drc_fmu.design import PAPER_GAINS, fmu_start_values, parameter_set
+
+    exps = {n: load_scenario(SCENARIOS / f"paper_{n}.toml") for n in "abc"}
+    for n, exp in exps.items():
+        start = exp.components[0].start
+        expected = fmu_start_values(parameter_set(n))
+        assert start["k_crank"] == expected["k_crank"] and start["M_ER[3]"] == expected["M_ER[3]"]
+    # the paper's gain ratios 160 : 125 : 100 survive the rescaling
+    ratio = exps["a"].components[0].start["k_crank"] / exps["c"].components[0].start["k_crank"]
+    assert ratio == pytest.approx(PAPER_GAINS["a"] / PAPER_GAINS["c"])
