@@ -1,0 +1,108 @@
+"""Closed-loop eigenvalues of linearized plant + servo + DRC, in the spirit of the paper's Table 2.
+
+Around q_e (0.35 rad) with the planned velocity frozen at beta (the cruise speed of the
+paper's trapezoid, 0.7 / (0.6 * 2/3) = 1.75 rad/s), the DRC adds one state tau:
+
+    dtau/dt = -I_cut tau - K(beta) . eps,     eps = C x  (crank and follower strain rows)
+    q_ref*  = q_ref(t - tau)  ->  dq_ref* = -beta tau  (small-signal reference deviation)
+
+which feeds the servo's position loop (and, with ``feedforward``, its velocity
+feed-forward d(q_ref*)/dt = -beta dtau/dt, taken unfiltered). The plant + servo part is
+``drc_fmu.servo.closed_loop_matrix`` (state [dx, dx', I, T]); at beta = 0 the gain K is 0
+and tau only adds the eigenvalue -I_cut.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def drc_closed_loop_matrix(lin, gains, K, beta: float, I_cut: float, feedforward: bool = True) -> np.ndarray:
+    """Dynamics matrix of plant + servo + DRC, state [dx (n), dx' (n), I, T, tau].
+
+    Parameters
+    ----------
+    lin : drc_fmu.fourbar.Linearization
+    gains : drc_fmu.servo.ServoGains
+    K : array (2,)
+        DRC gain K(beta) on [strain_crank, strain_follower] [s per unit strain].
+    beta : float
+        Planned velocity at the operating point [rad/s].
+    I_cut : float
+        High-pass cut-off [rad/s].
+    """
+    from drc_fmu.servo import closed_loop_matrix
+
+    a_s = closed_loop_matrix(lin, gains)
+    m = a_s.shape[0]
+    n = lin.M_EE.shape[0] + 1
+    # how a reference deviation r enters the speed error e = Kpp (r - dq) + ff - dq'
+    b_e = np.zeros(m)
+    b_e[2 * n] = gains.Kpv / gains.Tiv
+    b_e[-1] = gains.Kpv / gains.T_current
+    strain = np.asarray(lin.strain_output())[:2]  # (2, n): crank, follower on dx
+    tau_row = np.zeros(m + 1)
+    tau_row[:n] = -np.asarray(K, dtype=float) @ strain
+    tau_row[m] = -I_cut
+    a = np.zeros((m + 1, m + 1))
+    a[:m, :m] = a_s
+    a[:m, m] += b_e * gains.Kpp * (-beta)  # position loop sees r = -beta tau
+    if feedforward and gains.feedforward:
+        a[:m] += np.outer(b_e, -beta * tau_row)  # ff = dr/dt = -beta dtau/dt
+    a[m] = tau_row
+    return a
+
+
+def sorted_eigenvalues(a) -> np.ndarray:
+    """Eigenvalues sorted by |imag| then real part (as Table 2 lists them)."""
+    eig = np.linalg.eigvals(a)
+    return eig[np.lexsort((eig.real, np.abs(eig.imag)))]
+
+
+def _fmt(z: complex) -> str:
+    if abs(z.imag) < 1e-9 * max(1.0, abs(z.real)):
+        return f"{z.real:.5g}"
+    return f"{z.real:.5g} ± {abs(z.imag):.5g}i"
+
+
+def _unique(eig) -> list[complex]:
+    """One of each complex-conjugate pair (the one with positive imaginary part)."""
+    return [z for z in eig if z.imag >= -1e-12 * max(1.0, abs(z.real))]
+
+
+def eigen_report(q_e: float = 0.35, controllers=("a", "b", "c"), show: int = 12) -> str:
+    """Markdown report: the inner loop alone and with each DRC controller at cruise speed."""
+    from drc_fmu.design import parameter_set
+    from drc_fmu.drc import DelayedReferenceControl
+    from drc_fmu.fourbar import FourBar
+    from drc_fmu.servo import ServoGains, closed_loop_matrix
+
+    lin = FourBar().linearize(q_e)
+    gains = ServoGains()
+    columns = {"inner loop alone": sorted_eigenvalues(closed_loop_matrix(lin, gains))}
+    info = []
+    for name in controllers:
+        params = parameter_set(name)
+        ctrl = DelayedReferenceControl(params)
+        beta = float(params.motion_law().peak_velocity)
+        K = np.asarray(ctrl.gain(beta), dtype=float)
+        columns[f"DRC {name}"] = sorted_eigenvalues(drc_closed_loop_matrix(lin, gains, K, beta, params.I_cut))
+        info.append(f"DRC {name}: beta = {beta:.4g} rad/s, K(beta) = [{K[0]:+.4g}, {K[1]:+.4g}] s")
+    lines = [f"# Closed-loop eigenvalues at q_e = {q_e} rad (continuous time, 1/s)", "",
+             f"Servo: Kpp = {gains.Kpp:g} 1/s, Kpv = {gains.Kpv:g} N m s/rad, Tiv = {gains.Tiv:g} s, "
+             f"T_current = {gains.T_current:g} s; DRC at the cruise speed of the planned move.", ""]
+    lines += [f"- {s}" for s in info] + [""]
+    lines.append("| case | stable | max Re [1/s] | slowest real poles | lowest oscillatory poles |")
+    lines.append("|---|---|---|---|---|")
+    for case, eig in columns.items():
+        uniq = _unique(eig)
+        real = sorted((z for z in uniq if abs(z.imag) < 1e-9 * max(1, abs(z.real))), key=lambda z: -z.real)
+        osc = [z for z in uniq if z not in real]
+        lines.append(f"| {case} | {'yes' if eig.real.max() < 0 else 'NO'} | {eig.real.max():.4g} | "
+                     f"{', '.join(_fmt(z) for z in real[:3])} | {', '.join(_fmt(z) for z in osc[:4])} |")
+    lines += ["", f"## All eigenvalues (one per conjugate pair, first {show} by |imag|)", "",
+              "| # | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    uniq = {c: _unique(e) for c, e in columns.items()}
+    for i in range(min(show, max(len(u) for u in uniq.values()))):
+        lines.append(f"| {i + 1} | " + " | ".join(_fmt(u[i]) if i < len(u) else "" for u in uniq.values()) + " |")
+    return "\n".join(lines)
