@@ -138,12 +138,17 @@ class FourBar:
         self._stack_kg = np.hstack([stack_k[:, :e, :e].reshape(asm.N_COEF, -1),
                                     stack_m @ self._g_nod])
         self._stack_k_full = stack_k.reshape(asm.N_COEF, -1)
+        self._stack_m_ee = stack_m[:, :e, :e].reshape(asm.N_COEF, -1)
         self._G = lay.sensitivity_map
         gauges = ((0, p.gauge_crank), (2, p.gauge_follower), (1, p.gauge_coupler))
-        self._gauge_links = np.array([g[0] for g in gauges])
+        self._gauge_links = tuple(g[0] for g in gauges)
         self._gauge_stack = np.stack([
             asm.gauge_stack(lay, link, frac, lengths[link], p.elements[link], p.half_thickness)
             for link, frac in gauges])                             # (3 gauges, 3, e)
+        # block-diagonal (9, 3 e): rows = ([1, cos, sin] per gauge) @ block
+        self._gauge_block = np.zeros((9, 3 * e))
+        for g in range(3):
+            self._gauge_block[3 * g:3 * g + 3, g * e:(g + 1) * e] = self._gauge_stack[g]
 
     # ------------------------------------------------------------------ kinematics
     def kinematics(self, q) -> Kinematics:
@@ -223,12 +228,13 @@ class FourBar:
             (n, n) and (n,) with ``M_gen x'' = f + b torque``, ``x = [u; q]``;
             ``f`` holds elastic, gravity, damping and velocity terms.
         """
-        e, n = self.n_elastic, self._layout.n_full
+        e, n, ee = self.n_elastic, self._layout.n_full, self._ee
         p = self.params
-        c, s, w, a = self._trig(q)
-        mm, kk, mg = self._matrices(asm.trig_rows(c, s, w, a, 2))
+        rows, z = asm.configuration(link_trig(q, *self._geom), 2)
+        mm = (rows @ self._stack_m).reshape(2 * n, n)     # [M; M']
+        kg = rows @ self._stack_kg                        # K_ff, M g and their q-derivatives
         M, Mp = mm[:n], mm[n:]
-        ss = self._s_pair(c, s, w, a)
+        ss = self._G @ z
         S = ss[:, 0]
         ms = M @ S
         m_gen = np.empty((e + 1, e + 1))
@@ -243,11 +249,11 @@ class FourBar:
         y[:e] += p.eta * ud
         y[n:] = qd * v
         Y = mm.T @ y
-        fg = mg[0]
+        fg = kg[0, ee:]
         f = np.empty(e + 1)
-        f[:e] = fg[:e] - Y[:e] - kk[0] @ (u + p.lam * ud)
+        f[:e] = fg[:e] - Y[:e] - kg[0, :ee].reshape(e, e) @ (u + p.lam * ud)
         f[e] = (S @ (fg - Y) + 0.5 * (v @ (Mp @ v))
-                + u @ (mg[1][:e] - 0.5 * (kk[1] @ u)))
+                + u @ (kg[1, ee:ee + e] - 0.5 * (kg[1, :ee].reshape(e, e) @ u)))
         return m_gen, f
 
     def tangent(self, q, qd, u, ud) -> tuple[np.ndarray, np.ndarray]:
@@ -260,12 +266,13 @@ class FourBar:
         exact at rest, where `linearize` uses it.  Neither matrix contains
         ``dM_gen/dq x''``.
         """
-        e, n = self.n_elastic, self._layout.n_full
+        e, n, ee = self.n_elastic, self._layout.n_full, self._ee
         p = self.params
-        c, s, w, a = self._trig(q)
-        mm, kk, mg = self._matrices(asm.trig_rows(c, s, w, a, 3))
+        rows, z = asm.configuration(link_trig(q, *self._geom), 3)
+        mm = (rows[:2] @ self._stack_m).reshape(2 * n, n)
+        kg = rows @ self._stack_kg
         M, Mp = mm[:n], mm[n:]
-        ss = self._s_pair(c, s, w, a)
+        ss = self._G @ z
         S, Sp = ss[:, 0], ss[:, 1]
         X = np.empty((n, 3))
         X[:, 0] = S * qd
@@ -275,12 +282,13 @@ class FourBar:
         mv, ms, msp, mpv, mps = R[:n, 0], R[:n, 1], R[:n, 2], R[n:, 0], R[n:, 1]
         meud = mv - qd * ms                               # M E u'
         mpeud = mpv - qd * mps                            # M' E u'
-        fg, mpg, mppg = mg
-        Kf, Kp, Kpp = kk
+        fg, mpg, mppg = kg[:, ee:]
+        Kf, Kp, Kpp = (kg[i, :ee].reshape(e, e) for i in range(3))
         kpu = Kp @ u
 
         ct = np.empty((e + 1, e + 1))
-        ct[:e, :e] = qd * Mp[:e, :e] + p.eta * M[:e, :e] + p.lam * Kf
+        ct[:e, :e] = ((qd * rows[1] + p.eta * rows[0]) @ self._stack_m_ee).reshape(e, e) \
+            + p.lam * Kf
         ct[:e, e] = mpv[:e] + qd * mps[:e] + 2.0 * qd * msp[:e]
         ct[e, :e] = qd * mps[:e] - mpv[:e] + p.eta * ms[:e]
         ct[e, e] = qd * (S @ (mps + 2.0 * msp))
@@ -314,21 +322,25 @@ class FourBar:
 
     # ------------------------------------------------------------------ outputs
     def _strain_rows(self, c, s):
-        cs = np.array([[1.0, c[l], s[l]] for l in self._gauge_links])
-        return np.einsum("gk,gke->ge", cs, self._gauge_stack)
+        cs = []
+        for l in self._gauge_links:
+            cs += (1.0, c[l], s[l])
+        return (np.array(cs) @ self._gauge_block).reshape(3, self.n_elastic)
 
     def strain_rows(self, q) -> np.ndarray:
         """(3, e) rows: strains (crank, follower, coupler) [1] = rows @ u."""
-        c, s, _, _ = self._trig(float(q))
-        return self._strain_rows(c, s)
+        c1, s1, c2, s2, c3, s3 = link_trig(q, *self._geom)[:6]
+        return self._strain_rows((c1, c2, c3), (s1, s2, s3))
 
     def strains(self, q, u) -> np.ndarray:
         """(3,) surface strains (crank, follower, coupler) [1] on the +y face."""
         return self.strain_rows(q) @ u
 
     def _dstrain_rows(self, c, s, w):
-        cs = np.array([[0.0, -s[l] * w[l], c[l] * w[l]] for l in self._gauge_links])
-        return np.einsum("gk,gke->ge", cs, self._gauge_stack)
+        cs = []
+        for l in self._gauge_links:
+            cs += (0.0, -s[l] * w[l], c[l] * w[l])
+        return (np.array(cs) @ self._gauge_block).reshape(3, self.n_elastic)
 
     # ------------------------------------------------------------------ analysis
     def static_equilibrium(self, q) -> tuple[np.ndarray, float]:

@@ -16,6 +16,7 @@ rotations are not.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,8 @@ import numpy as np
 from drc_fmu import fem
 
 N_COEF = 13          # 1 + 4 trig terms per link
+# list -> float64 buffer is ~3x faster through struct than through np.array
+_PACK = {order: struct.Struct(f"{order * N_COEF + 18}d") for order in (2, 3)}
 
 
 @dataclass(frozen=True)
@@ -184,8 +187,38 @@ def sensitivity_z(c, s, w, a) -> np.ndarray:
     z = []
     for cl, sl, wl, al in zip(c, s, w, a):
         w2 = wl * wl
-        z += ((-wl * sl, -al * sl - w2 * cl), (wl * cl, al * cl - w2 * sl), (wl, al))
-    return np.array(z)
+        z += (-wl * sl, -al * sl - w2 * cl, wl * cl, al * cl - w2 * sl, wl, al)
+    return np.array(z).reshape(9, 2)
+
+
+def configuration(trig, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """`trig_rows` and `sensitivity_z` from one array (the inner loop's hot path).
+
+    Parameters
+    ----------
+    trig : tuple of float
+        Output of `drc_fmu.kinematics.link_trig`.
+    order : int
+        2 or 3 coefficient rows.
+
+    Returns
+    -------
+    (rows, z) : (numpy.ndarray (order, N_COEF), numpy.ndarray (9, 2))
+    """
+    c1, s1, c2, s2, c3, s3, w2, w3, a2, a3 = trig[:10]
+    r0, r1, r2, z = [1.0], [0.0], [0.0], []
+    for cl, sl, wl, al in ((c1, s1, 1.0, 0.0), (c2, s2, w2, a2), (c3, s3, w3, a3)):
+        cc, ss = cl * cl - sl * sl, 2.0 * cl * sl
+        dc, ds, ww = -sl * wl, cl * wl, wl * wl
+        ddc, dds = -al * sl - ww * cl, al * cl - ww * sl
+        r0 += (cl, sl, cc, ss)
+        r1 += (dc, ds, -2.0 * ss * wl, 2.0 * cc * wl)
+        if order > 2:
+            r2 += (ddc, dds, -4.0 * cc * ww - 2.0 * ss * al, -4.0 * ss * ww + 2.0 * cc * al)
+        z += (dc, ddc, ds, dds, wl, al)
+    flat = np.frombuffer(_PACK[order].pack(*r0, *r1, *(r2 if order > 2 else ()), *z))
+    k = order * N_COEF
+    return flat[:k].reshape(order, N_COEF), flat[k:].reshape(9, 2)
 
 
 def gauge_stack(layout: Layout, link: int, frac: float, length: float,
