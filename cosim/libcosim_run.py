@@ -165,6 +165,10 @@ class LibcosimRun:
                 self.set_initial(comp, f"{name}[{i}]", item)
             return
         index, var = self.variable(f"{comp}.{name}")
+        C = self.lc.Causality
+        if var.causality not in (C.PARAMETER.value, C.INPUT.value):
+            raise CosimError(f"component {comp!r}: {name} is a(n) {C(var.causality).name.lower()}, only "
+                             "parameters and inputs take start values")
         T = self.lc.Type
         setters = {T.REAL.value: (self.execution.real_initial_value, float),
                    T.INTEGER.value: (self.execution.integer_initial_value, int),

@@ -1,0 +1,124 @@
+"""A second, independent master: libcosim (Open Simulation Platform, C++) runs the same
+experiments as the project's FMPy master, from the same scenario files and FMUs.
+
+Both use Jacobi exchange with the same step, so the results must agree to round-off; the
+only difference in what the FMUs see is how the masters represent time (libcosim counts
+integer nanoseconds, the FMPy master computes t0 + k h). Stated tolerance: each compared
+signal within 1e-9 of its own peak magnitude (observed: ~1e-16, i.e. bit-level).
+
+libcosim loads pythonfmu FMUs in-process, so every run happens in a fresh interpreter.
+"""
+
+import pytest
+
+from helpers import PROJECT, run_json
+
+PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
+SCENARIO = PROJECT / "cosim" / "scenarios" / "paper_b.toml"
+COMPARED = ("plant.q", "DRC.tau", "plant.strain_crank", "plant.strain_follower")
+TOLERANCE = 1e-9  # of each signal's peak |value|
+
+
+@pytest.fixture(scope="module")
+def probe_fmu(tmp_path_factory):
+    from pythonfmu.builder import FmuBuilder
+
+    from drc_fmu.build import BUILD_OPTIONS, PACKAGE_DIR
+
+    out = tmp_path_factory.mktemp("probe") / "GlueProbe.fmu"
+    FmuBuilder.build_FMU(PROBE, dest=out, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
+    return out
+
+
+CHAIN = """
+import json
+from cosim.{module} import run
+res = run({{"components": [{{"name": "a", "fmu": r"{fmu}", "start": {{"gain": 2.0, "u": 1.0}}}},
+                           {{"name": "b", "fmu": r"{fmu}"}}],
+           "connections": [("a.y", "b.u")], "step": 0.1, "stop_time": 1.0}}{extra})
+data = res.data if hasattr(res, "data") else res
+print(json.dumps({{"columns": {columns}, "data": data.tolist()}}))
+"""
+
+
+def test_libcosim_exchanges_values_jacobi_style(probe_fmu):
+    # a: y_a = 2 t; b integrates y_a as it was at the start of each step (Jacobi):
+    # y_b(t_n) = h^2 n (n - 1); Gauss-Seidel would give h^2 n (n + 1)
+    out = run_json(CHAIN.format(module="libcosim_run", fmu=probe_fmu, extra="", columns="res.columns"))
+    cols = out["columns"]
+    for n, row in enumerate(out["data"]):
+        assert row[cols.index("a.y")] == pytest.approx(0.2 * n, abs=1e-12)
+        assert row[cols.index("b.y")] == pytest.approx(0.01 * n * (n - 1), abs=1e-12)
+        assert row[cols.index("b.u")] == row[cols.index("a.y")]  # a connected input is recorded as its source
+
+
+def test_libcosim_applies_start_values_and_rejects_bad_names(probe_fmu):
+    out = run_json(f"""
+import json
+from cosim.libcosim_run import LibcosimRun
+from cosim.component import CosimError
+base = {{"components": [{{"name": "a", "fmu": r"{probe_fmu}", "start": {{"gain": 3.0, "u": 2.0, "w": [5.0, 6.0]}}}}],
+        "connections": [], "step": 0.25, "stop_time": 1.0}}
+res = LibcosimRun(base).run()
+errors = []
+for change in ({{"start": {{"gian": 1.0}}}}, {{"start": {{"y": 1.0}}}}):
+    bad = dict(base, components=[dict(base["components"][0], **change)])
+    try:
+        LibcosimRun(bad)
+    except (CosimError, KeyError) as e:
+        errors.append(str(e))
+try:
+    LibcosimRun(dict(base, connections=[("a.u", "a.y")]))
+except CosimError as e:
+    errors.append(str(e))
+print(json.dumps({{"y": res["a.y"].tolist(), "errors": errors}}))
+""")
+    assert out["y"] == pytest.approx([0.0, 1.5, 3.0, 4.5, 6.0])
+    assert "gian" in out["errors"][0] and "gain" in out["errors"][0]  # suggests the close match
+    assert len(out["errors"]) == 3 and "output to an input" in out["errors"][2]
+
+
+PAPER = """
+import json, numpy as np
+from cosim.scenario import load_scenario
+exp = load_scenario(r"{scenario}", fmu_dir=r"{fmu_dir}", overrides={{"stop_time": {stop}}})
+exp.record = {compared!r}
+if "{master}" == "fmpy":
+    from cosim.master import run
+    res = run(exp, log_sink=None)
+    assert res.completed, str(res.failure)
+    columns, data = res.columns, res.data
+else:
+    from cosim.libcosim_run import run
+    res = run(exp)
+    columns, data = res.columns, res.data
+print(json.dumps({{"columns": columns, "data": np.asarray(data).tolist()}}))
+"""
+
+
+@pytest.fixture(scope="module")
+def paper_runs(fmu_dir):
+    if not all((fmu_dir / f"{m}.fmu").exists() for m in ("DelayedReferenceControl", "FlexibleFourBar")):
+        pytest.skip("both FMUs are needed for the paper scenario")
+    runs = {}
+    for master in ("fmpy", "libcosim"):
+        runs[master] = run_json(PAPER.format(scenario=SCENARIO, fmu_dir=fmu_dir, stop=2.0, compared=list(COMPARED),
+                                             master=master))
+    return runs
+
+
+def test_paper_scenario_agrees_between_fmpy_and_libcosim(paper_runs):
+    import numpy as np
+
+    f, lc = paper_runs["fmpy"], paper_runs["libcosim"]
+    assert f["columns"] == lc["columns"]
+    a, b = np.array(f["data"]), np.array(lc["data"])
+    assert a.shape == b.shape == (2001, len(COMPARED) + 1)
+    np.testing.assert_array_equal(a[:, 0], b[:, 0])
+    for i, name in enumerate(COMPARED, start=1):
+        peak = np.max(np.abs(a[:, i]))
+        assert peak > 0, name
+        assert np.max(np.abs(a[:, i] - b[:, i])) <= TOLERANCE * peak, name
+    # the move happened in both: the crank reached the target and the DRC acted
+    assert a[-1, 1] == pytest.approx(0.7, abs=5e-3)
+    assert np.max(np.abs(b[:, 2])) > 1e-4
