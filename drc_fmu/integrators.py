@@ -87,10 +87,13 @@ class GeneralizedAlpha:
     refresh_ratio : float
         Refresh the iteration matrix when one iteration reduces the
         correction by less than this factor.
+    extrapolate : float
+        Newton predictor ``x''_{n+1} = x''_n + extrapolate (x''_n - x''_{n-1})``
+        (1: linear extrapolation, 0: constant acceleration).
     """
 
     def __init__(self, evaluate: Callable, tangent: Callable, x, v, load, *, rho_inf=DEFAULT_RHO_INF,
-                 tol=1e-12, max_iter=6, refresh_ratio=0.1):
+                 tol=1e-9, max_iter=6, refresh_ratio=0.1, extrapolate=1.0):
         self.evaluate = evaluate
         self.tangent = tangent
         self.alpha_m, self.alpha_f, self.gamma, self.beta = alpha_parameters(rho_inf)
@@ -98,8 +101,11 @@ class GeneralizedAlpha:
         self.tol = tol
         self.max_iter = max_iter
         self.refresh_ratio = refresh_ratio
+        self.extrapolate = extrapolate
         self._inverse = None
-        self._inverse_h = None
+        self._matrix = None
+        self._matrix_h = None
+        self._inverse_key = None
         self.stats = {"steps": 0, "iterations": 0, "refreshes": 0}
         self.reset(x, v, load)
 
@@ -109,47 +115,75 @@ class GeneralizedAlpha:
         self.v = np.array(v, dtype=float)
         mass, force = self.evaluate(self.x, self.v)
         self.acc = np.linalg.solve(mass, force + load)
+        self.acc_prev = self.acc.copy()
         self.a = self.acc.copy()
 
     def state(self) -> tuple:
-        """Copy of the integrator state (x, v, x'', a)."""
-        return self.x.copy(), self.v.copy(), self.acc.copy(), self.a.copy()
+        """Copy of the integrator state (x, v, x'', previous x'', a)."""
+        return self.x.copy(), self.v.copy(), self.acc.copy(), self.acc_prev.copy(), self.a.copy()
 
     def set_state(self, state) -> None:
-        self.x, self.v, self.acc, self.a = (np.array(s, dtype=float) for s in state)
+        self.x, self.v, self.acc, self.acc_prev, self.a = (np.array(s, dtype=float) for s in state)
 
-    def _refresh(self, x, v, h) -> None:
+    def _refresh(self, x, v, h, drive_damping) -> None:
         mass, _ = self.evaluate(x, v)
         damping, stiffness = self.tangent(x, v)
         scale = (1.0 - self.alpha_f) / (1.0 - self.alpha_m)
-        matrix = mass + (h * self.gamma * scale) * damping + (h * h * self.beta * scale) * stiffness
-        self._inverse = np.linalg.inv(matrix)
-        self._inverse_h = h
+        self._matrix = mass + (h * self.gamma * scale) * damping + (h * h * self.beta * scale) * stiffness
+        self._matrix_h = h
+        self._set_drive_damping(drive_damping)
         self.stats["refreshes"] += 1
 
-    def step(self, h: float, load) -> int:
-        """Advance by `h` [s] with the external `load` (n,) at the step end; return iterations."""
+    def _set_drive_damping(self, drive_damping) -> None:
+        scale = (1.0 - self.alpha_f) / (1.0 - self.alpha_m)
+        matrix = self._matrix.copy()
+        matrix[-1, -1] += self._matrix_h * self.gamma * scale * drive_damping
+        self._inverse = np.linalg.inv(matrix)
+        self._inverse_key = (self._matrix_h, drive_damping)
+
+    def step(self, h: float, load, drive_damping: float = 0.0) -> int:
+        """Advance by `h` [s]; return the number of iterations.
+
+        Parameters
+        ----------
+        h : float
+            Step length [s].
+        load : (n,) array
+            External load at the step end.
+        drive_damping : float
+            ``d`` of a load ``-d x'_last`` at the step end (the speed loop of
+            the drive acting on the last coordinate, the crank), treated
+            implicitly.
+        """
         am, af, gamma, beta = self.alpha_m, self.alpha_f, self.gamma, self.beta
         scale = (1.0 - af) / (1.0 - am)
         # Parts of a_{n+1}, x_{n+1}, v_{n+1} known before the iterations (acc_{n+1} enters linearly).
-        a_known = (af * self.acc - am * self.a) / (1.0 - am)
-        x_known = self.x + h * self.v + (h * h * (0.5 - beta)) * self.a + (h * h * beta) * a_known
-        v_known = self.v + (h * (1.0 - gamma)) * self.a + (h * gamma) * a_known
+        a_known = (af * self.acc - am * self.a) * (1.0 / (1.0 - am))
+        x_known = self.x + h * self.v + (h * h) * ((0.5 - beta) * self.a + beta * a_known)
+        v_known = self.v + h * ((1.0 - gamma) * self.a + gamma * a_known)
         dx_dacc = h * h * beta * scale
         dv_dacc = h * gamma * scale
-        if self._inverse is None or self._inverse_h != h:
-            self._refresh(self.x, self.v, h)
+        predictor = self.acc + self.extrapolate * (self.acc - self.acc_prev)
+        if self._inverse is None or self._matrix_h != h:
+            self._refresh(x_known + dx_dacc * predictor, v_known + dv_dacc * predictor, h, drive_damping)
+        elif self._inverse_key[1] != drive_damping:
+            self._set_drive_damping(drive_damping)
+        tol_acc = self.tol / dx_dacc  # the test is on the position correction
+        evaluate = self.evaluate
         for attempt in range(2):
-            acc = self.acc.copy()  # predictor: constant acceleration
+            acc = predictor.copy()
             previous = np.inf
             for iteration in range(1, self.max_iter + 1):
                 x = x_known + dx_dacc * acc
                 v = v_known + dv_dacc * acc
-                mass, force = self.evaluate(x, v)
-                correction = self._inverse @ (force + load - mass @ acc)
+                mass, force = evaluate(x, v)
+                force += load
+                force -= mass @ acc
+                force[-1] -= drive_damping * v[-1]
+                correction = self._inverse @ force
                 acc += correction
-                size = dx_dacc * float(np.max(np.abs(correction)))
-                if size <= self.tol:
+                size = max(correction.max(), -correction.min())
+                if size <= tol_acc:
                     break
                 if size > self.refresh_ratio * previous and attempt == 0:
                     break  # contracting too slowly: refresh and retry from the predictor
@@ -157,13 +191,15 @@ class GeneralizedAlpha:
             else:
                 size = np.inf
             self.stats["iterations"] += iteration
-            if size <= self.tol:
+            if size <= tol_acc:
                 break
-            self._refresh(x, v, h)
+            self._refresh(x, v, h, drive_damping)
         else:
             raise ConvergenceError(f"generalized-alpha Newton did not converge in {self.max_iter} iterations "
-                                   f"(last position correction {size:.3e}, tol {self.tol:.1e}) at step h = {h:g} s")
+                                   f"(last position correction {size * dx_dacc:.3e} m, tol {self.tol:.1e} m) "
+                                   f"at step h = {h:g} s")
         self.a = a_known + scale * acc
+        self.acc_prev = self.acc
         self.x = x_known + dx_dacc * acc
         self.v = v_known + dv_dacc * acc
         self.acc = acc

@@ -1,30 +1,54 @@
-"""Inner position loop of the crank drive (paper Fig. 3) as a digital drive.
+"""Inner position loop of the crank drive (paper Fig. 3).
 
-Structure, sampled every internal step h (1 ms by default):
+As in the paper's test bed, the loop is split over two devices:
 
-    omega_ff = filtered derivative of q_ref        (first-order filter, time constant T_ff)
-    omega_ref = Kpp (q_ref - q_meas) + omega_ff    (position P loop)
-    e_w = omega_ref - omega_meas                   (speed feedback = crank speed)
-    T_cmd = clip(Kpv e_w + I, +-torque_limit)      (speed PI, integral part I in N.m)
-    I += (Kpv / Tiv) h e_w                         (unless that drives the clip further: anti-windup)
+* the **position loop** runs digitally at the plant's internal step h (1 kHz
+  by default, the xPC target of the paper): at every sample
 
-The torque command is held over the step and the current (torque) loop is a
-first-order lag ``T_current T' = T_cmd - T`` whose response within the step
-is integrated exactly (`lag`). Motor ripple ``ripple_amplitude sin(ripple_periods q)``
-is evaluated at the sample instant and held with the command. The encoder
-(`encoder_lines` radial lines, quadrature = 4 counts per line) quantizes the
-position fed back and output; 0 lines means an ideal sensor.
+      omega_ff  = filtered derivative of q_ref   (first-order filter T_ff, exact)
+      omega_ref = Kpp (q_ref - q_meas) + omega_ff
 
-Default gains (the paper gives none) come from `design_gains`: speed-loop
-crossover ``omega_v`` = 40 rad/s, below the first elastic mode of the four-bar
-(~60-70 rad/s) so that the loop does not fight the vibration it excites;
-``Kpv = omega_v J`` with J the rigid inertia about the crank at q_e
-(``S^T M S`` = M_RR); PI zero a factor 4 below crossover (``Tiv = 4/omega_v``);
-position loop a factor 4 below the speed loop (``Kpp = omega_v/4``); current
-loop ``T_current`` = 0.2 ms (~800 Hz torque bandwidth, typical of a brushless
-drive); feed-forward derivative filter ``T_ff`` = 2 ms (smooths the 1 kHz
-reference staircase, lags the velocity by 2 ms). `closed_loop_eigenvalues`
-shows what these choices give on the linearized plant.
+  and ``omega_ref`` is held until the next sample;
+* the **speed PI and current loops** run inside the drive (the Indramat
+  controller) at a rate far above 1 kHz, so they are modelled in continuous
+  time between samples, with the crank speed as speed feedback:
+
+      e = omega_ref - q'
+      I' = (Kpv / Tiv) e                     (integral part, N.m)
+      T_current T' = Kpv e + I - T           (current loop as a first-order lag)
+
+  Over one step q' is taken linear in time (consistent with the second-order
+  integrators), so [I, T] is propagated exactly by a first-order-hold matrix
+  exponential (`DriveCoefficients`); the step-end torque is affine in the
+  step-end crank speed, ``T+ = t0 - d q'+``, which the implicit integrator
+  takes into its Newton matrix (`drive_damping`).
+
+  Why continuous: the drive's speed feedback acts on the crank root, whose
+  high-frequency inertia is only ~2.7e-4 kg.m2 (motor + root of the crank).
+  A speed loop sampled at 1 kHz is unstable for Kpv above ~0.5 N.m.s/rad
+  (Kpv h / J_hf < 2), i.e. a speed bandwidth below ~10 rad/s on the
+  0.06 kg.m2 mechanism; real drives close it at 8-16 kHz.
+
+Torque limit: decided at the sample instants. When ``Kpv e + I`` at the sample
+exceeds ``torque_limit``, the current loop is driven by the limit for that step
+and the integral is frozen if integrating would push further into the limit
+(anti-windup by conditional integration). Ripple ``ripple_amplitude
+sin(ripple_periods q)`` is evaluated at the sample and held. The encoder
+(`encoder_lines`, quadrature = 4 counts per line) quantizes the position fed
+back and output; 0 lines = ideal.
+
+Default gains (the paper gives none): `design_gains` with speed-loop crossover
+``omega_v = 160 rad/s``, three times the first (clamped-crank) elastic mode at
+~52 rad/s, so that the servo holds the crank root like a clamp and the first
+structural mode stays a lightly damped structural mode, as in the paper's
+Table 2 (-2.75 +- 70.4i) -- the vibration DRC is there to damp. A speed loop near
+that mode would instead absorb it (it acts as a damper at the root) and
+detune the experiment. ``Kpv = omega_v J`` with J = S^T M S at q_e
+(0.0597 kg.m2), PI zero a factor 4 below crossover (``Tiv = 4/omega_v``),
+position gain a factor 8 below (``Kpp = omega_v/8``, more position gain
+lowers the first mode's damping), current loop 50 us (20 krad/s), feed-forward
+filter 2 ms. Closed-loop poles of the linearized plant (`closed_loop_eigenvalues`):
+servo -18.4 and -53.9 (real), first mode -2.7 +- 46.3i (zeta 0.058), all stable.
 """
 
 from __future__ import annotations
@@ -34,8 +58,11 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-SPEED_BANDWIDTH = 40.0
-"""Speed-loop crossover of the default design [rad/s]; the paper's slow servo poles are -8.9 and -38."""
+SPEED_BANDWIDTH = 160.0
+"""Speed-loop crossover of the default design [rad/s]: 3x the first clamped-crank mode (~52 rad/s)."""
+
+RIGID_INERTIA_DEFAULT = 0.059724
+"""S^T M S at q_e = 0.35 rad for the paper's parameters [kg.m2] (tests check it against the model)."""
 
 
 @dataclass(frozen=True)
@@ -66,10 +93,10 @@ class ServoGains:
         Velocity feed-forward on (True) or off.
     """
 
-    Kpp: float = 10.0
-    Kpv: float = 1.85
-    Tiv: float = 0.1
-    T_current: float = 2e-4
+    Kpp: float = 20.0
+    Kpv: float = 9.556
+    Tiv: float = 0.025
+    T_current: float = 5e-5
     T_ff: float = 2e-3
     torque_limit: float = 10.0
     encoder_lines: int = 0
@@ -113,13 +140,44 @@ def design_gains(rigid_inertia: float, speed_bandwidth: float = SPEED_BANDWIDTH,
     """
     if not (rigid_inertia > 0.0 and math.isfinite(rigid_inertia)):
         raise ValueError(f"rigid_inertia = {rigid_inertia!r} must be a finite number in (0, inf)")
-    gains = dict(Kpv=speed_bandwidth * rigid_inertia, Tiv=4.0 / speed_bandwidth, Kpp=speed_bandwidth / 4.0)
+    gains = dict(Kpv=speed_bandwidth * rigid_inertia, Tiv=4.0 / speed_bandwidth, Kpp=speed_bandwidth / 8.0)
     gains.update(options)
     return ServoGains(**gains).validate()
 
 
+class DriveCoefficients:
+    """Exact one-step propagation of the drive's [I, T] under a linear speed error.
+
+    For ``y = [I, T]``, ``y' = A y + B e`` with ``A = [[0, 0], [1/Tc, -1/Tc]]``,
+    ``B = [Kpv/Tiv, Kpv/Tc]`` and e linear over the step from e0 to e1:
+    ``y1 = Phi y0 + G0 e0 + G1 e1`` (first-order hold, from one 4x4 expm).
+    """
+
+    def __init__(self, gains: ServoGains, h: float):
+        from scipy.linalg import expm
+
+        tc = gains.T_current
+        a = np.array([[0.0, 0.0], [1.0 / tc, -1.0 / tc]])
+        b = np.array([gains.Kpv / gains.Tiv, gains.Kpv / tc])
+        big = np.zeros((4, 4))
+        big[:2, :2] = a * h
+        big[:2, 2] = b * h
+        big[2, 3] = 1.0
+        ex = expm(big)
+        phi, zoh, ramp = ex[:2, :2], ex[:2, 2], ex[:2, 3]  # ramp: response to e = t/h
+        self.phi = phi
+        self.g0 = zoh - ramp
+        self.g1 = ramp
+        self.decay = math.exp(-h / tc)
+        self.ki_h = gains.Kpv / gains.Tiv * h
+        # plain floats for the hot path
+        (self.p00, self.p01), (self.p10, self.p11) = phi.tolist()
+        self.g00, self.g01 = self.g0.tolist()
+        self.g10, self.g11 = self.g1.tolist()
+
+
 class Servo:
-    """Digital P-PI drive with feed-forward, torque limit, anti-windup, encoder and ripple.
+    """P position loop (digital) + PI speed and current loops (drive, continuous).
 
     Parameters
     ----------
@@ -130,24 +188,35 @@ class Servo:
         self.gains = (gains or ServoGains()).validate()
         g = self.gains
         self.count = (2.0 * math.pi / (4 * g.encoder_lines)) if g.encoder_lines else 0.0
-        self.integral = 0.0
-        self.omega_ff = 0.0
-        self.q_ref_prev = 0.0
-        self.torque_cmd = 0.0
+        self._coefficients: dict[float, DriveCoefficients] = {}
+        self.reset(0.0, 0.0)
 
     # ------------------------------------------------------------------ state
     def reset(self, q_ref: float, holding_torque: float) -> None:
-        """Start at rest on `q_ref` [rad] with the integral holding `holding_torque` [N.m]."""
+        """Start at rest on `q_ref` [rad] with integral and torque at `holding_torque` [N.m]."""
         self.integral = float(holding_torque)
+        self.torque = float(holding_torque)
         self.omega_ff = 0.0
         self.q_ref_prev = float(q_ref)
-        self.torque_cmd = float(holding_torque)
+        self.omega_ref = 0.0
+        self.saturated = 0.0  # 0: loop closed; +-torque_limit: driven by the limit this step
+        self.freeze = False
 
     def state(self) -> tuple:
-        return (self.integral, self.omega_ff, self.q_ref_prev, self.torque_cmd)
+        return (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated,
+                self.freeze)
 
     def set_state(self, state) -> None:
-        self.integral, self.omega_ff, self.q_ref_prev, self.torque_cmd = (float(s) for s in state)
+        (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated,
+         self.freeze) = state
+
+    def coefficients(self, h: float) -> DriveCoefficients:
+        found = self._coefficients.get(h)
+        if found is None:
+            if len(self._coefficients) > 16:
+                self._coefficients.clear()
+            found = self._coefficients[h] = DriveCoefficients(self.gains, h)
+        return found
 
     # ------------------------------------------------------------ sampling
     def measure(self, q: float) -> float:
@@ -163,28 +232,50 @@ class Servo:
             return g.ripple_amplitude * math.sin(g.ripple_periods * q)
         return 0.0
 
-    def command(self, q_ref: float, q_meas: float, omega_meas: float, h: float) -> float:
-        """Sample the loop: torque command [N.m] held over the next `h` [s]."""
+    def sample(self, q_ref: float, q_meas: float, omega: float, h: float) -> float:
+        """Position-loop sample: speed reference [rad/s] held over the next `h` [s]."""
         g = self.gains
         if g.feedforward:
             # Exact discretization of T_ff w' = -w + dq_ref/dt with the reference slope over the sample.
             decay = math.exp(-h / g.T_ff)
             self.omega_ff = decay * self.omega_ff + (1.0 - decay) * (q_ref - self.q_ref_prev) / h
         self.q_ref_prev = q_ref
-        speed_error = g.Kpp * (q_ref - q_meas) + self.omega_ff - omega_meas
-        unclipped = g.Kpv * speed_error + self.integral
+        self.omega_ref = g.Kpp * (q_ref - q_meas) + self.omega_ff
+        error = self.omega_ref - omega
+        command = g.Kpv * error + self.integral
         limit = g.torque_limit
-        torque = min(max(unclipped, -limit), limit)
-        # Anti-windup by conditional integration: freeze the integral while it pushes into the limit.
-        if torque == unclipped or (unclipped > limit) != (speed_error > 0.0):
-            self.integral += (g.Kpv / g.Tiv) * h * speed_error
-        self.torque_cmd = torque
-        return torque
+        if abs(command) > limit:
+            self.saturated = math.copysign(limit, command)
+            self.freeze = (command > 0.0) == (error > 0.0)
+        else:
+            self.saturated = 0.0
+            self.freeze = False
+        return self.omega_ref
 
-    def lag(self, torque: float, h: float) -> float:
-        """Motor torque after `h` [s] of the current-loop lag from `torque` toward the held command."""
-        decay = math.exp(-h / self.gains.T_current)
-        return self.torque_cmd + (torque - self.torque_cmd) * decay
+    def torque_affine(self, omega0: float, h: float) -> tuple[float, float]:
+        """``(t0, d)`` with step-end motor torque ``T+ = t0 - d omega+`` [N.m], [N.m.s/rad]."""
+        if self.saturated:
+            return self.saturated + (self.torque - self.saturated) * math.exp(-h / self.gains.T_current), 0.0
+        c = self.coefficients(h)
+        e0 = self.omega_ref - omega0
+        t0 = c.p10 * self.integral + c.p11 * self.torque + c.g10 * e0 + c.g11 * self.omega_ref
+        return t0, c.g11
+
+    def advance(self, omega0: float, omega1: float, h: float) -> float:
+        """Propagate [I, T] over `h` [s] with the crank speed going from omega0 to omega1; return T."""
+        e0 = self.omega_ref - omega0
+        e1 = self.omega_ref - omega1
+        if self.saturated:
+            c_decay = math.exp(-h / self.gains.T_current)
+            self.torque = self.saturated + (self.torque - self.saturated) * c_decay
+            if not self.freeze:
+                self.integral += self.gains.Kpv / self.gains.Tiv * h * 0.5 * (e0 + e1)
+            return self.torque
+        c = self.coefficients(h)
+        i0, t0 = self.integral, self.torque
+        self.integral = c.p00 * i0 + c.p01 * t0 + c.g00 * e0 + c.g01 * e1
+        self.torque = c.p10 * i0 + c.p11 * t0 + c.g10 * e0 + c.g11 * e1
+        return self.torque
 
 
 def closed_loop_matrix(lin, gains: ServoGains) -> np.ndarray:
@@ -193,7 +284,8 @@ def closed_loop_matrix(lin, gains: ServoGains) -> np.ndarray:
     State ``[dx (n), dx' (n), I, T]`` with dx = [u - u_s; q - q_e], the speed
     integral I [N.m] and the motor torque T [N.m] (deviations from the static
     holding torque). The reference is constant (feed-forward inactive), the
-    encoder ideal, the limit inactive: the small-signal loop of Fig. 3.
+    encoder ideal, the limit inactive, the position loop continuous: the
+    small-signal loop of Fig. 3 (`sampled_closed_loop` keeps the 1 kHz sampling).
 
     Parameters
     ----------
@@ -226,8 +318,8 @@ def closed_loop_matrix(lin, gains: ServoGains) -> np.ndarray:
 def closed_loop_eigenvalues(lin, gains: ServoGains, h: float | None = None) -> np.ndarray:
     """Closed-loop eigenvalues [1/s] of linearized plant + servo, sorted by |imag| then real.
 
-    With `h` [s] the loop is the sampled one (command held over `h`, as the
-    drive runs): the eigenvalues ``z`` of the exact discrete-time closed loop
+    With `h` [s] the loop is the sampled one (position loop at `h`, speed
+    reference held, as it runs): the eigenvalues ``z`` of the exact discrete-time closed loop
     are returned mapped to ``s = log(z)/h`` so that they read like the
     continuous ones (stable iff all real parts < 0). Without `h` the
     continuous-time loop of `closed_loop_matrix`.
@@ -241,36 +333,25 @@ def closed_loop_eigenvalues(lin, gains: ServoGains, h: float | None = None) -> n
 
 
 def sampled_closed_loop(lin, gains: ServoGains, h: float) -> np.ndarray:
-    """Transition matrix over one sample of plant + current lag (exact) with the digital PI.
+    """Transition matrix over one sample period `h` [s] of the loop as it runs.
 
-    State ``[dx, dx', T, I, T_cmd]`` at sample instants; the command computed
-    at a sample is held until the next one.
+    State ``[dx, dx', I, T]`` at sample instants: the position loop samples
+    ``omega_ref = -Kpp dq`` (constant reference) and holds it; plant, speed PI
+    and current lag evolve in continuous time in between (exactly, by expm).
     """
     from .integrators import ExactZOH
 
     a_full = closed_loop_matrix(lin, gains)
-    n2 = a_full.shape[0] - 2
-    # Continuous part: plant + lag driven by the held command.
-    a = np.zeros((n2 + 1, n2 + 1))
-    a[:n2, :n2] = a_full[:n2, :n2]
-    a[:n2, n2] = a_full[:n2, -1]
-    a[n2, n2] = -1.0 / gains.T_current
-    b = np.zeros((n2 + 1, 1))
-    b[n2, 0] = 1.0 / gains.T_current
+    m = a_full.shape[0]
+    n = (m - 2) // 2
+    # Open the position loop: the speed error uses the held omega_ref instead of -Kpp dq.
+    a = a_full.copy()
+    a[m - 2, n - 1] = 0.0
+    a[m - 1, n - 1] = 0.0
+    b = np.zeros((m, 1))
+    b[m - 2, 0] = gains.Kpv / gains.Tiv
+    b[m - 1, 0] = gains.Kpv / gains.T_current
     phi, gam = ExactZOH(a, b).matrices(h)
-    n = n2 // 2
-    e_row = np.zeros(n2 + 1)
-    e_row[n - 1] = -gains.Kpp
-    e_row[2 * n - 1] = -1.0
-    # z = [plant+lag (n2+1), I]: at a sample, T_cmd = Kpv e + I, then I += Kpv h/Tiv e.
-    m = n2 + 2
-    step = np.zeros((m, m))
-    command = np.zeros(m)
-    command[:n2 + 1] = gains.Kpv * e_row
-    command[-1] = 1.0
-    step[:n2 + 1, :n2 + 1] = phi
-    step[:n2 + 1] += np.outer(gam[:, 0], command)
-    step[-1] = 0.0
-    step[-1, :n2 + 1] = (gains.Kpv * h / gains.Tiv) * e_row
-    step[-1, -1] = 1.0
-    return step
+    position = np.zeros(m)
+    position[n - 1] = -gains.Kpp
+    return phi + np.outer(gam[:, 0], position)

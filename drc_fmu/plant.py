@@ -1,0 +1,295 @@
+"""The whole plant as a Python object: four-bar model + digital servo + integrator.
+
+`Plant` is what the FMU wraps and what tests and analyses drive directly.
+Two fidelity levels share the servo and the outputs:
+
+``model="nonlinear"`` (default)
+    the ERLS equations ``M(x) x'' = f(x, x') + b T`` of `drc_fmu.fourbar`,
+    x = [u; q], integrated by generalized-alpha (`integrators.GeneralizedAlpha`).
+``model="linear"``
+    the model linearized at ``q_e`` (paper eq. (2)) in x = [u - u_s; q - q_e],
+    with the current lag, discretized exactly under the held torque command
+    (`integrators.ExactZOH`). Strains are ``strain_static + strain_rows (u - u_s)
+    + dstrain_dq (q - q_e)``.
+
+Time handling: `step` advances by any positive ``dt``, split into
+``ceil(dt / h)`` equal internal steps; the servo samples once per internal
+step (the drive runs at the internal rate) and the inputs are held over ``dt``.
+The plant starts in static equilibrium at ``q0`` with the servo integral
+holding the gravity torque, so a constant reference ``q_ref = q0`` keeps it still.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from .fourbar import FourBar, FourBarParams
+from .kinematics import link_trig
+from .integrators import DEFAULT_RHO_INF, ExactZOH, GeneralizedAlpha
+from .servo import Servo, ServoGains
+
+MODELS = ("nonlinear", "linear")
+OUTPUTS = ("q", "qd", "strain_crank", "strain_follower", "strain_coupler", "motor_torque", "follower_angle")
+DEFAULT_Q_E = 0.35
+"""Linearization point of the paper [rad]."""
+
+
+def nonlinear_system(model: FourBar):
+    """``(evaluate(x, v) -> (M, f), tangent(x, v) -> (C_t, K_t))`` of `model` in x = [u; q]."""
+
+    def evaluate(x, v):
+        return model.evaluate(x[-1], v[-1], x[:-1], v[:-1])
+
+    def tangent(x, v):
+        return model.tangent(x[-1], v[-1], x[:-1], v[:-1])
+
+    return evaluate, tangent
+
+
+def _finite(name: str, value) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} = {value!r} must be a finite number")
+    return value
+
+
+class Plant:
+    """Flexible four-bar driven by the P-PI servo, stepped in time.
+
+    Parameters
+    ----------
+    model : {"nonlinear", "linear"}
+        Fidelity level.
+    params : FourBarParams, optional
+        Mechanism parameters (defaults: paper Table 1).
+    servo : ServoGains or None or False
+        Servo gains; None = `ServoGains()` defaults; False = no servo (motor
+        torque zero, only the disturbance acts), for free-motion studies.
+    q0 : float
+        Initial crank angle [rad]; the plant starts at rest in static equilibrium.
+    h : float
+        Internal step [s] (integrator and servo sample), > 0.
+    q_e : float
+        Linearization point of the linear model [rad].
+    rho_inf : float
+        Generalized-alpha spectral radius at infinity (nonlinear model).
+    """
+
+    def __init__(self, model: str = "nonlinear", params: FourBarParams | None = None,
+                 servo: ServoGains | None | bool = None, q0: float = 0.0, h: float = 1e-3,
+                 q_e: float = DEFAULT_Q_E, rho_inf: float = DEFAULT_RHO_INF):
+        if model not in MODELS:
+            raise ValueError(f"model = {model!r} must be one of {MODELS}")
+        self.h = _finite("integration_step", h)
+        if not self.h > 0.0:
+            raise ValueError(f"integration_step = {h!r} s must be in (0, inf)")
+        self.q0 = _finite("q0", q0)
+        self.q_e = _finite("q_e", q_e)
+        self.kind = model
+        self.params = (params or FourBarParams()).validate()
+        self.model = FourBar(params=self.params)
+        self.servo_on = servo is not False
+        self.servo = Servo(servo if isinstance(servo, ServoGains) else None)
+        self.rho_inf = rho_inf
+        if model == "linear":
+            self._build_linear()
+        else:
+            self._evaluate, self._tangent = nonlinear_system(self.model)
+        self.reset()
+
+    # --------------------------------------------------------------- set-up
+    def _build_linear(self) -> None:
+        lin = self.model.linearize(self.q_e)
+        self.lin = lin
+        mass, damping, stiffness = lin.matrices()
+        n = mass.shape[0]
+        g = self.servo.gains
+        m_inv_b = np.linalg.solve(mass, np.eye(n)[:, -1])
+        # z = [dx (n), dx' (n), I, T]; w = [omega_ref, external torque, 1, torque limit]
+        a = np.zeros((2 * n + 2, 2 * n + 2))
+        a[:n, n:2 * n] = np.eye(n)
+        a[n:2 * n, :n] = -np.linalg.solve(mass, stiffness)
+        a[n:2 * n, n:2 * n] = -np.linalg.solve(mass, damping)
+        a[n:2 * n, -1] = m_inv_b
+        a[-1, -1] = -1.0 / g.T_current
+        b = np.zeros((2 * n + 2, 4))
+        b[n:2 * n, 1] = m_inv_b
+        b[n:2 * n, 2] = -lin.torque_static * m_inv_b
+        closed, integrating, frozen = a.copy(), a.copy(), a
+        bc, bi, bf = b.copy(), b.copy(), b.copy()
+        ki = g.Kpv / g.Tiv
+        for aa, bb in ((closed, bc), (integrating, bi)):  # I' = Kpv/Tiv (omega_ref - q')
+            aa[-2, 2 * n - 1] = -ki
+            bb[-2, 0] = ki
+        closed[-1, 2 * n - 1] = -g.Kpv / g.T_current  # T_current T' = Kpv e + I - T
+        closed[-1, -2] = 1.0 / g.T_current
+        bc[-1, 0] = g.Kpv / g.T_current
+        for bb in (bi, bf):  # saturated: T_current T' = limit - T
+            bb[-1, 3] = 1.0 / g.T_current
+        self._zoh = {"closed": ExactZOH(closed, bc), "integrating": ExactZOH(integrating, bi),
+                     "frozen": ExactZOH(frozen, bf)}
+        self._n = n
+        self._stiffness = stiffness
+        self._strain_rows = np.asarray(lin.strain_rows, dtype=float)
+        self._dstrain_dq = np.asarray(lin.dstrain_dq, dtype=float)
+        self._strain_static = np.asarray(lin.strain_static, dtype=float)
+
+    def _linear_equilibrium(self, q: float) -> tuple[np.ndarray, float]:
+        """Static deviation dx and holding torque of the linear model at crank angle `q`."""
+        k = self._stiffness
+        dq = q - self.q_e
+        du = -np.linalg.solve(k[:-1, :-1], k[:-1, -1] * dq)
+        torque = self.lin.torque_static + float(k[-1, :-1] @ du + k[-1, -1] * dq)
+        return np.append(du, dq), torque
+
+    def reset(self) -> None:
+        """Back to rest in static equilibrium at q0, servo holding the gravity torque."""
+        self.time = 0.0
+        q0 = self.q0
+        if self.kind == "linear":
+            dx, holding = self._linear_equilibrium(q0)
+            n = self._n
+            self.z = np.zeros(2 * n + 2)
+            self.z[:n] = dx
+            self.z[-2:] = holding if self.servo_on else 0.0
+            self._w = np.array([0.0, 0.0, 1.0, 0.0])
+        else:
+            u_static, holding = self.model.static_equilibrium(q0)
+            x = np.append(u_static, q0)
+            self._load = np.zeros(x.size)
+            self._load[-1] = holding if self.servo_on else 0.0
+            self.integrator = GeneralizedAlpha(self._evaluate, self._tangent, x, np.zeros(x.size), self._load,
+                                               rho_inf=self.rho_inf)
+        self.servo.reset(q0, holding if self.servo_on else 0.0)
+        self.outputs = self._outputs()
+
+    # ---------------------------------------------------------------- state
+    def state(self) -> dict:
+        """Deep copy of everything that evolves (for FMU state save/restore)."""
+        core = self.z.copy() if self.kind == "linear" else self.integrator.state()
+        return {"time": self.time, "core": copy.deepcopy(core), "servo": self.servo.state(),
+                "outputs": dict(self.outputs)}
+
+    def set_state(self, state: dict) -> None:
+        self.time = state["time"]
+        if self.kind == "linear":
+            self.z = np.array(state["core"], dtype=float)
+        else:
+            self.integrator.set_state(state["core"])
+        self.servo.set_state(state["servo"])
+        self.outputs = dict(state["outputs"])
+
+    # ------------------------------------------------------------- stepping
+    @property
+    def crank(self) -> tuple[float, float]:
+        """True crank angle [rad] and speed [rad/s]."""
+        if self.kind == "linear":
+            n = self._n
+            return self.q_e + float(self.z[n - 1]), float(self.z[2 * n - 1])
+        return float(self.integrator.x[-1]), float(self.integrator.v[-1])
+
+    def step(self, t: float, dt: float, q_ref: float, torque_disturbance: float = 0.0) -> dict:
+        """Advance from `t` by `dt` [s] with the inputs held; return the outputs at t + dt.
+
+        Parameters
+        ----------
+        t : float
+            Current time [s] (kept for the record; the plant is time invariant).
+        dt : float
+            Step length [s], > 0; split into ceil(dt / h) equal internal steps.
+        q_ref : float
+            Crank position reference [rad].
+        torque_disturbance : float
+            External torque at the crank [N.m].
+        """
+        dt = _finite("step size dt", dt)
+        if not dt > 0.0:
+            raise ValueError(f"step size dt = {dt!r} s must be in (0, inf)")
+        q_ref = _finite("q_ref", q_ref)
+        disturbance = _finite("torque_disturbance", torque_disturbance)
+        count = max(1, math.ceil(dt / self.h - 1e-9))
+        h = dt / count
+        servo = self.servo
+        linear = self.kind == "linear"
+        for _ in range(count):
+            q, qd = self.crank
+            external = disturbance + servo.ripple(q)
+            if linear:
+                z = self.z
+                if self.servo_on:
+                    servo.integral, servo.torque = z[-2], z[-1]
+                    servo.sample(q_ref, servo.measure(q), qd, h)
+                    mode = "closed" if not servo.saturated else ("frozen" if servo.freeze else "integrating")
+                else:
+                    mode = "frozen"
+                w = self._w
+                w[0] = servo.omega_ref
+                w[1] = external
+                w[3] = servo.saturated
+                self.z = self._zoh[mode].step(z, w, h)
+            else:
+                if self.servo_on:
+                    servo.sample(q_ref, servo.measure(q), qd, h)
+                    torque, drive_damping = servo.torque_affine(qd, h)
+                else:
+                    torque, drive_damping = 0.0, 0.0
+                self._load[-1] = torque + external
+                self.integrator.step(h, self._load, drive_damping)
+                if self.servo_on:
+                    servo.advance(qd, float(self.integrator.v[-1]), h)
+        if linear and self.servo_on:
+            servo.integral, servo.torque = float(self.z[-2]), float(self.z[-1])
+        self.time = float(t) + dt
+        self.outputs = self._outputs()
+        return self.outputs
+
+    def _outputs(self) -> dict:
+        q, qd = self.crank
+        if self.kind == "linear":
+            n = self._n
+            strains = self._strain_static + self._strain_rows @ (self.z[:n - 1]) + self._dstrain_dq * (q - self.q_e)
+            torque = float(self.z[-1])
+        else:
+            x = self.integrator.x
+            strains = self.model.strains(q, x[:-1])
+            torque = self.servo.torque if self.servo_on else 0.0
+        p = self.params
+        trig = link_trig(q, p.frame, p.crank, p.coupler, p.follower)
+        follower = math.atan2(trig[5], trig[4])
+        return {"q": self.servo.measure(q), "qd": qd, "strain_crank": float(strains[0]),
+                "strain_follower": float(strains[1]), "strain_coupler": float(strains[2]),
+                "motor_torque": torque + (self.servo.ripple(q) if self.servo_on else 0.0),
+                "follower_angle": follower}
+
+    def elastic_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Absolute elastic displacements u and velocities u' (e,), either model."""
+        if self.kind == "linear":
+            n = self._n
+            return self.lin.u_static + self.z[:n - 1], self.z[n:2 * n - 1].copy()
+        return self.integrator.x[:-1].copy(), self.integrator.v[:-1].copy()
+
+
+def simulate(plant: Plant, q_ref, t_end: float, dt: float = 1e-3, torque_disturbance=0.0) -> dict:
+    """Step `plant` from rest to `t_end` [s] with communication step `dt`; return output arrays.
+
+    Parameters
+    ----------
+    q_ref : callable or float
+        Reference [rad] as a function of time (sampled at the start of each
+        step, held over it) or a constant.
+    """
+    steps = int(round(t_end / dt))
+    times = dt * np.arange(steps + 1)
+    reference = q_ref if callable(q_ref) else (lambda t, value=float(q_ref): value)
+    record = {name: np.empty(steps + 1) for name in OUTPUTS}
+    for name in OUTPUTS:
+        record[name][0] = plant.outputs[name]
+    for k in range(steps):
+        out = plant.step(times[k], dt, reference(times[k]), torque_disturbance)
+        for name in OUTPUTS:
+            record[name][k + 1] = out[name]
+    record["t"] = times
+    return record
