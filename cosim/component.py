@@ -15,8 +15,9 @@ from ctypes import byref
 from pathlib import Path
 
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference, free)
 
 STATUS_LABELS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -176,6 +177,43 @@ class Component:
             categories = [c.name for c in self.md.logCategories or []]
             self.fmu.setDebugLogging(True, categories)
         return self.fmu
+
+    def real_getter(self, vrs: list[int]) -> Callable[[], list[float]]:
+        """A function returning the current values of Real `vrs` (arrays built once).
+
+        Calls the FMU's fmi2GetReal directly through the ctypes function FMPy loaded,
+        saving FMPy's per-call array construction; raises FMPy's FMICallException on
+        statuses above warning, as ``FMU2Slave.getReal`` would.
+        """
+        n = len(vrs)
+        if n == 0:
+            return lambda: []
+        raw = getattr(self.fmu, "_functions", {}).get("fmi2GetReal")
+        if raw is None:  # another FMPy version: the public, slower path
+            return lambda fmu=self.fmu, vrs=list(vrs): fmu.getReal(vrs)
+        vr, buf, component = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)(), self.fmu.component
+
+        def get():
+            status = raw(component, vr, n, buf)
+            if status > 1:
+                raise FMICallException("fmi2GetReal", status)
+            return buf[:]
+        return get
+
+    def real_setter(self, vrs: list[int]) -> Callable[[list[float]], None]:
+        """A function setting Real `vrs` to a list of values (arrays built once); see `real_getter`."""
+        n = len(vrs)
+        raw = getattr(self.fmu, "_functions", {}).get("fmi2SetReal")
+        if raw is None:
+            return lambda values, fmu=self.fmu, vrs=list(vrs): fmu.setReal(vrs, values)
+        vr, buf, component = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)(), self.fmu.component
+
+        def set_(values):
+            buf[:] = values
+            status = raw(component, vr, n, buf)
+            if status > 1:
+                raise FMICallException("fmi2SetReal", status)
+        return set_
 
     def apply_start_values(self, values: Mapping[str, object]) -> None:
         """Set start values (call in initialization mode, or before it) with type checks."""

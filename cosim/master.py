@@ -229,7 +229,7 @@ class Master:
             fmu = comp.fmu
             reals = [v.valueReference for v in variables if v.type == "Real"]
             if len(reals) == len(variables):  # the usual case: one getReal call
-                readers.append(lambda fmu=fmu, vrs=reals: fmu.getReal(vrs) if vrs else [])
+                readers.append(comp.real_getter(reals))
                 continue
             getters = {"Real": fmu.getReal, "Integer": fmu.getInteger, "Enumeration": fmu.getInteger,
                        "Boolean": fmu.getBoolean}
@@ -283,7 +283,8 @@ class Master:
             readers = self._readers()
             fmus = [c.fmu for c in self.components]
             names = [c.name for c in self.components]
-            inputs = [([vr for vr, _ in ins], [s for _, s in ins]) for ins in self._inputs]
+            inputs = [(comp.real_setter([vr for vr, _ in ins]) if ins else None, [s for _, s in ins])
+                      for comp, ins in zip(self.components, self._inputs)]
             rec = self._record
             where[:] = [None, "fmi2GetReal"]
             vals = [read() for read in readers]
@@ -301,10 +302,10 @@ class Master:
                 if jacobi:
                     if timing:
                         c0 = clock()
-                    for i, (vrs, slots) in enumerate(inputs):
-                        if vrs:
+                    for i, (setter, slots) in enumerate(inputs):
+                        if setter is not None:
                             where[:] = [names[i], "fmi2SetReal"]
-                            fmus[i].setReal(vrs, [vals[ci][ix] for ci, ix in slots])
+                            setter([vals[ci][ix] for ci, ix in slots])
                     if timing:
                         tm["exchange"] += clock() - c0
                     for i, fmu in enumerate(fmus):
@@ -324,12 +325,12 @@ class Master:
                         tm["exchange"] += clock() - c0
                 else:
                     for i, fmu in enumerate(fmus):
-                        vrs, slots = inputs[i]
+                        setter, slots = inputs[i]
                         where[:] = [names[i], "fmi2SetReal"]
                         if timing:
                             c0 = clock()
-                        if vrs:
-                            fmu.setReal(vrs, [vals[ci][ix] for ci, ix in slots])
+                        if setter is not None:
+                            setter([vals[ci][ix] for ci, ix in slots])
                         if timing:
                             c1 = clock()
                             tm["exchange"] += c1 - c0
