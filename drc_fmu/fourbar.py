@@ -38,7 +38,11 @@ class Linearization:
 
     ``K_ER`` (not in the paper's eq. (2), which drops it) is the exact coupling
     stiffness ``dK_ff/dq u_static - E^T dM/dq g``; `matrices` includes it so
-    that (M, C, K) is the exact Jacobian of the nonlinear model.
+    that (M, C, K) is the exact Jacobian of the nonlinear model.  Because u is
+    measured in global axes, rotating the ERLS at fixed u re-splits the static
+    deflection into axial and transverse parts: K_ER and K_RR are large and
+    cancel, and only the condensed value `K_RR_condensed` (= d torque_static /
+    dq) is physically small.  Do not drop K_ER while keeping K_RR.
     Units: SI, x = [u [m, rad]; q - q_e [rad]], input = torque on q [N m].
     """
 
@@ -57,14 +61,17 @@ class Linearization:
     torque_static: float
     strain_static: np.ndarray
 
-    def matrices(self, include_coupling_stiffness: bool = True):
-        """Full (n, n) ``(M, C, K)`` in ``x = [u; q - q_e]``.
+    @property
+    def K_RR_condensed(self) -> float:
+        """Rigid stiffness with the elastic DOFs statically condensed [N m/rad].
 
-        Parameters
-        ----------
-        include_coupling_stiffness : bool
-            False reproduces the paper's block-diagonal stiffness (K_ER = 0).
+        ``K_RR - K_ER^T K_EE^-1 K_ER``, equal to d(torque_static)/dq: the
+        gravity stiffness felt by a slow crank motion (negative: unstable).
         """
+        return float(self.K_RR - self.K_ER @ np.linalg.solve(self.K_EE, self.K_ER))
+
+    def matrices(self):
+        """Full (n, n) ``(M, C, K)`` in ``x = [u - u_static; q - q_e]``."""
         e = self.M_EE.shape[0]
         M = np.zeros((e + 1, e + 1))
         M[:e, :e], M[:e, e], M[e, :e], M[e, e] = self.M_EE, self.M_ER, self.M_ER, self.M_RR
@@ -72,8 +79,7 @@ class Linearization:
         C[:e, :e], C[e, :e] = self.C_EE, self.C_RE
         K = np.zeros((e + 1, e + 1))
         K[:e, :e], K[e, e] = self.K_EE, self.K_RR
-        if include_coupling_stiffness:
-            K[:e, e] = K[e, :e] = self.K_ER
+        K[:e, e] = K[e, :e] = self.K_ER
         return M, C, K
 
     def input_vector(self) -> np.ndarray:

@@ -102,6 +102,16 @@ def test_tangent_matches_finite_differences_in_motion(fb):
     assert np.max(np.abs(kt[:, e] + jx[:, e])) < 1e-3 * np.max(np.abs(jx[:, e]))
 
 
+def test_condensed_rigid_stiffness_is_slope_of_holding_torque(fb):
+    lin, h = fb.linearize(0.35), 1e-5
+    slope = (fb.static_equilibrium(0.35 + h)[1] - fb.static_equilibrium(0.35 - h)[1]) / (2 * h)
+    assert lin.K_RR_condensed == pytest.approx(slope, rel=1e-6)
+    # close to the rigid linkage's d2 V_rig / dq2 (elastic sag changes it by a few %)
+    z = np.zeros(fb.n_elastic)
+    v = [fb.energy(0.35 + k * 1e-4, 0.0, z, z) for k in (-1, 0, 1)]
+    assert lin.K_RR_condensed == pytest.approx((v[0] - 2 * v[1] + v[2]) / 1e-8, rel=0.1)
+
+
 @pytest.mark.parametrize("q", [0.0, 0.35, 0.7])
 def test_static_equilibrium_is_at_rest(fb, q):
     e = fb.n_elastic
