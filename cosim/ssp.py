@@ -19,9 +19,9 @@ Runners, and a caveat found by reading and running FMPy 0.3.32:
   every connection at 0.0 instead of the source's initial output. :func:`run_fmpy` passes the
   bindings as that ``parameter_set``, so the exported parameters do reach the FMUs there too.
 
-    python -m cosim.ssp export scenario.toml paper.ssp
-    python -m cosim.ssp validate paper.ssp
-    python -m cosim.ssp run paper.ssp --step 0.001 --out run.csv
+    python -m cosim.ssp export paper_b paper_b.ssp      # or drc-cosim ssp export ... once wired
+    python -m cosim.ssp validate paper_b.ssp
+    python -m cosim.ssp run paper_b.ssp --step 0.001 --out run.csv
 """
 
 from __future__ import annotations
@@ -278,30 +278,56 @@ def run_fmpy(path: Path | str, step: float, stop_time: float, apply_bindings: bo
     return simulate_ssp(str(path), stop_time=stop_time, step_size=step, parameter_set=parameter_set)
 
 
-def main(argv=None) -> int:
-    """CLI: ``export SCENARIO OUT.ssp``, ``validate FILE.ssp``, ``run FILE.ssp --step H``."""
-    parser = argparse.ArgumentParser(prog="python -m cosim.ssp", description=__doc__.splitlines()[0])
-    add_subcommands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.handler(args)
+def scenario_path(text: str) -> Path:
+    """A scenario file given as a path, or as a file name in cosim/scenarios."""
+    path = Path(text)
+    if path.exists():
+        return path
+    bundled = Path(__file__).parent / "scenarios" / path.name
+    return bundled if bundled.exists() else bundled.with_suffix(".toml") if bundled.with_suffix(".toml").exists() \
+        else path
 
 
-def add_subcommands(subparsers) -> None:
-    """Add ``ssp-export``-style commands to an argparse subparsers object (used by ``drc-cosim``)."""
-    p = subparsers.add_parser("export", help="write a scenario as an .ssp archive")
-    p.add_argument("scenario", help="scenario TOML")
+def add_ssp_command(subparsers, name: str = "ssp"):
+    """Add ``<prog> ssp {export,validate,run}`` to an argparse subparsers object; returns the parser.
+
+    Each leaf sets ``func`` (called with the parsed args, returns the exit code), the
+    convention of ``drc-cosim``'s main.
+    """
+    ssp = subparsers.add_parser(name, help="SSP 1.0: export a scenario, validate an .ssp, run it in libcosim")
+    sub = ssp.add_subparsers(dest="ssp_command", required=True)
+    p = sub.add_parser("export", help="write a scenario (with its FMUs) as an .ssp archive")
+    p.add_argument("scenario", help="scenario .toml (a path, or a file name in cosim/scenarios)")
     p.add_argument("out", help="output .ssp file")
     p.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
-    p.set_defaults(handler=lambda a: print(export(a.scenario, a.out, fmu_dir=a.fmu_dir)) or 0)
-    p = subparsers.add_parser("validate", help="check an .ssp against the SSP 1.0 schemas")
+    p.set_defaults(func=_cli_export)
+    p = sub.add_parser("validate", help="check an .ssp against the SSP 1.0 schemas shipped with FMPy")
     p.add_argument("ssp")
-    p.set_defaults(handler=_cli_validate)
-    p = subparsers.add_parser("run", help="run an .ssp in libcosim")
+    p.set_defaults(func=_cli_validate)
+    p = sub.add_parser("run", help="run an .ssp in libcosim (parameter bindings applied)")
     p.add_argument("ssp")
     p.add_argument("--step", type=float, required=True, help="communication step [s]")
     p.add_argument("--stop-time", type=float, default=None, help="stop time [s] (default: the .ssd's)")
     p.add_argument("--out", default=None, help="results CSV")
-    p.set_defaults(handler=_cli_run)
+    p.set_defaults(func=_cli_run)
+    return ssp
+
+
+def main(argv=None) -> int:
+    """``python -m cosim.ssp {export,validate,run} ...``"""
+    parser = argparse.ArgumentParser(prog="python -m cosim", description=__doc__.splitlines()[0])
+    add_ssp_command(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["ssp", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return args.func(args)
+    except (CosimError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+def _cli_export(args) -> int:
+    print(export(scenario_path(args.scenario), args.out, fmu_dir=args.fmu_dir))
+    return 0
 
 
 def _cli_validate(args) -> int:
@@ -320,7 +346,7 @@ def _cli_run(args) -> int:
         with CsvWriter(args.out, res.columns) as w:
             for row in res.data:
                 w.write(row)
-    print(f"{len(res)} steps to t = {res.time[-1]:g} s")
+    print(f"{len(res)} steps to t = {res.time[-1]:g} s" + (f", written to {args.out}" if args.out else ""))
     return 0
 
 
