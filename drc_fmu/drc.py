@@ -222,6 +222,10 @@ class DelayedReferenceControl:
         self.I_cut = float(params.I_cut)
         self.sample_period = float(params.sample_period)
         self.enabled = bool(params.drc_enabled)
+        x = self.I_cut * self.sample_period
+        # one RK4 step of dtau/dt = -I_cut tau, i.e. the sample where beta = 0 at every stage
+        self._rk4_decay = 1.0 - x + x * x / 2.0 - x ** 3 / 6.0 + x ** 4 / 24.0
+        self._beta = self.motion.velocity_function()
         self.reset(t0)
 
     # ------------------------------------------------------------- state
@@ -258,13 +262,31 @@ class DelayedReferenceControl:
         return -self.I_cut * tau - (beta * strain_term / den if den > 0.0 else 0.0)
 
     def _rk4(self, n, tau, s):
+        """One RK4 sample from t_n with a . eps = s held (tau_rate inlined: this is the hot path)."""
         h = self.sample_period
         t = self.t0 + n * h
-        f = self.tau_rate
-        k1 = f(t, tau, s)
-        k2 = f(t + 0.5 * h, tau + 0.5 * h * k1, s)
-        k3 = f(t + 0.5 * h, tau + 0.5 * h * k2, s)
-        k4 = f(t + h, tau + h * k3, s)
+        l = t - tau
+        # Outside the motion beta = 0 at all four stages, so K = 0: before the start tau is exactly 0,
+        # after the end l keeps growing (dl/dt = 1 + I_cut tau > 0). Most samples of a run are there.
+        if not self.enabled or (tau == 0.0 and l + h <= self.motion.t_start) or (
+                l >= self.motion.t_end and 1.0 + self.I_cut * tau > 0.0):
+            return tau * self._rk4_decay if self.enabled else tau
+        beta, i_cut, m2, psi, half = self._beta, self.I_cut, self.m2, self.psi, 0.5 * h
+        b = beta(l)
+        d = b * b * m2 + psi
+        k1 = -i_cut * tau - (b * s / d if d > 0.0 else 0.0)
+        x = tau + half * k1
+        b = beta(t + half - x)
+        d = b * b * m2 + psi
+        k2 = -i_cut * x - (b * s / d if d > 0.0 else 0.0)
+        x = tau + half * k2
+        b = beta(t + half - x)
+        d = b * b * m2 + psi
+        k3 = -i_cut * x - (b * s / d if d > 0.0 else 0.0)
+        x = tau + h * k3
+        b = beta(t + h - x)
+        d = b * b * m2 + psi
+        k4 = -i_cut * x - (b * s / d if d > 0.0 else 0.0)
         return tau + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     # ---------------------------------------------------------- stepping

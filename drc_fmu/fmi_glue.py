@@ -115,14 +115,7 @@ class Var:
 
     @property
     def kind(self) -> type:
-        sample = self.start[0] if self.size else self.start
-        if isinstance(sample, (bool, np.bool_)):
-            return bool
-        if isinstance(sample, (int, np.integer)):
-            return int
-        if isinstance(sample, str):
-            return str
-        return float
+        return _kind_of(self.start[0] if self.size else self.start)
 
     def range_text(self) -> str:
         if self.choices is not None:
@@ -155,6 +148,16 @@ class Var:
         return [f"{self.name}[{i + 1}]" for i in range(self.size)]
 
 
+def _kind_of(sample) -> type:
+    if isinstance(sample, (bool, np.bool_)):
+        return bool
+    if isinstance(sample, (int, np.integer)):
+        return int
+    if isinstance(sample, str):
+        return str
+    return float
+
+
 def _unit_definitions(units: set[str]):
     from xml.etree.ElementTree import Element, SubElement
 
@@ -178,12 +181,15 @@ class FmuModel(Fmi2Slave):
         self._phase = "instantiated"
         self._time = 0.0
         self._start_time = 0.0
+        self._real_getters: dict[int, Any] = {}
+        self._real_setters: dict[int, Any] = {}
         for var in self.VARIABLES:
             self._spec[var.name] = var
             self.v[var.name] = np.array(var.start, dtype=float) if var.size and var.kind is float else copy.copy(var.start)
             for index, scalar in enumerate(var.scalar_names()):
                 self._register(var, scalar, index if var.size else None)
         self._outputs = [var.name for var in self.VARIABLES if var.causality == "output"]
+        self._array_outputs = [var.name for var in self.VARIABLES if var.causality == "output" and var.size]
 
     # ------------------------------------------------------------------ hooks
     def setup(self) -> list[str]:
@@ -200,25 +206,59 @@ class FmuModel(Fmi2Slave):
 
     # -------------------------------------------------------- registration
     def _register(self, var: Var, scalar: str, index: int | None):
-        fmi_type = {float: Real, int: Integer, bool: Boolean, str: String}[var.kind]
+        kind = var.kind
+        fmi_type = {float: Real, int: Integer, bool: Boolean, str: String}[kind]
         if index is None:
             getter = lambda name=var.name: self.v[name]
         else:
             getter = lambda name=var.name, i=index: self.v[name][i]
-        setter = lambda value, var=var, scalar=scalar, index=index: self._set(var, scalar, index, value)
+        setter = lambda value, var=var, kind=kind, scalar=scalar, index=index: self._set(var, kind, scalar, index,
+                                                                                          value)
+        if var.causality == "input" and kind is float and var.low is None and var.high is None and index is None:
+            slow = setter
+
+            def setter(value, name=var.name, scalar=scalar):  # the per-step path: an unbounded real input
+                value = float(value)
+                if value - value == 0.0:  # false for nan and +-inf
+                    self.v[name] = value
+                    if self._errors:
+                        self._errors.pop(scalar, None)
+                else:
+                    slow(value)
         kwargs = dict(causality=_CAUSALITY[var.causality], description=var.description or None,
                       getter=getter, setter=setter)
         if var.causality == "parameter":
             kwargs.update(variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact)
         elif var.causality == "output":
-            kwargs.update(variability=Fmi2Variability.discrete if var.kind is not float else Fmi2Variability.continuous,
+            kwargs.update(variability=Fmi2Variability.discrete if kind is not float else Fmi2Variability.continuous,
                           initial=Fmi2Initial.exact)
         else:
-            kwargs.update(variability=Fmi2Variability.continuous if var.kind is float else Fmi2Variability.discrete)
+            kwargs.update(variability=Fmi2Variability.continuous if kind is float else Fmi2Variability.discrete)
         self.register_variable(fmi_type(scalar, **kwargs))
+        if kind is float:
+            vr = len(self.vars) - 1
+            self._real_getters[vr] = getter
+            self._real_setters[vr] = setter
 
-    def _set(self, var: Var, scalar: str, index: int | None, value):
-        value = var.kind(value)
+    # pythonfmu's own get_real/set_real re-check every variable's type on every call; the
+    # project's FMUs are called millions of times, so Real access goes through tables built once.
+    def get_real(self, vrs):
+        getters = self._real_getters
+        try:
+            return [getters[vr]() for vr in vrs]
+        except KeyError:  # not a Real: let pythonfmu raise its TypeError
+            return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        setters = self._real_setters
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except KeyError:
+            super().set_real(vrs, values)
+
+    def _set(self, var: Var, kind: type, scalar: str, index: int | None, value):
+        value = kind(value)
         if var.causality == "output":
             self._reject(scalar, f"{scalar} is an output and cannot be set")
             return
@@ -273,7 +313,10 @@ class FmuModel(Fmi2Slave):
             return self._fail(f"current time {current_time!r} does not match the FMU time {self._time!r}: "
                               "time must advance without gaps or going backwards "
                               "(restore an FMU state to roll back)")
-        previous = [copy.copy(self.v[name]) for name in self._outputs]
+        v = self.v
+        previous = [v[name] for name in self._outputs]
+        for name in self._array_outputs:  # scalars are immutable; arrays may be written in place
+            previous[self._outputs.index(name)] = v[name].copy()
         try:
             self.step(current_time, step_size)
         except Exception as exc:
@@ -283,11 +326,11 @@ class FmuModel(Fmi2Slave):
                               f"reset the FMU or restore a saved state. "
                               + traceback.format_exc(limit=3).replace("\n", " | "))
         for name in self._outputs:
-            if not np.all(np.isfinite(self.v[name])):
+            value = v[name]
+            if not (math.isfinite(value) if value.__class__ is float else np.all(np.isfinite(value))):
                 self._phase = "failed"
-                bad = self.v[name]
                 self._restore_outputs(previous)
-                return self._fail(f"step at t = {current_time:g} s produced {name} = {bad!r}; "
+                return self._fail(f"step at t = {current_time:g} s produced {name} = {value!r}; "
                                   "outputs keep their last finite values; reset the FMU or restore a saved state")
         self._time = current_time + step_size
         return True

@@ -139,6 +139,35 @@ class MotionLaw:
         s, ds = _shape_scalar(self._kind, u, self._a, self._vmax, self._amax)
         return self.q_start + self._dq * s, self._dq * ds / self.t_motion
 
+    def velocity_function(self):
+        """A plain-float function l -> beta [rad/s], specialised for this law.
+
+        The DRC evaluates beta four times per RK4 sample; binding the constants
+        once makes that a handful of float operations.
+        """
+        t0, duration, kind = float(self.t_start), float(self.t_motion), self._kind
+        scale = self._dq / duration
+        if kind == 0:
+            k_acc, k_cruise, lo, hi = scale * self._amax, scale * self._vmax, self._a, 1.0 - self._a
+
+            def beta(l):
+                u = (l - t0) / duration
+                if u <= 0.0 or u >= 1.0:
+                    return 0.0
+                if u < lo:
+                    return k_acc * u
+                if u > hi:
+                    return k_acc * (1.0 - u)
+                return k_cruise
+            return beta
+
+        def beta(l):
+            u = (l - t0) / duration
+            if u <= 0.0 or u >= 1.0:
+                return 0.0
+            return scale * _shape_scalar(kind, u, 0.0, 0.0, 0.0)[1]
+        return beta
+
     def velocity_at(self, l):
         """Velocity beta = dq_ref/dl [rad/s] at one value of l [s]."""
         return self.at(l)[1]
