@@ -96,8 +96,11 @@ def _run_one(name: str, scenario: str, out: str, fmu_dir, stop_time) -> dict:
 
 
 def _progress_display(queue, names, stop: threading.Event) -> None:
+    """One status line on stderr: redrawn in place on a terminal, a new line every 2 s otherwise."""
     state = {n: "queued" for n in names}
     last = 0.0
+    tty = sys.stderr.isatty()
+    period, end = (0.2, "") if tty else (2.0, "\n")
     while not stop.is_set() or not queue.empty():
         try:
             name, k, n = queue.get(timeout=0.1)
@@ -105,10 +108,11 @@ def _progress_display(queue, names, stop: threading.Event) -> None:
         except Exception:  # noqa: BLE001 - queue.Empty, or the queue closing at the end
             pass
         now = time.monotonic()
-        if now - last > 0.2 or stop.is_set():
-            print("\r" + "  ".join(f"{n}: {s}" for n, s in state.items()), end="", file=sys.stderr, flush=True)
+        if now - last > period:
+            print(("\r" if tty else "") + "  ".join(f"{n}: {s}" for n, s in state.items()), end=end,
+                  file=sys.stderr, flush=True)
             last = now
-    print(file=sys.stderr)
+    print(("\r" if tty else "") + "  ".join(f"{n}: {s}" for n, s in state.items()), file=sys.stderr)
 
 
 def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -> list[dict]:

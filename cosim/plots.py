@@ -47,13 +47,17 @@ def paper_figures(runs: Sequence[tuple[str, object]], signals: Mapping, out: Pat
     ts = signals.get("time", "time")
     paths = []
 
-    fig, (ax,) = _figure("Fig. 4: reference (dashed) and actual (solid) crank angle")
-    for (label, res), color in zip(runs, COLORS):
-        ax.plot(res[ts], res[signals["q_ref"]], "--", color=color, lw=1.0)
-        ax.plot(res[ts], res[signals["q"]], "-", color=color, lw=1.4, label=label)
-    ax.set(xlabel="time [s]", ylabel="crank angle [rad]")
-    ax.legend(loc="lower right")
-    ax.grid(alpha=0.3)
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 3.8), gridspec_kw={"width_ratios": [3, 2]})
+    fig.suptitle("Fig. 4: reference (dashed) and actual (solid) crank angle")
+    for ax in axes:
+        for (label, res), color in zip(runs, COLORS):
+            ax.plot(res[ts], res[signals["q_ref"]], "--", color=color, lw=1.0)
+            ax.plot(res[ts], res[signals["q"]], "-", color=color, lw=1.4, label=label)
+        ax.set(xlabel="time [s]", ylabel="crank angle [rad]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower right")
+    q_end = max(float(res[signals["q_ref"]][-1]) for _, res in runs)
+    axes[1].set(xlim=(0.9, 1.6), ylim=(q_end - 0.08, q_end + 0.01), title="arrival (zoom)")
     paths.append(_save(fig, out / "fig4_crank_angle.png"))
 
     fig, (ax_tau, ax_l) = _figure("Fig. 5: time delay tau and action reference parameter l", rows=2)

@@ -1,0 +1,137 @@
+"""The real FMUs co-simulated by the master on the paper's maneuver (section 4).
+
+FMUs are built once per session (conftest ``fmu_dir``) and every co-simulation runs in
+a subprocess (the CLI), since all pythonfmu FMUs of a process share one interpreter.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.metrics import dynamic_strain
+from cosim.paper import static_strain_tables
+from cosim.results import read_csv
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "cosim" / "scenarios"
+H = 1e-3
+
+
+@pytest.fixture(scope="module")
+def fmus(fmu_dir) -> Path:
+    for name in ("DelayedReferenceControl", "FlexibleFourBar"):
+        if not (fmu_dir / f"{name}.fmu").exists():
+            pytest.skip(f"{name}.fmu is not buildable yet")
+    return fmu_dir
+
+
+def cosim(fmus: Path, out: Path, run: str, stop: float, *extra: str) -> tuple:
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(SCENARIOS / f"paper_{run}.toml"),
+                           "-o", str(out), "--fmu-dir", str(fmus), "-q", "--set", f"stop_time={stop}", *extra],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    name = "inner" if run == "inner" else f"drc_{run}"
+    return read_csv(out / f"{name}.csv"), json.loads((out / f"{name}.status.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def runs(fmus, tmp_path_factory):
+    """inner loop alone for 2 s and DRC "b" for the full 4 s."""
+    out = tmp_path_factory.mktemp("paper_runs")
+    return {"inner": cosim(fmus, out, "inner", 2.0)[0], "b": cosim(fmus, out, "b", 4.0)[0]}
+
+
+def test_drc_lowers_the_peak_dynamic_strain_of_both_gauges(runs):
+    tables = static_strain_tables()
+    window = {k: r.time <= 2.0 for k, r in runs.items()}
+    for gauge in ("crank", "follower"):
+        peaks = {k: np.abs(dynamic_strain(r[f"plant.strain_{gauge}"][window[k]], r["plant.q"][window[k]],
+                                          *tables[gauge])).max() for k, r in runs.items()}
+        assert peaks["b"] < 0.9 * peaks["inner"], (gauge, peaks)
+
+
+def test_tau_is_zero_until_the_motion_starts_and_the_inner_loop_has_none(runs):
+    b = runs["b"]
+    before = b.time <= 0.5
+    assert np.all(b["DRC.tau"][before] == 0.0)
+    assert np.abs(b["DRC.tau"]).max() > 1e-3  # and it does act during the motion
+    assert np.all(runs["inner"]["DRC.tau"] == 0.0)
+    # l = t - tau by definition
+    np.testing.assert_allclose(b["DRC.l"], b.time - b["DRC.tau"], atol=1e-12)
+
+
+def test_crank_ends_at_the_target(runs):
+    b = runs["b"]
+    assert abs(b["plant.q"][-1] - 0.7) < 1e-3
+    assert abs(b["DRC.q_ref"][-1] - 0.7) < 1e-9  # the delayed reference has arrived by 4 s
+
+
+def hand_coupled(preset: str, drc_enabled: bool, steps: int, h: float = H) -> dict:
+    """The same Jacobi coupling written out over the Python APIs (no FMI at all)."""
+    from dataclasses import replace
+
+    from drc_fmu.design import parameter_set
+    from drc_fmu.drc import DelayedReferenceControl
+    from drc_fmu.plant import Plant
+
+    params = replace(parameter_set(preset), drc_enabled=drc_enabled)
+    drc = DelayedReferenceControl(params, t0=0.0)
+    plant = Plant()
+    d = drc.outputs()
+    p = dict(plant.outputs)
+    rows = [(0.0, d[0], d[2], p["q"], p["strain_crank"], p["strain_follower"])]
+    for k in range(steps):
+        t = k * h
+        d_next = drc.step(t, h, (p["strain_crank"], p["strain_follower"]))  # plant outputs at t_k
+        p = dict(plant.step(t, h, d[0]))  # q_ref at t_k
+        d = d_next
+        rows.append(((k + 1) * h, d[0], d[2], p["q"], p["strain_crank"], p["strain_follower"]))
+    names = ("time", "DRC.q_ref", "DRC.tau", "plant.q", "plant.strain_crank", "plant.strain_follower")
+    return dict(zip(names, np.array(rows).T))
+
+
+def test_master_equals_a_hand_coupled_python_run(fmus, tmp_path):
+    res, status = cosim(fmus, tmp_path, "b", 1.0)
+    assert status["algorithm"] == "jacobi" and status["steps"] == 1000
+    ref = hand_coupled("b", True, 1000)
+    np.testing.assert_array_equal(res.time, ref["time"])
+    for name in ("DRC.q_ref", "DRC.tau", "plant.q"):
+        np.testing.assert_allclose(res[name], ref[name], rtol=0, atol=1e-12, err_msg=name)
+    for name in ("plant.strain_crank", "plant.strain_follower"):
+        np.testing.assert_allclose(res[name], ref[name], rtol=0, atol=1e-15, err_msg=name)
+
+
+def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
+    import csv
+
+    from cosim.paper import load_paper, run_metrics_of
+
+    out = tmp_path / "paper"
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "paper", "-o", str(out), "--fmu-dir", str(fmus),
+                           "--stop-time", "2.0"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    job, tables = load_paper(), static_strain_tables()
+    with open(out / "summary.csv") as f:
+        rows = {r["run"]: r for r in csv.DictReader(f)}
+    assert list(rows) == ["inner", "drc_a", "drc_b", "drc_c"]
+    for name, row in rows.items():
+        res = read_csv(out / f"{name}.csv")
+        assert res.time[-1] == 2.0
+        again = run_metrics_of(res, job, tables)
+        for key in ("rise_time", "peak_tau", "peak_crank", "rms_follower", "final_error"):
+            assert float(row[key]) == again[key], (name, key)
+    # every DRC controller lowers both peaks; a higher gain lowers them more (a > b > c)
+    for gauge in ("crank", "follower"):
+        peaks = [float(rows[n][f"peak_{gauge}"]) for n in ("inner", "drc_c", "drc_b", "drc_a")]
+        assert peaks == sorted(peaks, reverse=True), (gauge, peaks)
+    assert float(rows["inner"]["peak_tau"]) == 0.0
+    for fig in ("fig4_crank_angle", "fig5_tau_l", "fig6_crank_strain", "fig7_follower_strain"):
+        data = (out / f"{fig}.png").read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    assert "| inner loop alone |" in (out / "summary.md").read_text()
+    assert "| DRC b | yes |" in (out / "eigenvalues.md").read_text()
