@@ -21,6 +21,8 @@ The master knows nothing of what the FMUs model.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -123,6 +125,28 @@ class RunResult:
     failure: Failure | None = None
     timing: dict | None = None
     data: np.ndarray | None = None
+
+
+def _catch_sigint(flag: list):
+    """Make Ctrl-C set `flag` instead of raising inside whatever runs (an FMU's Python doStep
+    would turn the KeyboardInterrupt into fmi2Fatal); a second Ctrl-C raises as usual.
+    Returns the previous handler, or None off the main thread (where nothing is changed)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    previous = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):
+        if flag:
+            signal.signal(signal.SIGINT, previous)
+            raise KeyboardInterrupt
+        flag.append(True)
+    signal.signal(signal.SIGINT, handler)
+    return previous
+
+
+def _restore_sigint(previous) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGINT, previous)
 
 
 def split_name(ref: str) -> tuple[str, str]:
@@ -264,6 +288,8 @@ class Master:
         clock = time.perf_counter
         tm = {"doStep": [0.0] * len(self.components), "exchange": 0.0, "record": 0.0, "steps": 0}
         t_start_run = clock()
+        stop_request = []  # Ctrl-C sets it; the loop stops at the next communication point
+        previous_handler = _catch_sigint(stop_request)
         where = [None, "fmi2Instantiate"]  # component name, FMI function: updated before each call
         done = 0
         failure = None
@@ -352,17 +378,21 @@ class Master:
                     tm["steps"] += 1
                 if progress is not None and done % progress_every == 0:
                     progress(done, n)
+                if stop_request:
+                    raise KeyboardInterrupt
         except FMICallException as e:
             comp = self.component(where[0]) if where[0] else None
             status = STATUS_LABELS[e.status] if 0 <= e.status < len(STATUS_LABELS) else str(e.status)
             failure = Failure(t0 + done * h, done, where[0], where[1], status, comp.last_log if comp else None, str(e))
         except KeyboardInterrupt:
-            failure = Failure(t0 + done * h, done, None, where[1], "interrupted", None, "KeyboardInterrupt (Ctrl-C)")
+            failure = Failure(t0 + done * h, done, None, "between steps" if stop_request else where[1],
+                              "interrupted", None, "KeyboardInterrupt (Ctrl-C)")
         except (CosimError, Exception) as e:  # noqa: BLE001 - any FMU/ctypes failure ends the run cleanly
             comp = self.component(where[0]) if where[0] in self.index else None
             failure = Failure(t0 + done * h, done, where[0], where[1], "exception", comp.last_log if comp else None,
                               f"{type(e).__name__}: {e}")
         finally:
+            _restore_sigint(previous_handler)
             if writer is not None:
                 writer.close()
             for comp in self.components:

@@ -134,6 +134,15 @@ def test_fmu_error_status_keeps_rows_and_says_where(tmp_path, integrator):
     assert "[B] ERROR" in proc.stderr and "refusing the step" in proc.stderr
 
 
+def test_fatal_status_from_a_python_exception_in_the_fmu(tmp_path, integrator):
+    proc, res, status = run_loop(tmp_path, integrator, "fatal", "gauss-seidel",
+                                 b_start=", fail_time = 0.25, fail_raise = 1.0")
+    assert proc.returncode == 1, proc.stderr  # reported, not a crash
+    fail = status["failure"]
+    assert (fail["component"], fail["status"], fail["step"]) == ("B", "fatal", 3)
+    assert len(res) == 4 and res.time[-1] == pytest.approx(0.3)
+
+
 def test_ctrl_c_keeps_complete_rows(tmp_path, integrator):
     scenario = write_loop(tmp_path, integrator, "long", "jacobi", step=1e-4, stop=1e4)
     out = tmp_path / "out"
@@ -148,6 +157,7 @@ def test_ctrl_c_keeps_complete_rows(tmp_path, integrator):
     assert proc.returncode == 1, stderr
     status = json.loads((out / "long.status.json").read_text())
     assert status["failure"]["status"] == "interrupted"
+    assert status["failure"]["function"] == "between steps"  # not inside an FMU's doStep
     res = read_csv(csv)
     assert len(res) == status["steps"] + 1 > 100  # flushed on exit: nothing lost beyond the last step
     np.testing.assert_array_equal(res.time, np.arange(len(res)) * 1e-4)

@@ -2,7 +2,8 @@
 
 ``y = x`` is the output, so there is no direct feed-through. With ``fail_time >= 0`` the
 FMU logs an error and returns fmi2Discard from the first doStep starting at or after
-``fail_time``, which lets the tests interrupt a run at a known time.
+``fail_time``, which lets the tests interrupt a run at a known time; with ``fail_raise = 1``
+it raises a Python exception instead, which pythonfmu turns into fmi2Fatal.
 """
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -20,9 +21,10 @@ class CosimTestIntegrator(Fmi2Slave):
         self.x0 = 0.0
         self.gain = 1.0
         self.fail_time = -1.0
+        self.fail_raise = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input))
         self.register_variable(Real("y", causality=Fmi2Causality.output))
-        for name in ("x0", "gain", "fail_time"):
+        for name in ("x0", "gain", "fail_time", "fail_raise"):
             self.register_variable(Real(name, causality=Fmi2Causality.parameter,
                                         variability=Fmi2Variability.tunable))
 
@@ -32,6 +34,8 @@ class CosimTestIntegrator(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         if self.fail_time >= 0 and current_time >= self.fail_time - 1e-9:
+            if self.fail_raise:
+                raise RuntimeError(f"integrator exploded at t = {current_time:.6g} s")
             self.log(f"refusing the step at t = {current_time:.6g} s (fail_time reached)", Fmi2Status.error)
             return False
         self.y += step_size * self.gain * self.u
