@@ -35,10 +35,19 @@ def _scenario_table(args) -> dict:
     return table
 
 
+def buildable() -> list[str]:
+    """Model identifiers whose FMU script exists in fmus/ (all of them in a complete checkout)."""
+    from drc_fmu.build import FMU_SOURCES, FMUS
+
+    return [name for name, script in FMUS.items() if (FMU_SOURCES / script).exists()]
+
+
 def cmd_build(args) -> int:
     from drc_fmu.build import build
 
-    for path in build(out=args.out, force=args.force) if args.out else build(force=args.force):
+    names = buildable()
+    kwargs = {"out": args.out} if args.out else {}
+    for path in build(names, force=args.force, **kwargs):
         print(path)
     return 0
 

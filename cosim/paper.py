@@ -115,6 +115,15 @@ def _progress_display(queue, names, stop: threading.Event) -> None:
     print(("\r" if tty else "") + "  ".join(f"{n}: {s}" for n, s in state.items()), file=sys.stderr)
 
 
+def preflight(job: dict, out: Path, fmu_dir=None) -> None:
+    """Resolve every run here (files, components, variables) so a bad name fails before any process starts."""
+    from .master import Master
+    from .scenario import experiment_from_table
+
+    for run in job["runs"]:
+        Master(experiment_from_table(load_raw(run["scenario"]), out, fmu_dir), log_sink=None)
+
+
 def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -> list[dict]:
     """Run every run of `job` into `out` with `jobs` processes; return their summaries."""
     ctx = mp.get_context("spawn")
@@ -208,9 +217,12 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
     if fmu_dir is None and build:
         from drc_fmu.build import build as build_fmus
 
-        build_fmus(quiet=False)
+        from .cli import buildable
+
+        build_fmus(buildable(), quiet=False)
     t_built = time.perf_counter()
     job = load_paper(job_file)
+    preflight(job, out, fmu_dir)
     results = run_all(job, out, jobs, fmu_dir, stop_time)
     t_ran = time.perf_counter()
     failed = [r for r in results if not r["completed"]]
