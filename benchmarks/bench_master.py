@@ -59,7 +59,6 @@ def bench(name: str, experiment, steps: int) -> None:
     m = Master(experiment, log_sink=None)
     plain = m.run()
     assert plain.completed, plain.failure
-    t_plain = plain_wall = None
     m = Master(experiment, log_sink=None)
     t0 = time.perf_counter()
     plain = m.run()
@@ -92,6 +91,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=4000)
     p.add_argument("--real", action="store_true", help="also the paper wiring on fmus/*.fmu")
+    p.add_argument("--fmu-dir", help="with --real: take the FMUs from this folder instead of fmus/")
     args = p.parse_args(argv)
 
     from build_test_fmus import build
@@ -106,9 +106,10 @@ def main(argv=None) -> int:
                          [("A.y", "B.u"), ("B.y", "A.u")], h, args.steps * h, output=Path(tmp) / "loop.csv")
         bench("two test integrators", exp, args.steps)
         if args.real:
-            exp = load_scenario(ROOT / "cosim" / "scenarios" / "paper_b.toml", output_dir=tmp)
+            exp = load_scenario(ROOT / "cosim" / "scenarios" / "paper_b.toml", output_dir=tmp,
+                                fmu_dir=args.fmu_dir)
             exp.stop_time = args.steps * exp.step
-            bench("paper wiring, DRC b (real FMUs)", exp, args.steps)
+            bench(f"paper wiring, DRC b ({args.fmu_dir or 'fmus/'})", exp, args.steps)
     return 0
 
 
