@@ -114,7 +114,7 @@ def test_paper_scenario_agrees_between_fmpy_and_libcosim(paper_runs):
     assert f["columns"] == lc["columns"]
     a, b = np.array(f["data"]), np.array(lc["data"])
     assert a.shape == b.shape == (2001, len(COMPARED) + 1)
-    np.testing.assert_array_equal(a[:, 0], b[:, 0])
+    np.testing.assert_allclose(a[:, 0], b[:, 0], rtol=0, atol=1e-12)  # t0 + k h vs integer ns / 1e9
     for i, name in enumerate(COMPARED, start=1):
         peak = np.max(np.abs(a[:, i]))
         assert peak > 0, name
