@@ -1,10 +1,14 @@
 """A second, independent master: libcosim (Open Simulation Platform, C++) runs the same
 experiments as the project's FMPy master, from the same scenario files and FMUs.
 
-Both use Jacobi exchange with the same step, so the results must agree to round-off; the
-only difference in what the FMUs see is how the masters represent time (libcosim counts
-integer nanoseconds, the FMPy master computes t0 + k h). Stated tolerance: each compared
-signal within 1e-9 of its own peak magnitude (observed: ~1e-16, i.e. bit-level).
+Both use Jacobi exchange with the same step and the same FMUs. They differ in how they
+represent time: libcosim counts integer nanoseconds and hands the FMU a step size
+t_{k+1} - t_k computed in doubles (0.0010000000000000009 instead of 0.001 at some steps),
+the FMPy master hands it exactly h. The plant's modified-Newton solver (tol 1e-9 m) turns
+those ulps into differences at its tolerance level, so the stated tolerances are absolute
+and physical: crank angle 1e-7 rad (the paper's encoder resolves 7.9e-5 rad), tau 1e-7 s,
+strains 1e-8 (gauges resolve about 1e-6). Observed over the 2 s paper run (DRC "b"):
+4.5e-9 rad, 5.1e-9 s, 4.9e-10 and 4.1e-10.
 
 libcosim loads pythonfmu FMUs in-process, so every run happens in a fresh interpreter.
 """
@@ -16,7 +20,7 @@ from helpers import PROJECT, run_json
 PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 SCENARIO = PROJECT / "cosim" / "scenarios" / "paper_b.toml"
 COMPARED = ("plant.q", "DRC.tau", "plant.strain_crank", "plant.strain_follower")
-TOLERANCE = 1e-9  # of each signal's peak |value|
+TOLERANCE = {"plant.q": 1e-7, "DRC.tau": 1e-7, "plant.strain_crank": 1e-8, "plant.strain_follower": 1e-8}
 
 
 @pytest.fixture(scope="module")
@@ -116,9 +120,8 @@ def test_paper_scenario_agrees_between_fmpy_and_libcosim(paper_runs):
     assert a.shape == b.shape == (2001, len(COMPARED) + 1)
     np.testing.assert_allclose(a[:, 0], b[:, 0], rtol=0, atol=1e-12)  # t0 + k h vs integer ns / 1e9
     for i, name in enumerate(COMPARED, start=1):
-        peak = np.max(np.abs(a[:, i]))
-        assert peak > 0, name
-        assert np.max(np.abs(a[:, i] - b[:, i])) <= TOLERANCE * peak, name
+        assert np.max(np.abs(a[:, i])) > 100 * TOLERANCE[name], name  # the signal is not trivially small
+        assert np.max(np.abs(a[:, i] - b[:, i])) <= TOLERANCE[name], name
     # the move happened in both: the crank reached the target and the DRC acted
     assert a[-1, 1] == pytest.approx(0.7, abs=5e-3)
     assert np.max(np.abs(b[:, 2])) > 1e-4

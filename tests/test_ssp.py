@@ -61,20 +61,26 @@ def test_validation_reports_a_broken_ssd(probe_ssp, tmp_path):
     assert any("sideways" in e for e in errors)
 
 
-BINDINGS = """
+# libcosim and FMPy each get their own interpreter: with pythonfmu FMUs loaded by both in one
+# process, the process can abort at exit ("corrupted double-linked list", seen once in ~10 runs)
+BINDINGS_LIBCOSIM = """
 import json
 from cosim import ssp
 lc = ssp.run_libcosim(r"{path}", 0.1)
+print(json.dumps({{"lc_time": lc.time.tolist(), "lc_a": lc["a.y"].tolist()}}))
+"""
+BINDINGS_FMPY = """
+import json
+from cosim import ssp
 ignored = ssp.run_fmpy(r"{path}", 0.1, 1.0, apply_bindings=False)
 bound = ssp.run_fmpy(r"{path}", 0.1, 1.0)
-print(json.dumps({{"lc_time": lc.time.tolist(), "lc_a": lc["a.y"].tolist(),
-                  "ignored": ignored["a.y"].tolist(), "bound": bound["a.y"].tolist(),
+print(json.dumps({{"ignored": ignored["a.y"].tolist(), "bound": bound["a.y"].tolist(),
                   "bound_b_u": bound["b.u"].tolist()}}))
 """
 
 
 def test_libcosim_applies_the_bindings_fmpy_ignores_them_and_the_workaround_fixes_it(probe_ssp):
-    out = run_json(BINDINGS.format(path=probe_ssp))
+    out = {**run_json(BINDINGS_LIBCOSIM.format(path=probe_ssp)), **run_json(BINDINGS_FMPY.format(path=probe_ssp))}
     # libcosim: gain 2 and u 1 from a.ssv, so y_a = 2 t (rows after each step, t = 0.1 .. 1.0)
     assert out["lc_time"] == pytest.approx([0.1 * k for k in range(1, 11)])
     assert out["lc_a"] == pytest.approx([0.2 * k for k in range(1, 11)])
@@ -89,27 +95,32 @@ def test_libcosim_applies_the_bindings_fmpy_ignores_them_and_the_workaround_fixe
 
 PAPER = """
 import json, numpy as np
-from cosim import ssp
 from cosim.scenario import load_scenario
-from cosim.master import run
 exp = load_scenario(r"{scenario}", fmu_dir=r"{fmu_dir}", overrides={{"stop_time": 1.5}})
-path = ssp.export(exp, r"{out}")
-errors = ssp.validate(path)
 names = ["plant.q", "DRC.tau", "plant.strain_crank", "plant.strain_follower"]
-lc = ssp.run_libcosim(path, exp.step, record=names)
-exp.record = names
-ref = run(exp, log_sink=None)
-print(json.dumps({{"errors": errors, "lc": lc.data.tolist(), "ref": np.asarray(ref.data).tolist()}}))
+if "{master}" == "libcosim":
+    from cosim import ssp
+    path = ssp.export(exp, r"{out}")
+    errors = ssp.validate(path)
+    data = ssp.run_libcosim(path, exp.step, record=names).data
+else:
+    from cosim.master import run
+    exp.record = names
+    errors, data = [], np.asarray(run(exp, log_sink=None).data)
+print(json.dumps({{"errors": errors, "data": data.tolist()}}))
 """
 
 
 def test_paper_scenario_ssp_runs_in_libcosim_like_the_fmpy_master(fmu_dir, tmp_path):
     if not all((fmu_dir / f"{m}.fmu").exists() for m in ("DelayedReferenceControl", "FlexibleFourBar")):
         pytest.skip("both FMUs are needed for the paper scenario")
-    out = run_json(PAPER.format(scenario=SCENARIO, fmu_dir=fmu_dir, out=tmp_path / "paper_b.ssp"))
+    args = dict(scenario=SCENARIO, fmu_dir=fmu_dir, out=tmp_path / "paper_b.ssp")
+    out = run_json(PAPER.format(master="libcosim", **args))
+    ref = np.array(run_json(PAPER.format(master="fmpy", **args))["data"])
     assert out["errors"] == []
-    lc, ref = np.array(out["lc"]), np.array(out["ref"])
+    lc = np.array(out["data"])
     np.testing.assert_allclose(lc[:, 0], ref[1:, 0], atol=1e-12)  # libcosim rows start after step 1
-    for i in range(1, lc.shape[1]):
-        peak = np.max(np.abs(ref[:, i]))
-        assert peak > 0 and np.max(np.abs(lc[:, i] - ref[1:, i])) <= 1e-9 * peak
+    # libcosim vs the FMPy master differ at the plant solver's tolerance (see test_libcosim.py)
+    for i, tol in enumerate((1e-7, 1e-7, 1e-8, 1e-8), start=1):
+        assert np.max(np.abs(ref[:, i])) > 100 * tol
+        assert np.max(np.abs(lc[:, i] - ref[1:, i])) <= tol
