@@ -142,3 +142,34 @@ def test_drc_in_clean_venv_matches_the_python_controller(clean_python, fmu_dir, 
     # the record made the DRC act, and the delayed reference still ends on the planned target
     assert np.max(np.abs(out["tau"])) > 1e-3
     assert out["q_ref"][-1] == pytest.approx(params.q_end, abs=1e-6)
+
+
+# ----------------------------------------------------------------------------------- the plant
+
+Q_BREAKS = [0.0, 0.2, 0.5, 1.5]
+Q_REF = [0.0, 0.0, 0.1, 0.1]
+
+
+def test_plant_in_clean_venv_matches_the_python_plant(clean_python, fmu_dir, tmp_path):
+    from drc_fmu.plant import Plant
+
+    fmu = built(fmu_dir, "FlexibleFourBar")
+    h, stop = 1e-3, 1.5
+    write_csv(tmp_path / "q_ref.csv", {"time": Q_BREAKS, "q_ref": Q_REF})
+    proc = run_clean(clean_python, "-m", "fmpy", "simulate", str(fmu), "--input-file", "q_ref.csv",
+                     "--stop-time", str(stop), "--output-interval", str(h), "--output-file", "out.csv",
+                     cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = read_csv(tmp_path / "out.csv")
+    t = out["time"]
+    assert len(t) == round(stop / h) + 1
+
+    plant = Plant()
+    ref = [plant.outputs] + [plant.step(tk, h, float(np.interp(tk, Q_BREAKS, Q_REF))) for tk in t[:-1]]
+    # the same code on possibly another numpy build: equal up to the plant's Newton tolerance
+    for name, tol in (("q", 1e-7), ("strain_crank", 1e-8), ("strain_follower", 1e-8), ("motor_torque", 1e-4)):
+        np.testing.assert_allclose(out[name], [r[name] for r in ref], rtol=0, atol=tol, err_msg=name)
+    # and the servo did its job: the crank followed the 0.1 rad ramp (0.33 rad/s) and is settling
+    # there, 1 s later moving at under a tenth of the ramp speed
+    assert out["q"][-1] == pytest.approx(0.1, abs=1e-3)
+    assert abs(out["qd"][-1]) < 0.1 * 0.1 / 0.3
