@@ -102,10 +102,9 @@ class GeneralizedAlpha:
         self.max_iter = max_iter
         self.refresh_ratio = refresh_ratio
         self.extrapolate = extrapolate
-        self._inverse = None
         self._matrix = None
         self._matrix_h = None
-        self._inverse_key = None
+        self._inverses = {}
         self.stats = {"steps": 0, "iterations": 0, "refreshes": 0}
         self.reset(x, v, load)
 
@@ -125,23 +124,28 @@ class GeneralizedAlpha:
     def set_state(self, state) -> None:
         self.x, self.v, self.acc, self.acc_prev, self.a = (np.array(s, dtype=float) for s in state)
 
-    def _refresh(self, x, v, h, drive_damping) -> None:
+    def _refresh(self, x, v, h) -> None:
         mass, _ = self.evaluate(x, v)
         damping, stiffness = self.tangent(x, v)
         scale = (1.0 - self.alpha_f) / (1.0 - self.alpha_m)
         self._matrix = mass + (h * self.gamma * scale) * damping + (h * h * self.beta * scale) * stiffness
         self._matrix_h = h
-        self._set_drive_damping(drive_damping)
+        self._inverses = {}
         self.stats["refreshes"] += 1
 
-    def _set_drive_damping(self, drive_damping) -> None:
-        scale = (1.0 - self.alpha_f) / (1.0 - self.alpha_m)
-        matrix = self._matrix.copy()
-        matrix[-1, -1] += self._matrix_h * self.gamma * scale * drive_damping
-        self._inverse = np.linalg.inv(matrix)
-        self._inverse_key = (self._matrix_h, drive_damping)
+    def _inverse_for(self, slope: float) -> np.ndarray:
+        """Inverse iteration matrix with the drive's -dT/domega `slope` on the last coordinate."""
+        found = self._inverses.get(slope)
+        if found is None:
+            scale = (1.0 - self.alpha_f) / (1.0 - self.alpha_m)
+            matrix = self._matrix.copy()
+            matrix[-1, -1] += self._matrix_h * self.gamma * scale * slope
+            if len(self._inverses) > 4:
+                self._inverses.clear()
+            found = self._inverses[slope] = np.linalg.inv(matrix)
+        return found
 
-    def step(self, h: float, load, drive_damping: float = 0.0) -> int:
+    def step(self, h: float, load, drive=None) -> int:
         """Advance by `h` [s]; return the number of iterations.
 
         Parameters
@@ -150,10 +154,11 @@ class GeneralizedAlpha:
             Step length [s].
         load : (n,) array
             External load at the step end.
-        drive_damping : float
-            ``d`` of a load ``-d x'_last`` at the step end (the speed loop of
-            the drive acting on the last coordinate, the crank), treated
-            implicitly.
+        drive : callable, optional
+            ``drive(v_last) -> (torque, slope)``: a step-end load on the last
+            coordinate (the crank) that depends on its step-end velocity, with
+            ``slope = -d torque / d v_last >= 0`` (the drive's speed loop),
+            treated implicitly.
         """
         am, af, gamma, beta = self.alpha_m, self.alpha_f, self.gamma, self.beta
         scale = (1.0 - af) / (1.0 - am)
@@ -164,38 +169,39 @@ class GeneralizedAlpha:
         dx_dacc = h * h * beta * scale
         dv_dacc = h * gamma * scale
         predictor = self.acc + self.extrapolate * (self.acc - self.acc_prev)
-        if self._inverse is None or self._matrix_h != h:
-            self._refresh(x_known + dx_dacc * predictor, v_known + dv_dacc * predictor, h, drive_damping)
-        elif self._inverse_key[1] != drive_damping:
-            self._set_drive_damping(drive_damping)
+        if self._matrix is None or self._matrix_h != h:
+            self._refresh(x_known + dx_dacc * predictor, v_known + dv_dacc * predictor, h)
         tol_acc = self.tol / dx_dacc  # the test is on the position correction
         evaluate = self.evaluate
-        for attempt in range(2):
-            acc = predictor.copy()
+        for attempt in range(3):
+            acc = predictor.copy() if attempt == 0 else self.acc.copy()
             previous = np.inf
-            for iteration in range(1, self.max_iter + 1):
+            limit = self.max_iter * (1 + attempt)
+            for iteration in range(1, limit + 1):
                 x = x_known + dx_dacc * acc
                 v = v_known + dv_dacc * acc
                 mass, force = evaluate(x, v)
                 force += load
                 force -= mass @ acc
-                force[-1] -= drive_damping * v[-1]
-                correction = self._inverse @ force
+                slope = 0.0
+                if drive is not None:
+                    torque, slope = drive(v[-1])
+                    force[-1] += torque
+                correction = self._inverse_for(slope) @ force
                 acc += correction
                 size = max(correction.max(), -correction.min())
                 if size <= tol_acc:
                     break
                 if size > self.refresh_ratio * previous and attempt == 0:
-                    break  # contracting too slowly: refresh and retry from the predictor
+                    break  # contracting too slowly: refresh and retry
                 previous = size
-            else:
-                size = np.inf
             self.stats["iterations"] += iteration
             if size <= tol_acc:
                 break
-            self._refresh(x, v, h, drive_damping)
+            # refresh at the best available estimate of the step end; retry from the old acceleration
+            self._refresh(x, v, h) if np.all(np.isfinite(x)) else self._refresh(self.x, self.v, h)
         else:
-            raise ConvergenceError(f"generalized-alpha Newton did not converge in {self.max_iter} iterations "
+            raise ConvergenceError(f"generalized-alpha Newton did not converge in {limit} iterations "
                                    f"(last position correction {size * dx_dacc:.3e} m, tol {self.tol:.1e} m) "
                                    f"at step h = {h:g} s")
         self.a = a_known + scale * acc

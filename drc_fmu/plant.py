@@ -13,8 +13,11 @@ Two fidelity levels share the servo and the outputs:
     + dstrain_dq (q - q_e)``.
 
 Time handling: `step` advances by any positive ``dt``, split into
-``ceil(dt / h)`` equal internal steps; the servo samples once per internal
-step (the drive runs at the internal rate) and the inputs are held over ``dt``.
+``ceil(dt / h)`` equal internal steps; the position loop samples once per
+internal step. The disturbance is held over ``dt``; the position reference is
+interpolated linearly from the previous step's value to the new one across
+the internal steps (the "fine interpolation" of a drive fed by a slower
+master), so with ``dt = h`` it is simply held.
 The plant starts in static equilibrium at ``q0`` with the servo integral
 holding the gravity torque, so a constant reference ``q_ref = q0`` keeps it still.
 """
@@ -164,6 +167,7 @@ class Plant:
             self.integrator = GeneralizedAlpha(self._evaluate, self._tangent, x, np.zeros(x.size), self._load,
                                                rho_inf=self.rho_inf)
         self.servo.reset(q0, holding if self.servo_on else 0.0)
+        self._q_ref_last = q0
         self.outputs = self._outputs()
 
     # ---------------------------------------------------------------- state
@@ -171,7 +175,7 @@ class Plant:
         """Deep copy of everything that evolves (for FMU state save/restore)."""
         core = self.z.copy() if self.kind == "linear" else self.integrator.state()
         return {"time": self.time, "core": copy.deepcopy(core), "servo": self.servo.state(),
-                "outputs": dict(self.outputs)}
+                "q_ref_last": self._q_ref_last, "outputs": dict(self.outputs)}
 
     def set_state(self, state: dict) -> None:
         self.time = state["time"]
@@ -180,6 +184,7 @@ class Plant:
         else:
             self.integrator.set_state(state["core"])
         self.servo.set_state(state["servo"])
+        self._q_ref_last = state["q_ref_last"]
         self.outputs = dict(state["outputs"])
 
     # ------------------------------------------------------------- stepping
@@ -214,34 +219,44 @@ class Plant:
         h = dt / count
         servo = self.servo
         linear = self.kind == "linear"
-        for _ in range(count):
+        start = self._q_ref_last
+        for j in range(1, count + 1):
+            # fine interpolation of the reference across the communication step (as drives do)
+            reference = q_ref if j == count else start + (q_ref - start) * (j / count)
             q, qd = self.crank
             external = disturbance + servo.ripple(q)
             if linear:
                 z = self.z
+                w = self._w
+                w[1] = external
                 if self.servo_on:
                     servo.integral, servo.torque = z[-2], z[-1]
-                    servo.sample(q_ref, servo.measure(q), qd, h)
-                    mode = "closed" if not servo.saturated else ("frozen" if servo.freeze else "integrating")
+                    w[0] = servo.sample(reference, servo.measure(q), qd, h)
+                    w[3] = 0.0
+                    new = self._zoh["closed"].step(z, w, h)
+                    limit = servo.gains.torque_limit
+                    if abs(new[-1]) > limit:
+                        w[3] = math.copysign(limit, new[-1])
+                        new = self._zoh["frozen"].step(z, w, h)
+                        if (w[3] > 0.0) != (w[0] - new[2 * self._n - 1] > 0.0):
+                            new = self._zoh["integrating"].step(z, w, h)
+                    self.z = new
                 else:
-                    mode = "frozen"
-                w = self._w
-                w[0] = servo.omega_ref
-                w[1] = external
-                w[3] = servo.saturated
-                self.z = self._zoh[mode].step(z, w, h)
+                    w[0] = w[3] = 0.0
+                    self.z = self._zoh["frozen"].step(z, w, h)
             else:
+                drive = None
                 if self.servo_on:
-                    servo.sample(q_ref, servo.measure(q), qd, h)
-                    torque, drive_damping = servo.torque_affine(qd, h)
-                else:
-                    torque, drive_damping = 0.0, 0.0
-                self._load[-1] = torque + external
-                self.integrator.step(h, self._load, drive_damping)
+                    servo.sample(reference, servo.measure(q), qd, h)
+                    servo.prepare(qd, h)
+                    drive = servo.end_torque
+                self._load[-1] = external
+                self.integrator.step(h, self._load, drive)
                 if self.servo_on:
-                    servo.advance(qd, float(self.integrator.v[-1]), h)
+                    servo.advance(float(self.integrator.v[-1]))
         if linear and self.servo_on:
             servo.integral, servo.torque = float(self.z[-2]), float(self.z[-1])
+        self._q_ref_last = q_ref
         self.time = float(t) + dt
         self.outputs = self._outputs()
         return self.outputs

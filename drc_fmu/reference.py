@@ -3,8 +3,8 @@
 Same equations as `plant.Plant` with ``model="nonlinear"``: the ERLS model
 ``M(x) x'' = f(x, x') + b (T + ripple + disturbance)``, the drive's speed PI
 and current lag in continuous time (state I, T) and the same digital position
-loop of `servo.Servo` sampled every ``h``, its speed reference (and the ripple,
-the saturation decision) held between samples. Between two sample instants
+loop of `servo.Servo` sampled every ``h``, its speed reference (and the ripple)
+held between samples; the torque limit clips the command continuously. Between two sample instants
 the first-order system in y = [x, x', I, T] is integrated by
 ``solve_ivp(method="Radau")`` at ``rtol = 1e-9``; the integration restarts at
 every sample because the held speed reference jumps there. It exists to measure the
@@ -24,15 +24,21 @@ from .plant import OUTPUTS
 from .servo import Servo, ServoGains
 
 
-def _atol(n_elastic: int) -> np.ndarray:
-    """Absolute tolerances of y = [u, q, u', q', I, T]: far below what the outputs resolve."""
-    return np.concatenate([np.full(n_elastic, 1e-13), [1e-12], np.full(n_elastic, 1e-10), [1e-10],
-                           [1e-10, 1e-10]])
+def _atol(n_elastic: int, scale: float = 1.0) -> np.ndarray:
+    """Absolute tolerances of y = [u, q, u', q', I, T] [m, rad, m/s, rad/s, N.m].
+
+    With ``scale = 1``: 1e-11 m on u (strain rows are < 0.3 /m, so < 3e-12 in
+    strain, 1e-6 of the peak dynamic strain of the paper's maneuver), 1e-10 rad
+    on q, 1e-8 on the rates and the drive torques.
+    """
+    return scale * np.concatenate([np.full(n_elastic, 1e-11), [1e-10], np.full(n_elastic, 1e-8), [1e-8],
+                                   [1e-8, 1e-8]])
 
 
 def simulate_reference(q_ref, t_end: float, params: FourBarParams | None = None,
                        servo: ServoGains | None = None, q0: float = 0.0, h: float = 1e-3,
-                       rtol: float = 1e-9, torque_disturbance: float = 0.0) -> dict:
+                       rtol: float = 1e-9, torque_disturbance: float = 0.0, use_jac: bool = True,
+                       atol_scale: float = 1.0) -> dict:
     """Radau solution at the sample instants 0, h, ..., t_end.
 
     Parameters
@@ -65,8 +71,8 @@ def simulate_reference(q_ref, t_end: float, params: FourBarParams | None = None,
     n = e + 1
     y = np.concatenate([u_static, [q0], np.zeros(n), [holding, holding]])
     drive.reset(q0, holding)
-    tc, kpv, ki = g.T_current, g.Kpv, g.Kpv / g.Tiv
-    atol = _atol(e)
+    tc, kpv, ki, limit = g.T_current, g.Kpv, g.Kpv / g.Tiv, g.torque_limit
+    atol = _atol(e, atol_scale)
     held = {"external": 0.0}
 
     def rhs(t, y):
@@ -75,12 +81,13 @@ def simulate_reference(q_ref, t_end: float, params: FourBarParams | None = None,
         force = force.copy()
         force[-1] += torque + held["external"]
         error = drive.omega_ref - v[-1]
-        if drive.saturated:
-            d_integral = 0.0 if drive.freeze else ki * error
-            d_torque = (drive.saturated - torque) / tc
-        else:
-            d_integral = ki * error
-            d_torque = (kpv * error + integral - torque) / tc
+        command = kpv * error + integral
+        d_integral = ki * error
+        if abs(command) > limit:  # clipped command; integral frozen while it pushes into the limit
+            if (command > 0.0) == (error > 0.0):
+                d_integral = 0.0
+            command = math.copysign(limit, command)
+        d_torque = (command - torque) / tc
         return np.concatenate([v, np.linalg.solve(mass, force), [d_integral, d_torque]])
 
     def jac(t, y):
@@ -94,12 +101,9 @@ def simulate_reference(q_ref, t_end: float, params: FourBarParams | None = None,
         j[n:2 * n, n:2 * n] = -m_inv @ damping
         j[n:2 * n, -1] = m_inv[:, -1]
         j[-1, -1] = -1.0 / tc
-        if not drive.saturated:
-            j[-2, 2 * n - 1] = -ki
-            j[-1, 2 * n - 1] = -kpv / tc
-            j[-1, -2] = 1.0 / tc
-        elif not drive.freeze:
-            j[-2, 2 * n - 1] = -ki
+        j[-2, 2 * n - 1] = -ki  # the unclipped loop; Radau only needs an approximate Jacobian
+        j[-1, 2 * n - 1] = -kpv / tc
+        j[-1, -2] = 1.0 / tc
         return j
 
     steps = int(round(t_end / h))
@@ -122,7 +126,7 @@ def simulate_reference(q_ref, t_end: float, params: FourBarParams | None = None,
         drive.integral, drive.torque = y[-2], y[-1]
         drive.sample(reference(times[k]), drive.measure(q), qd, h)
         held["external"] = torque_disturbance + drive.ripple(q)
-        sol = solve_ivp(rhs, (times[k], times[k + 1]), y, method="Radau", rtol=rtol, atol=atol, jac=jac,
+        sol = solve_ivp(rhs, (times[k], times[k + 1]), y, method="Radau", rtol=rtol, atol=atol, jac=jac if use_jac else None,
                         first_step=first_step)
         if not sol.success:
             raise RuntimeError(f"Radau failed at t = {times[k]:g} s: {sol.message}")

@@ -29,10 +29,11 @@ As in the paper's test bed, the loop is split over two devices:
   (Kpv h / J_hf < 2), i.e. a speed bandwidth below ~10 rad/s on the
   0.06 kg.m2 mechanism; real drives close it at 8-16 kHz.
 
-Torque limit: decided at the sample instants. When ``Kpv e + I`` at the sample
-exceeds ``torque_limit``, the current loop is driven by the limit for that step
-and the integral is frozen if integrating would push further into the limit
-(anti-windup by conditional integration). Ripple ``ripple_amplitude
+Torque limit: ``T_current T' = clip(Kpv e + I) - T`` with the integral frozen
+while it would push further into the limit (anti-windup by conditional
+integration). In the stepped plant the clip is applied to the step-end value
+(`end_torque`), continuously in the step-end speed, so the implicit step stays
+well posed; the Radau reference applies it continuously in time. Ripple ``ripple_amplitude
 sin(ripple_periods q)`` is evaluated at the sample and held. The encoder
 (`encoder_lines`, quadrature = 4 counts per line) quantizes the position fed
 back and output; 0 lines = ideal.
@@ -199,16 +200,13 @@ class Servo:
         self.omega_ff = 0.0
         self.q_ref_prev = float(q_ref)
         self.omega_ref = 0.0
-        self.saturated = 0.0  # 0: loop closed; +-torque_limit: driven by the limit this step
-        self.freeze = False
+        self.saturated = 0.0  # 0: loop closed; +-torque_limit: the last step ended on the limit
 
     def state(self) -> tuple:
-        return (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated,
-                self.freeze)
+        return (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated)
 
     def set_state(self, state) -> None:
-        (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated,
-         self.freeze) = state
+        (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated) = state
 
     def coefficients(self, h: float) -> DriveCoefficients:
         found = self._coefficients.get(h)
@@ -241,41 +239,51 @@ class Servo:
             self.omega_ff = decay * self.omega_ff + (1.0 - decay) * (q_ref - self.q_ref_prev) / h
         self.q_ref_prev = q_ref
         self.omega_ref = g.Kpp * (q_ref - q_meas) + self.omega_ff
-        error = self.omega_ref - omega
-        command = g.Kpv * error + self.integral
-        limit = g.torque_limit
-        if abs(command) > limit:
-            self.saturated = math.copysign(limit, command)
-            self.freeze = (command > 0.0) == (error > 0.0)
-        else:
-            self.saturated = 0.0
-            self.freeze = False
         return self.omega_ref
 
-    def torque_affine(self, omega0: float, h: float) -> tuple[float, float]:
-        """``(t0, d)`` with step-end motor torque ``T+ = t0 - d omega+`` [N.m], [N.m.s/rad]."""
-        if self.saturated:
-            return self.saturated + (self.torque - self.saturated) * math.exp(-h / self.gains.T_current), 0.0
+    def prepare(self, omega0: float, h: float) -> None:
+        """Set up `end_torque` for a step of `h` [s] starting at crank speed `omega0` [rad/s]."""
         c = self.coefficients(h)
         e0 = self.omega_ref - omega0
-        t0 = c.p10 * self.integral + c.p11 * self.torque + c.g10 * e0 + c.g11 * self.omega_ref
-        return t0, c.g11
+        self._e0 = e0
+        self._h = h
+        # unclipped step-end torque t0 - d omega1 (closed speed loop, FOH in the speed error)
+        self._t0 = c.p10 * self.integral + c.p11 * self.torque + c.g10 * e0 + c.g11 * self.omega_ref
+        self._d = c.g11
+        limit = self.gains.torque_limit
+        self._high = limit + (self.torque - limit) * c.decay
+        self._low = -limit + (self.torque + limit) * c.decay
 
-    def advance(self, omega0: float, omega1: float, h: float) -> float:
-        """Propagate [I, T] over `h` [s] with the crank speed going from omega0 to omega1; return T."""
-        e0 = self.omega_ref - omega0
+    def end_torque(self, omega1: float) -> tuple[float, float]:
+        """Step-end motor torque [N.m] and -dT/domega1 [N.m.s/rad] for step-end speed `omega1`.
+
+        Within the limit: the closed speed loop (exact for a speed linear in
+        time). Beyond it: the current loop driven by the limit, no speed
+        feedback. The clip acts on the step-end value, continuously in omega1,
+        so the implicit integrator sees a piecewise-linear, monotone drive.
+        """
+        unclipped = self._t0 - self._d * omega1
+        limit = self.gains.torque_limit
+        if unclipped > limit:
+            return self._high, 0.0
+        if unclipped < -limit:
+            return self._low, 0.0
+        return unclipped, self._d
+
+    def advance(self, omega1: float) -> float:
+        """Propagate [I, T] over the prepared step to step-end crank speed `omega1`; return T."""
+        c = self.coefficients(self._h)
+        e0 = self._e0
         e1 = self.omega_ref - omega1
-        if self.saturated:
-            c_decay = math.exp(-h / self.gains.T_current)
-            self.torque = self.saturated + (self.torque - self.saturated) * c_decay
-            if not self.freeze:
-                self.integral += self.gains.Kpv / self.gains.Tiv * h * 0.5 * (e0 + e1)
-            return self.torque
-        c = self.coefficients(h)
-        i0, t0 = self.integral, self.torque
-        self.integral = c.p00 * i0 + c.p01 * t0 + c.g00 * e0 + c.g01 * e1
-        self.torque = c.p10 * i0 + c.p11 * t0 + c.g10 * e0 + c.g11 * e1
-        return self.torque
+        torque, slope = self.end_torque(omega1)
+        if slope:
+            self.integral = c.p00 * self.integral + c.p01 * self.torque + c.g00 * e0 + c.g01 * e1
+        elif (torque > 0.0) != (e1 > 0.0):
+            # saturated: integrate only when that pulls the command back inside (anti-windup)
+            self.integral += c.ki_h * 0.5 * (e0 + e1)
+        self.torque = torque
+        self.saturated = 0.0 if slope else math.copysign(self.gains.torque_limit, torque)
+        return torque
 
 
 def closed_loop_matrix(lin, gains: ServoGains) -> np.ndarray:
