@@ -54,6 +54,18 @@ def to_ns(seconds: float, what: str) -> int:
     return int(ns)
 
 
+def scenario_path(text: str | Path) -> Path:
+    """A scenario file given as a path, or as a file name (with or without .toml) in cosim/scenarios."""
+    path = Path(text)
+    if path.exists():
+        return path
+    bundled = Path(__file__).parent / "scenarios" / path.name
+    for candidate in (bundled, bundled.with_name(bundled.name + ".toml")):
+        if candidate.exists():
+            return candidate
+    return path
+
+
 def as_experiment(scenario, fmu_dir: Path | str | None = None):
     """An Experiment-like object from an Experiment, a mapping of its fields, or a scenario TOML path.
 
@@ -65,7 +77,7 @@ def as_experiment(scenario, fmu_dir: Path | str | None = None):
     if isinstance(scenario, (str, Path)):
         from .scenario import load_scenario
 
-        return load_scenario(scenario, fmu_dir=fmu_dir)
+        return load_scenario(scenario_path(scenario), fmu_dir=fmu_dir)
     if isinstance(scenario, Mapping):
         comps = [SimpleNamespace(name=c["name"], fmu=Path(c["fmu"]), start=dict(c.get("start", {})))
                  for c in scenario["components"]]
@@ -259,7 +271,7 @@ def run(experiment, output: Path | str | None = None, log_level: str = "warning"
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cosim.libcosim_run", description=__doc__.splitlines()[0])
-    parser.add_argument("scenario", help="scenario TOML (read by cosim.scenario)")
+    parser.add_argument("scenario", help="scenario .toml (a path, or a file name in cosim/scenarios)")
     parser.add_argument("--out", default=None, help="results CSV")
     parser.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
     args = parser.parse_args(argv)

@@ -278,16 +278,6 @@ def run_fmpy(path: Path | str, step: float, stop_time: float, apply_bindings: bo
     return simulate_ssp(str(path), stop_time=stop_time, step_size=step, parameter_set=parameter_set)
 
 
-def scenario_path(text: str) -> Path:
-    """A scenario file given as a path, or as a file name in cosim/scenarios."""
-    path = Path(text)
-    if path.exists():
-        return path
-    bundled = Path(__file__).parent / "scenarios" / path.name
-    return bundled if bundled.exists() else bundled.with_suffix(".toml") if bundled.with_suffix(".toml").exists() \
-        else path
-
-
 def add_ssp_command(subparsers, name: str = "ssp"):
     """Add ``<prog> ssp {export,validate,run}`` to an argparse subparsers object; returns the parser.
 
@@ -326,6 +316,8 @@ def main(argv=None) -> int:
 
 
 def _cli_export(args) -> int:
+    from .libcosim_run import scenario_path
+
     print(export(scenario_path(args.scenario), args.out, fmu_dir=args.fmu_dir))
     return 0
 
