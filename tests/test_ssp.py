@@ -103,6 +103,10 @@ if "{master}" == "libcosim":
     path = ssp.export(exp, r"{out}")
     errors = ssp.validate(path)
     data = ssp.run_libcosim(path, exp.step, record=names).data
+elif "{master}" == "fmpy_ssp":
+    from cosim import ssp
+    res = ssp.run_fmpy(r"{out}", exp.step, exp.stop_time)
+    errors, data = [], np.column_stack([res["time"], res["DRC.q_ref"], res["plant.strain_crank"]])
 else:
     from cosim.master import run
     exp.record = names
@@ -120,6 +124,12 @@ def test_paper_scenario_ssp_runs_in_libcosim_like_the_fmpy_master(fmu_dir, tmp_p
     assert out["errors"] == []
     lc = np.array(out["data"])
     np.testing.assert_allclose(lc[:, 0], ref[1:, 0], atol=1e-12)  # libcosim rows start after step 1
+    # FMPy's own SSP runner, given the bindings by the workaround, runs the same loop; its row
+    # labelled t holds the values at t + h, and it only records connectors (no plant.q)
+    fs = np.array(run_json(PAPER.format(master="fmpy_ssp", **args))["data"])
+    assert fs.shape[0] >= lc.shape[0]
+    assert np.max(np.abs(fs[: lc.shape[0], 2] - lc[:, 3])) <= 1e-8
+    assert np.max(np.abs(fs[:, 2])) > 1e-4
     # libcosim vs the FMPy master differ at the plant solver's tolerance (see test_libcosim.py)
     for i, tol in enumerate((1e-7, 1e-7, 1e-8, 1e-8), start=1):
         assert np.max(np.abs(ref[:, i])) > 100 * tol
