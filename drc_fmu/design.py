@@ -28,12 +28,21 @@ Gain scale (the paper's gain units are unknown)
 For beta^2 m2 >> psi (all of the cruise) the added modal damping above is
 c_add = (phi_1^T M_ER)(M_ER^T Omega g)/m2 sum_i k_i C_i phi_1, i.e. a damping
 ratio zeta_add = c_add / (2 omega_1). The paper's Table 2 (controller "b")
-has mode 1 at -2.75 +- 70.4i, zeta = 0.039, of which ~0.009 is structural
-(the Rayleigh damping of DESIGN.md section 2): "b" adds about 0.03.
-`GAIN_SCALE` is the factor from the paper's numbers to gains per unit strain
-that gives "b" zeta_add = `ZETA_ADD_B` on this model (see `gain_scale_for`).
-It is ONE constant: the co-simulation engineer retunes it in closed loop
-(target: "b" peak tau <= 0.5 s with >= 40 % lower peak dynamic strain).
+has mode 1 at -2.75 +- 70.4i, zeta = 0.039, of which ~0.009 is structural:
+matching that ("b" adds `ZETA_ADD_B` = 0.03, `gain_scale_for`) gives a scale
+of 0.12, which proved far too timid in closed loop on the nonlinear plant
+(peak tau 0.026 s, residual vibration 80 % *worse* than the inner loop alone).
+
+`GAIN_SCALE` is therefore chosen in closed loop (`benchmarks/gain_scale_scan.py`,
+nonlinear plant, default servo, 1 ms Jacobi coupling): the peak dynamic
+strain reduction saturates at ~36 % from a scale of ~0.24 on, while the
+residual vibration keeps improving with gain; but the raw gauge strains carry
+the static gravity strain (~2.2e-4 on the crank), which the leaky integrator
+of eq. (16) turns into delay at a rate -K(beta) eps_static, largest at small
+beta, until l stalls (dl/dt -> 0) near the start of the motion. GAIN_SCALE =
+0.48 is the largest scale of the scan at which controller "a" (the highest
+gain) stays clear of that stall (peak tau "a" 0.30 s; at 0.54 it is 0.79 s,
+at 0.60 1.5 s). At 0.48, "b" adds zeta ~0.12 to mode 1 at cruise speed.
 """
 
 from __future__ import annotations
@@ -53,12 +62,12 @@ PAPER_GAINS = {"a": 160.0, "b": 125.0, "c": 100.0}
 ZETA_ADD_B = 0.03
 """Modal damping ratio controller "b" adds to mode 1 (paper Table 2 minus structural)."""
 
-GAIN_SCALE = 0.12
+GAIN_SCALE = 0.48
 """Gain per unit strain per paper gain unit: k_i = sign_i * GAIN_SCALE * PAPER_GAINS[name].
 
-Chosen by :func:`gain_scale_for` (``python -m drc_fmu.design`` prints it) so that
-controller "b" adds ``ZETA_ADD_B`` to mode 1 at cruise speed; rounded to two
-digits. Retune here, in closed loop, and nowhere else.
+Chosen in closed loop (module docstring, `benchmarks/gain_scale_scan.py`):
+the largest scale at which controller "a" does not stall. Retune here and
+nowhere else.
 """
 
 PAPER_MANEUVER = dict(q_start=0.0, q_end=0.7, t_start=0.5, t_motion=0.6,

@@ -37,14 +37,17 @@ def test_parameter_sets_keep_the_paper_ratios_and_constants():
     assert "M_ER[16]" not in values
 
 
-def test_gain_scale_gives_the_documented_added_damping():
+def test_added_damping_matches_table_2_at_the_modal_scale_and_grows_linearly_with_gain():
     data = load_model_data()
-    assert GAIN_SCALE == pytest.approx(gain_scale_for(data), rel=0.05)
+    modal_scale = gain_scale_for(data)          # "b" adds zeta 0.03, as Table 2 implies
+    assert modal_scale == pytest.approx(0.12, rel=0.05)   # the value the design docstring quotes
+    p = parameter_set("b", data, gain_scale=modal_scale)
+    assert added_damping_ratio(data, p.k_crank, p.k_follower) == pytest.approx(0.03, rel=1e-9)
     p = parameter_set("b")
-    assert added_damping_ratio(data, p.k_crank, p.k_follower) == pytest.approx(0.03, rel=0.05)
+    assert added_damping_ratio(data, p.k_crank, p.k_follower) == pytest.approx(0.03 * GAIN_SCALE / modal_scale)
 
 
-def _residual_vibration(k_sign, data, gain_scale=4 * GAIN_SCALE):
+def _residual_vibration(k_sign, data, gain_scale=GAIN_SCALE):
     """Mode 1 of the linkage under ideal tracking of q_plan(t - tau), DRC in the loop.
 
     Continuous time, independent of the controller's discretization:
