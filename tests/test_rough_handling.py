@@ -6,11 +6,13 @@ is logged at error level and the next fmi2DoStep returns fmi2Discard (status 2);
 keep their last valid values.
 
 Policy for finite but absurd values (1e30):
-- a DRC strain of 1e30: the reference q_ref = q_plan(t - tau) stays inside
-  [q_start, q_end] whatever tau does, and tau obeys |tau| <= sum |K_i|max |eps_i|max / I_cut;
-  an FMU that declares a range for its strain inputs must reject 1e30 outright.
-- a plant q_ref of 1e30 rad is physically absurd; the plant declares the range of q_ref it
-  accepts (modelDescription min/max) and rejects anything outside it.
+- a DRC strain of 1e30 must be rejected like any out-of-range value (proposed range
+  [-0.05, 0.05]: beyond any foil gauge and 25 times the yield strain of steel). Until the
+  DRC declares it, the test checks the fallback guarantees -- q_ref = q_plan(t - tau) stays
+  inside [q_start, q_end] and |tau| <= sum |K_i|max |eps_i|max / I_cut -- and xfails.
+- a plant q_ref of 1e30 rad is physically absurd (it would demand a saturated torque and
+  drive the linkage through its toggle positions at +-2.87 rad); the plant declares
+  q_ref in [-pi, pi] (modelDescription min/max) and rejects anything outside it.
 
 Each scenario runs in a fresh interpreter (all pythonfmu FMUs in one process share one
 interpreter); the hypothesis test keeps one worker process alive for all its examples.
@@ -155,7 +157,8 @@ def test_huge_finite_input_follows_the_documented_policy(model):
     lo, hi = declared_range(fmu, m["input"])
     out = drive(fmu, f"""
     f = new("a"); init(f)
-    run(f, 0.0, 600, 1e-3, {m['watch']!r}, lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}})
+    out["before"] = run(f, 0.0, 600, 1e-3, {m['watch']!r},
+                        lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}})[-1]
     out["set"] = call(lambda: put(f, {{{m['input']!r}: 1e30}}))
     out["step"] = call(lambda: f.doStep(0.6, 1e-3))
     out["after"] = get(f, {m['watch']!r})
@@ -170,16 +173,11 @@ def test_huge_finite_input_follows_the_documented_policy(model):
     """)
     if hi is not None and hi < 1e30:
         status, messages = out["set"]
-        assert any(m["input"] in msg and "1e+30" in msg for msg in messages), messages
-        assert out["step"][0] == DISCARD
+        assert any(m["input"] in msg and "1e+30" in msg and f"{hi:g}" in msg for msg in messages), messages
+        assert out["step"][0] == DISCARD and out["after"] == out["before"]
         return
-    if name == "FlexibleFourBar":
-        # no declared range: the step must still fail cleanly (Discard + log, outputs finite, no crash)
-        status, messages = out["step"]
-        assert status in (0, DISCARD) and np.all(np.isfinite(out["after"]))
-        assert status == 0 or messages, out["step"]
-        pytest.xfail("FlexibleFourBar declares no range for q_ref: 1e30 rad is accepted and the servo "
-                     "drives the solver to failure; proposed: q_ref in [-pi, pi] (reported to the owner)")
+    # the plant must declare a q_ref range (it does: [-pi, pi]); only the DRC may accept 1e30 strains
+    assert name == "DelayedReferenceControl", f"{name} declares no range for {m['input']}"
     # DRC without a declared strain range: accepted, and the documented bounds must hold
     from drc_fmu.design import parameter_set
     from drc_fmu.drc import DelayedReferenceControl
@@ -193,6 +191,10 @@ def test_huge_finite_input_follows_the_documented_policy(model):
     assert np.all((rows[:, 0] >= min(params.q_start, params.q_end) - 1e-12)
                   & (rows[:, 0] <= max(params.q_start, params.q_end) + 1e-12))
     assert np.all(np.abs(rows[:, 1]) <= bound * (1 + 1e-9))
+    # bounded, but useless: one 1e30 sample sets tau ~ 3e28 s, q_ref jumps back to q_start and
+    # stays there (tau decays at I_cut = 0.15 1/s). The decided policy is rejection, like the
+    # plant's q_ref: strain inputs declared in [-0.05, 0.05] (reported to the DRC owner).
+    pytest.xfail("DelayedReferenceControl declares no range for its strain inputs: 1e30 is accepted")
 
 
 def test_parameter_out_of_range_is_named_and_blocks_stepping(model):
@@ -304,11 +306,6 @@ def test_state_saved_at_one_second_replays_the_rest_identically(model):
     f.setFMUstate(f.deSerializeFMUstate(blob))
     out["from_bytes"] = run(f, 1.0, 800, 1e-3, {m['watch']!r}, inputs)
     """)
-    if name == "FlexibleFourBar" and out["rest"] != out["replay"]:
-        # GeneralizedAlpha.state() leaves out the modified-Newton iteration matrix (_matrix,
-        # _matrix_h, _inverses): a restored run iterates with the matrix of a later time and
-        # converges elsewhere within tol (~1e-8 rad). Reported to the owner with the fix.
-        pytest.xfail("plant FMU state omits the integrator's cached iteration matrix")
     assert out["rest"] == out["replay"] == out["from_bytes"]
     assert np.ptp(np.array(out["rest"])[:, 0]) > 0  # the rest of the run is not trivially constant
 
