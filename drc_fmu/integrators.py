@@ -118,11 +118,21 @@ class GeneralizedAlpha:
         self.a = self.acc.copy()
 
     def state(self) -> tuple:
-        """Copy of the integrator state (x, v, x'', previous x'', a)."""
-        return self.x.copy(), self.v.copy(), self.acc.copy(), self.acc_prev.copy(), self.a.copy()
+        """Copy of everything a step depends on: (x, v, x'', previous x'', a) and the iteration matrix.
+
+        The cached quasi-Newton matrix is part of it so that a restored run
+        repeats the original bit for bit (FMU state save/restore).
+        """
+        arrays = tuple(s.copy() for s in (self.x, self.v, self.acc, self.acc_prev, self.a))
+        matrix = None if self._matrix is None else self._matrix.copy()
+        inverses = {k: m.copy() for k, m in self._inverses.items()}
+        return arrays + (matrix, self._matrix_h, inverses)
 
     def set_state(self, state) -> None:
-        self.x, self.v, self.acc, self.acc_prev, self.a = (np.array(s, dtype=float) for s in state)
+        self.x, self.v, self.acc, self.acc_prev, self.a = (np.array(s, dtype=float) for s in state[:5])
+        matrix, self._matrix_h, inverses = state[5:]
+        self._matrix = None if matrix is None else matrix.copy()
+        self._inverses = {k: m.copy() for k, m in inverses.items()}
 
     def _refresh(self, x, v, h) -> None:
         mass, _ = self.evaluate(x, v)

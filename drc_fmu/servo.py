@@ -173,8 +173,8 @@ class DriveCoefficients:
         self.ki_h = gains.Kpv / gains.Tiv * h
         # plain floats for the hot path
         (self.p00, self.p01), (self.p10, self.p11) = phi.tolist()
-        self.g00, self.g01 = self.g0.tolist()
-        self.g10, self.g11 = self.g1.tolist()
+        # rows: integral (i_) and torque (t_); columns: speed error at step start (e0) and end (e1)
+        (self.i_e0, self.t_e0), (self.i_e1, self.t_e1) = self.g0.tolist(), self.g1.tolist()
 
 
 class Servo:
@@ -248,8 +248,8 @@ class Servo:
         self._e0 = e0
         self._h = h
         # unclipped step-end torque t0 - d omega1 (closed speed loop, FOH in the speed error)
-        self._t0 = c.p10 * self.integral + c.p11 * self.torque + c.g10 * e0 + c.g11 * self.omega_ref
-        self._d = c.g11
+        self._t0 = c.p10 * self.integral + c.p11 * self.torque + c.t_e0 * e0 + c.t_e1 * self.omega_ref
+        self._d = c.t_e1
         limit = self.gains.torque_limit
         self._high = limit + (self.torque - limit) * c.decay
         self._low = -limit + (self.torque + limit) * c.decay
@@ -277,7 +277,7 @@ class Servo:
         e1 = self.omega_ref - omega1
         torque, slope = self.end_torque(omega1)
         if slope:
-            self.integral = c.p00 * self.integral + c.p01 * self.torque + c.g00 * e0 + c.g01 * e1
+            self.integral = c.p00 * self.integral + c.p01 * self.torque + c.i_e0 * e0 + c.i_e1 * e1
         elif (torque > 0.0) != (e1 > 0.0):
             # saturated: integrate only when that pulls the command back inside (anti-windup)
             self.integral += c.ki_h * 0.5 * (e0 + e1)

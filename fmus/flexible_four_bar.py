@@ -41,7 +41,8 @@ class FlexibleFourBar(FmuModel):
     """
 
     VARIABLES = (
-        Var("q_ref", "input", 0.0, unit="rad", description="crank position reference"),
+        Var("q_ref", "input", 0.0, unit="rad", low=-3.141592653589793, high=3.141592653589793,
+            description="crank position reference"),
         Var("torque_disturbance", "input", 0.0, unit="N.m", description="external torque on the crank"),
         Var("q", "output", 0.0, unit="rad", description="crank angle (encoder reading)"),
         Var("qd", "output", 0.0, unit="rad/s", description="crank speed"),
