@@ -3,7 +3,8 @@
     python -m drc_fmu.build                # both FMUs into fmus/
     python -m drc_fmu.build --only FlexibleFourBar --out /tmp/fmus --force
 
-Each FMU embeds the `drc_fmu` package (its model code), a
+Each FMU embeds the `drc_fmu` package (its model code) under a name of its own
+(`embedded_package_name`), a
 ``resources/requirements.txt`` naming the numeric packages it imports, and a
 ``documentation/index.html`` generated from its variable table, and declares
 ``needsExecutionTool="false"``: it runs in any Python environment that has
@@ -15,6 +16,8 @@ from __future__ import annotations
 import argparse
 import html
 import importlib.util
+import re
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -78,6 +81,32 @@ are rejected; the next fmi2DoStep then returns fmi2Discard. Outputs never become
 """
 
 
+_IMPORT = re.compile(r"^(\s*)(from|import)(\s+)drc_fmu\b", re.MULTILINE)
+
+
+def embedded_package_name(model: str) -> str:
+    """Name under which `drc_fmu` travels inside the FMU `model`.
+
+    Every pythonfmu FMU in a process shares one interpreter and one
+    sys.modules: under its own name, an FMU's model code can neither be
+    shadowed by a `drc_fmu` the importer already loaded (another version, a
+    working tree) nor shadow it, and two FMUs built at different times coexist.
+    """
+    return f"drc_fmu_{model.lower()}"
+
+
+def embed(model: str, script: Path, into: Path) -> tuple[Path, Path]:
+    """Copy `drc_fmu` and the FMU script into `into`, imports renamed; return (package, script)."""
+    alias = embedded_package_name(model)
+    package = into / alias
+    shutil.copytree(PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for path in [*package.rglob("*.py")]:
+        path.write_text(_IMPORT.sub(rf"\1\2\3{alias}", path.read_text(encoding="utf-8")), encoding="utf-8")
+    embedded_script = into / script.name
+    embedded_script.write_text(_IMPORT.sub(rf"\1\2\3{alias}", script.read_text(encoding="utf-8")), encoding="utf-8")
+    return package, embedded_script
+
+
 def is_stale(fmu: Path, script: Path) -> bool:
     """True when `fmu` is missing or older than its script or any file of `drc_fmu`."""
     if not fmu.exists():
@@ -110,7 +139,10 @@ def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet:
             (docs / "index.html").write_text(documentation_html(cls), encoding="utf-8")
             requirements = tmp / "requirements.txt"
             requirements.write_text("\n".join(REQUIREMENTS) + "\n", encoding="utf-8")
-            FmuBuilder.build_FMU(script, dest=fmu, project_files=[PACKAGE_DIR, requirements],
+            source = tmp / "source"
+            source.mkdir()
+            package, embedded_script = embed(name, script, source)
+            FmuBuilder.build_FMU(embedded_script, dest=fmu, project_files=[package, requirements],
                                  documentation_folder=docs, **BUILD_OPTIONS)
         if not quiet:
             print(f"built {fmu}", file=sys.stderr)

@@ -61,6 +61,7 @@ UNITS: dict[str, dict[str, int]] = {
     "s": {"s": 1},
     "m": {"m": 1},
     "m2": {"m": 2},
+    "m/s2": {"m": 1, "s": -2},
     "kg": {"kg": 1},
     "kg/m3": {"kg": 1, "m": -3},
     "kg.m": {"kg": 1, "m": 1},
@@ -214,12 +215,14 @@ class FmuModel(Fmi2Slave):
             getter = lambda name=var.name, i=index: self.v[name][i]
         setter = lambda value, var=var, kind=kind, scalar=scalar, index=index: self._set(var, kind, scalar, index,
                                                                                           value)
-        if var.causality == "input" and kind is float and var.low is None and var.high is None and index is None:
+        if var.causality == "input" and kind is float and index is None and not (var.low_open or var.high_open):
             slow = setter
+            low = -math.inf if var.low is None else var.low
+            high = math.inf if var.high is None else var.high
 
-            def setter(value, name=var.name, scalar=scalar):  # the per-step path: an unbounded real input
+            def setter(value, name=var.name, scalar=scalar):  # the per-step path of a real input
                 value = float(value)
-                if value - value == 0.0:  # false for nan and +-inf
+                if low <= value <= high and value - value == 0.0:  # value - value: nan for nan and +-inf
                     self.v[name] = value
                     if self._errors:
                         self._errors.pop(scalar, None)

@@ -7,6 +7,9 @@ from drc_fmu.drc import N_ELASTIC, DelayedReferenceControl as _Controller, DRCPa
 from drc_fmu.fmi_glue import FmuModel, Var
 from drc_fmu.motion import PROFILES
 
+STRAIN_LIMIT = 0.01
+"""Largest accepted |gauge strain| [1]."""
+
 _B = parameter_set("b")          # defaults: controller "b" on the paper maneuver
 
 
@@ -28,8 +31,12 @@ class DelayedReferenceControl(FmuModel):
     """
 
     VARIABLES = (
-        Var("strain_crank", "input", 0.0, unit="1", description="crank gauge strain"),
-        Var("strain_follower", "input", 0.0, unit="1", description="follower gauge strain"),
+        # |strain| <= 1 %: steel links yield near 0.2 %, so anything beyond is a sensor fault, which
+        # the law would otherwise turn into a delay of ~1e28 s (finite, bounded and useless)
+        Var("strain_crank", "input", 0.0, unit="1", low=-STRAIN_LIMIT, high=STRAIN_LIMIT,
+            description="crank gauge strain"),
+        Var("strain_follower", "input", 0.0, unit="1", low=-STRAIN_LIMIT, high=STRAIN_LIMIT,
+            description="follower gauge strain"),
         Var("q_ref", "output", float(_B.q_start), unit="rad",
             description="delayed crank position reference q_plan(l)"),
         Var("qd_ref", "output", 0.0, unit="rad/s", description="dq_ref/dt = beta dl/dt"),
