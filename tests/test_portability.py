@@ -99,7 +99,10 @@ def test_fmu_carries_what_it_needs(fmu_dir, name):
         names = set(z.namelist())
         md = ET.fromstring(z.read("modelDescription.xml"))
     assert "documentation/index.html" in names
-    assert {"resources/drc_fmu/__init__.py", "resources/pythonfmu/fmi2slave.py"} <= names
+    from drc_fmu.build import embedded_package_name
+
+    assert {f"resources/{embedded_package_name(name)}/__init__.py", "resources/pythonfmu/fmi2slave.py"} <= names
+    assert not any(n.startswith("resources/drc_fmu/") for n in names)  # never shadows an importer's drc_fmu
     assert {r.split(">")[0].split("=")[0] for r in requirements(fmu)} >= {"numpy", "scipy"}
     assert md.find("CoSimulation").get("needsExecutionTool") == "false"
 
@@ -173,3 +176,19 @@ def test_plant_in_clean_venv_matches_the_python_plant(clean_python, fmu_dir, tmp
     # there, 1 s later moving at under a tenth of the ramp speed
     assert out["q"][-1] == pytest.approx(0.1, abs=1e-3)
     assert abs(out["qd"][-1]) < 0.1 * 0.1 / 0.3
+
+
+def test_in_process_fmu_ignores_the_importers_drc_fmu(fmu_dir):
+    """An importer that already loaded (here: sabotaged) its own drc_fmu does not change the FMU's code."""
+    from helpers import run_json
+
+    out = run_json(f"""
+        import json
+        import drc_fmu.motion
+        drc_fmu.motion.MotionLaw.at = lambda self, l: (123.0, 0.0)      # the importer's copy, broken
+        from fmpy import simulate_fmu
+        res = simulate_fmu(r"{built(fmu_dir, 'DelayedReferenceControl')}", stop_time=1.0, output_interval=1e-3,
+                           start_values={{"drc_enabled": False}}, output=["q_ref"])
+        print(json.dumps([float(res["q_ref"][0]), float(res["q_ref"][-1])]))
+    """)
+    assert out[0] == 0.0 and 0.0 < out[1] < 0.7
