@@ -31,7 +31,7 @@ import numpy as np
 
 from .fourbar import FourBar, FourBarParams
 from .kinematics import link_trig
-from .integrators import DEFAULT_RHO_INF, ExactZOH, GeneralizedAlpha
+from .integrators import DEFAULT_RHO_INF, ConvergenceError, ExactZOH, GeneralizedAlpha
 from .servo import Servo, ServoGains
 
 MODELS = ("nonlinear", "linear")
@@ -245,21 +245,41 @@ class Plant:
                     w[0] = w[3] = 0.0
                     self.z = self._zoh["frozen"].step(z, w, h)
             else:
-                drive = None
                 if self.servo_on:
                     servo.sample(reference, servo.measure(q), qd, h)
-                    servo.prepare(qd, h)
-                    drive = servo.end_torque
                 self._load[-1] = external
-                self.integrator.step(h, self._load, drive)
-                if self.servo_on:
-                    servo.advance(float(self.integrator.v[-1]))
+                self._advance_nonlinear(h, 0)
         if linear and self.servo_on:
             servo.integral, servo.torque = float(self.z[-2]), float(self.z[-1])
         self._q_ref_last = q_ref
         self.time = float(t) + dt
         self.outputs = self._outputs()
         return self.outputs
+
+    def _advance_nonlinear(self, h: float, depth: int) -> None:
+        """One integrator step of `h` with the held speed reference; halve it if Newton fails.
+
+        Violent transients (a released crank, a saturated drive whipping the
+        light crank root) can defeat the quasi-Newton iterations at 1 ms; the
+        step is then retried as two half steps, down to h / 16.
+        """
+        integrator, servo = self.integrator, self.servo
+        saved = (integrator.state(), servo.state()) if depth < 4 else None
+        try:
+            drive = None
+            if self.servo_on:
+                servo.prepare(float(integrator.v[-1]), h)
+                drive = servo.end_torque
+            integrator.step(h, self._load, drive)
+            if self.servo_on:
+                servo.advance(float(integrator.v[-1]))
+        except (ConvergenceError, FloatingPointError, ValueError):
+            if saved is None:
+                raise
+            integrator.set_state(saved[0])
+            servo.set_state(saved[1])
+            self._advance_nonlinear(0.5 * h, depth + 1)
+            self._advance_nonlinear(0.5 * h, depth + 1)
 
     def _outputs(self) -> dict:
         q, qd = self.crank
