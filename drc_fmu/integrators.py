@@ -93,7 +93,7 @@ class GeneralizedAlpha:
     """
 
     def __init__(self, evaluate: Callable, tangent: Callable, x, v, load, *, rho_inf=DEFAULT_RHO_INF,
-                 tol=1e-9, max_iter=6, refresh_ratio=0.1, extrapolate=1.0):
+                 tol=1e-8, max_iter=6, refresh_ratio=0.1, extrapolate=1.0):
         self.evaluate = evaluate
         self.tangent = tangent
         self.alpha_m, self.alpha_f, self.gamma, self.beta = alpha_parameters(rho_inf)
@@ -105,6 +105,7 @@ class GeneralizedAlpha:
         self._matrix = None
         self._matrix_h = None
         self._inverses = {}
+        self._coefficients = {}
         self.stats = {"steps": 0, "iterations": 0, "refreshes": 0}
         self.reset(x, v, load)
 
@@ -170,14 +171,18 @@ class GeneralizedAlpha:
             ``slope = -d torque / d v_last >= 0`` (the drive's speed loop),
             treated implicitly.
         """
-        am, af, gamma, beta = self.alpha_m, self.alpha_f, self.gamma, self.beta
-        scale = (1.0 - af) / (1.0 - am)
+        coefficients = self._coefficients.get(h)
+        if coefficients is None:
+            am, af, gamma, beta = self.alpha_m, self.alpha_f, self.gamma, self.beta
+            scale = (1.0 - af) / (1.0 - am)
+            coefficients = self._coefficients[h] = (
+                af / (1.0 - am), am / (1.0 - am), h * h * (0.5 - beta), h * h * beta, h * (1.0 - gamma),
+                h * gamma, h * h * beta * scale, h * gamma * scale, scale)
+        c_acc, c_a, cx_a, cx_known, cv_a, cv_known, dx_dacc, dv_dacc, scale = coefficients
         # Parts of a_{n+1}, x_{n+1}, v_{n+1} known before the iterations (acc_{n+1} enters linearly).
-        a_known = (af * self.acc - am * self.a) * (1.0 / (1.0 - am))
-        x_known = self.x + h * self.v + (h * h) * ((0.5 - beta) * self.a + beta * a_known)
-        v_known = self.v + h * ((1.0 - gamma) * self.a + gamma * a_known)
-        dx_dacc = h * h * beta * scale
-        dv_dacc = h * gamma * scale
+        a_known = c_acc * self.acc - c_a * self.a
+        x_known = self.x + h * self.v + cx_a * self.a + cx_known * a_known
+        v_known = self.v + cv_a * self.a + cv_known * a_known
         predictor = self.acc + self.extrapolate * (self.acc - self.acc_prev)
         if self._matrix is None or self._matrix_h != h:
             self._refresh(x_known + dx_dacc * predictor, v_known + dv_dacc * predictor, h)

@@ -264,7 +264,7 @@ class Plant:
         step is then retried as two half steps, down to h / 16.
         """
         integrator, servo = self.integrator, self.servo
-        saved = (integrator.state(), servo.state()) if depth < 4 else None
+        # no copy needed: a failed integrator step leaves the integrator and the servo untouched
         try:
             drive = None
             if self.servo_on:
@@ -274,10 +274,8 @@ class Plant:
             if self.servo_on:
                 servo.advance(float(integrator.v[-1]))
         except (ConvergenceError, FloatingPointError, ValueError):
-            if saved is None:
+            if depth >= 4:
                 raise
-            integrator.set_state(saved[0])
-            servo.set_state(saved[1])
             self._advance_nonlinear(0.5 * h, depth + 1)
             self._advance_nonlinear(0.5 * h, depth + 1)
 
