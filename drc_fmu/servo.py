@@ -21,7 +21,7 @@ As in the paper's test bed, the loop is split over two devices:
   integrators), so [I, T] is propagated exactly by a first-order-hold matrix
   exponential (`DriveCoefficients`); the step-end torque is affine in the
   step-end crank speed, ``T+ = t0 - d q'+``, which the implicit integrator
-  takes into its Newton matrix (`drive_damping`).
+  takes into its Newton matrix (`end_torque` returns the slope d).
 
   Why continuous: the drive's speed feedback acts on the crank root, whose
   high-frequency inertia is only ~2.7e-4 kg.m2 (motor + root of the crank).
