@@ -107,6 +107,13 @@ def embed(model: str, script: Path, into: Path) -> tuple[Path, Path]:
     return package, embedded_script
 
 
+def _forget(folder: Path, *modules: str) -> None:
+    """Drop what pythonfmu's builder imported from `folder` (deleted next), so a later build starts clean."""
+    for key in [k for k in sys.modules if any(k == m or k.startswith(m + ".") for m in modules)]:
+        del sys.modules[key]
+    sys.path[:] = [p for p in sys.path if not p.startswith(str(folder))]
+
+
 def is_stale(fmu: Path, script: Path) -> bool:
     """True when `fmu` is missing or older than its script or any file of `drc_fmu`."""
     if not fmu.exists():
@@ -142,8 +149,11 @@ def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet:
             source = tmp / "source"
             source.mkdir()
             package, embedded_script = embed(name, script, source)
-            FmuBuilder.build_FMU(embedded_script, dest=fmu, project_files=[package, requirements],
-                                 documentation_folder=docs, **BUILD_OPTIONS)
+            try:
+                FmuBuilder.build_FMU(embedded_script, dest=fmu, project_files=[package, requirements],
+                                     documentation_folder=docs, **BUILD_OPTIONS)
+            finally:
+                _forget(tmp, package.name, script.stem)
         if not quiet:
             print(f"built {fmu}", file=sys.stderr)
         built.append(fmu)

@@ -1,0 +1,31 @@
+"""The build command: repeatable in one process, FMUs carry documentation and requirements."""
+
+import sys
+import zipfile
+
+from drc_fmu.build import FMUS, build, embedded_package_name, is_stale
+
+
+def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
+    first = build(out=tmp_path / "one", force=True, quiet=True)
+    second = build(out=tmp_path / "two", force=True, quiet=True)   # the first build's temp copies are gone
+    assert [p.name for p in first] == [p.name for p in second] == [f"{m}.fmu" for m in FMUS]
+    assert not any(embedded_package_name(m) in sys.modules for m in FMUS)
+    for fmu in second:
+        with zipfile.ZipFile(fmu) as z:
+            names = set(z.namelist())
+            index = z.read("documentation/index.html").decode()
+            requirements = z.read("resources/requirements.txt").decode()
+        model = fmu.stem
+        assert f"resources/{embedded_package_name(model)}/data/m_er_default.json" in names
+        assert "numpy" in requirements and "scipy" in requirements
+        assert "Caracciolo" in index and "<td>" in index
+
+
+def test_up_to_date_fmus_are_not_rebuilt(tmp_path):
+    (fmu,) = build(["DelayedReferenceControl"], out=tmp_path, force=True, quiet=True)
+    stamp = fmu.stat().st_mtime_ns
+    from drc_fmu.build import FMU_SOURCES
+    assert not is_stale(fmu, FMU_SOURCES / FMUS["DelayedReferenceControl"])
+    build(["DelayedReferenceControl"], out=tmp_path, quiet=True)
+    assert fmu.stat().st_mtime_ns == stamp
