@@ -38,7 +38,7 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
     controller = DelayedReferenceControl(drc_params)
     n = int(round(stop_time / h))
     drc_out = controller.outputs()
-    plant_out = plant._outputs()
+    plant_out = plant.outputs
     rows = np.empty((n + 1, len(RECORDED) + len(drc_out)))
     for k in range(n + 1):
         rows[k, :len(RECORDED)] = [plant_out[name] for name in RECORDED]

@@ -125,13 +125,31 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
         again = run_metrics_of(res, job, tables)
         for key in ("rise_time", "peak_tau", "peak_crank", "rms_follower", "final_error"):
             assert float(row[key]) == again[key], (name, key)
-    # every DRC controller lowers both peaks; a higher gain lowers them more (a > b > c)
+    # every DRC controller lowers both peaks by a quarter at least; a higher gain (a > b > c) gives
+    # a longer delay and less residual vibration (the peak reduction saturates near 35 %: docs/reproduction.md)
     for gauge in ("crank", "follower"):
-        peaks = [float(rows[n][f"peak_{gauge}"]) for n in ("inner", "drc_c", "drc_b", "drc_a")]
-        assert peaks == sorted(peaks, reverse=True), (gauge, peaks)
+        inner = float(rows["inner"][f"peak_{gauge}"])
+        for name in ("drc_a", "drc_b", "drc_c"):
+            assert float(rows[name][f"peak_{gauge}"]) < 0.75 * inner, (gauge, name)
+        residuals = [float(rows[n][f"residual_{gauge}"]) for n in ("inner", "drc_c", "drc_b", "drc_a")]
+        assert residuals == sorted(residuals, reverse=True), (gauge, residuals)
+    delays = [float(rows[n]["peak_tau"]) for n in ("drc_c", "drc_b", "drc_a")]
+    assert delays == sorted(delays), delays
     assert float(rows["inner"]["peak_tau"]) == 0.0
     for fig in ("fig4_crank_angle", "fig5_tau_l", "fig6_crank_strain", "fig7_follower_strain"):
         data = (out / f"{fig}.png").read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     assert "| inner loop alone |" in (out / "summary.md").read_text()
     assert "| DRC b | yes |" in (out / "eigenvalues.md").read_text()
+
+
+def test_python_closed_loop_is_the_masters_coupling():
+    from drc_fmu.closed_loop import simulate
+    from drc_fmu.design import parameter_set
+
+    run = simulate(parameter_set("b"), stop_time=1.0)
+    ref = hand_coupled("b", True, 1000)
+    np.testing.assert_array_equal(run["t"], ref["time"])
+    for name, col in (("q_ref", "DRC.q_ref"), ("tau", "DRC.tau"), ("q", "plant.q"), ("strain_crank", "plant.strain_crank")):
+        np.testing.assert_array_equal(run[name], ref[col], err_msg=name)
+    assert run["tau"].max() > 0.05          # the loop is closed: the strains did drive the delay
