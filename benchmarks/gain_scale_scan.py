@@ -42,6 +42,7 @@ def main(argv=None) -> int:
     parser.add_argument("--bandwidths", type=float, nargs="+", default=[None],
                         help="servo speed-loop crossover [rad/s] (default: the project's default servo)")
     parser.add_argument("--controllers", default="abc")
+    parser.add_argument("--tare", action="store_true", help="zero the gauges at rest (remove the gravity strain)")
     args = parser.parse_args(argv)
     tables = static_strain_tables()
     start = time.perf_counter()
@@ -57,7 +58,7 @@ def main(argv=None) -> int:
               f"residual follower {base['residual_follower'] * 1e6:.2f} ue")
         for scale in args.scales:
             for name in args.controllers:
-                m = metrics(simulate(parameter_set(name, gain_scale=scale), plant), tables)
+                m = metrics(simulate(parameter_set(name, gain_scale=scale), plant, tare=args.tare), tables)
                 print(f"{label:>9}  {scale:5.2f}  {name:>4}  {reduction(m, base, 'peak_crank'):+10.0f}  "
                       f"{reduction(m, base, 'peak_follower'):+13.0f}  {reduction(m, base, 'residual_crank'):+14.0f}  "
                       f"{reduction(m, base, 'residual_follower'):+17.0f}  {m['peak_tau']:8.3f}  "

@@ -17,7 +17,8 @@ from .plant import Plant
 RECORDED = ("q", "qd", "strain_crank", "strain_follower", "strain_coupler", "motor_torque")
 
 
-def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: float = 1e-3) -> dict:
+def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: float = 1e-3,
+             tare: bool = False) -> dict:
     """Run the closed loop from t = 0 to `stop_time` [s] at communication step `h` [s].
 
     Parameters
@@ -26,6 +27,9 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
         Controller (``drc_enabled = False`` gives the inner loop alone).
     plant : Plant, optional
         Default ``Plant()`` (nonlinear ERLS, default servo), reset before the run.
+    tare : bool
+        Feed the DRC the strains minus their values at t = 0 (gauges zeroed at
+        rest) instead of the raw strains, which carry the static gravity strain.
 
     Returns
     -------
@@ -39,6 +43,7 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
     n = int(round(stop_time / h))
     drc_out = controller.outputs()
     plant_out = plant.outputs
+    offset = (plant_out["strain_crank"], plant_out["strain_follower"]) if tare else (0.0, 0.0)
     rows = np.empty((n + 1, len(RECORDED) + len(drc_out)))
     for k in range(n + 1):
         rows[k, :len(RECORDED)] = [plant_out[name] for name in RECORDED]
@@ -46,7 +51,7 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
         if k == n:
             break
         t = k * h
-        strains = (plant_out["strain_crank"], plant_out["strain_follower"])
+        strains = (plant_out["strain_crank"] - offset[0], plant_out["strain_follower"] - offset[1])
         q_ref = drc_out[0]
         drc_out = controller.step(t, h, strains)
         plant_out = plant.step(t, h, q_ref)
