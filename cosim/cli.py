@@ -163,6 +163,10 @@ def parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("eigen", help="closed-loop eigenvalues of plant + servo + DRC (paper Table 2)")
     e.set_defaults(func=cmd_eigen)
+
+    from .ssp import add_ssp_command
+
+    add_ssp_command(sub, name="ssp")
     return p
 
 
@@ -175,5 +179,21 @@ def main(argv=None) -> int:
         return 2
 
 
+def entry() -> None:
+    """The `drc-cosim` program: `main`, then exit without interpreter finalization.
+
+    pythonfmu's native library keeps C++ state that refers to the embedded interpreter; tearing
+    it down during finalization has, rarely, aborted the process *after* all results were
+    written ("corrupted double-linked list", exit 134). Everything is flushed and closed by then,
+    so the program skips finalization and its exit code stays the run's.
+    """
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(int(code or 0))
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -54,18 +54,6 @@ def to_ns(seconds: float, what: str) -> int:
     return int(ns)
 
 
-def scenario_path(text: str | Path) -> Path:
-    """A scenario file given as a path, or as a file name (with or without .toml) in cosim/scenarios."""
-    path = Path(text)
-    if path.exists():
-        return path
-    bundled = Path(__file__).parent / "scenarios" / path.name
-    for candidate in (bundled, bundled.with_name(bundled.name + ".toml")):
-        if candidate.exists():
-            return candidate
-    return path
-
-
 def as_experiment(scenario, fmu_dir: Path | str | None = None):
     """An Experiment-like object from an Experiment, a mapping of its fields, or a scenario TOML path.
 
@@ -77,7 +65,7 @@ def as_experiment(scenario, fmu_dir: Path | str | None = None):
     if isinstance(scenario, (str, Path)):
         from .scenario import load_scenario
 
-        return load_scenario(scenario_path(scenario), fmu_dir=fmu_dir)
+        return load_scenario(scenario, fmu_dir=fmu_dir)
     if isinstance(scenario, Mapping):
         comps = [SimpleNamespace(name=c["name"], fmu=Path(c["fmu"]), start=dict(c.get("start", {})))
                  for c in scenario["components"]]

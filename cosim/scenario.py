@@ -70,21 +70,38 @@ def deep_merge(base: Mapping, override: Mapping) -> dict:
     return out
 
 
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+def scenario_path(text: str | Path) -> Path:
+    """A scenario file given as a path, or as a bundled name (with or without .toml) in cosim/scenarios."""
+    path = Path(text)
+    if path.exists():
+        return path
+    bundled = SCENARIO_DIR / path.name
+    for candidate in (bundled, bundled.with_name(bundled.name + ".toml")):
+        if candidate.exists():
+            return candidate
+    return path
+
+
 def _read_toml(path: Path) -> dict:
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
     except FileNotFoundError:
-        found = sorted(p.name for p in path.parent.glob("*.toml")) if path.parent.is_dir() else []
+        found = sorted(p.name for p in path.parent.glob("*.toml") if p.name != "pyproject.toml") if path.parent.is_dir() else []
+        bundled = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
         raise UnknownNameError(f"scenario file {path} not found." + suggest(path.name, found,
-                                                                             f"scenarios in {path.parent}"))
+                                                                             f"scenarios in {path.parent}")
+                               + f" Bundled scenarios (give the name): {', '.join(bundled)}.")
     except tomllib.TOMLDecodeError as e:
         raise CosimError(f"{path}: invalid TOML: {e}") from None
 
 
 def load_raw(path: Path | str, _seen: tuple = ()) -> dict:
     """The merged table of `path` and everything it extends, with component paths made absolute."""
-    path = Path(path).resolve()
+    path = scenario_path(path).resolve()
     if path in _seen:
         raise CosimError("scenario files extend each other in a cycle: "
                          + " -> ".join(str(p) for p in (*_seen, path)))

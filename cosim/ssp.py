@@ -316,7 +316,7 @@ def main(argv=None) -> int:
 
 
 def _cli_export(args) -> int:
-    from .libcosim_run import scenario_path
+    from .scenario import scenario_path
 
     print(export(scenario_path(args.scenario), args.out, fmu_dir=args.fmu_dir))
     return 0
