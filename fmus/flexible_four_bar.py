@@ -2,14 +2,11 @@
 
 from pythonfmu import DefaultExperiment
 
-from drc_fmu import fmi_glue
 from drc_fmu.fmi_glue import FmuModel, Var
 from drc_fmu.fourbar import AssemblyError, FourBarParams
 from drc_fmu.plant import DEFAULT_Q_E, MODELS, OUTPUTS, Plant
 from drc_fmu.servo import ServoGains
 
-# gravity's unit; idempotent (the shared table may already have it)
-fmi_glue.UNITS.setdefault("m/s2", {"m": 1, "s": -2})
 
 _P = FourBarParams()
 _S = ServoGains()
