@@ -33,7 +33,7 @@ FMUS = {
     "FlexibleFourBar": "flexible_four_bar.py",
 }
 
-REQUIREMENTS = ["numpy>=1.24", "scipy>=1.10"]
+REQUIREMENTS = ["numpy>=2.0", "scipy>=1.10"]
 
 PAPER = ("R. Caracciolo, D. Richiedei, A. Trevisani, \"Deformation Control in Rest-to-Rest Motion of "
          "Mechanisms with Flexible Links\", Shock and Vibration, 2018.")

@@ -36,6 +36,11 @@ non-fatal failure status a pythonfmu FMU can give. The glue never raises:
 * a step whose outputs would not be finite is refused, the outputs keep their
   last valid values and the instance stays failed until reset or until an
   earlier FMU state is restored. No NaN ever reaches the importer.
+
+An FMU state carries the variables (parameters included) and the hooks'
+internal state; restoring it into an instance whose maths objects were built
+from other parameters, or into a fresh one (pythonfmu answers fmi2Reset with a
+new instance), first rebuilds them with ``setup()``.
 """
 
 from __future__ import annotations
@@ -77,8 +82,9 @@ _CAUSALITY = {
     "parameter": Fmi2Causality.parameter,
 }
 
-# Fraction of the step size by which the master's current time may differ from the FMU's own time.
-_TIME_TOLERANCE = 1e-9
+# Fraction of the step size by which the master's current time may differ from the FMU's own time
+# (plus a few ulps: a master's t0 + k h and the FMU's sum of steps part after hours of 1 ms steps).
+_TIME_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -304,6 +310,7 @@ class FmuModel(Fmi2Slave):
         for problem in problems:
             self._reject("setup", problem)
         self._phase = "error" if problems else "stepping"
+        self._built_from = None if problems else self._parameters()
 
     def do_step(self, current_time, step_size, no_set_fmu_state_prior=False):
         if self._phase != "stepping":
@@ -312,7 +319,8 @@ class FmuModel(Fmi2Slave):
             return self._fail("doStep refused: " + "; ".join(self._errors.values()))
         if not (step_size > 0.0 and math.isfinite(step_size)):
             return self._fail(f"communication step size = {step_size!r} rejected: must be a finite number > 0")
-        if abs(current_time - self._time) > _TIME_TOLERANCE * max(step_size, 1e-3):
+        if abs(current_time - self._time) > (_TIME_TOLERANCE * step_size
+                                             + 4.0 * math.ulp(max(abs(current_time), abs(self._time)))):
             return self._fail(f"current time {current_time!r} does not match the FMU time {self._time!r}: "
                               "time must advance without gaps or going backwards "
                               "(restore an FMU state to roll back)")
@@ -355,23 +363,22 @@ class FmuModel(Fmi2Slave):
     def terminate(self):
         self._phase = "terminated"
 
-    def reset(self):
-        """fmi2Reset: back to the instantiated state with the declared start values."""
-        for var in self.VARIABLES:
-            self.v[var.name] = (np.array(var.start, dtype=float) if var.size and var.kind is float
-                                else copy.copy(var.start))
-        self._errors.clear()
-        self._phase = "instantiated"
-        self._time = self._start_time = 0.0
-        self.restore_internal_state(None)
+    # fmi2Reset needs nothing here: pythonfmu 0.7 answers it by building a fresh instance of the
+    # class (the start values, phase "instantiated"), so no state can survive a reset.
 
     # --------------------------------------------------------- FMU state
+    def _parameters(self) -> tuple:
+        """The parameter values the maths objects were (or would be) built from, comparable with ==."""
+        return tuple(tuple(self.v[name]) if var.size else self.v[name]
+                     for name, var in self._spec.items() if var.causality == "parameter")
+
     def _get_fmu_state(self):
         return {
             "v": copy.deepcopy(self.v),
             "errors": dict(self._errors),
             "phase": self._phase,
             "time": self._time,
+            "start_time": self._start_time,
             "internal": copy.deepcopy(self.internal_state()),
         }
 
@@ -380,6 +387,22 @@ class FmuModel(Fmi2Slave):
         self._errors = dict(state["errors"])
         self._phase = state["phase"]
         self._time = state["time"]
+        self._start_time = state["start_time"]
+        if state["internal"] is None:
+            return
+        if self._parameters() != getattr(self, "_built_from", None):
+            # the saved run used other parameters, or this is a fresh instance (after fmi2Reset):
+            # rebuild the maths objects from the saved parameters before restoring their state
+            try:
+                problems = self.setup()
+            except Exception as exc:
+                problems = [f"{type(exc).__name__}: {exc}"]
+            if problems:
+                self._phase = "failed"
+                self._fail("fmi2SetFMUstate: the saved parameters no longer build a model: " + "; ".join(problems))
+                return
+            self._built_from = self._parameters()
+            self.v = copy.deepcopy(state["v"])  # setup() wrote initial outputs
         self.restore_internal_state(copy.deepcopy(state["internal"]))
 
     @staticmethod
@@ -397,16 +420,18 @@ class FmuModel(Fmi2Slave):
         used = set()
         for node in root.iter("ScalarVariable"):
             var = by_name[node.get("name")]
-            real = node.find("Real")
-            if real is None:
+            typed = node.find("Real")
+            if typed is None:
+                typed = node.find("Integer")
+            if typed is None:
                 continue
-            if var.unit:
-                real.set("unit", var.unit)
+            if var.unit and typed.tag == "Real":
+                typed.set("unit", var.unit)
                 used.add(var.unit)
             if var.low is not None and not var.low_open:
-                real.set("min", f"{var.low:.16g}")
+                typed.set("min", f"{var.low:.16g}")
             if var.high is not None and not var.high_open:
-                real.set("max", f"{var.high:.16g}")
+                typed.set("max", f"{var.high:.16g}")
         if used:
             position = list(root).index(root.find("CoSimulation")) + 1
             root.insert(position, _unit_definitions(used))

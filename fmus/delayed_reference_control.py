@@ -97,7 +97,4 @@ class DelayedReferenceControl(FmuModel):
         return None if controller is None else controller.get_state()
 
     def restore_internal_state(self, state):
-        if state is None:
-            self.controller = None          # fmi2Reset: rebuilt at the next initialization
-        else:
-            self.controller.set_state(state)
+        self.controller.set_state(state)

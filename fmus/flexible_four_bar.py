@@ -139,7 +139,4 @@ class FlexibleFourBar(FmuModel):
         return None if plant is None else plant.state()
 
     def restore_internal_state(self, state):
-        if state is None:
-            self.plant = None  # fmi2Reset: rebuilt at the next initialization
-        else:
-            self.plant.set_state(state)
+        self.plant.set_state(state)

@@ -153,3 +153,44 @@ call("step", lambda: f.doStep(0.0, 0.1))
 """)
     assert out["exit"][0] == 0 and "w[1] too big" in out["exit"][1][0]
     assert out["step"][0] == 2 and "initialization failed" in out["step"][1][0]
+
+
+def test_state_restores_into_a_reset_instance_with_its_own_parameters(probe_fmu):
+    out = drive(probe_fmu, """
+f.setupExperiment(startTime=0.0); f.enterInitializationMode()
+f.setReal([vr["gain"]], [2.0]); f.exitInitializationMode()
+f.setReal([vr["u"]], [1.0]); f.doStep(0.0, 0.1)
+s = f.getFMUstate()
+f.doStep(0.1, 0.1)
+out["y_first"] = f.getReal([vr["y"]])[0]
+f.terminate(); f.reset()                       # pythonfmu: a fresh instance
+call("restore_fresh", lambda: f.setFMUstate(s))
+out["gain_restored"] = f.getReal([vr["gain"]])[0]
+f.setReal([vr["u"]], [1.0])
+call("step_after_restore", lambda: f.doStep(0.1, 0.1))
+out["y_replayed"] = f.getReal([vr["y"]])[0]
+f.terminate(); f.reset()
+f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()   # gain 1 now
+f.setFMUstate(s)
+f.setReal([vr["u"]], [1.0]); f.doStep(0.1, 0.1)
+out["y_other_params"] = f.getReal([vr["y"]])[0]
+""")
+    assert out["restore_fresh"][0] == 0 and out["step_after_restore"][0] == 0
+    assert out["gain_restored"] == 2.0
+    assert out["y_first"] == out["y_replayed"] == out["y_other_params"]   # 0.2 + 2 * 0.1, bit-exact
+
+
+def test_long_runs_keep_stepping_on_the_masters_time_grid(probe_fmu):
+    out = drive(probe_fmu, """
+t0, h = 8192.0, 1e-3                            # past 2**13 s, t0 + k h and a sum of steps part by ulps
+f.setupExperiment(startTime=t0); f.enterInitializationMode(); f.exitInitializationMode()
+f.setReal([vr["u"]], [1.0])
+statuses = set()
+for k in range(200):
+    call("step", lambda k=k: f.doStep(t0 + k * h, h))
+    statuses.add(out["step"][0])
+out["statuses"] = sorted(statuses)
+call("gap", lambda: f.doStep(t0 + 201 * h, h))  # a whole step skipped is still refused
+""")
+    assert out["statuses"] == [0]
+    assert out["gap"][0] == 2
