@@ -45,7 +45,7 @@ GLUE_ONLY_FMU = textwrap.dedent('''
                           + [Var(n, "output", 0.0) for n in ("q_ref", "qd_ref", "tau", "l", "beta")])
 
         def step(self, t, h):
-            pass
+            return (0.0, 0.0, 0.0, 0.0, 0.0)
 ''')
 
 

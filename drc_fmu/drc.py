@@ -257,7 +257,9 @@ class DelayedReferenceControl:
         """dtau/dt [s/s] at time t [s] for tau [s] and held a . eps."""
         if not self.enabled:
             return 0.0
-        beta = self.motion.velocity_at(t - tau)
+        return self._rate(tau, self._beta(t - tau), strain_term)
+
+    def _rate(self, tau, beta, strain_term):
         den = beta * beta * self.m2 + self.psi
         return -self.I_cut * tau - (beta * strain_term / den if den > 0.0 else 0.0)
 
@@ -334,8 +336,8 @@ class DelayedReferenceControl:
         tau = self._tau
         l = t - tau
         q_ref, beta = self.motion.at(l)
-        qd_ref = beta * (1.0 - self.tau_rate(t, tau, self._held))
-        return q_ref, qd_ref, tau, l, beta
+        rate = self._rate(tau, beta, self._held) if self.enabled else 0.0
+        return q_ref, beta * (1.0 - rate), tau, l, beta
 
     # ------------------------------------------------------- analysis aid
     def gain(self, beta):

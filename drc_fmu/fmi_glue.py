@@ -9,7 +9,9 @@ three small hooks on top of `FmuModel`:
     range check; builds the maths objects from ``self.v`` and returns a list
     of error strings for cross-parameter problems (empty when fine).
 ``step(t, h)``
-    advances from ``t`` by ``h`` and writes the outputs into ``self.v``.
+    advances from ``t`` by ``h`` and returns the outputs, in the order the
+    outputs are declared in `VARIABLES` (a sequence) or by name (a mapping);
+    the glue checks them and writes them into ``self.v``.
 ``internal_state()`` / ``restore_internal_state(s)``
     a deep-copyable snapshot of everything that is not an FMI variable, so
     that fmi2GetFMUstate / fmi2SetFMUstate roll back bit-exactly.
@@ -49,6 +51,7 @@ import copy
 import math
 import pickle
 import traceback
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -196,14 +199,21 @@ class FmuModel(Fmi2Slave):
             for index, scalar in enumerate(var.scalar_names()):
                 self._register(var, scalar, index if var.size else None)
         self._outputs = [var.name for var in self.VARIABLES if var.causality == "output"]
-        self._array_outputs = [var.name for var in self.VARIABLES if var.causality == "output" and var.size]
+        self._scalar_outputs_only = not any(var.size for var in self.VARIABLES if var.causality == "output")
 
     # ------------------------------------------------------------------ hooks
     def setup(self) -> list[str]:
         return []
 
-    def step(self, t: float, h: float) -> None:
+    def step(self, t: float, h: float):
         raise NotImplementedError
+
+    def write_outputs(self, values) -> None:
+        """Store outputs given as `step` returns them (e.g. the initial ones, from `setup`)."""
+        if isinstance(values, Mapping):
+            values = [values[name] for name in self._outputs]
+        for name, value in zip(self._outputs, values):
+            self.v[name] = value
 
     def internal_state(self) -> Any:
         return None
@@ -324,31 +334,30 @@ class FmuModel(Fmi2Slave):
             return self._fail(f"current time {current_time!r} does not match the FMU time {self._time!r}: "
                               "time must advance without gaps or going backwards "
                               "(restore an FMU state to roll back)")
-        v = self.v
-        previous = [v[name] for name in self._outputs]
-        for name in self._array_outputs:  # scalars are immutable; arrays may be written in place
-            previous[self._outputs.index(name)] = v[name].copy()
         try:
-            self.step(current_time, step_size)
+            values = self.step(current_time, step_size)
+            if isinstance(values, Mapping):
+                values = [values[name] for name in self._outputs]
+            # one sum tells whether all are finite (nan and inf propagate); the outputs are physical
+            # quantities, far from the ~1e308 at which a sum of finite values could overflow
+            finite = math.isfinite(sum(values)) if self._scalar_outputs_only else all(
+                np.all(np.isfinite(value)) for value in values)
         except Exception as exc:
             self._phase = "failed"
-            self._restore_outputs(previous)
             return self._fail(f"step at t = {current_time:g} s failed ({type(exc).__name__}: {exc}); "
                               f"reset the FMU or restore a saved state. "
                               + traceback.format_exc(limit=3).replace("\n", " | "))
-        for name in self._outputs:
-            value = v[name]
-            if not (math.isfinite(value) if value.__class__ is float else np.all(np.isfinite(value))):
-                self._phase = "failed"
-                self._restore_outputs(previous)
-                return self._fail(f"step at t = {current_time:g} s produced {name} = {value!r}; "
-                                  "outputs keep their last finite values; reset the FMU or restore a saved state")
+        if not finite:
+            self._phase = "failed"
+            bad = ", ".join(f"{name} = {value!r}" for name, value in zip(self._outputs, values)
+                            if not np.all(np.isfinite(value)))
+            return self._fail(f"step at t = {current_time:g} s produced {bad}; outputs keep their last "
+                              "finite values; reset the FMU or restore a saved state")
+        v = self.v
+        for name, value in zip(self._outputs, values):
+            v[name] = value
         self._time = current_time + step_size
         return True
-
-    def _restore_outputs(self, previous):
-        for name, value in zip(self._outputs, previous):
-            self.v[name] = value
 
     def _out_of_order(self) -> str:
         return {

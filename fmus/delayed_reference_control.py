@@ -81,16 +81,12 @@ class DelayedReferenceControl(FmuModel):
         if problems:
             return problems
         self.controller = _Controller(params, t0=self._start_time)
-        self._write(self.controller.outputs())
+        self.write_outputs(self.controller.outputs())
         return []
 
     def step(self, t, h):
         v = self.v
-        self._write(self.controller.step(t, h, (v["strain_crank"], v["strain_follower"])))
-
-    def _write(self, outputs):
-        v = self.v
-        v["q_ref"], v["qd_ref"], v["tau"], v["l"], v["beta"] = outputs
+        return self.controller.step(t, h, (v["strain_crank"], v["strain_follower"]))
 
     def internal_state(self):
         controller = getattr(self, "controller", None)

@@ -122,17 +122,12 @@ class FlexibleFourBar(FmuModel):
             lengths = ", ".join(f"{name} = {v[name]:g} m" for name in _GEOMETRY)
             return [f"the linkage does not assemble ({lengths}; q0 = {v['q0']:g} rad, "
                     f"q_e = {v['q_e']:g} rad): {exc}"]
-        self._write(self.plant.outputs)
+        self.write_outputs(self.plant.outputs)
         return []
 
     def step(self, t, h):
         v = self.v
-        self._write(self.plant.step(t, h, v["q_ref"], v["torque_disturbance"]))
-
-    def _write(self, outputs):
-        v = self.v
-        for name in OUTPUTS:
-            v[name] = outputs[name]
+        return self.plant.step(t, h, v["q_ref"], v["torque_disturbance"])
 
     def internal_state(self):
         plant = getattr(self, "plant", None)

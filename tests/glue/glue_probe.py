@@ -15,6 +15,6 @@ class GlueProbe(FmuModel):
         return [] if self.v["w"][0] < 100 else ["w[1] too big"]
     def step(self, t, h):
         self.acc += self.v["gain"] * self.v["u"] * h
-        self.v["y"] = self.acc
+        return (self.acc,)
     def internal_state(self): return getattr(self, "acc", 0.0)
     def restore_internal_state(self, s): self.acc = 0.0 if s is None else s
