@@ -189,7 +189,10 @@ def entry() -> None:
     """
     import os
 
+    from .component import remove_unzipped
+
     code = main()
+    remove_unzipped()  # atexit handlers do not run under os._exit
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(int(code or 0))

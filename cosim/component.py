@@ -7,6 +7,7 @@ master's step loop only moves lists of floats.
 
 from __future__ import annotations
 
+import atexit
 import difflib
 import shutil
 import sys
@@ -65,6 +66,28 @@ def check_fmu_path(path: Path) -> Path:
 
 
 _LOG_ROUTES: dict[bytes, "Component"] = {}
+
+# One unzip folder per FMU file for the life of the process. A pythonfmu FMU keeps state in its
+# (never really unloaded) native library that points into the folder it was first loaded from:
+# deleting that folder and instantiating the FMU again from a fresh one segfaults in
+# fmi2Instantiate (seen with pythonfmu 0.7: two runs of the paper scenario in one process).
+_UNZIPPED: dict[tuple[str, int], str] = {}
+
+
+def unzipped(path: Path) -> str:
+    """The folder `path` is unzipped into, the same one for every instance in this process."""
+    key = (str(Path(path).resolve()), Path(path).stat().st_mtime_ns)
+    if key not in _UNZIPPED:
+        _UNZIPPED[key] = extract(str(path))
+    return _UNZIPPED[key]
+
+
+@atexit.register
+def remove_unzipped() -> None:
+    """Delete the unzip folders; only when no FMU will be instantiated any more (at exit)."""
+    for folder in _UNZIPPED.values():
+        shutil.rmtree(folder, ignore_errors=True)
+    _UNZIPPED.clear()
 _CALLBACKS: list = []
 
 
@@ -167,7 +190,7 @@ class Component:
         With `debug_logging` all log categories are enabled (also "ok" messages);
         otherwise the FMU reports warnings and errors only.
         """
-        self._unzip_dir = extract(str(self.path))
+        self._unzip_dir = unzipped(self.path)
         callbacks = _shared_callbacks()
         _LOG_ROUTES[self.name.encode("utf-8")] = self
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip_dir,
@@ -246,7 +269,7 @@ class Component:
         return float(value) if kind == "Real" else value
 
     def free(self, terminate: bool = True) -> None:
-        """Terminate (unless the FMU is in a state that forbids it), free and delete the unzip folder."""
+        """Terminate (unless the FMU is in a state that forbids it) and free the instance."""
         if self.fmu is not None:
             try:
                 if terminate:
@@ -260,6 +283,4 @@ class Component:
             self.fmu = None
         if _LOG_ROUTES.get(self.name.encode("utf-8")) is self:
             del _LOG_ROUTES[self.name.encode("utf-8")]
-        if self._unzip_dir is not None:
-            shutil.rmtree(self._unzip_dir, ignore_errors=True)
-            self._unzip_dir = None
+        self._unzip_dir = None  # the folder stays until exit: see `unzipped`

@@ -18,6 +18,8 @@ docs/plant-model.md for the derivation and what is neglected.
 
 from __future__ import annotations
 
+import math
+
 import dataclasses
 from dataclasses import dataclass
 
@@ -341,6 +343,11 @@ class FourBar:
     def strains(self, q, u) -> np.ndarray:
         """(3,) surface strains (crank, follower, coupler) [1] on the +y face."""
         return self.strain_rows(q) @ u
+
+    def strains_and_follower_angle(self, q, u) -> tuple[np.ndarray, float]:
+        """`strains(q, u)` and the follower's ERLS angle [rad] from one position solution (the plant's outputs)."""
+        c1, s1, c2, s2, c3, s3 = link_trig(q, *self._geom)[:6]
+        return self._strain_rows((c1, c2, c3), (s1, s2, s3)) @ u, math.atan2(s3, c3)
 
     def _dstrain_rows(self, c, s, w):
         cs = []

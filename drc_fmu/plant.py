@@ -285,13 +285,12 @@ class Plant:
             n = self._n
             strains = self._strain_static + self._strain_rows @ (self.z[:n - 1]) + self._dstrain_dq * (q - self.q_e)
             torque = float(self.z[-1])
+            p = self.params
+            trig = link_trig(q, p.frame, p.crank, p.coupler, p.follower)
+            follower = math.atan2(trig[5], trig[4])
         else:
-            x = self.integrator.x
-            strains = self.model.strains(q, x[:-1])
+            strains, follower = self.model.strains_and_follower_angle(q, self.integrator.x[:-1])
             torque = self.servo.torque if self.servo_on else 0.0
-        p = self.params
-        trig = link_trig(q, p.frame, p.crank, p.coupler, p.follower)
-        follower = math.atan2(trig[5], trig[4])
         return {"q": self.servo.measure(q), "qd": qd, "strain_crank": float(strains[0]),
                 "strain_follower": float(strains[1]), "strain_coupler": float(strains[2]),
                 "motor_torque": torque + (self.servo.ripple(q) if self.servo_on else 0.0),

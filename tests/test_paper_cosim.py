@@ -153,3 +153,25 @@ def test_python_closed_loop_is_the_masters_coupling():
     for name, col in (("q_ref", "DRC.q_ref"), ("tau", "DRC.tau"), ("q", "plant.q"), ("strain_crank", "plant.strain_crank")):
         np.testing.assert_array_equal(run[name], ref[col], err_msg=name)
     assert run["tau"].max() > 0.05          # the loop is closed: the strains did drive the delay
+
+
+def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
+    """pythonfmu FMUs segfault when instantiated again from a fresh unzip folder in the same process;
+    the master unzips each FMU once per process (cosim.component.unzipped)."""
+    from helpers import run_json
+
+    out = run_json(f"""
+        import json
+        from cosim.master import run
+        from cosim.results import read_csv
+        from cosim.scenario import load_scenario
+        finals = []
+        for k in range(3):
+            exp = load_scenario("paper_b", output_dir=r"{tmp_path}/run{{k}}".format(k=k), fmu_dir=r"{fmus}")
+            exp.stop_time = 0.6
+            res = run(exp, log_sink=None)
+            assert res.completed, res.failure
+            finals.append(float(read_csv(res.output)["DRC.tau"][-1]))
+        print(json.dumps(finals))
+    """)
+    assert len(out) == 3 and out[0] == out[1] == out[2] > 0.0
