@@ -279,7 +279,6 @@ class FourBar:
         rows, z = asm.configuration(link_trig(q, *self._geom), 3)
         mm = (rows[:2] @ self._stack_m).reshape(2 * n, n)
         kg = rows @ self._stack_kg
-        M, Mp = mm[:n], mm[n:]
         ss = self._G @ z
         S, Sp = ss[:, 0], ss[:, 1]
         X = np.empty((n, 3))

@@ -4,7 +4,7 @@ from pythonfmu import DefaultExperiment
 
 from drc_fmu.fmi_glue import FmuModel, Var
 from drc_fmu.fourbar import AssemblyError, FourBarParams
-from drc_fmu.plant import DEFAULT_Q_E, MODELS, OUTPUTS, Plant
+from drc_fmu.plant import DEFAULT_Q_E, MODELS, Plant
 from drc_fmu.servo import ServoGains
 
 
