@@ -8,7 +8,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from helpers import PROJECT, fmpy_cli, run_json
+from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
 
 STRAINS_CSV = PROJECT / "fmus" / "examples" / "strains.csv"
 
@@ -21,39 +21,8 @@ def drc_fmu(tmp_path_factory):
     return build(["DelayedReferenceControl"], out=out, force=True, quiet=True)[0]
 
 
-DRIVER = """
-import json, math
-from fmpy import read_model_description, extract, calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackLoggerTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
-FMU = r"{fmu}"
-md = read_model_description(FMU)
-vr = {{v.name: v.valueReference for v in md.modelVariables}}
-types = {{v.name: v.type for v in md.modelVariables}}
-unzipped = extract(FMU)
-log = []
-def logger(env, name, status, category, message):
-    log.append(message.decode())
-cb = fmi2CallbackFunctions()
-cb.logger = fmi2CallbackLoggerTYPE(logger)
-cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+DRIVER = FMU_PRELUDE + """
 OUT = ["q_ref", "qd_ref", "tau", "l", "beta"]
-
-def new(name):
-    f = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=name)
-    f.instantiate(callbacks=cb, loggingOn=True)
-    return f
-
-def init(f, values=None):
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    for k, v in (values or {{}}).items():
-        setter = {{"Real": f.setReal, "Boolean": f.setBoolean, "String": f.setString,
-                  "Integer": f.setInteger}}[types[k]]
-        setter([vr[k]], [v])
-    f.exitInitializationMode()
 
 def strain(t):
     return (2.2e-4 + 1.5e-4 * math.sin(52 * t) * (t > 0.5), -2e-5 + 1e-5 * math.cos(52 * t))
@@ -180,7 +149,7 @@ else:
     attempt(lambda: f.doStep(0.0, 1e-3))
 out["statuses"] = statuses
 out["outputs"] = f.getReal([vr[n] for n in OUT])
-out["log"] = log
+out["log"] = [m for _, _, m in LOG]
 """)
     assert out["statuses"][-1] == 2, out                      # fmi2Discard, not Fatal
     assert all(s in (0, 2) for s in out["statuses"])

@@ -7,7 +7,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from helpers import PROJECT, fmpy_cli, run_json
+from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
 
 EXAMPLE = PROJECT / "fmus" / "examples" / "q_ref_step.csv"
 DISCARD = 2
@@ -20,33 +20,8 @@ def fmu(fmu_dir):
     return path
 
 
-DRIVER = """
-import json, math
-from fmpy import read_model_description, extract
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
-                       fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
-from fmpy import calloc, free
-md = read_model_description(r"{fmu}")
-vr = {{v.name: v.valueReference for v in md.modelVariables}}
-log = []
-def logger(env, name, status, category, message):
-    log.append(message.decode())
-cb = fmi2CallbackFunctions()
-cb.logger = fmi2CallbackLoggerTYPE(logger)
-cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-f = FMU2Slave(guid=md.guid, unzipDirectory=extract(r"{fmu}"), modelIdentifier="FlexibleFourBar",
-              instanceName="plant")
-f.instantiate(callbacks=cb, loggingOn=True)
-def call(fn):
-    n = len(log)
-    try:
-        fn(); status = 0
-    except Exception as exc:
-        status = getattr(exc, "status", -1)
-    return [status, log[n:]]
-def get(*names):
-    return f.getReal([vr[n] for n in names])
+DRIVER = FMU_PRELUDE + """
+f = new("plant")
 out = {{}}
 {body}
 print(json.dumps(out))
@@ -94,23 +69,23 @@ f.setupExperiment(startTime=0.0)
 f.enterInitializationMode()
 f.setReal([vr["q0"], vr["q_ref"]], [0.3, 0.3])
 f.exitInitializationMode()
-start = get("strain_crank", "strain_follower", "strain_coupler", "q")
+start = get(f, ["strain_crank", "strain_follower", "strain_coupler", "q"])
 worst = 0.0
 for k in range(500):
     f.doStep(k * 1e-3, 1e-3)
-    now = get("strain_crank", "strain_follower", "strain_coupler", "q")
+    now = get(f, ["strain_crank", "strain_follower", "strain_coupler", "q"])
     worst = max(worst, max(abs(a - b) for a, b in zip(now, start)))
 out["drift"] = worst
 state = f.getFMUstate()
 f.setReal([vr["q_ref"]], [0.32])
 first = []
 for k in range(50):
-    f.doStep(0.5 + k * 1e-3, 1e-3); first.append(get("strain_crank")[0])
+    f.doStep(0.5 + k * 1e-3, 1e-3); first.append(get(f, ["strain_crank"])[0])
 f.setFMUstate(state)
 f.setReal([vr["q_ref"]], [0.32])
 again = []
 for k in range(50):
-    f.doStep(0.5 + k * 1e-3, 1e-3); again.append(get("strain_crank")[0])
+    f.doStep(0.5 + k * 1e-3, 1e-3); again.append(get(f, ["strain_crank"])[0])
 out["same"] = first == again
 out["moved"] = max(first) - min(first)
 """)
@@ -131,7 +106,7 @@ f.enterInitializationMode()
 out["set"] = call(lambda: {setting})
 out["exit"] = call(lambda: f.exitInitializationMode())
 out["step"] = call(lambda: f.doStep(0.0, 1e-3))
-out["q"] = get("q")[0]
+out["q"] = get(f, ["q"])[0]
 """)
     messages = out["set"][1] + out["exit"][1] + out["step"][1]
     assert any(name in m for m in messages), messages
@@ -149,7 +124,7 @@ f.doStep(0.0, 1e-3)
 out["set"] = call(lambda: f.setReal([vr["q_ref"]], [{value}]))
 out["step"] = call(lambda: f.doStep(1e-3, 1e-3))
 out["zero_step"] = call(lambda: f.doStep(1e-3, 0.0))
-out["outputs"] = get("q", "strain_crank")
+out["outputs"] = get(f, ["q", "strain_crank"])
 """)
     assert any("q_ref" in m for m in out["set"][1]), out["set"]
     assert out["step"][0] == DISCARD and out["zero_step"][0] == DISCARD

@@ -30,7 +30,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import PROJECT, run_json
+from helpers import FMU_PRELUDE, PROJECT, run_json
 
 DISCARD = 2
 
@@ -43,67 +43,11 @@ MODELS = {
                             other=("payload_mass", 0.5), watch=["q", "strain_crank", "strain_follower"]),
 }
 
-PRELUDE = """
-import json, math, sys
-from fmpy import read_model_description, extract, calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackLoggerTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
-FMU = r"{fmu}"
-md = read_model_description(FMU)
-vr = {{v.name: v.valueReference for v in md.modelVariables}}
-types = {{v.name: v.type for v in md.modelVariables}}
-unzipped = extract(FMU)
-LOG = []
-def _logger(env, name, status, category, message):
-    LOG.append([name.decode(), int(status), message.decode()])
-cb = fmi2CallbackFunctions()
-cb.logger = fmi2CallbackLoggerTYPE(_logger)
-cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
 
-def new(name):
-    f = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=name)
-    f.instantiate(callbacks=cb, loggingOn=True)
-    return f
-
-def put(f, values):
-    for k, v in values.items():
-        {{"Real": f.setReal, "Boolean": f.setBoolean, "String": f.setString,
-          "Integer": f.setInteger}}[types[k]]([vr[k]], [v])
-
-def init(f, values=None):
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    put(f, values or {{}})
-    f.exitInitializationMode()
-
-def call(fn):
-    n = len(LOG)
-    try:
-        fn(); status = 0
-    except Exception as exc:
-        status = getattr(exc, "status", -1)
-    return [status, [m for _, s, m in LOG[n:] if s >= 2]]
-
-def get(f, names):
-    return [f.getReal([vr[n]])[0] for n in names]
-
-def run(f, t0, n, h, watch, inputs=None):
-    rows = []
-    for k in range(n):
-        t = t0 + k * h
-        if inputs:
-            put(f, inputs(t))
-        f.doStep(t, h)
-        rows.append(get(f, watch))
-    return rows
-out = {{}}
-"""
 
 
 def drive(fmu, body, timeout=600):
-    return run_json(PRELUDE.format(fmu=fmu) + textwrap.dedent(body) + "\nprint(json.dumps(out))", timeout=timeout)
+    return run_json(FMU_PRELUDE.format(fmu=fmu) + textwrap.dedent(body) + "\nprint(json.dumps(out))", timeout=timeout)
 
 
 @pytest.fixture(params=list(MODELS))
@@ -335,7 +279,7 @@ def drc_worker(fmu_dir):
     fmu = fmu_dir / "DelayedReferenceControl.fmu"
     if not fmu.exists():
         pytest.skip("DelayedReferenceControl.fmu is not built")
-    proc = subprocess.Popen([sys.executable, "-c", PRELUDE.format(fmu=fmu) + WORKER], cwd=PROJECT, stdin=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-c", FMU_PRELUDE.format(fmu=fmu) + WORKER], cwd=PROJECT, stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True)
     yield proc
     proc.stdin.close()
