@@ -13,7 +13,7 @@ A scenario file::
 
     [components.DRC]
     fmu = "fmus/DelayedReferenceControl.fmu"   # relative to this file, else to the project
-    presets = "drc_fmu.design:preset"          # where `start.preset` values come from
+    presets = "cosim.paper:drc_start_values"   # where `start.preset` values come from
     [components.DRC.start]
     preset = "b"                        # expands to the provider's start values ...
     drc_enabled = true                  # ... which explicit values override

@@ -6,10 +6,9 @@ is logged at error level and the next fmi2DoStep returns fmi2Discard (status 2);
 keep their last valid values.
 
 Policy for finite but absurd values (1e30):
-- a DRC strain of 1e30 must be rejected like any out-of-range value (proposed range
-  [-0.05, 0.05]: beyond any foil gauge and 25 times the yield strain of steel). Until the
-  DRC declares it, the test checks the fallback guarantees -- q_ref = q_plan(t - tau) stays
-  inside [q_start, q_end] and |tau| <= sum |K_i|max |eps_i|max / I_cut -- and xfails.
+- a DRC strain of 1e30 is rejected like any out-of-range value: the strain inputs are
+  declared in [-0.01, 0.01] (beyond any foil gauge and 5 times the yield strain of steel;
+  accepted, one such sample would set tau ~ 3e28 s and freeze q_ref at q_start).
 - a plant q_ref of 1e30 rad is physically absurd (it would demand a saturated torque and
   drive the linkage through its toggle positions at +-2.87 rad); the plant declares
   q_ref in [-pi, pi] (modelDescription min/max) and rejects anything outside it.
@@ -115,30 +114,11 @@ def test_huge_finite_input_follows_the_documented_policy(model):
             break
         out["rows"].append(get(f, {m['watch']!r}))
     """)
-    if hi is not None and hi < 1e30:
-        status, messages = out["set"]
-        assert any(m["input"] in msg and "1e+30" in msg and f"{hi:g}" in msg for msg in messages), messages
-        assert out["step"][0] == DISCARD and out["after"] == out["before"]
-        return
-    # the plant must declare a q_ref range (it does: [-pi, pi]); only the DRC may accept 1e30 strains
-    assert name == "DelayedReferenceControl", f"{name} declares no range for {m['input']}"
-    # DRC without a declared strain range: accepted, and the documented bounds must hold
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl
-
-    params = parameter_set("b")
-    params.Omega = np.ones(len(params.M_ER))
-    bound = DelayedReferenceControl(params).tau_bound((1e30, 1e-4))
-    assert out["step"][0] == 0
-    rows = np.array(out["rows"])
-    assert len(rows) == 400 and np.all(np.isfinite(rows))
-    assert np.all((rows[:, 0] >= min(params.q_start, params.q_end) - 1e-12)
-                  & (rows[:, 0] <= max(params.q_start, params.q_end) + 1e-12))
-    assert np.all(np.abs(rows[:, 1]) <= bound * (1 + 1e-9))
-    # bounded, but useless: one 1e30 sample sets tau ~ 3e28 s, q_ref jumps back to q_start and
-    # stays there (tau decays at I_cut = 0.15 1/s). The decided policy is rejection, like the
-    # plant's q_ref: strain inputs declared in [-0.05, 0.05] (reported to the DRC owner).
-    pytest.xfail("DelayedReferenceControl declares no range for its strain inputs: 1e30 is accepted")
+    # both FMUs declare a range for this input (the DRC |strain| <= 0.01, the plant q_ref in [-pi, pi])
+    assert hi is not None and hi < 1e30, f"{name} declares no upper bound for {m['input']}"
+    status, messages = out["set"]
+    assert any(m["input"] in msg and "1e+30" in msg and f"{hi:g}" in msg for msg in messages), messages
+    assert out["step"][0] == DISCARD and out["after"] == out["before"]
 
 
 def test_parameter_out_of_range_is_named_and_blocks_stepping(model):

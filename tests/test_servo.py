@@ -45,7 +45,7 @@ def test_speed_loop_close_to_the_mode_would_absorb_it(lin):
     """The design argument: with omega_v = 40 rad/s the first mode is no longer an oscillation."""
     eig = closed_loop_eigenvalues(lin, design_gains(lin.M_RR, 40.0))
     low = eig[(np.abs(eig) < 150.0) & (eig.imag > 1.0)]
-    assert np.all(-low.real / np.abs(low) > 0.3)
+    assert low.size > 0 and np.all(-low.real / np.abs(low) > 0.3)
 
 
 def test_drive_coefficients_are_exact_for_a_linear_speed_error():
