@@ -84,6 +84,7 @@ class FmuModel(Fmi2Slave):
         self._phase = "instantiated"
         self._time = 0.0
         self._start_time = 0.0
+        self.assigned: set[str] = set()   # variables the importer has set (base names)
         self._real_getters: dict[int, Any] = {}
         self._real_setters: dict[int, Any] = {}
         for var in self.VARIABLES:
@@ -133,6 +134,7 @@ class FmuModel(Fmi2Slave):
                 value = float(value)
                 if low <= value <= high and value - value == 0.0:  # value - value: nan for nan and +-inf
                     self.v[name] = value
+                    self.assigned.add(name)
                     if self._errors:
                         self._errors.pop(scalar, None)
                 else:
@@ -184,6 +186,7 @@ class FmuModel(Fmi2Slave):
             self._reject(scalar, f"{scalar} = {value!r} rejected: {why}; keeping {old!r}")
             return
         self._errors.pop(scalar, None)
+        self.assigned.add(var.name)
         if index is None:
             self.v[var.name] = value
         else:

@@ -111,6 +111,8 @@ class FlexibleFourBar(FmuModel):
 
     def setup(self):
         v = self.v
+        if "q_ref" not in self.assigned:
+            v["q_ref"] = v["q0"]  # an importer that only moved q0 means "hold there", not "go to 0"
         params = FourBarParams(**{name: float(v[name]) for name in self._MECHANISM},
                                elements=(int(v["elements_crank"]), int(v["elements_coupler"]),
                                          int(v["elements_follower"])))

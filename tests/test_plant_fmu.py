@@ -93,6 +93,18 @@ out["moved"] = max(first) - min(first)
     assert out["same"] and out["moved"] > 1e-7
 
 
+def test_an_unset_reference_holds_the_initial_angle(fmu):
+    """Setting only q0: the reference input starts at q0 (not at its declared start 0), so the crank stays."""
+    out = drive(fmu, """
+init(f, {"q0": 0.3})
+out["q_ref"] = get(f, ["q_ref"])[0]
+rows = run(f, 0.0, 300, 1e-3, ["q", "strain_crank"])
+out["q_span"] = [min(r[0] for r in rows), max(r[0] for r in rows)]
+""")
+    assert out["q_ref"] == 0.3
+    assert out["q_span"][0] == pytest.approx(0.3, abs=1e-9) and out["q_span"][1] == pytest.approx(0.3, abs=1e-9)
+
+
 @pytest.mark.parametrize("setting, name", [
     ('f.setReal([vr["coupler"]], [0.1])', "coupler"),
     ('f.setReal([vr["mass_B"]], [-0.1])', "mass_B"),
