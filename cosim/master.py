@@ -127,6 +127,28 @@ class RunResult:
     data: np.ndarray | None = None
 
 
+def _timed(function, totals: dict, key: str):
+    """`function` with its wall time added to ``totals[key]``."""
+    clock = time.perf_counter
+
+    def timed(i):
+        c0 = clock()
+        function(i)
+        totals[key] += clock() - c0
+    return timed
+
+
+def _timed_per_component(function, totals: list):
+    """`function(i)` with its wall time added to ``totals[i]``."""
+    clock = time.perf_counter
+
+    def timed(i):
+        c0 = clock()
+        function(i)
+        totals[i] += clock() - c0
+    return timed
+
+
 def _catch_sigint(flag: list):
     """Make Ctrl-C set `flag` instead of raising inside whatever runs (an FMU's Python doStep
     would turn the KeyboardInterrupt into fmi2Fatal); a second Ctrl-C raises as usual.
@@ -322,53 +344,36 @@ class Master:
                 else:
                     memory.append(row)
 
+            def set_inputs(i):
+                setter, slots = inputs[i]
+                if setter is not None:
+                    where[:] = [names[i], "fmi2SetReal"]
+                    setter([vals[ci][ix] for ci, ix in slots])
+
+            def do_step(i):
+                where[:] = [names[i], "fmi2DoStep"]
+                fmus[i].doStep(t, h)
+
+            def read(i):
+                where[:] = [names[i], "fmi2GetReal"]
+                vals[i] = readers[i]()
+
+            if timing:
+                set_inputs, read = (_timed(f, tm, "exchange") for f in (set_inputs, read))
+                do_step = _timed_per_component(do_step, tm["doStep"])
+            # Jacobi: everybody reads the values of t_k, then steps; Gauss-Seidel: in component
+            # order, each one reads what the ones before it have just produced for t_k+1
+            groups = [range(len(fmus))] if jacobi else [[i] for i in range(len(fmus))]
             emit(t0)
             for k in range(n):
                 t = t0 + k * h
-                if jacobi:
-                    if timing:
-                        c0 = clock()
-                    for i, (setter, slots) in enumerate(inputs):
-                        if setter is not None:
-                            where[:] = [names[i], "fmi2SetReal"]
-                            setter([vals[ci][ix] for ci, ix in slots])
-                    if timing:
-                        tm["exchange"] += clock() - c0
-                    for i, fmu in enumerate(fmus):
-                        where[:] = [names[i], "fmi2DoStep"]
-                        if timing:
-                            c0 = clock()
-                            fmu.doStep(t, h)
-                            tm["doStep"][i] += clock() - c0
-                        else:
-                            fmu.doStep(t, h)
-                    if timing:
-                        c0 = clock()
-                    for i, read in enumerate(readers):
-                        where[:] = [names[i], "fmi2GetReal"]
-                        vals[i] = read()
-                    if timing:
-                        tm["exchange"] += clock() - c0
-                else:
-                    for i, fmu in enumerate(fmus):
-                        setter, slots = inputs[i]
-                        where[:] = [names[i], "fmi2SetReal"]
-                        if timing:
-                            c0 = clock()
-                        if setter is not None:
-                            setter([vals[ci][ix] for ci, ix in slots])
-                        if timing:
-                            c1 = clock()
-                            tm["exchange"] += c1 - c0
-                        where[1] = "fmi2DoStep"
-                        fmu.doStep(t, h)
-                        if timing:
-                            c2 = clock()
-                            tm["doStep"][i] += c2 - c1
-                        where[1] = "fmi2GetReal"
-                        vals[i] = readers[i]()
-                        if timing:
-                            tm["exchange"] += clock() - c2
+                for group in groups:
+                    for i in group:
+                        set_inputs(i)
+                    for i in group:
+                        do_step(i)
+                    for i in group:
+                        read(i)
                 if timing:
                     c0 = clock()
                 emit(t0 + (k + 1) * h)
