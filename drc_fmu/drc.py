@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .motion import DEFAULT_ACCEL_FRACTION, MotionLaw, check_motion_parameters
+from .motion import DEFAULT_ACCEL_FRACTION, MotionLaw, check_motion_parameters, is_finite_real
 
 N_ELASTIC = 15
 """e: elastic DOFs of the paper's four-bar model (and fixed size of the FMU vectors)."""
@@ -77,13 +77,13 @@ class DRCParameters:
         problems = []
         for name in ("k_crank", "k_follower", "I_cut", "psi", "sample_period"):
             value = getattr(self, name)
-            if not _finite(value):
+            if not is_finite_real(value):
                 problems.append(f"{name} = {value!r} must be a finite real number")
-        if _finite(self.I_cut) and self.I_cut < 0.0:
+        if is_finite_real(self.I_cut) and self.I_cut < 0.0:
             problems.append(f"I_cut = {self.I_cut!r} rad/s is outside the allowed range [0, inf)")
-        if _finite(self.psi) and self.psi < 0.0:
+        if is_finite_real(self.psi) and self.psi < 0.0:
             problems.append(f"psi = {self.psi!r} is outside the allowed range [0, inf)")
-        if _finite(self.sample_period) and not self.sample_period > 0.0:
+        if is_finite_real(self.sample_period) and not self.sample_period > 0.0:
             problems.append(f"sample_period = {self.sample_period!r} s is outside the "
                             "allowed range (0, inf)")
         vectors = {"M_ER": self.M_ER, "Omega": self.Omega}
@@ -104,7 +104,7 @@ class DRCParameters:
             problems.append("M_ER must not be all zero when g is derived from it (g = M_ER/|M_ER|)")
         problems += check_motion_parameters(self.q_start, self.q_end, self.t_start,
                                             self.t_motion, self.profile, self.accel_fraction)
-        if self.drc_enabled and _finite(self.q_start) and self.q_end == self.q_start:
+        if self.drc_enabled and is_finite_real(self.q_start) and self.q_end == self.q_start:
             problems.append(f"q_end = q_start = {self.q_end!r} rad with drc_enabled: the planned "
                             "velocity beta is 0 everywhere, so the DRC cannot act; "
                             "choose q_end != q_start or drc_enabled = false")
@@ -123,13 +123,6 @@ class DRCParameters:
             value = getattr(self, f.name)
             out[f.name] = np.asarray(value, dtype=float).tolist() if isinstance(value, np.ndarray) else value
         return out
-
-
-def _finite(value):
-    try:
-        return math.isfinite(float(value))
-    except (TypeError, ValueError):
-        return False
 
 
 def gain_constants(M_ER, Omega, g, k_crank, k_follower):
@@ -231,7 +224,7 @@ class DelayedReferenceControl:
     # ------------------------------------------------------------- state
     def reset(self, t0: float = 0.0):
         """Back to tau = 0 at the first sample instant t0 [s]."""
-        if not _finite(t0):
+        if not is_finite_real(t0):
             raise ValueError(f"start time t0 = {t0!r} s must be finite")
         self.t0 = float(t0)
         self._n = 0               # index of the latest sample instant reached

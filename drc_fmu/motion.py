@@ -48,20 +48,21 @@ def check_motion_parameters(q_start, q_end, t_start, t_motion, profile,
     for name, value in (("q_start", q_start), ("q_end", q_end),
                         ("t_start", t_start), ("t_motion", t_motion),
                         ("accel_fraction", accel_fraction)):
-        if not _is_finite_real(value):
+        if not is_finite_real(value):
             errors.append(f"{name} = {value!r} must be a finite real number")
-    if _is_finite_real(t_motion) and not t_motion > 0.0:
+    if is_finite_real(t_motion) and not t_motion > 0.0:
         errors.append(f"t_motion = {t_motion!r} s is outside the allowed range (0, inf)")
     if profile not in PROFILES:
         errors.append(f"profile = {profile!r} is not one of {PROFILES}")
     # Checked for every profile so that one declared FMU range holds.
-    if _is_finite_real(accel_fraction) and not 0.0 < accel_fraction <= 0.5:
+    if is_finite_real(accel_fraction) and not 0.0 < accel_fraction <= 0.5:
         errors.append(f"accel_fraction = {accel_fraction!r} is outside the "
                       "allowed range (0, 0.5]")
     return errors
 
 
-def _is_finite_real(value):
+def is_finite_real(value) -> bool:
+    """True for a value that converts to a finite float."""
     try:
         return math.isfinite(float(value))
     except (TypeError, ValueError):

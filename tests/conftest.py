@@ -3,9 +3,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from helpers import PROJECT  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests import helpers
 
 
 @pytest.fixture(scope="session")

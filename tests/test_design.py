@@ -1,6 +1,5 @@
 """DRC design: stored model data, gain sets, and the damping sign rule in closed loop."""
 
-import math
 
 import numpy as np
 import pytest

@@ -1,7 +1,6 @@
 """The DelayedReferenceControl FMU from FMPy, each scenario in a fresh interpreter."""
 
 import csv
-import json
 import math
 import zipfile
 import xml.etree.ElementTree as ET

@@ -9,7 +9,7 @@ import zipfile
 
 import pytest
 
-from helpers import PROJECT, fmpy_cli, run_json
+from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
 
 PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 
@@ -25,31 +25,9 @@ def probe_fmu(tmp_path_factory):
     return out
 
 
-DRIVER = """
-import json
-from fmpy import read_model_description, extract
-from fmpy.fmi2 import FMU2Slave, fmi2OK
-md = read_model_description(r"{fmu}")
-vr = {{v.name: v.valueReference for v in md.modelVariables}}
-log = []
-def logger(env, name, status, category, message):
-    log.append((int(status), message.decode()))
-from fmpy.fmi2 import fmi2CallbackLoggerTYPE, fmi2CallbackFunctions, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-from fmpy import calloc, free
-cb = fmi2CallbackFunctions()
-cb.logger = fmi2CallbackLoggerTYPE(logger)
-cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-f = FMU2Slave(guid=md.guid, unzipDirectory=extract(r"{fmu}"), modelIdentifier="GlueProbe", instanceName="probe")
-f.instantiate(callbacks=cb, loggingOn=True)
+DRIVER = FMU_PRELUDE + """
+f = new("probe")
 out = {{}}
-def call(label, fn):
-    n = len(log)
-    try:
-        fn(); status = 0
-    except Exception as exc:
-        status = getattr(exc, "status", -1)
-    out[label] = [status, [m for _, m in log[n:]]]
 {body}
 print(json.dumps(out))
 """
@@ -75,13 +53,13 @@ def test_probe_validates_and_declares_units(probe_fmu):
 def test_bad_values_are_rejected_logged_and_refuse_the_next_step(probe_fmu):
     out = drive(probe_fmu, """
 f.setupExperiment(startTime=0.0)
-call("step_before_init", lambda: f.doStep(0.0, 0.1))
+out["step_before_init"] = call(lambda: f.doStep(0.0, 0.1))
 f.enterInitializationMode()
-call("bad_gain", lambda: f.setReal([vr["gain"]], [-1.0]))
-call("bad_mode", lambda: f.setString([vr["mode"]], ["c"]))
-call("good_mode", lambda: f.setString([vr["mode"]], ["b"]))
+out["bad_gain"] = call(lambda: f.setReal([vr["gain"]], [-1.0]))
+out["bad_mode"] = call(lambda: f.setString([vr["mode"]], ["c"]))
+out["good_mode"] = call(lambda: f.setString([vr["mode"]], ["b"]))
 f.exitInitializationMode()
-call("refused_by_gain", lambda: f.doStep(0.0, 0.1))
+out["refused_by_gain"] = call(lambda: f.doStep(0.0, 0.1))
 """)
     status, messages = out["step_before_init"]
     assert status == 2 and "before initialization" in messages[0]
@@ -96,16 +74,16 @@ def test_nan_input_refuses_step_keeps_outputs_and_recovers(probe_fmu):
     out = drive(probe_fmu, """
 f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
 f.setReal([vr["u"]], [1.0]); f.doStep(0.0, 0.1)
-call("nan", lambda: f.setReal([vr["u"]], [float("nan")]))
-call("refused", lambda: f.doStep(0.1, 0.1))
+out["nan"] = call(lambda: f.setReal([vr["u"]], [float("nan")]))
+out["refused"] = call(lambda: f.doStep(0.1, 0.1))
 out["y_after_refusal"] = f.getReal([vr["y"]])[0]
 f.setReal([vr["u"]], [1.0])
-call("recovered", lambda: f.doStep(0.1, 0.1))
+out["recovered"] = call(lambda: f.doStep(0.1, 0.1))
 out["y_after_recovery"] = f.getReal([vr["y"]])[0]
-call("zero_step", lambda: f.doStep(0.2, 0.0))
-call("backwards", lambda: f.doStep(0.1, 0.1))
+out["zero_step"] = call(lambda: f.doStep(0.2, 0.0))
+out["backwards"] = call(lambda: f.doStep(0.1, 0.1))
 f.terminate()
-call("after_terminate", lambda: f.doStep(0.2, 0.1))
+out["after_terminate"] = call(lambda: f.doStep(0.2, 0.1))
 """)
     assert "u = nan" in out["nan"][1][0]
     assert out["refused"][0] == 2
@@ -148,8 +126,8 @@ def test_setup_errors_are_logged_and_block_stepping(probe_fmu):
     out = drive(probe_fmu, """
 f.setupExperiment(startTime=0.0); f.enterInitializationMode()
 f.setReal([vr["w[1]"]], [500.0])
-call("exit", lambda: f.exitInitializationMode())
-call("step", lambda: f.doStep(0.0, 0.1))
+out["exit"] = call(lambda: f.exitInitializationMode())
+out["step"] = call(lambda: f.doStep(0.0, 0.1))
 """)
     assert out["exit"][0] == 0 and "w[1] too big" in out["exit"][1][0]
     assert out["step"][0] == 2 and "initialization failed" in out["step"][1][0]
@@ -164,10 +142,10 @@ s = f.getFMUstate()
 f.doStep(0.1, 0.1)
 out["y_first"] = f.getReal([vr["y"]])[0]
 f.terminate(); f.reset()                       # pythonfmu: a fresh instance
-call("restore_fresh", lambda: f.setFMUstate(s))
+out["restore_fresh"] = call(lambda: f.setFMUstate(s))
 out["gain_restored"] = f.getReal([vr["gain"]])[0]
 f.setReal([vr["u"]], [1.0])
-call("step_after_restore", lambda: f.doStep(0.1, 0.1))
+out["step_after_restore"] = call(lambda: f.doStep(0.1, 0.1))
 out["y_replayed"] = f.getReal([vr["y"]])[0]
 f.terminate(); f.reset()
 f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()   # gain 1 now
@@ -187,10 +165,10 @@ f.setupExperiment(startTime=t0); f.enterInitializationMode(); f.exitInitializati
 f.setReal([vr["u"]], [1.0])
 statuses = set()
 for k in range(200):
-    call("step", lambda k=k: f.doStep(t0 + k * h, h))
+    out["step"] = call(lambda k=k: f.doStep(t0 + k * h, h))
     statuses.add(out["step"][0])
 out["statuses"] = sorted(statuses)
-call("gap", lambda: f.doStep(t0 + 201 * h, h))  # a whole step skipped is still refused
+out["gap"] = call(lambda: f.doStep(t0 + 201 * h, h))  # a whole step skipped is still refused
 """)
     assert out["statuses"] == [0]
     assert out["gap"][0] == 2
