@@ -55,6 +55,25 @@ def static_strain_tables(q_grid=None, params=None) -> dict[str, tuple[np.ndarray
     return {name: (q_grid, eps[:, i]) for name, i in GAUGE_INDEX.items()}
 
 
+def plant_parameters(scenario: Path | str, component: str = "plant"):
+    """`FourBarParams` of a scenario's plant: its start values over the defaults.
+
+    The static strain that the metrics subtract depends on the geometry, masses and gauge
+    positions, so it must come from the plant the run actually used.
+    """
+    from dataclasses import fields, replace
+
+    from drc_fmu.fourbar import FourBarParams
+
+    start = dict(load_raw(scenario)["components"][component].get("start", {}))
+    defaults = FourBarParams()
+    names = {f.name for f in fields(FourBarParams)} - {"elements"}
+    values = {k: float(v) for k, v in start.items() if k in names}
+    elements = tuple(int(start.get(f"elements_{link}", n)) for link, n in
+                     zip(("crank", "coupler", "follower"), defaults.elements))
+    return replace(defaults, elements=elements, **values)
+
+
 def load_paper(path: Path | str = PAPER_FILE) -> dict:
     """The paper job file: runs (name, scenario path, label), signals and metric settings."""
     path = Path(path).resolve()
@@ -228,13 +247,16 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
     failed = [r for r in results if not r["completed"]]
     for r in failed:
         print(f"error: run {r['name']} {r['failure']}", file=sys.stderr)
-    tables = static_strain_tables()
+    tables = {}
     rows, curves = [], []
     for run, r in zip(job["runs"], results):
         res = read_csv(r["csv"])
         if len(res) < 2:
             continue
-        rows.append({"name": run["name"], "label": run["label"], **run_metrics_of(res, job, tables)})
+        params = plant_parameters(run["scenario"])
+        if params not in tables:
+            tables[params] = static_strain_tables(params=params)
+        rows.append({"name": run["name"], "label": run["label"], **run_metrics_of(res, job, tables[params])})
         curves.append((run["label"], res))
     figures = paper_figures(curves, job["signals"], out) if curves else []
     table = write_summary(rows, out) if rows else ""

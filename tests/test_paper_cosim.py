@@ -175,3 +175,17 @@ def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
         print(json.dumps(finals))
     """)
     assert len(out) == 3 and out[0] == out[1] == out[2] > 0.0
+
+
+def test_static_strain_of_the_metrics_comes_from_the_runs_plant(tmp_path):
+    from cosim.paper import plant_parameters
+    from cosim.scenario import SCENARIO_DIR
+
+    scenario = tmp_path / "heavier.toml"
+    scenario.write_text(f'extends = "{(SCENARIO_DIR / "paper_b.toml").as_posix()}"\n'
+                        "[components.plant.start]\ngauge_crank = 0.3\nelements_crank = 2\npayload_mass = 0.2\n")
+    params = plant_parameters(scenario)
+    assert (params.gauge_crank, params.elements, params.payload_mass) == (0.3, (2, 2, 2), 0.2)
+    default = static_strain_tables()["crank"][1]
+    moved = static_strain_tables(params=params)["crank"][1]
+    assert np.max(np.abs(moved - default)) > 1e-6   # 5 ue here: 5 % of the dynamic peak, not noise
