@@ -55,7 +55,7 @@ servo -18.4 and -53.9 (real), first mode -2.7 +- 46.3i (zeta 0.058), all stable.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -119,9 +119,6 @@ class ServoGains:
         if int(self.encoder_lines) != self.encoder_lines or self.encoder_lines < 0:
             raise ValueError(f"encoder_lines = {self.encoder_lines!r} must be an integer in [0, inf)")
         return self
-
-    def with_(self, **changes) -> "ServoGains":
-        return replace(self, **changes)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -200,13 +197,12 @@ class Servo:
         self.omega_ff = 0.0
         self.q_ref_prev = float(q_ref)
         self.omega_ref = 0.0
-        self.saturated = 0.0  # 0: loop closed; +-torque_limit: the last step ended on the limit
 
     def state(self) -> tuple:
-        return (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated)
+        return (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref)
 
     def set_state(self, state) -> None:
-        (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref, self.saturated) = state
+        (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref) = state
 
     def coefficients(self, h: float) -> DriveCoefficients:
         found = self._coefficients.get(h)
@@ -282,7 +278,6 @@ class Servo:
             # saturated: integrate only when that pulls the command back inside (anti-windup)
             self.integral += c.ki_h * 0.5 * (e0 + e1)
         self.torque = torque
-        self.saturated = 0.0 if slope else math.copysign(self.gains.torque_limit, torque)
         return torque
 
 
