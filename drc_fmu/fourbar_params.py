@@ -9,6 +9,14 @@ from dataclasses import dataclass, fields
 MAX_ELEMENTS_PER_LINK = 40
 
 
+# The allowed range of every scalar field, stated once: `FourBarParams.validate` checks them
+# and the plant FMU declares them (modelDescription min/max and its log messages).
+POSITIVE = ("frame", "crank", "coupler", "follower", "EI", "area", "density")      # (0, inf)
+NON_NEGATIVE = ("mass_B", "mass_C", "inertia_A", "inertia_D", "payload_mass",      # [0, inf)
+                "eta", "lam", "gravity")
+FRACTIONS = ("gauge_crank", "gauge_follower", "gauge_coupler")                     # [0, 1]
+
+
 @dataclass(frozen=True)
 class FourBarParams:
     """Every physical value of the mechanism, SI units.
@@ -96,10 +104,7 @@ class FourBarParams:
         FourBarParams
             ``self``, for chaining.
         """
-        positive = ("frame", "crank", "coupler", "follower", "EI", "area", "density")
-        non_negative = ("mass_B", "mass_C", "inertia_A", "inertia_D", "payload_mass",
-                        "eta", "lam", "gravity")
-        fractions = ("gauge_crank", "gauge_follower", "gauge_coupler")
+        positive, non_negative, fractions = POSITIVE, NON_NEGATIVE, FRACTIONS
         for f in fields(self):
             if f.name == "elements":
                 continue

@@ -4,6 +4,7 @@ from pythonfmu import DefaultExperiment
 
 from drc_fmu.fmi_glue import FmuModel, Var
 from drc_fmu.fourbar import AssemblyError, FourBarParams
+from drc_fmu.fourbar_params import FRACTIONS, POSITIVE
 from drc_fmu.plant import DEFAULT_Q_E, MODELS, Plant
 from drc_fmu.servo import ServoGains
 
@@ -14,12 +15,13 @@ _S = ServoGains()
 _GEOMETRY = ("frame", "crank", "coupler", "follower")
 
 
-def _positive(name, unit, description):
-    return Var(name, "parameter", float(getattr(_P, name)), unit=unit, low=0.0, low_open=True,
-               description=description)
+def _mechanism(name, unit, description):
+    """A FourBarParams field as a parameter, with the range FourBarParams.validate enforces."""
+    return Var(name, "parameter", float(getattr(_P, name)), unit=unit, low=0.0, low_open=name in POSITIVE,
+               high=1.0 if name in FRACTIONS else None, description=description)
 
 
-def _non_negative(name, unit, description, source=_P):
+def _non_negative(name, unit, description, source):
     return Var(name, "parameter", float(getattr(source, name)), unit=unit, low=0.0, description=description)
 
 
@@ -48,32 +50,29 @@ class FlexibleFourBar(FmuModel):
         Var("strain_coupler", "output", 0.0, unit="1", description="coupler gauge surface strain"),
         Var("motor_torque", "output", 0.0, unit="N.m", description="motor torque at the crank root"),
         Var("follower_angle", "output", 0.0, unit="rad", description="follower angle D->C from +x"),
-        _positive("frame", "m", "frame length A-D"),
-        _positive("crank", "m", "crank length A-B"),
-        _positive("coupler", "m", "coupler length B-C"),
-        _positive("follower", "m", "follower length D-C"),
-        _positive("EI", "N.m2", "flexural stiffness of every link"),
-        _positive("area", "m2", "cross-section area (square section)"),
-        _positive("density", "kg/m3", "material density"),
-        _non_negative("mass_B", "kg", "lumped mass at joint B"),
-        _non_negative("mass_C", "kg", "lumped mass at joint C"),
-        _non_negative("inertia_A", "kg.m2", "lumped inertia at A (crank root, motor side)"),
-        _non_negative("inertia_D", "kg.m2", "lumped inertia at D (follower root)"),
-        _non_negative("payload_mass", "kg", "extra point mass at C"),
-        _non_negative("eta", "1/s", "Rayleigh damping, mass-proportional"),
-        _non_negative("lam", "s", "Rayleigh damping, stiffness-proportional"),
-        _non_negative("gravity", "m/s2", "gravitational acceleration along -y"),
+        _mechanism("frame", "m", "frame length A-D"),
+        _mechanism("crank", "m", "crank length A-B"),
+        _mechanism("coupler", "m", "coupler length B-C"),
+        _mechanism("follower", "m", "follower length D-C"),
+        _mechanism("EI", "N.m2", "flexural stiffness of every link"),
+        _mechanism("area", "m2", "cross-section area (square section)"),
+        _mechanism("density", "kg/m3", "material density"),
+        _mechanism("mass_B", "kg", "lumped mass at joint B"),
+        _mechanism("mass_C", "kg", "lumped mass at joint C"),
+        _mechanism("inertia_A", "kg.m2", "lumped inertia at A (crank root, motor side)"),
+        _mechanism("inertia_D", "kg.m2", "lumped inertia at D (follower root)"),
+        _mechanism("payload_mass", "kg", "extra point mass at C"),
+        _mechanism("eta", "1/s", "Rayleigh damping, mass-proportional"),
+        _mechanism("lam", "s", "Rayleigh damping, stiffness-proportional"),
+        _mechanism("gravity", "m/s2", "gravitational acceleration along -y"),
         Var("elements_crank", "parameter", int(_P.elements[0]), low=1, high=40, description="elements on the crank"),
         Var("elements_coupler", "parameter", int(_P.elements[1]), low=1, high=40,
             description="elements on the coupler"),
         Var("elements_follower", "parameter", int(_P.elements[2]), low=1, high=40,
             description="elements on the follower"),
-        Var("gauge_crank", "parameter", float(_P.gauge_crank), unit="1", low=0.0, high=1.0,
-            description="crank gauge position, fraction of the length from A"),
-        Var("gauge_follower", "parameter", float(_P.gauge_follower), unit="1", low=0.0, high=1.0,
-            description="follower gauge position, fraction of the length from D"),
-        Var("gauge_coupler", "parameter", float(_P.gauge_coupler), unit="1", low=0.0, high=1.0,
-            description="coupler gauge position, fraction of the length from B"),
+        _mechanism("gauge_crank", "1", "crank gauge position, fraction of the length from A"),
+        _mechanism("gauge_follower", "1", "follower gauge position, fraction of the length from D"),
+        _mechanism("gauge_coupler", "1", "coupler gauge position, fraction of the length from B"),
         Var("Kpp", "parameter", _S.Kpp, unit="1/s", low=0.0, low_open=True, description="position loop gain"),
         Var("Kpv", "parameter", _S.Kpv, unit="N.m.s/rad", low=0.0, low_open=True,
             description="speed loop proportional gain"),
