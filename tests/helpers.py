@@ -34,9 +34,20 @@ def run_json(code: str, timeout: float = 600):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def fmpy_cli_command(python, *args: str) -> list[str]:
+    """`python -m fmpy ARGS`: fmpy's own command-line entry point (fmpy.cli.main) with these arguments,
+    then the clean exit of `_CLEAN_EXIT` (a pythonfmu FMU can abort the process in teardown after the
+    command has finished and written its results; that would fail the test for nothing fmpy or the FMU
+    did while running)."""
+    code = ("import sys\nfrom fmpy.cli import main\nsys.argv = ['fmpy', *sys.argv[1:]]\ntry:\n    main()\n"
+            "except SystemExit as exc:\n    code = exc.code\nelse:\n    code = 0\n"
+            "import os\nsys.stdout.flush(); sys.stderr.flush(); os._exit(code if isinstance(code, int) else 1)\n")
+    return [str(python), "-c", code, *args]
+
+
 def fmpy_cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    """Run the fmpy command line (`python -m fmpy ...`) and return the completed process."""
-    return subprocess.run([sys.executable, "-m", "fmpy", *args], cwd=PROJECT, capture_output=True,
+    """Run the fmpy command line (see `fmpy_cli_command`) and return the completed process."""
+    return subprocess.run(fmpy_cli_command(sys.executable, *args), cwd=PROJECT, capture_output=True,
                           text=True, timeout=timeout)
 
 

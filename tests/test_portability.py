@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import fmpy_cli_command
+
 MODELS = ("DelayedReferenceControl", "FlexibleFourBar")
 
 
@@ -129,8 +131,8 @@ def test_drc_in_clean_venv_matches_the_python_controller(clean_python, fmu_dir, 
     t_in = np.array(BREAKS)
     write_csv(tmp_path / "strains.csv", {"time": t_in, "strain_crank": CRANK,
                                          "strain_follower": [-0.4 * x for x in CRANK]})
-    proc = run_clean(clean_python, "-m", "fmpy", "simulate", str(fmu), "--input-file", "strains.csv",
-                     "--stop-time", str(stop), "--output-interval", str(h), "--output-file", "out.csv",
+    proc = run_clean(*fmpy_cli_command(clean_python, "simulate", str(fmu), "--input-file", "strains.csv",
+                     "--stop-time", str(stop), "--output-interval", str(h), "--output-file", "out.csv"),
                      cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out = read_csv(tmp_path / "out.csv")
@@ -159,8 +161,8 @@ def test_plant_in_clean_venv_matches_the_python_plant(clean_python, fmu_dir, tmp
     fmu = built(fmu_dir, "FlexibleFourBar")
     h, stop = 1e-3, 1.5
     write_csv(tmp_path / "q_ref.csv", {"time": Q_BREAKS, "q_ref": Q_REF})
-    proc = run_clean(clean_python, "-m", "fmpy", "simulate", str(fmu), "--input-file", "q_ref.csv",
-                     "--stop-time", str(stop), "--output-interval", str(h), "--output-file", "out.csv",
+    proc = run_clean(*fmpy_cli_command(clean_python, "simulate", str(fmu), "--input-file", "q_ref.csv",
+                     "--stop-time", str(stop), "--output-interval", str(h), "--output-file", "out.csv"),
                      cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out = read_csv(tmp_path / "out.csv")
