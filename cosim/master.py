@@ -127,25 +127,14 @@ class RunResult:
     data: np.ndarray | None = None
 
 
-def _timed(function, totals: dict, key: str):
-    """`function` with its wall time added to ``totals[key]``."""
+def _timed(function, totals, key=None):
+    """`function(i)` with its wall time added to ``totals[key]`` (``totals[i]`` when no key)."""
     clock = time.perf_counter
 
     def timed(i):
         c0 = clock()
         function(i)
-        totals[key] += clock() - c0
-    return timed
-
-
-def _timed_per_component(function, totals: list):
-    """`function(i)` with its wall time added to ``totals[i]``."""
-    clock = time.perf_counter
-
-    def timed(i):
-        c0 = clock()
-        function(i)
-        totals[i] += clock() - c0
+        totals[i if key is None else key] += clock() - c0
     return timed
 
 
@@ -360,7 +349,7 @@ class Master:
 
             if timing:
                 set_inputs, read = (_timed(f, tm, "exchange") for f in (set_inputs, read))
-                do_step = _timed_per_component(do_step, tm["doStep"])
+                do_step = _timed(do_step, tm["doStep"])
             # Jacobi: everybody reads the values of t_k, then steps; Gauss-Seidel: in component
             # order, each one reads what the ones before it have just produced for t_k+1
             groups = [range(len(fmus))] if jacobi else [[i] for i in range(len(fmus))]
