@@ -7,7 +7,7 @@ getReal outputs) by FMPy's FMU2Slave in this one process; the empty FMU (two
 inputs, five outputs, a do_step that returns True) is built on the fly into a
 temporary folder. Prints microseconds per step and the ratio DRC / empty
 (target <= 1.5). A glue-only FMU (the project's `FmuModel` with the same
-variables and a no-op step) separates the cost of `drc_fmu.fmi_glue` from the
+variables and a no-op step) separates the cost of `drc_fmu.fmi.glue` from the
 cost of the controller.
 """
 
@@ -38,7 +38,7 @@ EMPTY_FMU = textwrap.dedent('''
 
 
 GLUE_ONLY_FMU = textwrap.dedent('''
-    from drc_fmu.fmi_glue import FmuModel, Var
+    from drc_fmu.fmi.glue import FmuModel, Var
 
     class GlueOnly(FmuModel):
         VARIABLES = tuple([Var(n, "input", 0.0, unit="1") for n in ("strain_crank", "strain_follower")]
@@ -54,8 +54,8 @@ def strain(t):
 
 
 def bench_core(steps, h=1e-3):
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl
 
     c = DelayedReferenceControl(parameter_set("b", t_motion=steps * h))   # in motion all along
     inputs = [strain(k * h) for k in range(steps)]
@@ -99,7 +99,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from pythonfmu.builder import FmuBuilder
 
-    from drc_fmu.build import build
+    from drc_fmu.fmi.build import build
 
     with tempfile.TemporaryDirectory(prefix="bench_drc_") as tmp:
         tmp = Path(tmp)
@@ -108,7 +108,7 @@ def main(argv=None):
         empty = FmuBuilder.build_FMU(script, dest=tmp)
         glue_script = tmp / "glue_only.py"
         glue_script.write_text(GLUE_ONLY_FMU)
-        from drc_fmu.build import PACKAGE_DIR
+        from drc_fmu.fmi.build import PACKAGE_DIR
         glue = FmuBuilder.build_FMU(glue_script, dest=tmp, project_files=[PACKAGE_DIR])
         drc = build(["DelayedReferenceControl"], out=tmp, force=True, quiet=True)[0]
         motion = {"t_motion": args.steps * 1e-3}      # keep beta > 0: the costly branch
@@ -118,7 +118,7 @@ def main(argv=None):
         t_drc = min(bench_fmu(drc, args.steps, start_values=motion) for _ in range(3))
     print(f"DRC core step (Python):         {core * 1e6:8.2f} us")
     print(f"empty pythonfmu FMU step (FMPy): {t_empty * 1e6:8.2f} us")
-    print(f"glue-only FmuModel step (FMPy):  {t_glue * 1e6:8.2f} us  (drc_fmu.fmi_glue, no-op step)")
+    print(f"glue-only FmuModel step (FMPy):  {t_glue * 1e6:8.2f} us  (drc_fmu.fmi.glue, no-op step)")
     print(f"DRC FMU step (FMPy):             {t_drc * 1e6:8.2f} us")
     print(f"ratio DRC FMU / empty FMU:       {t_drc / t_empty:8.2f}  (target <= 1.5)")
     print(f"ratio glue-only / empty FMU:     {t_glue / t_empty:8.2f}  (the glue's share)")

@@ -14,8 +14,8 @@ import timeit
 
 import numpy as np
 
-from drc_fmu import fem
-from drc_fmu.fourbar import FourBar
+from drc_fmu.mechanics import fem
+from drc_fmu.mechanics.fourbar import FourBar
 
 
 def naive_assembly(model, q):

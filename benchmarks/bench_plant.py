@@ -15,9 +15,9 @@ import argparse
 import time
 from pathlib import Path
 
-from drc_fmu.motion import MotionLaw
-from drc_fmu.plant import Plant
-from drc_fmu.reference import simulate_reference
+from drc_fmu.control.motion import MotionLaw
+from drc_fmu.plant.model import Plant
+from drc_fmu.plant.reference import simulate_reference
 
 T_END, DT = 4.0, 1e-3
 LAW = MotionLaw()  # paper: 0 -> 0.7 rad in 0.6 s from t = 0.5 s, trapezoidal speed
@@ -83,7 +83,7 @@ def main(argv=None):
         rows += [("FMU (FMU2Slave)", "nonlinear", lambda: time_fmu(args.fmu, "nonlinear")),
                  ("FMU (FMU2Slave)", "linear", lambda: time_fmu(args.fmu, "linear"))]
     else:
-        print(f"(no FMU at {args.fmu}: build it with python -m drc_fmu.build)")
+        print(f"(no FMU at {args.fmu}: build it with python -m drc_fmu.fmi.build)")
     print(f"{'path':16s} {'model':10s} {'s/sim s':>9s} {'x real time':>12s} {'x vs Radau':>11s}")
     for path, model, run in rows:
         wall = min(run() for _ in range(args.repeat)) / T_END

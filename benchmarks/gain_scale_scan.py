@@ -19,9 +19,9 @@ import time
 from cosim.metrics import run_metrics
 from cosim.paper import static_strain_tables
 from drc_fmu.closed_loop import simulate
-from drc_fmu.design import PAPER_MANEUVER, parameter_set
-from drc_fmu.plant import Plant
-from drc_fmu.servo import RIGID_INERTIA_DEFAULT, design_gains
+from drc_fmu.control.design import PAPER_MANEUVER, parameter_set
+from drc_fmu.plant.model import Plant
+from drc_fmu.plant.servo import RIGID_INERTIA_DEFAULT, design_gains
 
 GAUGES = {"crank": "strain_crank", "follower": "strain_follower"}
 

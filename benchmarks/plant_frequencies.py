@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 import scipy.linalg
 
-from drc_fmu.fourbar import FourBar
+from drc_fmu.mechanics.fourbar import FourBar
 
 PAPER_TABLE2_IMAG = np.array([70.436, 229.33, 324.10, 956.52, 1347.6, 1438.7])
 MESHES = ((1, 2, 2), (2, 4, 4), (8, 8, 8), (16, 16, 16))

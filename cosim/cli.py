@@ -37,13 +37,13 @@ def _scenario_table(args) -> dict:
 
 def buildable() -> list[str]:
     """Model identifiers whose FMU script exists in fmus/ (all of them in a complete checkout)."""
-    from drc_fmu.build import FMU_SOURCES, FMUS
+    from drc_fmu.fmi.build import MODEL_SCRIPTS, FMUS
 
-    return [name for name, script in FMUS.items() if (FMU_SOURCES / script).exists()]
+    return [name for name, script in FMUS.items() if (MODEL_SCRIPTS / script).exists()]
 
 
 def cmd_build(args) -> int:
-    from drc_fmu.build import build
+    from drc_fmu.fmi.build import build
 
     names = buildable()
     kwargs = {"out": args.out} if args.out else {}
@@ -133,7 +133,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="drc-cosim", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
 
-    b = sub.add_parser("build", help="build fmus/*.fmu (python -m drc_fmu.build)")
+    b = sub.add_parser("build", help="build fmus/*.fmu (python -m drc_fmu.fmi.build)")
     b.add_argument("--force", action="store_true", help="rebuild even when up to date")
     b.add_argument("--out", help="output folder (default: the project's fmus/)")
     b.set_defaults(func=cmd_build)

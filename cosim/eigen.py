@@ -8,7 +8,7 @@ paper's trapezoid, 0.7 / (0.6 * 2/3) = 1.75 rad/s), the DRC adds one state tau:
 
 which feeds the servo's position loop (and, with ``feedforward``, its velocity
 feed-forward d(q_ref*)/dt = -beta dtau/dt, taken unfiltered). The plant + servo part is
-``drc_fmu.servo.closed_loop_matrix`` (state [dx, dx', I, T]); at beta = 0 the gain K is 0
+``drc_fmu.plant.servo.closed_loop_matrix`` (state [dx, dx', I, T]); at beta = 0 the gain K is 0
 and tau only adds the eigenvalue -I_cut.
 """
 
@@ -22,8 +22,8 @@ def drc_closed_loop_matrix(lin, gains, K, beta: float, I_cut: float, feedforward
 
     Parameters
     ----------
-    lin : drc_fmu.fourbar.Linearization
-    gains : drc_fmu.servo.ServoGains
+    lin : drc_fmu.mechanics.fourbar.Linearization
+    gains : drc_fmu.plant.servo.ServoGains
     K : array (2,)
         DRC gain K(beta) on [strain_crank, strain_follower] [s per unit strain].
     beta : float
@@ -31,7 +31,7 @@ def drc_closed_loop_matrix(lin, gains, K, beta: float, I_cut: float, feedforward
     I_cut : float
         High-pass cut-off [rad/s].
     """
-    from drc_fmu.servo import closed_loop_matrix
+    from drc_fmu.plant.servo import closed_loop_matrix
 
     a_s = closed_loop_matrix(lin, gains)
     m = a_s.shape[0]
@@ -72,10 +72,10 @@ def _unique(eig) -> list[complex]:
 
 def eigen_report(q_e: float = 0.35, controllers=("a", "b", "c"), show: int = 12) -> str:
     """Markdown report: the inner loop alone and with each DRC controller at cruise speed."""
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl
-    from drc_fmu.fourbar import FourBar
-    from drc_fmu.servo import ServoGains, closed_loop_matrix
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl
+    from drc_fmu.mechanics.fourbar import FourBar
+    from drc_fmu.plant.servo import ServoGains, closed_loop_matrix
 
     lin = FourBar().linearize(q_e)
     gains = ServoGains()

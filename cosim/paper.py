@@ -7,7 +7,7 @@ into one folder: a CSV and status JSON per run, Figs. 4-7 as PNG, ``summary.csv`
 ``summary.md`` with the metrics of :mod:`cosim.metrics`, and ``eigenvalues.md`` (Table 2).
 
 This is the one module of ``cosim`` that knows the four-bar: it reads the static strain
-curve from ``drc_fmu.fourbar`` and the controller presets from ``drc_fmu.design``.
+curve from ``drc_fmu.mechanics.fourbar`` and the controller presets from ``drc_fmu.control.design``.
 """
 
 from __future__ import annotations
@@ -31,11 +31,11 @@ GAUGE_INDEX = {"crank": 0, "follower": 1, "coupler": 2}  # order of FourBar.stra
 
 
 def drc_start_values(name: str) -> dict:
-    """FMU start values of DRC controller `name` ("a", "b", "c") from ``drc_fmu.design``.
+    """FMU start values of DRC controller `name` ("a", "b", "c") from ``drc_fmu.control.design``.
 
     The preset provider the paper scenarios name (``presets = "cosim.paper:drc_start_values"``).
     """
-    from drc_fmu.design import fmu_start_values, parameter_set
+    from drc_fmu.control.design import fmu_start_values, parameter_set
 
     return fmu_start_values(parameter_set(name))
 
@@ -47,7 +47,7 @@ def static_strain_tables(q_grid=None, params=None) -> dict[str, tuple[np.ndarray
     Default grid: -0.1 .. 0.8 rad in 0.01 rad steps (the paper moves over 0 .. 0.7 rad);
     the curve is smooth, so linear interpolation errs by well under a microstrain.
     """
-    from drc_fmu.fourbar import FourBar
+    from drc_fmu.mechanics.fourbar import FourBar
 
     q_grid = np.arange(-0.1, 0.8 + 1e-9, 0.01) if q_grid is None else np.asarray(q_grid, dtype=float)
     model = FourBar(params=params)
@@ -63,7 +63,7 @@ def plant_parameters(scenario: Path | str, component: str = "plant"):
     """
     from dataclasses import fields, replace
 
-    from drc_fmu.fourbar import FourBarParams
+    from drc_fmu.mechanics.fourbar import FourBarParams
 
     start = dict(load_raw(scenario)["components"][component].get("start", {}))
     defaults = FourBarParams()
@@ -234,7 +234,7 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if fmu_dir is None and build:
-        from drc_fmu.build import build as build_fmus
+        from drc_fmu.fmi.build import build as build_fmus
 
         from .cli import buildable
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .drc import DelayedReferenceControl
-from .plant import Plant
+from .control.drc import DelayedReferenceControl
+from .plant.model import Plant
 
 RECORDED = ("q", "qd", "strain_crank", "strain_follower", "strain_coupler", "motor_torque")
 
@@ -23,7 +23,7 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
 
     Parameters
     ----------
-    drc_params : drc_fmu.drc.DRCParameters
+    drc_params : drc_fmu.control.drc.DRCParameters
         Controller (``drc_enabled = False`` gives the inner loop alone).
     plant : Plant, optional
         Default ``Plant()`` (nonlinear ERLS, default servo), reset before the run.

@@ -3,7 +3,7 @@
 import sys
 import zipfile
 
-from drc_fmu.build import FMUS, build, embedded_package_name, is_stale
+from drc_fmu.fmi.build import FMUS, build, embedded_package_name, is_stale
 
 
 def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
@@ -17,7 +17,7 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
             index = z.read("documentation/index.html").decode()
             requirements = z.read("resources/requirements.txt").decode()
         model = fmu.stem
-        assert f"resources/{embedded_package_name(model)}/data/m_er_default.json" in names
+        assert f"resources/{embedded_package_name(model)}/control/data/m_er_default.json" in names
         assert "numpy" in requirements and "scipy" in requirements
         assert "Caracciolo" in index and "<td>" in index
 
@@ -25,7 +25,7 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
 def test_up_to_date_fmus_are_not_rebuilt(tmp_path):
     (fmu,) = build(["DelayedReferenceControl"], out=tmp_path, force=True, quiet=True)
     stamp = fmu.stat().st_mtime_ns
-    from drc_fmu.build import FMU_SOURCES
-    assert not is_stale(fmu, FMU_SOURCES / FMUS["DelayedReferenceControl"])
+    from drc_fmu.fmi.build import MODEL_SCRIPTS
+    assert not is_stale(fmu, MODEL_SCRIPTS / FMUS["DelayedReferenceControl"])
     build(["DelayedReferenceControl"], out=tmp_path, quiet=True)
     assert fmu.stat().st_mtime_ns == stamp

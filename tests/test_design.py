@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.design import (GAIN_SCALE, PAPER_GAINS, added_damping_ratio, fmu_start_values,
+from drc_fmu.control.design import (GAIN_SCALE, PAPER_GAINS, added_damping_ratio, fmu_start_values,
                             gain_scale_for, linearized_model_data, load_model_data, parameter_set)
-from drc_fmu.drc import DelayedReferenceControl
+from drc_fmu.control.drc import DelayedReferenceControl
 
 
 @pytest.fixture(scope="module")

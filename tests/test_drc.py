@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.drc import (DelayedReferenceControl, DRCParameters, gain, gain_constants,
+from drc_fmu.control.drc import (DelayedReferenceControl, DRCParameters, gain, gain_constants,
                          gain_peak, simulate)
 
 E = 15

@@ -14,7 +14,7 @@ STRAINS_CSV = PROJECT / "fmus" / "examples" / "strains.csv"
 
 @pytest.fixture(scope="module")
 def drc_fmu(tmp_path_factory):
-    from drc_fmu.build import build
+    from drc_fmu.fmi.build import build
 
     out = tmp_path_factory.mktemp("drc_fmu")
     return build(["DelayedReferenceControl"], out=out, force=True, quiet=True)[0]
@@ -82,8 +82,8 @@ f.terminate(); f.freeInstance()
     assert out["same"]
     assert out["after_reset"] == out["run"]
     # the FMU is a thin adapter: same numbers as the core with the same defaults
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl
 
     c = DelayedReferenceControl(parameter_set("b"))
     strain = lambda t: (2.2e-4 + 1.5e-4 * math.sin(52 * t) * (t > 0.5), -2e-5 + 1e-5 * math.cos(52 * t))
@@ -165,8 +165,8 @@ def test_cli_replay_of_recorded_strains(drc_fmu, tmp_path):
     with open(result) as fh:
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
     # same samples as the Python core fed with the CSV values at the step starts
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl
 
     with open(STRAINS_CSV) as fh:
         strains = [(float(r["strain_crank"]), float(r["strain_follower"])) for r in csv.DictReader(fh)]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from drc_fmu import fem
+from drc_fmu.mechanics import fem
 
 L, EI, EA, RHO_A = 0.64, 20.16, 6.72e6, 0.2808     # follower-like steel bar
 BETA_L_CF = np.array([1.875104069, 4.694091133, 7.854757438])

@@ -18,7 +18,7 @@ PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 def probe_fmu(tmp_path_factory):
     from pythonfmu.builder import FmuBuilder
 
-    from drc_fmu.build import BUILD_OPTIONS, PACKAGE_DIR
+    from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR
 
     out = tmp_path_factory.mktemp("probe") / "GlueProbe.fmu"
     FmuBuilder.build_FMU(PROBE, dest=out, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)

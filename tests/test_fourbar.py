@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from drc_fmu.fourbar import FourBar, FourBarParams
+from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
 
 Q_TEST = [0.0, 0.35, 0.7, 1.4]
 

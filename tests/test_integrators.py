@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.integrators import ExactZOH, GeneralizedAlpha, alpha_parameters
+from drc_fmu.plant.integrators import ExactZOH, GeneralizedAlpha, alpha_parameters
 
 
 class SpringPendulum:
@@ -138,7 +138,7 @@ def test_state_round_trip_repeats_bit_for_bit():
 
 def test_exact_zoh_matches_runge_kutta_of_the_plant_lti():
     """The linearized four-bar + drive (stiff, 34 states) over one 1 ms step, vs DOP853 at rtol 1e-12."""
-    from drc_fmu.plant import Plant
+    from drc_fmu.plant.model import Plant
 
     plant = Plant("linear")
     zoh = plant._zoh["closed"]

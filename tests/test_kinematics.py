@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from drc_fmu.fourbar import FourBar
-from drc_fmu.kinematics import AssemblyError, solve
+from drc_fmu.mechanics.fourbar import FourBar
+from drc_fmu.mechanics.kinematics import AssemblyError, solve
 
 GEOM = (0.365, 0.390, 0.535, 0.640)      # frame, crank, coupler, follower
 Q_GRID = np.linspace(-2.4, 2.4, 25)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from drc_fmu.motion import PROFILES, MotionLaw
+from drc_fmu.control.motion import PROFILES, MotionLaw
 
 LAWS = [MotionLaw(profile=p) for p in PROFILES] + [
     MotionLaw(q_start=0.3, q_end=-0.4, t_start=-0.2, t_motion=1.3, profile="trapezoidal",

@@ -75,9 +75,9 @@ def hand_coupled(preset: str, drc_enabled: bool, steps: int, h: float = H) -> di
     """The same Jacobi coupling written out over the Python APIs (no FMI at all)."""
     from dataclasses import replace
 
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl
-    from drc_fmu.plant import Plant
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl
+    from drc_fmu.plant.model import Plant
 
     params = replace(parameter_set(preset), drc_enabled=drc_enabled)
     drc = DelayedReferenceControl(params, t0=0.0)
@@ -145,7 +145,7 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
 
 def test_python_closed_loop_is_the_masters_coupling():
     from drc_fmu.closed_loop import simulate
-    from drc_fmu.design import parameter_set
+    from drc_fmu.control.design import parameter_set
 
     run = simulate(parameter_set("b"), stop_time=1.0)
     ref = hand_coupled("b", True, 1000)

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from drc_fmu.fourbar import FourBar, FourBarParams
-from drc_fmu.integrators import GeneralizedAlpha
-from drc_fmu.motion import MotionLaw
-from drc_fmu.plant import OUTPUTS, Plant, nonlinear_system, simulate
-from drc_fmu.reference import simulate_reference
+from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
+from drc_fmu.plant.integrators import GeneralizedAlpha
+from drc_fmu.control.motion import MotionLaw
+from drc_fmu.plant.model import OUTPUTS, Plant, nonlinear_system, simulate
+from drc_fmu.plant.reference import simulate_reference
 
 GAUGES = ("strain_crank", "strain_follower", "strain_coupler")
 

@@ -101,7 +101,7 @@ def test_fmu_carries_what_it_needs(fmu_dir, name):
         names = set(z.namelist())
         md = ET.fromstring(z.read("modelDescription.xml"))
     assert "documentation/index.html" in names
-    from drc_fmu.build import embedded_package_name
+    from drc_fmu.fmi.build import embedded_package_name
 
     assert {f"resources/{embedded_package_name(name)}/__init__.py", "resources/pythonfmu/fmi2slave.py"} <= names
     assert not any(n.startswith("resources/drc_fmu/") for n in names)  # never shadows an importer's drc_fmu
@@ -123,8 +123,8 @@ def strains_at(t):
 
 
 def test_drc_in_clean_venv_matches_the_python_controller(clean_python, fmu_dir, tmp_path):
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl, simulate
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl, simulate
 
     fmu = built(fmu_dir, "DelayedReferenceControl")
     h, stop = 1e-3, 2.5
@@ -156,7 +156,7 @@ Q_REF = [0.0, 0.0, 0.1, 0.1]
 
 
 def test_plant_in_clean_venv_matches_the_python_plant(clean_python, fmu_dir, tmp_path):
-    from drc_fmu.plant import Plant
+    from drc_fmu.plant.model import Plant
 
     fmu = built(fmu_dir, "FlexibleFourBar")
     h, stop = 1e-3, 1.5
@@ -186,8 +186,8 @@ def test_in_process_fmu_ignores_the_importers_drc_fmu(fmu_dir):
 
     out = run_json(f"""
         import json
-        import drc_fmu.motion
-        drc_fmu.motion.MotionLaw.at = lambda self, l: (123.0, 0.0)      # the importer's copy, broken
+        import drc_fmu.control.motion
+        drc_fmu.control.motion.MotionLaw.at = lambda self, l: (123.0, 0.0)      # the importer's copy, broken
         from fmpy import simulate_fmu
         res = simulate_fmu(r"{built(fmu_dir, 'DelayedReferenceControl')}", stop_time=1.0, output_interval=1e-3,
                            start_values={{"drc_enabled": False}}, output=["q_ref"])

@@ -271,8 +271,8 @@ def drc_worker(fmu_dir):
        eps=st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1)), min_size=1, max_size=60),
        hold=st.integers(1, 80))
 def test_drc_tau_stays_within_its_bound_for_bounded_strains(drc_worker, amplitude, eps, hold):
-    from drc_fmu.design import parameter_set
-    from drc_fmu.drc import DelayedReferenceControl
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl
 
     eps = [(amplitude * c, amplitude * f) for c, f in eps]
     drc_worker.stdin.write(json.dumps({"h": 1e-3, "n": 1800, "hold": hold, "eps": eps}) + "\n")

@@ -156,7 +156,7 @@ def test_the_four_paper_runs_share_everything_but_the_controller():
 
 
 def test_paper_presets_come_from_the_design_module():
-    from drc_fmu.design import PAPER_GAINS, fmu_start_values, parameter_set
+    from drc_fmu.control.design import PAPER_GAINS, fmu_start_values, parameter_set
 
     exps = {n: load_scenario(SCENARIOS / f"paper_{n}.toml") for n in "abc"}
     for n, exp in exps.items():

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.fourbar import FourBar
-from drc_fmu.plant import Plant
-from drc_fmu.servo import (RIGID_INERTIA_DEFAULT, DriveCoefficients, Servo, ServoGains, closed_loop_eigenvalues,
+from drc_fmu.mechanics.fourbar import FourBar
+from drc_fmu.plant.model import Plant
+from drc_fmu.plant.servo import (RIGID_INERTIA_DEFAULT, DriveCoefficients, Servo, ServoGains, closed_loop_eigenvalues,
                            design_gains, sampled_closed_loop)
 
 

@@ -22,7 +22,7 @@ def probe_ssp(tmp_path_factory):
     from pythonfmu.builder import FmuBuilder
 
     from cosim.ssp import export
-    from drc_fmu.build import BUILD_OPTIONS, PACKAGE_DIR
+    from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR
 
     folder = tmp_path_factory.mktemp("probe_ssp")
     fmu = folder / "GlueProbe.fmu"

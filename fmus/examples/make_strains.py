@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import lsim
 
-from drc_fmu.design import PAPER_MANEUVER, Q_E, model_data
-from drc_fmu.fourbar import FourBar
-from drc_fmu.motion import MotionLaw
+from drc_fmu.control.design import PAPER_MANEUVER, Q_E, model_data
+from drc_fmu.mechanics.fourbar import FourBar
+from drc_fmu.control.motion import MotionLaw
 
 RAYLEIGH = (1.0, 4.5e-5)          # eta [1/s], lambda [s]
 T_END, DT = 3.0, 1e-3

@@ -1,5 +1,5 @@
 """A probe FMU for the glue tests: integrates gain * u."""
-from drc_fmu.fmi_glue import FmuModel, Var
+from drc_fmu.fmi.glue import FmuModel, Var
 
 class GlueProbe(FmuModel):
     VARIABLES = (

@@ -1,11 +1,11 @@
-"""FMI 2.0 co-simulation FMU of the DRC outer loop (thin adapter over `drc_fmu.drc`)."""
+"""FMI 2.0 co-simulation FMU of the DRC outer loop (thin adapter over `drc_fmu.control.drc`)."""
 
 import numpy as np
 
-from drc_fmu.design import parameter_set
-from drc_fmu.drc import N_ELASTIC, DelayedReferenceControl as _Controller, DRCParameters
-from drc_fmu.fmi_glue import FmuModel, Var
-from drc_fmu.motion import PROFILES
+from drc_fmu.control.design import parameter_set
+from drc_fmu.control.drc import N_ELASTIC, DelayedReferenceControl as _Controller, DRCParameters
+from drc_fmu.fmi.glue import FmuModel, Var
+from drc_fmu.control.motion import PROFILES
 
 STRAIN_LIMIT = 0.01
 """Largest accepted |gauge strain| [1]."""

@@ -4,7 +4,7 @@
 Two fidelity levels share the servo and the outputs:
 
 ``model="nonlinear"`` (default)
-    the ERLS equations ``M(x) x'' = f(x, x') + b T`` of `drc_fmu.fourbar`,
+    the ERLS equations ``M(x) x'' = f(x, x') + b T`` of `drc_fmu.mechanics.fourbar`,
     x = [u; q], integrated by generalized-alpha (`integrators.GeneralizedAlpha`).
 ``model="linear"``
     the model linearized at ``q_e`` (paper eq. (2)) in x = [u - u_s; q - q_e],
@@ -29,8 +29,8 @@ import math
 
 import numpy as np
 
-from .fourbar import FourBar, FourBarParams
-from .kinematics import link_trig
+from ..mechanics.fourbar import FourBar, FourBarParams
+from ..mechanics.kinematics import link_trig
 from .integrators import DEFAULT_RHO_INF, ConvergenceError, ExactZOH, GeneralizedAlpha
 from .servo import Servo, ServoGains
 

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from drc_fmu import fem
-from drc_fmu import fourbar_assembly as asm
-from drc_fmu.fourbar_params import FourBarParams
-from drc_fmu.kinematics import AssemblyError, Kinematics, link_trig, solve
+from drc_fmu.mechanics import fem
+from drc_fmu.mechanics import fourbar_assembly as asm
+from drc_fmu.mechanics.fourbar_params import FourBarParams
+from drc_fmu.mechanics.kinematics import AssemblyError, Kinematics, link_trig, solve
 
 __all__ = ["AssemblyError", "FourBar", "FourBarParams", "Kinematics", "Linearization"]
 
@@ -170,7 +170,7 @@ class FourBar:
 
     @property
     def layout(self) -> asm.Layout:
-        """DOF numbering (free DOFs first; see `drc_fmu.fourbar_assembly`)."""
+        """DOF numbering (free DOFs first; see `drc_fmu.mechanics.fourbar_assembly`)."""
         return self._layout
 
     def rigid_positions(self, q) -> np.ndarray:

@@ -58,7 +58,7 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from .fmi_vars import Var, annotate_model_description  # noqa: F401 - Var: the FMU scripts import it from here
+from .variables import Var, annotate_model_description  # noqa: F401 - Var: the FMU scripts import it from here
 
 _CAUSALITY = {
     "input": Fmi2Causality.input,

@@ -1,12 +1,12 @@
-"""FMI 2.0 co-simulation FMU of the flexible four-bar plant (thin adapter over `drc_fmu.plant`)."""
+"""FMI 2.0 co-simulation FMU of the flexible four-bar plant (thin adapter over `drc_fmu.plant.model`)."""
 
 from pythonfmu import DefaultExperiment
 
-from drc_fmu.fmi_glue import FmuModel, Var
-from drc_fmu.fourbar import AssemblyError, FourBarParams
-from drc_fmu.fourbar_params import FRACTIONS, POSITIVE
-from drc_fmu.plant import DEFAULT_Q_E, MODELS, Plant
-from drc_fmu.servo import ServoGains
+from drc_fmu.fmi.glue import FmuModel, Var
+from drc_fmu.mechanics.fourbar import AssemblyError, FourBarParams
+from drc_fmu.mechanics.fourbar_params import FRACTIONS, POSITIVE
+from drc_fmu.plant.model import DEFAULT_Q_E, MODELS, Plant
+from drc_fmu.plant.servo import ServoGains
 
 
 _P = FourBarParams()

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drc_fmu import fem
+from drc_fmu.mechanics import fem
 
 N_COEF = 13          # 1 + 4 trig terms per link
 # list -> float64 buffer is ~3x faster through struct than through np.array
@@ -197,7 +197,7 @@ def configuration(trig, order: int) -> tuple[np.ndarray, np.ndarray]:
     Parameters
     ----------
     trig : tuple of float
-        Output of `drc_fmu.kinematics.link_trig`.
+        Output of `drc_fmu.mechanics.kinematics.link_trig`.
     order : int
         2 or 3 coefficient rows.
 

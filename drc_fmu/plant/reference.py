@@ -19,8 +19,8 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .fourbar import FourBar, FourBarParams
-from .plant import OUTPUTS
+from ..mechanics.fourbar import FourBar, FourBarParams
+from .model import OUTPUTS
 from .servo import Servo, ServoGains
 
 

@@ -1,7 +1,7 @@
 """Build the project's FMUs with pythonfmu.
 
-    python -m drc_fmu.build                # both FMUs into fmus/
-    python -m drc_fmu.build --only FlexibleFourBar --out /tmp/fmus --force
+    python -m drc_fmu.fmi.build                # both FMUs into fmus/
+    python -m drc_fmu.fmi.build --only FlexibleFourBar --out /tmp/fmus --force
 
 Each FMU embeds the `drc_fmu` package (its model code) under a name of its own
 (`embedded_package_name`), a
@@ -22,7 +22,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-PACKAGE_DIR = Path(__file__).resolve().parent
+PACKAGE_DIR = Path(__file__).resolve().parents[1]   # drc_fmu/
+MODEL_SCRIPTS = Path(__file__).resolve().parent / "models"
 PROJECT_DIR = PACKAGE_DIR.parent
 FMU_SOURCES = PROJECT_DIR / "fmus"
 
@@ -133,7 +134,7 @@ def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet:
     for name in names or FMUS:
         if name not in FMUS:
             raise ValueError(f"unknown FMU {name!r}; choose from {', '.join(FMUS)}")
-        script = FMU_SOURCES / FMUS[name]
+        script = MODEL_SCRIPTS / FMUS[name]
         fmu = out / f"{name}.fmu"
         if not force and not is_stale(fmu, script):
             built.append(fmu)
@@ -161,7 +162,7 @@ def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drc_fmu.build", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m drc_fmu.fmi.build", description=__doc__.splitlines()[0])
     parser.add_argument("--only", action="append", choices=sorted(FMUS), help="build only this FMU (repeatable)")
     parser.add_argument("--out", default=str(FMU_SOURCES), help="output folder (default: fmus/)")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")

@@ -6,7 +6,7 @@ from node 1 to node 2.  Global DOFs are ``(x1, y1, th1, x2, y2, th2)``.  A
 matrix in global coordinates is ``Lambda(phi).T @ A_loc @ Lambda(phi)`` where
 ``phi`` is the angle of the local x axis from global +x, counter-clockwise.
 
-Nothing here knows about four-bars; `drc_fmu.fourbar_assembly` builds on it.
+Nothing here knows about four-bars; `drc_fmu.mechanics.fourbar_assembly` builds on it.
 """
 
 from __future__ import annotations

@@ -1,0 +1,1 @@
+"""Control: motion laws, the DRC law and its gain design."""

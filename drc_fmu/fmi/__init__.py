@@ -1,0 +1,1 @@
+"""FMI: the pythonfmu glue, variable tables and the FMU build."""

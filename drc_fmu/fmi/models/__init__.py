@@ -1,0 +1,1 @@
+"""The FMU model scripts that pythonfmu builds (one class each)."""

@@ -1,0 +1,1 @@
+"""Mechanics of the flexible four-bar: beam elements, kinematics, the ERLS model and its parameters."""
