@@ -115,7 +115,8 @@ class Param:
             if values.shape != (self.size,):
                 return f"{self.name} must have {self.size} entries, got {values.shape[0]}"
             for i, item in enumerate(values):
-                why = self.check(item.item() if hasattr(item, "item") else item)
+                item = item.item() if hasattr(item, "item") else item
+                why = self.check(item)
                 if why:
                     return f"{self.name}[{i + 1}] = {item!r}{unit} rejected: {why}"
             return None
