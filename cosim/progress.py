@@ -1,0 +1,217 @@
+"""Progress of one or several co-simulation runs on a terminal or in a log.
+
+A run reports ``(k, n)``: k of n communication steps done. :class:`Progress` shows the
+state of every named run and picks its form from the stream:
+
+- **terminal** (``stream.isatty()``): one status line, redrawn in place (carriage return,
+  padded over the previous text), at most every `min_interval` seconds, ended by a newline
+  at :meth:`Progress.close`;
+- **anything else** (a CI log, ``| tee``, a file): plain lines, one when the runs start, one
+  each time the overall progress crosses a multiple of `plain_every` percent, and one at
+  the end, so a log gets about six lines, never a carriage return; ``plain_every=None``
+  prints nothing at all.
+
+Worker processes report through a queue (``multiprocessing`` queues pickle tuples)::
+
+    progress = Progress(["inner", "drc_a"])
+    progress.listen(queue)                      # parent: a thread drains the queue
+    ...  in each worker: master.run(progress=reporter(queue, "drc_a"))
+    progress.close()                            # parent: drain, final line
+
+One run in this process: ``master.run(progress=progress.callback(name))``.
+"""
+
+from __future__ import annotations
+
+import queue as queue_module
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import TextIO
+
+__all__ = ["Progress", "reporter"]
+
+
+def reporter(queue, name: str) -> Callable[[int, int], None]:
+    """A ``progress(k, n)`` callback for a worker: puts ``(name, k, n)`` on `queue`.
+
+    Only when the whole percent changes or the run ends (a 4000-step run puts about 100
+    tuples, not 4000), so the queue stays cheap whatever the master's reporting period.
+    """
+    last = [-1]
+
+    def report(k: int, n: int) -> None:
+        percent = int(100 * k / n) if n > 0 else 100
+        if percent != last[0] or k >= n:
+            last[0] = percent
+            queue.put((name, int(k), int(n)))
+
+    return report
+
+
+class Progress:
+    """Progress of the runs `names` on `stream` (standard error by default).
+
+    Parameters
+    ----------
+    names : iterable of str
+        The runs, in display order. An update for another name adds it.
+    stream : text stream, optional
+        Where to write; ``sys.stderr`` (looked up at each write) when omitted.
+    tty : bool, optional
+        Force the terminal (True) or the plain-line (False) form; default ``stream.isatty()``.
+    plain_every : int or None
+        Plain form: a line each time the overall progress (mean over the runs) crosses a
+        multiple of this many percent [%]; None: no output in the plain form.
+    min_interval : float
+        Terminal form: least time between redraws [s]; the last update of a run always draws.
+    """
+
+    def __init__(self, names: Iterable[str], stream: TextIO | None = None, tty: bool | None = None,
+                 plain_every: int | None = 25, min_interval: float = 0.1):
+        self._stream = stream
+        self._state: dict[str, tuple[int, int] | None] = {str(n): None for n in names}
+        self._failed: set[str] = set()
+        isatty = getattr(self.stream, "isatty", None)
+        self.tty = bool(isatty()) if tty is None and callable(isatty) else bool(tty)
+        if plain_every is not None and not 0 < plain_every <= 100:
+            raise ValueError(f"plain_every must be in (0, 100] percent or None, got {plain_every!r}")
+        self.plain_every = plain_every
+        self.min_interval = float(min_interval)
+        self._lock = threading.Lock()
+        self._t0 = time.monotonic()
+        self._last_draw = -float("inf")
+        self._width = 0          # characters of the line on the terminal, to pad over
+        self._milestone = -1     # last plain milestone printed (index of plain_every steps)
+        self._dirty = False
+        self._closed = False
+        self._listener: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    @property
+    def stream(self) -> TextIO:
+        return self._stream if self._stream is not None else sys.stderr
+
+    # -- reporting --------------------------------------------------------------------------
+
+    def update(self, name: str, k: int, n: int) -> None:
+        """Run `name` has done `k` of `n` steps."""
+        with self._lock:
+            if self._closed:
+                return
+            self._state[str(name)] = (int(k), int(n))
+            self._dirty = True
+            if self.tty:
+                now = time.monotonic()
+                if now - self._last_draw >= self.min_interval or k >= n:
+                    self._draw(now)
+            else:
+                self._plain_milestone()
+
+    def fail(self, name: str) -> None:
+        """Mark run `name` as stopped early: it shows "failed" and counts as finished."""
+        with self._lock:
+            self._failed.add(str(name))
+            self._state.setdefault(str(name), None)
+            self._dirty = True
+
+    def callback(self, name: str) -> Callable[[int, int], None]:
+        """``progress(k, n)`` for a run in this process, as ``Master.run`` takes it."""
+        return lambda k, n: self.update(name, k, n)
+
+    def listen(self, queue) -> None:
+        """Drain ``(name, k, n)`` tuples from `queue` in a daemon thread until :meth:`close`."""
+        if self._listener is not None:
+            raise RuntimeError("Progress.listen: already listening to a queue")
+
+        def drain() -> None:
+            while True:
+                try:
+                    name, k, n = queue.get(timeout=0.05)
+                except queue_module.Empty:
+                    if self._stop.is_set():
+                        return
+                    continue
+                except (EOFError, OSError, ValueError):  # the queue was closed under us
+                    return
+                self.update(name, k, n)
+
+        self._listener = threading.Thread(target=drain, name="progress", daemon=True)
+        self._listener.start()
+
+    def close(self) -> None:
+        """Drain the queue (if listening), write the final state and end the line. Idempotent."""
+        if self._listener is not None:
+            self._stop.set()
+            self._listener.join(timeout=5)
+            self._listener = None
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            if self.tty:
+                if self._width:  # something was drawn: redraw the final state and end the line
+                    self._draw(time.monotonic())
+                    self._write("\n")
+            elif self.plain_every is not None and self._dirty:
+                self._write(self._line(plain=True) + "\n")
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- text -------------------------------------------------------------------------------
+
+    def fraction(self) -> float:
+        """Overall progress in [0, 1]: the mean over the runs (a failed run counts as done)."""
+        if not self._state:
+            return 0.0
+        parts = [1.0 if name in self._failed else (0.0 if s is None else min(1.0, s[0] / s[1]) if s[1] > 0 else 1.0)
+                 for name, s in self._state.items()]
+        return sum(parts) / len(parts)
+
+    def _status(self, name: str) -> str:
+        s = self._state[name]
+        if name in self._failed:
+            return "failed"
+        if s is None:
+            return "queued"
+        k, n = s
+        return f"{100.0 * k / n:3.0f} %" if n > 0 else "done"
+
+    def _line(self, plain: bool = False) -> str:
+        names = list(self._state)
+        if len(names) == 1:
+            (name,) = names
+            s = self._state[name]
+            text = f"{name}: {self._status(name)}" if s is None else f"{name}: step {s[0]}/{s[1]} ({self._status(name).strip()})"
+        else:
+            text = "  ".join(f"{n} {self._status(n).strip()}" for n in names)
+        if plain:
+            text = f"[{time.monotonic() - self._t0:6.1f} s] {text}"
+        return text
+
+    def _draw(self, now: float) -> None:
+        text = self._line()
+        self._write("\r" + text + " " * max(0, self._width - len(text)))
+        self._width = len(text)
+        self._last_draw = now
+
+    def _plain_milestone(self) -> None:
+        if self.plain_every is None:
+            return
+        milestone = int(100.0 * self.fraction() // self.plain_every)
+        if milestone > self._milestone:
+            self._milestone = milestone
+            self._write(self._line(plain=True) + "\n")
+            self._dirty = False
+
+    def _write(self, text: str) -> None:
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream must not stop a run
+            pass
