@@ -65,7 +65,10 @@ class FourBarParams:
     eta: float = 1.0
     lam: float = 4.5e-5
     gravity: float = 9.81
-    elements: tuple = (1, 2, 2)
+    # (1, 2, 7): an odd follower count keeps its mid-span gauge inside an element; on the paper's move
+    # both gauges are within 1.1 % of a converged (6, 8, 21) mesh (dynamic and static strain), for
+    # ~12 % more wall time than (1, 2, 2) (docs/comparison.md, 'Gauge accuracy'; H11).
+    elements: tuple = (1, 2, 7)
     gauge_crank: float = 0.1
     gauge_follower: float = 0.5
     gauge_coupler: float = 0.5
