@@ -1,4 +1,4 @@
-"""Metrics of a rest-to-rest run (DESIGN.md section 5), pure functions on sampled signals.
+"""Metrics of a rest-to-rest run (docs/design.md §5), pure functions on sampled signals.
 
 Definitions (t [s] increasing; signals sampled on t):
 
@@ -17,6 +17,29 @@ Definitions (t [s] increasing; signals sampled on t):
   of the 80000-count encoder). NaN when the record ends outside the band.
 - **final position error**: q - q_end at the last sample [rad].
 - **peak tau**: max |tau| [s].
+
+Honest comparison metrics (:func:`comparison_metrics`, docs/comparison.md)
+-------------------------------------------------------------------------
+The per-run residual above starts at *that run's own* arrival of q_ref*, so a
+run that arrives later is judged over a later, quieter window: it flatters
+slow runs (DRC "b" measured from its own 1.251 s arrival cuts the residual by
+52 %, from a common instant by 29 %). For a comparison:
+
+- **arrival**: the instant from which |q - q_end| <= ``band`` (1 mrad) to the
+  end of the record (the crank, not the reference, so every method, open-loop
+  or feedback, is timed alike) [s].
+- **added time** = arrival - planned end ``t_start + t_motion`` [s]: what the
+  method costs in motion time over the plan, including the servo lag that the
+  inner loop alone already has.
+- **common residual** (``residual_common_<gauge>``, ``residual_rms_common_<gauge>``):
+  peak and RMS |dynamic strain| over ONE window for every run compared, from
+  ``window_start`` to the end of the shortest record. Default window start:
+  the latest arrival among the runs compared, i.e. the earliest instant at
+  which every run is at rest in the band, so no run's window contains
+  another run's motion and no run is judged over a quieter, later stretch.
+  A sweep that compares hundreds of runs passes a fixed ``window_start`` =
+  planned end + the largest added time it admits (the same rule: every run
+  that counts has arrived by then).
 """
 
 from __future__ import annotations
@@ -165,3 +188,92 @@ def run_metrics(t, q, q_ref, tau, gauges: Mapping[str, tuple], *, q_start: float
         out[f"rms_{name}"] = rms(t, dyn, t_start)
         out[f"residual_{name}"] = residual_peak(t, dyn, t_arrived)
     return out
+
+
+# -- honest comparison metrics ---------------------------------------------------------------
+
+def arrival_time(t, q, q_end: float, band: float = DEFAULT_BAND) -> float:
+    """Instant from which |q - q_end| <= `band` to the end of the record [s]; NaN if it ends outside."""
+    return settle_instant(t, q, q_end, band)
+
+
+def added_time(t, q, q_end: float, t_end: float, band: float = DEFAULT_BAND) -> float:
+    """Arrival of the crank in the `band` [rad] minus the planned end of the motion `t_end` [s]."""
+    return arrival_time(t, q, q_end, band) - t_end
+
+
+def common_window_start(arrivals) -> float:
+    """Start of the common residual window: the latest of the runs' arrivals [s].
+
+    Raises
+    ------
+    ValueError
+        If a run never arrived (NaN): no common window exists.
+    """
+    arrivals = np.asarray(list(arrivals), dtype=float)
+    if arrivals.size == 0:
+        raise ValueError("no runs to compare")
+    if np.any(np.isnan(arrivals)):
+        bad = np.flatnonzero(np.isnan(arrivals)).tolist()
+        raise ValueError(f"runs {bad} never settle in the band, so no common residual window exists; "
+                         "pass window_start explicitly or run longer")
+    return float(arrivals.max())
+
+
+def window_metrics(t, dyn, window_start: float, window_end: float) -> tuple[float, float]:
+    """(peak |dyn|, RMS dyn) over window_start <= t <= window_end; NaN if the window is empty."""
+    t, (dyn,) = _arrays(t, dyn)
+    keep = (t >= window_start) & (t <= window_end + 1e-12)
+    if np.count_nonzero(keep) < 2:
+        return float("nan"), float("nan")
+    return peak_abs(dyn[keep]), rms(t[keep], dyn[keep])
+
+
+def comparison_metrics(runs, *, q_start: float, q_end: float, t_start: float, t_motion: float,
+                       band: float = DEFAULT_BAND, reach_tol: float = DEFAULT_REACH_TOL,
+                       window_start: float | None = None) -> list[dict]:
+    """Metrics of every run of a comparison, with the residual over ONE common window.
+
+    Parameters
+    ----------
+    runs : sequence of mapping
+        Per run the arguments of :func:`run_metrics`: ``t``, ``q``, ``q_ref``, ``tau``,
+        ``gauges`` (name -> (strain, q_grid, eps_static_grid)) and optionally ``torque``.
+        Other keys are ignored.
+    q_start, q_end : float
+        The planned move [rad].
+    t_start, t_motion : float
+        Planned start and duration [s]; the planned end is their sum.
+    band : float
+        Arrival band on the crank angle [rad].
+    window_start : float, optional
+        Start of the common residual window [s]; default :func:`common_window_start` of
+        the runs' arrivals. The window ends at the end of the shortest record.
+
+    Returns
+    -------
+    list of dict
+        Per run, :func:`run_metrics` (the per-run definitions, kept for the record) plus
+        ``arrival`` [s], ``added_time`` [s], ``window_start``, ``window_end`` [s] and per
+        gauge ``residual_common_<g>`` and ``residual_rms_common_<g>`` [1].
+    """
+    t_end = t_start + t_motion
+    rows, dyns = [], []
+    for run in runs:
+        row = run_metrics(run["t"], run["q"], run["q_ref"], run["tau"], run["gauges"], q_start=q_start,
+                          q_end=q_end, t_start=t_start, torque=run.get("torque"), band=band,
+                          reach_tol=reach_tol)
+        row["arrival"] = arrival_time(run["t"], run["q"], q_end, band)
+        row["added_time"] = row["arrival"] - t_end
+        rows.append(row)
+        dyns.append({g: dynamic_strain(s, run["q"], qg, eg) for g, (s, qg, eg) in run["gauges"].items()})
+    start = common_window_start(r["arrival"] for r in rows) if window_start is None else float(window_start)
+    end = min(float(np.asarray(run["t"], dtype=float)[-1]) for run in runs)
+    if not start < end:
+        raise ValueError(f"common residual window [{start}, {end}] s is empty: "
+                         "the runs must be recorded past the window start")
+    for run, row, dyn in zip(runs, rows, dyns):
+        row["window_start"], row["window_end"] = start, end
+        for g, x in dyn.items():
+            row[f"residual_common_{g}"], row[f"residual_rms_common_{g}"] = window_metrics(run["t"], x, start, end)
+    return rows

@@ -113,3 +113,50 @@ def test_bad_inputs_name_the_problem():
         m.settling_time(t, t, 1.0, 0.0, band=0.0)
     with pytest.raises(ValueError, match="q_grid"):
         m.static_strain(0.1, [0.2, 0.1], [0.0, 0.0])
+
+
+# -- comparison metrics: one residual window for every run ----------------------------------
+
+def _run(t, arrival, decay_from, amplitude, T=0.1):
+    """A crank that reaches 0.7 rad exactly at `arrival` (linear approach) and a gauge whose
+    dynamic strain decays as amplitude * exp(-(t - decay_from) / T) after `decay_from`."""
+    q = np.clip(0.7 * (t - 0.5) / (arrival - 0.5), 0.0, 0.7)
+    dyn = amplitude * np.exp(-np.clip(t - decay_from, 0.0, None) / T)
+    no_gravity = (np.array([-1.0, 2.0]), np.zeros(2))
+    return {"t": t, "q": q, "q_ref": q, "tau": np.zeros_like(t), "gauges": {"crank": (dyn, *no_gravity)}}
+
+
+def test_comparison_uses_the_latest_arrival_for_every_run():
+    t = np.round(np.arange(0.0, 3.0 + 1e-9, 1e-3), 12)
+    fast, slow = _run(t, 1.1, 1.1, 1e-4), _run(t, 1.5, 1.5, 1e-4)
+    rows = m.comparison_metrics([fast, slow], q_start=0.0, q_end=0.7, t_start=0.5, t_motion=0.6)
+    # the crank is within 1 mrad of 0.7 from 0.7 - 1e-3 on the linear approach
+    assert rows[0]["arrival"] == pytest.approx(1.1 - 1e-3 / 0.7 * 0.6, abs=1e-9)
+    assert rows[1]["added_time"] == pytest.approx(1.5 - 1e-3 / 0.7 * 1.0 - 1.1, abs=1e-9)
+    start = rows[1]["arrival"]
+    assert rows[0]["window_start"] == rows[1]["window_start"] == pytest.approx(start)
+    # the fast run has decayed for (start - 1.1) s more when the common window opens
+    assert rows[0]["residual_common_crank"] == pytest.approx(1e-4 * math.exp(-(start - 1.1) / 0.1), rel=2e-2)
+    assert rows[1]["residual_common_crank"] == pytest.approx(1e-4, rel=1e-12)
+    # the per-run definition measures each from its own arrival: both 1e-4, the slow run not penalised
+    assert rows[0]["residual_crank"] == pytest.approx(rows[1]["residual_crank"], rel=1e-12)
+
+
+def test_comparison_with_a_fixed_window_and_its_rms():
+    t = np.round(np.arange(0.0, 3.0 + 1e-9, 1e-4), 12)
+    (row,) = m.comparison_metrics([_run(t, 1.1, 1.1, 1e-4)], q_start=0.0, q_end=0.7, t_start=0.5,
+                                  t_motion=0.6, window_start=1.5)
+    assert row["window_start"] == 1.5 and row["window_end"] == pytest.approx(3.0)
+    assert row["residual_common_crank"] == pytest.approx(1e-4 * math.exp(-4.0), rel=1e-3)
+    # RMS of a * exp(-s/T) over s in [0.4, 1.9]: a sqrt(T/2 (e^-8 - e^-38) / 1.5)
+    expected = 1e-4 * math.sqrt(0.05 * (math.exp(-8.0) - math.exp(-38.0)) / 1.5)
+    assert row["residual_rms_common_crank"] == pytest.approx(expected, rel=1e-4)
+
+
+def test_a_run_that_never_arrives_has_no_common_window():
+    t = np.round(np.arange(0.0, 2.0 + 1e-9, 1e-3), 12)
+    stuck = _run(t, 1.1, 1.1, 1e-4)
+    stuck["q"] = 0.5 * stuck["q"]
+    with pytest.raises(ValueError, match="never settle"):
+        m.comparison_metrics([_run(t, 1.1, 1.1, 1e-4), stuck], q_start=0.0, q_end=0.7, t_start=0.5,
+                             t_motion=0.6)
