@@ -33,7 +33,7 @@ def time_api(model: str) -> float:
     start = time.perf_counter()
     for k in range(steps):
         t = k * DT
-        plant.step(t, DT, reference_at(t))
+        plant.step(t, DT, {"q_ref": reference_at(t)})
     return time.perf_counter() - start
 
 

@@ -42,7 +42,7 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
     controller = DelayedReferenceControl(drc_params)
     n = int(round(stop_time / h))
     drc_out = controller.outputs()
-    plant_out = plant.outputs
+    plant_out = plant.output()
     offset = (plant_out["strain_crank"], plant_out["strain_follower"]) if tare else (0.0, 0.0)
     rows = np.empty((n + 1, len(RECORDED) + len(drc_out)))
     for k in range(n + 1):
@@ -54,7 +54,7 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
         strains = (plant_out["strain_crank"] - offset[0], plant_out["strain_follower"] - offset[1])
         q_ref = drc_out[0]
         drc_out = controller.step(t, h, strains)
-        plant_out = plant.step(t, h, q_ref)
+        plant_out = plant.step(t, h, {"q_ref": q_ref})
     result = {"t": np.arange(n + 1) * h}
     for i, name in enumerate(RECORDED + DelayedReferenceControl.OUTPUTS):
         result[name] = rows[:, i]

@@ -4,13 +4,14 @@ import numpy as np
 import pytest
 
 from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS
 
 Q_TEST = [0.0, 0.35, 0.7, 1.4]
 
 
 @pytest.fixture(scope="module")
 def fb():
-    return FourBar()
+    return FourBar(elements=PAPER_ELEMENTS)   # the paper's e = 15 mesh: the counts below are its
 
 
 def _random_state(model, rng, scale_u=1e-4, scale_ud=5e-2):
@@ -235,11 +236,13 @@ def test_payload_lowers_frequencies():
 
 
 @pytest.mark.parametrize("field, value, match", [
-    ("mass_B", -0.1, "mass_B must be >= 0"),
-    ("EI", 0.0, "EI must be > 0"),
-    ("gauge_crank", 1.5, r"gauge_crank must be in \[0, 1\]"),
-    ("elements", (1, 0, 2), "elements must be"),
-    ("density", float("nan"), "density must be a finite"),
+    ("mass_B", -0.1, r"mass_B = -0.1 kg rejected: must be in \[0, inf\)"),
+    ("EI", 0.0, r"EI = 0.0 N.m2 rejected: must be in \(0, inf\)"),
+    ("gauge_crank", 1.5, r"gauge_crank = 1.5 rejected: must be in \[0, 1\]"),
+    ("elements", (1, 0, 2), r"elements_coupler = 0 rejected: must be in \[1, 40\]"),
+    ("elements", (1, True, 2), r"elements_coupler = True rejected: must be an integer"),
+    ("elements", (1, 2), r"elements must have 3 entries"),
+    ("density", float("nan"), "density = nan kg/m3 rejected: must be a finite number"),
 ])
 def test_bad_parameters_are_named(field, value, match):
     with pytest.raises(ValueError, match=match):

@@ -83,12 +83,12 @@ def hand_coupled(preset: str, drc_enabled: bool, steps: int, h: float = H) -> di
     drc = DelayedReferenceControl(params, t0=0.0)
     plant = Plant()
     d = drc.outputs()
-    p = dict(plant.outputs)
+    p = plant.output()
     rows = [(0.0, d[0], d[2], p["q"], p["strain_crank"], p["strain_follower"])]
     for k in range(steps):
         t = k * h
         d_next = drc.step(t, h, (p["strain_crank"], p["strain_follower"]))  # plant outputs at t_k
-        p = dict(plant.step(t, h, d[0]))  # q_ref at t_k
+        p = dict(plant.step(t, h, {"q_ref": d[0]}))  # q_ref at t_k
         d = d_next
         rows.append(((k + 1) * h, d[0], d[2], p["q"], p["strain_crank"], p["strain_follower"]))
     names = ("time", "DRC.q_ref", "DRC.tau", "plant.q", "plant.strain_crank", "plant.strain_follower")

@@ -70,14 +70,14 @@ def test_violent_release_is_survived_by_step_halving():
     """Servo off: the holding torque vanishes at t = 0 and the light crank root whips (~6e3 rad/s^2)."""
     plant = Plant(servo=False, h=2e-3, q0=0.2)
     for k in range(60):
-        plant.step(k * 2e-3, 2e-3, 0.2)
+        plant.step(k * 2e-3, 2e-3, {"q_ref": 0.2})
     assert np.isfinite(plant.crank[0]) and plant.crank[0] < 0.2  # it fell, and the run completed
 
 
 @pytest.mark.parametrize("model", ["nonlinear", "linear"])
 def test_holds_still_at_a_constant_reference(model):
     plant = Plant(model, q0=0.2)
-    start = dict(plant.outputs)
+    start = plant.output()
     record = simulate(plant, 0.2, 1.0)
     for gauge in GAUGES:
         assert np.abs(record[gauge] - start[gauge]).max() < 1e-9, gauge
@@ -124,9 +124,9 @@ def test_starts_in_static_equilibrium_with_the_holding_torque():
     model = FourBar()
     u_static, holding = model.static_equilibrium(0.1)
     plant = Plant(q0=0.1)
-    assert plant.outputs["motor_torque"] == pytest.approx(holding)
-    assert [plant.outputs[g] for g in GAUGES] == pytest.approx(list(model.strains(0.1, u_static)))
-    assert plant.outputs["follower_angle"] == pytest.approx(model.kinematics(0.1).phi[2])
+    assert plant.output()["motor_torque"] == pytest.approx(holding)
+    assert [plant.output()[g] for g in GAUGES] == pytest.approx(list(model.strains(0.1, u_static)))
+    assert plant.output()["follower_angle"] == pytest.approx(model.kinematics(0.1).phi[2])
 
 
 def test_long_step_is_split_and_state_restores_exactly():
@@ -134,23 +134,23 @@ def test_long_step_is_split_and_state_restores_exactly():
     a, b = Plant(), Plant()
     for k in range(10):  # one 4 ms step == four 1 ms steps with the reference ramped across them
         t = 4e-3 * k
-        out_a = a.step(t, 4e-3, law.at(t + 4e-3)[0])
+        out_a = a.step(t, 4e-3, {"q_ref": law.at(t + 4e-3)[0]})
         for j in range(4):
             ref_j = law.at(t)[0] + (law.at(t + 4e-3)[0] - law.at(t)[0]) * (j + 1) / 4
-            out_b = b.step(t + j * 1e-3, 1e-3, ref_j)
+            out_b = b.step(t + j * 1e-3, 1e-3, {"q_ref": ref_j})
     assert [out_a[name] for name in OUTPUTS] == pytest.approx([out_b[name] for name in OUTPUTS], abs=1e-12)
-    saved = a.state()
-    run = lambda: [a.step(0.04 + k * 1e-3, 1e-3, law.at(0.041 + k * 1e-3)[0])["strain_crank"] for k in range(30)]
+    saved = a.get_state()
+    run = lambda: [a.step(0.04 + k * 1e-3, 1e-3, {"q_ref": law.at(0.041 + k * 1e-3)[0]})["strain_crank"] for k in range(30)]
     first = run()
     a.set_state(saved)
     assert first == run()
 
 
 @pytest.mark.parametrize("call, match", [
-    (lambda p: p.step(0.0, 1e-3, math.nan), "q_ref"),
-    (lambda p: p.step(0.0, 1e-3, 0.0, math.inf), "torque_disturbance"),
-    (lambda p: p.step(0.0, 0.0, 0.0), "dt"),
-    (lambda p: p.step(0.0, -1e-3, 0.0), "dt"),
+    (lambda p: p.step(0.0, 1e-3, {"q_ref": math.nan}), "q_ref"),
+    (lambda p: p.step(0.0, 1e-3, {"q_ref": 0.0, "torque_disturbance": math.inf}), "torque_disturbance"),
+    (lambda p: p.step(0.0, 0.0, {"q_ref": 0.0}), "dt"),
+    (lambda p: p.step(0.0, -1e-3, {}), "dt"),
 ])
 def test_bad_step_input_is_named(call, match):
     with pytest.raises(ValueError, match=match):

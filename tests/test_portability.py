@@ -170,7 +170,7 @@ def test_plant_in_clean_venv_matches_the_python_plant(clean_python, fmu_dir, tmp
     assert len(t) == round(stop / h) + 1
 
     plant = Plant()
-    ref = [plant.outputs] + [plant.step(tk, h, float(np.interp(tk, Q_BREAKS, Q_REF))) for tk in t[:-1]]
+    ref = [plant.output()] + [plant.step(tk, h, {"q_ref": float(np.interp(tk, Q_BREAKS, Q_REF))}) for tk in t[:-1]]
     # the same code on possibly another numpy build: equal up to the plant's Newton tolerance
     for name, tol in (("q", 1e-7), ("strain_crank", 1e-8), ("strain_follower", 1e-8), ("motor_torque", 1e-4)):
         np.testing.assert_allclose(out[name], [r[name] for r in ref], rtol=0, atol=tol, err_msg=name)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.mechanics.fourbar import FourBar
+from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS, PAPER_Q_E
 from drc_fmu.plant.model import Plant
 from drc_fmu.plant.servo import (RIGID_INERTIA_DEFAULT, DriveCoefficients, Servo, ServoGains, closed_loop_eigenvalues,
                            design_gains, sampled_closed_loop)
@@ -14,7 +15,7 @@ from drc_fmu.plant.servo import (RIGID_INERTIA_DEFAULT, DriveCoefficients, Servo
 
 @pytest.fixture(scope="module")
 def lin():
-    return FourBar().linearize(0.35)
+    return FourBar(elements=PAPER_ELEMENTS).linearize(PAPER_Q_E)   # the paper's e = 15 design model
 
 
 def test_default_gains_are_the_documented_design(lin):
@@ -71,16 +72,17 @@ def test_drive_coefficients_are_exact_for_a_linear_speed_error():
 def test_linear_plant_follows_the_sampled_closed_loop_matrix(lin):
     """Two code paths: servo object + exact-ZOH plant vs the transition matrix used for eigenvalues."""
     gains = ServoGains(feedforward=False)
-    plant = Plant("linear", servo=gains, q0=0.35)
+    plant = Plant("linear", params=FourBarParams(elements=PAPER_ELEMENTS), servo=gains, q0=PAPER_Q_E)
     z_eq = plant.z.copy()
     transition = sampled_closed_loop(lin, gains, 1e-3)
-    plant.z[15] += 0.01  # crank 0.01 rad off the (unchanged) reference
+    crank = lin.M_EE.shape[0]  # z = [u - u_s (e), q - q_e, ...]
+    plant.z[crank] += 0.01  # crank 0.01 rad off the (unchanged) reference
     deviation = plant.z - z_eq
     for _ in range(200):
-        plant.step(0.0, 1e-3, 0.35)
+        plant.step(0.0, 1e-3, {"q_ref": PAPER_Q_E})
         deviation = transition @ deviation
     assert np.abs(plant.z - z_eq - deviation).max() < 1e-8 * np.abs(deviation).max()
-    assert abs(deviation[15]) < 1e-3  # and the position loop did pull the crank back
+    assert abs(deviation[crank]) < 1e-3  # and the position loop did pull the crank back
 
 
 def test_torque_limit_with_anti_windup():
@@ -88,12 +90,12 @@ def test_torque_limit_with_anti_windup():
     plant = Plant("linear", servo=gains)
     torques, integrals = [], []
     for k in range(1500):
-        out = plant.step(k * 1e-3, 1e-3, 0.3)  # a 0.3 rad reference step
+        out = plant.step(k * 1e-3, 1e-3, {"q_ref": 0.3})  # a 0.3 rad reference step
         torques.append(out["motor_torque"])
         integrals.append(plant.servo.integral)
     assert max(np.abs(torques)) <= 2.5 + 1e-9 and max(np.abs(torques)) > 2.5 - 1e-6  # it did saturate
     assert max(np.abs(integrals)) < 2.5 + 0.5  # conditional integration: no wind-up beyond the limit
-    assert plant.outputs["q"] == pytest.approx(0.3, abs=2e-3)
+    assert plant.output()["q"] == pytest.approx(0.3, abs=2e-3)
 
 
 def test_encoder_quantization_and_ripple():

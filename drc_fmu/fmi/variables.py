@@ -1,17 +1,19 @@
 """FMI variables as data: `Var`, the unit table, and what they add to modelDescription.xml.
 
+A `Var` is a declared `drc_fmu.params.Param` with a causality: an FMU's
+parameters come from the dataclass declarations (`parameter_vars`), so the
+name, unit, start, range and description of a parameter are written once.
 No FMI import here: the FMU scripts' variable tables can be read (for the
 documentation page, for checks) without pythonfmu.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 from xml.etree.ElementTree import Element, SubElement
 
-import numpy as np
+from ..params import Param, declared
 
 # SI base-unit exponents of every unit the project's FMUs use (FMI 2.0 UnitDefinitions).
 UNITS: dict[str, dict[str, int]] = {
@@ -33,9 +35,17 @@ UNITS: dict[str, dict[str, int]] = {
     "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
 }
 
-@dataclass(frozen=True)
-class Var:
-    """One FMI variable, or an array of them when `size` is given.
+@dataclass(frozen=True, init=False)
+class Var(Param):
+    """One FMI variable (or an array of them when `size` is given): a `Param` with a causality.
+
+    Parameters are made from their declaration, ``Var.from_param(param)``
+    (`parameter_vars` does a whole dataclass); inputs and outputs, which no
+    dataclass declares, are written as ``Var(name, causality, start, unit=...,
+    description=..., low=..., high=...)``. Every attribute of `Param` (name,
+    default, unit, description, low, high, low_open, high_open, choices,
+    size, entries; kind, range_text(), check(), problem(), scalar_names())
+    is there, with ``start`` the FMI name of ``default``.
 
     Parameters
     ----------
@@ -54,61 +64,62 @@ class Var:
         Allowed values of an Integer or String variable.
     """
 
-    name: str
-    causality: str
-    start: Any
-    unit: str | None = None
-    description: str = ""
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    high_open: bool = False
-    choices: Sequence | None = None
-    size: int | None = None
+    causality: str = "parameter"
+
+    def __init__(self, name: str, causality: str, start: Any = None, unit: str | None = None,
+                 description: str = "", low: float | None = None, high: float | None = None,
+                 low_open: bool = False, high_open: bool = False, choices: Sequence | None = None,
+                 size: int | None = None, entries: Sequence[str] | None = None, *, default: Any = None):
+        if causality not in CAUSALITIES:
+            raise ValueError(f"causality = {causality!r} must be one of {', '.join(CAUSALITIES)}")
+        if start is None:
+            start = default
+        if start is None:
+            raise TypeError(f"Var {name!r} needs a start value")
+        values = dict(name=name, default=start, unit=unit, description=description, low=low, high=high,
+                      low_open=low_open, high_open=high_open,
+                      choices=tuple(choices) if choices is not None else None, size=size,
+                      entries=tuple(entries) if entries is not None else None, causality=causality)
+        for key, value in values.items():
+            object.__setattr__(self, key, value)
 
     @property
-    def kind(self) -> type:
-        return _kind_of(self.start[0] if self.size else self.start)
+    def start(self) -> Any:
+        """The FMI start value (the declared default)."""
+        return self.default
 
-    def range_text(self) -> str:
-        if self.choices is not None:
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        if self.kind is bool:
-            return "true or false"
-        lo = "-inf" if self.low is None else f"{self.low:g}"
-        hi = "inf" if self.high is None else f"{self.high:g}"
-        left = "(" if self.low is None or self.low_open else "["
-        right = ")" if self.high is None or self.high_open else "]"
-        return f"{left}{lo}, {hi}{right}"
+    @classmethod
+    def from_param(cls, param: Param, causality: str = "parameter") -> "Var":
+        """The FMI variable of a declared parameter: same name, unit, default, range and description."""
+        return cls(param.name, causality, param.default, unit=param.unit, description=param.description,
+                   low=param.low, high=param.high, low_open=param.low_open, high_open=param.high_open,
+                   choices=param.choices, size=param.size, entries=param.entries)
 
-    def check(self, value) -> str | None:
-        """Return why `value` is not allowed, or None when it is."""
-        if self.choices is not None and value not in self.choices:
-            return f"must be {self.range_text()}"
-        if self.kind in (float, int):
-            if self.kind is float and not math.isfinite(value):
-                bounded = self.low is not None or self.high is not None
-                return "must be a finite number" + (f" in {self.range_text()}" if bounded else "")
-            if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
-                return f"must be in {self.range_text()}"
-            if self.high is not None and (value > self.high or (self.high_open and value == self.high)):
-                return f"must be in {self.range_text()}"
-        return None
-
-    def scalar_names(self) -> list[str]:
-        if self.size is None:
-            return [self.name]
-        return [f"{self.name}[{i + 1}]" for i in range(self.size)]
+    def entry_vars(self) -> tuple["Var", ...]:
+        """A vector with named entries as one scalar Var per entry (``elements_crank``, ...); else ``(self,)``."""
+        if self.entries is None:
+            return (self,)
+        description = self.description
+        return tuple(Var(scalar, self.causality, value, unit=self.unit,
+                         description=f"{description} ({entry})" if description else entry,
+                         low=self.low, high=self.high, low_open=self.low_open, high_open=self.high_open,
+                         choices=self.choices)
+                     for scalar, entry, value in zip(self.scalar_names(), self.entries, self.default))
 
 
-def _kind_of(sample) -> type:
-    if isinstance(sample, (bool, np.bool_)):
-        return bool
-    if isinstance(sample, (int, np.integer)):
-        return int
-    if isinstance(sample, str):
-        return str
-    return float
+CAUSALITIES = ("input", "output", "parameter")
+
+
+def parameter_vars(*sources) -> tuple[Var, ...]:
+    """The FMU parameters of declaring dataclasses (classes or instances: then their values are the starts).
+
+    A vector with named entries becomes one scalar variable per entry
+    (`Var.entry_vars`), so ``FourBarParams.elements`` is the three Integers
+    ``elements_crank``, ``elements_coupler``, ``elements_follower``;
+    `drc_fmu.params.from_scalars` reads them back.
+    """
+    return tuple(scalar for source in sources for param in declared(source)
+                 for scalar in Var.from_param(param).entry_vars())
 
 
 def _unit_definitions(units: set[str]):

@@ -1,4 +1,4 @@
-"""Nonlinear ERLS model of the flexible four-bar (paper eq. (1)-(3), DESIGN.md 2).
+"""Nonlinear ERLS model of the flexible four-bar (paper eq. (1)-(3), docs/design.md §2).
 
 Generalized coordinates ``x = [u; q]``: ``u`` (e,) elastic nodal displacements
 on the free DOFs, in global axes [m, rad]; ``q`` the crank angle [rad].  The
@@ -28,7 +28,7 @@ import scipy.linalg
 
 from drc_fmu.mechanics import fem
 from drc_fmu.mechanics import fourbar_assembly as asm
-from drc_fmu.mechanics.fourbar_params import FourBarParams
+from drc_fmu.mechanics.fourbar_params import PAPER_Q_E, FourBarParams
 from drc_fmu.mechanics.kinematics import AssemblyError, Kinematics, link_trig, solve
 
 __all__ = ["AssemblyError", "FourBar", "FourBarParams", "Kinematics", "Linearization"]
@@ -83,12 +83,6 @@ class Linearization:
         K[:e, :e], K[e, e] = self.K_EE, self.K_RR
         K[:e, e] = K[e, :e] = self.K_ER
         return M, C, K
-
-    def input_vector(self) -> np.ndarray:
-        """(n,) column mapping the crank torque [N m] into the equations."""
-        b = np.zeros(self.M_EE.shape[0] + 1)
-        b[-1] = 1.0
-        return b
 
     def strain_output(self) -> np.ndarray:
         """(3, n) output rows: strain deviation = rows @ [u - u_static; q - q_e]."""
@@ -371,7 +365,7 @@ class FourBar:
         f_q = S @ mg[0] - 0.5 * (u_s @ kk[1] @ u_s) + mg[1][:e] @ u_s
         return u_s, float(-f_q)
 
-    def linearize(self, q=0.35) -> Linearization:
+    def linearize(self, q=PAPER_Q_E) -> Linearization:
         """Exact linearization about the static equilibrium at ``q`` [rad]."""
         q = float(q)
         e = self.n_elastic
@@ -387,7 +381,7 @@ class FourBar:
             K_RR=float(kt[e, e]), strain_rows=rows, dstrain_dq=self._dstrain_rows(c, s, w) @ u_s,
             u_static=u_s, torque_static=torque, strain_static=rows @ u_s)
 
-    def clamped_crank_frequencies(self, q=0.35, n=6) -> np.ndarray:
+    def clamped_crank_frequencies(self, q=PAPER_Q_E, n=6) -> np.ndarray:
         """Lowest ``n`` natural frequencies [rad/s] with q held: eig(K_EE, M_EE)."""
         if not 1 <= int(n) <= self.n_elastic:
             raise ValueError(f"n must be in [1, {self.n_elastic}], got {n!r}")

@@ -1,77 +1,82 @@
-"""Parameters of the flexible four-bar (DESIGN.md section 2, paper Table 1)."""
+"""Parameters of the flexible four-bar (docs/design.md §2, paper Table 1).
+
+Every field is declared once with `drc_fmu.params.spec` (unit, default,
+allowed range, description); `FourBarParams.validate`, the plant FMU's
+variable table, its documentation page and the SSP parameter sets are
+generated from these declarations.
+"""
 
 from __future__ import annotations
 
 import math
-import numbers
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+
+from ..params import check, spec
+
+PAPER_Q_E = 0.35
+"""The paper's linearization (design) angle of the crank [rad]: the DRC gains, the linear plant
+and the servo's default gains are all designed at this posture."""
+
+PAPER_ELEMENTS = (1, 2, 2)
+"""The paper's mesh (crank, coupler, follower): e = 15 elastic DOFs, the DRC's design model and the
+mesh of the paper reproduction v0.1. The plant's default mesh (`FourBarParams.elements`) is finer."""
 
 MAX_ELEMENTS_PER_LINK = 40
+"""Upper bound of the mesh per link: beyond it the 1 ms step resolves nothing new and the model
+gets slow (every element adds 3 DOFs to a dense Newton matrix)."""
 
 
-# The allowed range of every scalar field, stated once: `FourBarParams.validate` checks them
-# and the plant FMU declares them (modelDescription min/max and its log messages).
-POSITIVE = ("frame", "crank", "coupler", "follower", "EI", "area", "density")      # (0, inf)
-NON_NEGATIVE = ("mass_B", "mass_C", "inertia_A", "inertia_D", "payload_mass",      # [0, inf)
-                "eta", "lam", "gravity")
-FRACTIONS = ("gauge_crank", "gauge_follower", "gauge_coupler")                     # [0, 1]
+def _length(default, description):
+    return spec(default, unit="m", low=0.0, low_open=True, description=description)
+
+
+def _non_negative(default, unit, description):
+    return spec(default, unit=unit, low=0.0, description=description)
+
+
+def _fraction(default, description):
+    return spec(default, unit="1", low=0.0, high=1.0, description=description)
 
 
 @dataclass(frozen=True)
 class FourBarParams:
-    """Every physical value of the mechanism, SI units.
+    """Every physical value of the mechanism, SI units (paper Table 1).
 
-    Attributes
-    ----------
-    frame, crank, coupler, follower : float
-        Link lengths A-D, A-B, B-C, D-C [m].
-    EI : float
-        Flexural stiffness [N m^2] (all links).
-    area : float
-        Cross-section area [m^2]; the section is square, so I = area^2 / 12,
-        E = EI / I and the half-thickness is sqrt(area) / 2.
-    density : float
-        Material density [kg/m^3].
-    mass_B, mass_C : float
-        Lumped joint masses [kg] on the translations of B and C.
-    inertia_A, inertia_D : float
-        Lumped rotary inertias [kg m^2] on the crank root (motor side) and the
-        follower root rotation.
-    payload_mass : float
-        Extra point mass at C [kg].
-    eta, lam : float
-        Rayleigh damping C = eta M + lam K [1/s], [s].
-    gravity : float
-        Gravitational acceleration along -y [m/s^2].
-    elements : tuple of int
-        Frame elements per link (crank, coupler, follower).
-    gauge_crank, gauge_follower, gauge_coupler : float
-        Gauge positions as fractions of the link length, measured from A, D
-        and B respectively [1].
+    The field declarations carry units, ranges and descriptions; notes that
+    do not fit there:
+
+    - the cross-section is square, so I = area^2 / 12, E = EI / I and the
+      gauge face sits at half the thickness, sqrt(area) / 2;
+    - mass_B, mass_C act on the translations of B and C; inertia_A on the
+      crank root (motor side), inertia_D on the follower root rotation;
+    - Rayleigh damping C = eta M + lam K;
+    - gauge positions are fractions of the link length measured from A
+      (crank), D (follower) and B (coupler).
     """
 
-    frame: float = 0.365
-    crank: float = 0.390
-    coupler: float = 0.535
-    follower: float = 0.640
-    EI: float = 20.16
-    area: float = 36e-6
-    density: float = 7800.0
-    mass_B: float = 0.14
-    mass_C: float = 0.14
-    inertia_A: float = 2e-4
-    inertia_D: float = 1.5e-5
-    payload_mass: float = 0.0
-    eta: float = 1.0
-    lam: float = 4.5e-5
-    gravity: float = 9.81
+    frame: float = _length(0.365, "frame length A-D")
+    crank: float = _length(0.390, "crank length A-B")
+    coupler: float = _length(0.535, "coupler length B-C")
+    follower: float = _length(0.640, "follower length D-C")
+    EI: float = spec(20.16, unit="N.m2", low=0.0, low_open=True, description="flexural stiffness of every link")
+    area: float = spec(36e-6, unit="m2", low=0.0, low_open=True, description="cross-section area (square section)")
+    density: float = spec(7800.0, unit="kg/m3", low=0.0, low_open=True, description="material density")
+    mass_B: float = _non_negative(0.14, "kg", "lumped mass at joint B")
+    mass_C: float = _non_negative(0.14, "kg", "lumped mass at joint C")
+    inertia_A: float = _non_negative(2e-4, "kg.m2", "lumped inertia at A (crank root, motor side)")
+    inertia_D: float = _non_negative(1.5e-5, "kg.m2", "lumped inertia at D (follower root)")
+    payload_mass: float = _non_negative(0.0, "kg", "extra point mass at C")
+    eta: float = _non_negative(1.0, "1/s", "Rayleigh damping, mass-proportional")
+    lam: float = _non_negative(4.5e-5, "s", "Rayleigh damping, stiffness-proportional")
+    gravity: float = _non_negative(9.81, "m/s2", "gravitational acceleration along -y")
     # (1, 2, 7): an odd follower count keeps its mid-span gauge inside an element; on the paper's move
     # both gauges are within 1.1 % of a converged (6, 8, 21) mesh (dynamic and static strain), for
     # ~12 % more wall time than (1, 2, 2) (docs/comparison.md, 'Gauge accuracy'; H11).
-    elements: tuple = (1, 2, 7)
-    gauge_crank: float = 0.1
-    gauge_follower: float = 0.5
-    gauge_coupler: float = 0.5
+    elements: tuple = spec((1, 2, 7), low=1, high=MAX_ELEMENTS_PER_LINK, entries=("crank", "coupler", "follower"),
+                           description="frame elements on the link")
+    gauge_crank: float = _fraction(0.1, "crank gauge position, fraction of the length from A")
+    gauge_follower: float = _fraction(0.5, "follower gauge position, fraction of the length from D")
+    gauge_coupler: float = _fraction(0.5, "coupler gauge position, fraction of the length from B")
 
     # ---- derived section properties -------------------------------------
     @property
@@ -100,36 +105,11 @@ class FourBarParams:
         return 0.5 * math.sqrt(self.area)
 
     def validate(self) -> "FourBarParams":
-        """Check every value; raise ValueError naming the field and its range.
+        """Check every value against its declaration; raise ValueError naming each bad one and its range.
 
         Returns
         -------
         FourBarParams
             ``self``, for chaining.
         """
-        positive, non_negative, fractions = POSITIVE, NON_NEGATIVE, FRACTIONS
-        for f in fields(self):
-            if f.name == "elements":
-                continue
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value):
-                raise ValueError(f"{f.name} must be a finite real number, got {value!r}")
-        for name in positive:
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in non_negative:
-            if getattr(self, name) < 0.0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in fractions:
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1] (fraction of the link length), "
-                                 f"got {getattr(self, name)!r}")
-        el = self.elements
-        if (not isinstance(el, tuple) or len(el) != 3
-                or any(isinstance(n, bool) or not isinstance(n, numbers.Integral) for n in el)
-                or any(not 1 <= n <= MAX_ELEMENTS_PER_LINK for n in el)):
-            raise ValueError(
-                f"elements must be a tuple of 3 integers (crank, coupler, follower) in "
-                f"[1, {MAX_ELEMENTS_PER_LINK}], got {el!r}")
-        return self
+        return check(self)

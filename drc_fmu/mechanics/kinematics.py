@@ -1,6 +1,6 @@
 """Rigid (ERLS) kinematics of the planar four-bar, closed form.
 
-Convention (DESIGN.md section 2): A = (0, 0), D = (-frame, 0), crank angle q
+Convention (docs/design.md §2): A = (0, 0), D = (-frame, 0), crank angle q
 from +x counter-clockwise, B = crank (cos q, sin q), C the assembly below the
 line B-D when seen at q = 0 (C = (0.0942, -0.4458) for the paper's lengths).
 Link angles: phi[0] = q (A->B), phi[1] = angle of B->C, phi[2] = angle of D->C,

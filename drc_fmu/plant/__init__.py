@@ -1,5 +1,5 @@
 """The plant: the flexible four-bar with its P-PI servo drive, integrators and a Radau reference."""
 
-from .model import DEFAULT_Q_E, MODELS, OUTPUTS, Plant
+from .model import INPUTS, MODELS, OUTPUTS, Plant, PlantOptions
 
-__all__ = ["DEFAULT_Q_E", "MODELS", "OUTPUTS", "Plant"]
+__all__ = ["INPUTS", "MODELS", "OUTPUTS", "Plant", "PlantOptions"]

@@ -1,7 +1,11 @@
 """The whole plant as a Python object: four-bar model + digital servo + integrator.
 
-`Plant` is what the FMU wraps and what tests and analyses drive directly.
-Two fidelity levels share the servo and the outputs:
+`Plant` is what the FMU wraps and what tests and analyses drive directly; it
+is a block of `drc_fmu.blocks` (inputs ``q_ref``, ``torque_disturbance``;
+outputs by name, as the plant FMU), so `drc_fmu.blocks.interconnect` couples
+it with the controller. Its own options (model, q0, q_e, integration_step)
+are declared once in `PlantOptions`. Two fidelity levels share the servo and
+the outputs:
 
 ``model="nonlinear"`` (default)
     the ERLS equations ``M(x) x'' = f(x, x') + b T`` of `drc_fmu.mechanics.fourbar`,
@@ -26,18 +30,55 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..mechanics.fourbar import FourBar, FourBarParams
+from ..mechanics.fourbar_params import PAPER_Q_E
 from ..mechanics.kinematics import link_trig
+from ..params import Param, check, spec
 from .integrators import DEFAULT_RHO_INF, ConvergenceError, ExactZOH, GeneralizedAlpha
 from .servo import Servo, ServoGains
 
 MODELS = ("nonlinear", "linear")
-OUTPUTS = ("q", "qd", "strain_crank", "strain_follower", "strain_coupler", "motor_torque", "follower_angle")
-DEFAULT_Q_E = 0.35
-"""Linearization point of the paper [rad]."""
+
+# The plant's signals, declared once: the Block's names and the plant FMU's inputs and outputs
+# (`drc_fmu.fmi.variables.Var.from_param`). Start values of outputs are placeholders: the FMU
+# writes the static equilibrium at initialization.
+INPUT_SIGNALS = (
+    Param("q_ref", 0.0, unit="rad", low=-math.pi, high=math.pi, description="crank position reference"),
+    Param("torque_disturbance", 0.0, unit="N.m", description="external torque on the crank"),
+)
+OUTPUT_SIGNALS = (
+    Param("q", 0.0, unit="rad", description="crank angle (encoder reading)"),
+    Param("qd", 0.0, unit="rad/s", description="crank speed"),
+    Param("strain_crank", 0.0, unit="1", description="crank gauge surface strain"),
+    Param("strain_follower", 0.0, unit="1", description="follower gauge surface strain"),
+    Param("strain_coupler", 0.0, unit="1", description="coupler gauge surface strain"),
+    Param("motor_torque", 0.0, unit="N.m", description="motor torque at the crank root"),
+    Param("follower_angle", 0.0, unit="rad", description="follower angle D->C from +x"),
+)
+INPUTS = tuple(p.name for p in INPUT_SIGNALS)
+OUTPUTS = tuple(p.name for p in OUTPUT_SIGNALS)
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    """The plant's own options (beside the mechanism and the servo), declared once.
+
+    The upper bound of ``integration_step`` keeps the position loop a
+    digital loop of a drive (it samples at this step) and the
+    generalized-alpha step within what its Newton iterations converge on for
+    this mechanism; the paper's test bed runs at 1 ms.
+    """
+
+    model: str = spec("nonlinear", choices=MODELS, description="nonlinear ERLS or linearized at q_e")
+    q0: float = spec(0.0, unit="rad", description="initial crank angle (static equilibrium)")
+    q_e: float = spec(PAPER_Q_E, unit="rad", description="linearization point (linear model)")
+    integration_step: float = spec(1e-3, unit="s", low=0.0, low_open=True, high=0.1,
+                                   description="internal step of integrator and position loop")
 
 
 def nonlinear_system(model: FourBar):
@@ -60,7 +101,12 @@ def _finite(name: str, value) -> float:
 
 
 class Plant:
-    """Flexible four-bar driven by the P-PI servo, stepped in time.
+    """Flexible four-bar driven by the P-PI servo, stepped in time: a `drc_fmu.blocks.Block`.
+
+    Block inputs `INPUTS` (``q_ref`` [rad], ``torque_disturbance`` [N.m]),
+    outputs `OUTPUTS` by name, as the plant FMU. An input left out of a
+    `step` keeps its last value (FMI semantics: ``q_ref`` starts at ``q0``,
+    the disturbance at 0).
 
     Parameters
     ----------
@@ -74,23 +120,31 @@ class Plant:
     q0 : float
         Initial crank angle [rad]; the plant starts at rest in static equilibrium.
     h : float
-        Internal step [s] (integrator and servo sample), > 0.
+        Internal step [s] (integrator and servo sample): `PlantOptions.integration_step`.
     q_e : float
         Linearization point of the linear model [rad].
     rho_inf : float
         Generalized-alpha spectral radius at infinity (nonlinear model).
+
+    Raises
+    ------
+    ValueError
+        Naming the option or parameter outside its declared range
+        (`PlantOptions`, `FourBarParams`, `ServoGains`), or a linkage that
+        does not assemble.
     """
 
-    def __init__(self, model: str = "nonlinear", params: FourBarParams | None = None,
-                 servo: ServoGains | None | bool = None, q0: float = 0.0, h: float = 1e-3,
-                 q_e: float = DEFAULT_Q_E, rho_inf: float = DEFAULT_RHO_INF):
-        if model not in MODELS:
-            raise ValueError(f"model = {model!r} must be one of {MODELS}")
-        self.h = _finite("integration_step", h)
-        if not self.h > 0.0:
-            raise ValueError(f"integration_step = {h!r} s must be in (0, inf)")
-        self.q0 = _finite("q0", q0)
-        self.q_e = _finite("q_e", q_e)
+    inputs = INPUTS
+    outputs = OUTPUTS
+
+    def __init__(self, model: str = PlantOptions.model, params: FourBarParams | None = None,
+                 servo: ServoGains | None | bool = None, q0: float = PlantOptions.q0,
+                 h: float = PlantOptions.integration_step, q_e: float = PlantOptions.q_e,
+                 rho_inf: float = DEFAULT_RHO_INF):
+        self.options = check(PlantOptions(model=model, q0=q0, q_e=q_e, integration_step=h))
+        self.h = float(h)
+        self.q0 = float(q0)
+        self.q_e = float(q_e)
         self.kind = model
         self.params = (params or FourBarParams()).validate()
         self.model = FourBar(params=self.params)
@@ -102,6 +156,13 @@ class Plant:
         else:
             self._evaluate, self._tangent = nonlinear_system(self.model)
         self.reset()
+
+    @classmethod
+    def from_options(cls, options: PlantOptions, params: FourBarParams | None = None,
+                     servo: ServoGains | None | bool = None, **kwargs) -> "Plant":
+        """A plant from its declared options (what the plant FMU does with its variables)."""
+        return cls(options.model, params, servo, q0=options.q0, h=options.integration_step, q_e=options.q_e,
+                   **kwargs)
 
     # --------------------------------------------------------------- set-up
     def _build_linear(self) -> None:
@@ -148,9 +209,9 @@ class Plant:
         torque = self.lin.torque_static + float(k[-1, :-1] @ du + k[-1, -1] * dq)
         return np.append(du, dq), torque
 
-    def reset(self) -> None:
-        """Back to rest in static equilibrium at q0, servo holding the gravity torque."""
-        self.time = 0.0
+    def reset(self, t0: float = 0.0) -> None:
+        """Back to rest in static equilibrium at q0 at time `t0` [s], servo holding the gravity torque."""
+        self.time = _finite("start time t0", t0)
         q0 = self.q0
         if self.kind == "linear":
             dx, holding = self._linear_equilibrium(q0)
@@ -167,17 +228,23 @@ class Plant:
             self.integrator = GeneralizedAlpha(self._evaluate, self._tangent, x, np.zeros(x.size), self._load,
                                                rho_inf=self.rho_inf)
         self.servo.reset(q0, holding if self.servo_on else 0.0)
-        self._q_ref_last = q0
-        self.outputs = self._outputs()
+        self._q_ref_last = q0            # the held inputs: a step that leaves one out keeps it
+        self._disturbance = 0.0
+        self._values = self._outputs()
+
+    def output(self) -> dict:
+        """The outputs at the current time, by name (a copy)."""
+        return dict(self._values)
 
     # ---------------------------------------------------------------- state
-    def state(self) -> dict:
-        """Deep copy of everything that evolves (for FMU state save/restore)."""
+    def get_state(self) -> dict:
+        """Deep copy of everything that evolves (for FMU state save/restore and replay)."""
         core = self.z.copy() if self.kind == "linear" else self.integrator.state()
         return {"time": self.time, "core": copy.deepcopy(core), "servo": self.servo.state(),
-                "q_ref_last": self._q_ref_last, "outputs": dict(self.outputs)}
+                "q_ref_last": self._q_ref_last, "disturbance": self._disturbance, "outputs": dict(self._values)}
 
     def set_state(self, state: dict) -> None:
+        """Restore a snapshot of `get_state` (bit-exact replay)."""
         self.time = state["time"]
         if self.kind == "linear":
             self.z = np.array(state["core"], dtype=float)
@@ -185,7 +252,8 @@ class Plant:
             self.integrator.set_state(state["core"])
         self.servo.set_state(state["servo"])
         self._q_ref_last = state["q_ref_last"]
-        self.outputs = dict(state["outputs"])
+        self._disturbance = state["disturbance"]
+        self._values = dict(state["outputs"])
 
     # ------------------------------------------------------------- stepping
     @property
@@ -196,7 +264,7 @@ class Plant:
             return self.q_e + float(self.z[n - 1]), float(self.z[2 * n - 1])
         return float(self.integrator.x[-1]), float(self.integrator.v[-1])
 
-    def step(self, t: float, dt: float, q_ref: float, torque_disturbance: float = 0.0) -> dict:
+    def step(self, t: float, dt: float, inputs: Mapping[str, float]) -> dict:
         """Advance from `t` by `dt` [s] with the inputs held; return the outputs at t + dt.
 
         Parameters
@@ -205,16 +273,23 @@ class Plant:
             Current time [s] (kept for the record; the plant is time invariant).
         dt : float
             Step length [s], > 0; split into ceil(dt / h) equal internal steps.
-        q_ref : float
-            Crank position reference [rad].
-        torque_disturbance : float
-            External torque at the crank [N.m].
+        inputs : mapping
+            ``q_ref`` (crank position reference [rad]) and/or
+            ``torque_disturbance`` (external torque at the crank [N.m]); one
+            left out keeps its last value.
         """
         dt = _finite("step size dt", dt)
         if not dt > 0.0:
             raise ValueError(f"step size dt = {dt!r} s must be in (0, inf)")
+        if not isinstance(inputs, Mapping):
+            raise TypeError(f"inputs must be a mapping by name ({', '.join(INPUTS)}), got {inputs!r}")
+        q_ref = inputs.get("q_ref", self._q_ref_last)
+        disturbance = inputs.get("torque_disturbance", self._disturbance)
+        if len(inputs) != ("q_ref" in inputs) + ("torque_disturbance" in inputs):
+            unknown = sorted(set(inputs) - set(INPUTS))
+            raise KeyError(f"unknown plant input(s) {', '.join(unknown)}; the inputs are {', '.join(INPUTS)}")
         q_ref = _finite("q_ref", q_ref)
-        disturbance = _finite("torque_disturbance", torque_disturbance)
+        disturbance = _finite("torque_disturbance", disturbance)
         count = max(1, math.ceil(dt / self.h - 1e-9))
         h = dt / count
         servo = self.servo
@@ -252,9 +327,10 @@ class Plant:
         if linear and self.servo_on:
             servo.integral, servo.torque = float(self.z[-2]), float(self.z[-1])
         self._q_ref_last = q_ref
+        self._disturbance = disturbance
         self.time = float(t) + dt
-        self.outputs = self._outputs()
-        return self.outputs
+        self._values = self._outputs()
+        return self._values
 
     def _advance_nonlinear(self, h: float, depth: int) -> None:
         """One integrator step of `h` with the held speed reference; halve it if Newton fails.
@@ -296,14 +372,6 @@ class Plant:
                 "motor_torque": torque + (self.servo.ripple(q) if self.servo_on else 0.0),
                 "follower_angle": follower}
 
-    def elastic_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Absolute elastic displacements u and velocities u' (e,), either model."""
-        if self.kind == "linear":
-            n = self._n
-            return self.lin.u_static + self.z[:n - 1], self.z[n:2 * n - 1].copy()
-        return self.integrator.x[:-1].copy(), self.integrator.v[:-1].copy()
-
-
 def simulate(plant: Plant, q_ref, t_end: float, dt: float = 1e-3, torque_disturbance=0.0) -> dict:
     """Step `plant` from rest to `t_end` [s] with communication step `dt`; return output arrays.
 
@@ -312,15 +380,18 @@ def simulate(plant: Plant, q_ref, t_end: float, dt: float = 1e-3, torque_disturb
     q_ref : callable or float
         Reference [rad] as a function of time (sampled at the start of each
         step, held over it) or a constant.
+    torque_disturbance : float
+        External torque [N.m], held over the run.
     """
     steps = int(round(t_end / dt))
     times = dt * np.arange(steps + 1)
     reference = q_ref if callable(q_ref) else (lambda t, value=float(q_ref): value)
     record = {name: np.empty(steps + 1) for name in OUTPUTS}
+    first = plant.output()
     for name in OUTPUTS:
-        record[name][0] = plant.outputs[name]
+        record[name][0] = first[name]
     for k in range(steps):
-        out = plant.step(times[k], dt, reference(times[k]), torque_disturbance)
+        out = plant.step(times[k], dt, {"q_ref": reference(times[k]), "torque_disturbance": torque_disturbance})
         for name in OUTPUTS:
             record[name][k + 1] = out[name]
     record["t"] = times

@@ -55,73 +55,48 @@ servo -18.4 and -53.9 (real), first mode -2.7 +- 46.3i (zeta 0.058), all stable.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
+
+from ..params import check, spec
 
 SPEED_BANDWIDTH = 160.0
 """Speed-loop crossover of the default design [rad/s]: 3x the first clamped-crank mode (~52 rad/s)."""
 
 RIGID_INERTIA_DEFAULT = 0.059724
-"""S^T M S at q_e = 0.35 rad for the paper's parameters [kg.m2] (tests check it against the model)."""
+"""S^T M S at `PAPER_Q_E` for the paper's parameters [kg.m2] (tests check it against the model)."""
+
+
+def _positive(default, unit, description):
+    return spec(default, unit=unit, low=0.0, low_open=True, description=description)
 
 
 @dataclass(frozen=True)
 class ServoGains:
     """Gains and options of the P-PI position/speed servo with velocity feed-forward.
 
-    Attributes
-    ----------
-    Kpp : float
-        Position loop gain [1/s].
-    Kpv : float
-        Speed loop proportional gain [N.m.s/rad].
-    Tiv : float
-        Speed loop integral action time [s].
-    T_current : float
-        Time constant of the current (torque) loop lag [s].
-    T_ff : float
-        Time constant of the velocity feed-forward derivative filter [s].
-    torque_limit : float
-        Motor torque limit [N.m] (symmetric).
-    encoder_lines : int
-        Radial lines of the encoder (quadrature: 4 counts per line); 0 = ideal.
-    ripple_amplitude : float
-        Motor ripple torque amplitude [N.m].
-    ripple_periods : float
-        Ripple periods per crank revolution [1].
-    feedforward : bool
-        Velocity feed-forward on (True) or off.
+    Each field is declared once (unit, range, description) with
+    `drc_fmu.params.spec`; `validate` and the plant FMU's variables come from
+    that declaration. Defaults: `design_gains` at `RIGID_INERTIA_DEFAULT`
+    (see the module docstring); the encoder (4 counts per line) is ideal at 0
+    lines, the paper's has 20000.
     """
 
-    Kpp: float = 20.0
-    Kpv: float = 9.556
-    Tiv: float = 0.025
-    T_current: float = 5e-5
-    T_ff: float = 2e-3
-    torque_limit: float = 10.0
-    encoder_lines: int = 0
-    ripple_amplitude: float = 0.0
-    ripple_periods: float = 0.0
-    feedforward: bool = True
+    Kpp: float = _positive(20.0, "1/s", "position loop gain")
+    Kpv: float = _positive(9.556, "N.m.s/rad", "speed loop proportional gain")
+    Tiv: float = _positive(0.025, "s", "speed loop integral action time")
+    T_current: float = _positive(5e-5, "s", "current (torque) loop time constant")
+    T_ff: float = _positive(2e-3, "s", "velocity feed-forward derivative filter time constant")
+    torque_limit: float = _positive(10.0, "N.m", "motor torque limit (anti-windup)")
+    feedforward: bool = spec(True, description="velocity feed-forward on")
+    encoder_lines: int = spec(0, low=0, description="encoder radial lines, 4 counts per line; 0 = ideal")
+    ripple_amplitude: float = spec(0.0, unit="N.m", low=0.0, description="motor ripple torque amplitude")
+    ripple_periods: float = spec(0.0, unit="1", low=0.0, description="ripple periods per crank revolution")
 
     def validate(self) -> "ServoGains":
-        """Raise ValueError naming the first gain outside its allowed range; return self."""
-        positive = ("Kpp", "Kpv", "Tiv", "T_current", "T_ff", "torque_limit")
-        for name in positive:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} = {value!r} must be a finite number in (0, inf)")
-        for name in ("ripple_amplitude", "ripple_periods"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} = {value!r} must be a finite number in [0, inf)")
-        if int(self.encoder_lines) != self.encoder_lines or self.encoder_lines < 0:
-            raise ValueError(f"encoder_lines = {self.encoder_lines!r} must be an integer in [0, inf)")
-        return self
-
-    def as_dict(self) -> dict:
-        return asdict(self)
+        """Raise ValueError naming every gain outside its declared range; return self."""
+        return check(self)
 
 
 def design_gains(rigid_inertia: float, speed_bandwidth: float = SPEED_BANDWIDTH, **options) -> ServoGains:
