@@ -44,6 +44,7 @@ def build(out_dir: Path = HERE / "build", cc: str = "gcc") -> Path:
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as z:
         z.write(HERE / "modelDescription.xml", "modelDescription.xml")
         z.write(binary, f"binaries/linux64/{MODEL_IDENTIFIER}.so")
+        z.write(HERE / "empty.c", "sources/empty.c")
     return fmu
 
 

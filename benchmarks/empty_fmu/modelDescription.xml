@@ -13,7 +13,11 @@
     canHandleVariableCommunicationStepSize="true"
     canBeInstantiatedOnlyOncePerProcess="false"
     canGetAndSetFMUstate="false"
-    canSerializeFMUstate="false"/>
+    canSerializeFMUstate="false">
+    <SourceFiles>
+      <File name="empty.c"/>
+    </SourceFiles>
+  </CoSimulation>
   <DefaultExperiment startTime="0" stopTime="1" stepSize="0.001"/>
   <ModelVariables>
     <ScalarVariable name="u1" valueReference="0" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>

@@ -1,0 +1,202 @@
+"""Fuzz a source FMU's FMI 2.0 entry points with libFuzzer (``fuzz_fmi_calls.c``), then measure coverage.
+
+Run::
+
+    nice -n 10 python benchmarks/fuzz/run_fuzz.py fmus/DelayedReferenceControl.fmu --seconds 600
+
+What it does, in ``--out`` (default ``benchmarks/fuzz/out/<model>/``, not in git):
+
+1. unzips the FMU, reads the GUID, the model identifier, the number of value references and the
+   ``<SourceFiles>`` of ``<CoSimulation>``;
+2. compiles those sources together with the harness by clang with
+   ``-fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all`` (every UB report is a crash);
+3. writes a seed corpus (a few well-formed sessions: instantiate, setup, start values, initialize,
+   many steps with strains, states, reset), runs libFuzzer for ``--seconds`` with one job;
+4. rebuilds with ``-fprofile-instr-generate -fcoverage-mapping``, replays the final corpus and
+   reports line/region/branch coverage of the FMU's own sources with ``llvm-cov``;
+5. writes ``summary.json`` (tool versions, command, duration, executions, libFuzzer's edge
+   coverage, source coverage, crashes with their artifact files) and prints it.
+
+The harness flags and what it decodes are described in ``fuzz_fmi_calls.c``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import struct
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import fmpy
+
+HERE = Path(__file__).resolve().parent
+HARNESS = HERE / "fuzz_fmi_calls.c"
+HEADERS = Path(fmpy.__file__).parent / "c-code"     # FMI 2.0 headers (FMPy pins them)
+SANITIZE = ["-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all"]
+COVERAGE = ["-fsanitize=fuzzer", "-fprofile-instr-generate", "-fcoverage-mapping"]
+
+
+def model_facts(fmu_dir: Path) -> dict:
+    """GUID, model identifier, source files and value-reference count of an unzipped FMU."""
+    root = ET.parse(fmu_dir / "modelDescription.xml").getroot()
+    cosim = root.find("CoSimulation")
+    sources = [f.get("name") for f in cosim.iter("File")] if cosim is not None else []
+    if not sources:
+        raise SystemExit(f"{fmu_dir}: no <SourceFiles> in <CoSimulation>: not a source FMU")
+    vrs = [int(v.get("valueReference")) for v in root.iter("ScalarVariable")]
+    return {"guid": root.get("guid"), "model_identifier": cosim.get("modelIdentifier"),
+            "sources": sources, "n_vr": max(vrs) + 1 if vrs else 1}
+
+
+def compile_fuzzer(facts: dict, src_dir: Path, exe: Path, flags: list[str], cc: str) -> list[str]:
+    """Compile the harness with the FMU's sources; return the command (for the record)."""
+    cmd = [cc, "-g", "-O1", *flags, f"-I{src_dir}", f"-I{HEADERS}",
+           f'-DFUZZ_GUID="{facts["guid"]}"', f"-DFUZZ_N_VR={facts['n_vr']}",
+           *[str(src_dir / s) for s in facts["sources"]], str(HARNESS), "-lm", "-o", str(exe)]
+    subprocess.run(cmd, check=True)
+    return cmd
+
+
+# ---- seed corpus: byte strings the harness decodes as well-formed sessions ----
+
+def _moderate(x_milli: int) -> bytes:
+    """real_value() bytes for x_milli * 1e-3 (x_milli in int8 range)."""
+    return bytes([150, x_milli & 0xFF, 0])
+
+
+def _raw(x: float) -> bytes:
+    return bytes([250]) + struct.pack(">d", x)
+
+
+def _call(op: int, slot: int = 0, vrs: tuple[int, ...] = (), body: bytes = b"") -> bytes:
+    return bytes([op, slot, len(vrs), *vrs]) + body
+
+
+def seeds(n_vr: int) -> dict[str, bytes]:
+    """A few sessions: normal run, out-of-order calls, states, bad values, two instances."""
+    setup = _call(0, body=b"\x00") + _call(2, vrs=(), body=b"\x00\x00" + _raw(0.0) * 3)
+    init = _call(3) + _call(4)
+    strains = lambda k: _call(5, vrs=(0, 1), body=_moderate(k) + _moderate(-k))  # noqa: E731
+    step = _call(15, body=b"\x00\x00\x00")                       # 1 ms from the FMU's time
+    run = b"".join(strains(k % 100) + step for k in range(60))
+    params = b"".join(_call(5, vrs=(v,), body=_moderate(3)) for v in range(2, min(n_vr, 40)))
+    state = _call(18, body=b"\x00") + run[:200] + _call(21, body=bytes([0, 0, 1, 0, 1, 0])) + _call(19, body=b"\x00")
+    return {
+        "normal": setup + init + run + _call(22, body=b"\x01") + _call(1),
+        "parameters": setup + params + init + run,
+        "state": setup + init + run[:300] + state + run[:300],
+        "bad_values": setup + init + _call(5, vrs=(0,), body=b"\x00") + step + _call(22, body=b"\x00")
+        + init + run[:100],
+        "strings": setup + _call(10, vrs=tuple(range(min(n_vr, 8))), body=bytes(range(8))) + init + run[:100],
+        "out_of_order": step + init + _call(4) + setup + step + _call(1) + step,
+        "two_instances": setup + _call(0, slot=1, body=b"\x00") + init + _call(3, slot=1)
+        + _call(4, slot=1) + run[:200] + _call(15, slot=1, body=b"\x00\x00\x00") + _call(1, slot=1),
+    }
+
+
+# ---- runs ----
+
+def tool_version(cmd: str) -> str:
+    out = subprocess.run([cmd, "--version"], capture_output=True, text=True).stdout
+    return out.splitlines()[0] if out else "unknown"
+
+
+def run_fuzzer(exe: Path, corpus: Path, crashes: Path, seconds: int, log: Path) -> list[str]:
+    cmd = [str(exe), str(corpus), f"-max_total_time={seconds}", "-print_final_stats=1",
+           f"-artifact_prefix={crashes}/", "-max_len=4096", "-timeout=10", "-rss_limit_mb=2048",
+           "-use_value_profile=1"]
+    with open(log, "w") as f:
+        subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT,
+                       env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1",
+                            "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"})
+    return cmd
+
+
+def parse_log(text: str) -> dict:
+    stats = dict(re.findall(r"stat::(\w+):\s+(\d+)", text))
+    last = re.findall(r"#(\d+)\s+\w+\s+cov: (\d+) ft: (\d+) corp: (\d+)", text)
+    executions, cov, ft, corp = (int(x) for x in last[-1]) if last else (0, 0, 0, 0)
+    return {"executions": int(stats.get("number_of_executed_units", executions)),
+            "executions_per_second": int(stats.get("average_exec_per_sec", 0)),
+            "edges_covered": cov, "features": ft, "corpus_size": corp,
+            "peak_rss_mb": int(stats.get("peak_rss_mb", 0)),
+            "sanitizer_reports": len(re.findall(r"ERROR: (AddressSanitizer|LeakSanitizer)|runtime error:", text))}
+
+
+def source_coverage(facts: dict, src_dir: Path, corpus: Path, out: Path, cc: str) -> dict:
+    """Replay the corpus on a coverage build; line/region/branch coverage of the FMU's sources."""
+    exe = out / "fuzz_coverage"
+    compile_fuzzer(facts, src_dir, exe, COVERAGE, cc)
+    profraw = out / "coverage.profraw"
+    subprocess.run([str(exe), str(corpus), "-runs=0"], capture_output=True,
+                   env={**os.environ, "LLVM_PROFILE_FILE": str(profraw)})
+    profdata = out / "coverage.profdata"
+    subprocess.run(["llvm-profdata", "merge", "-sparse", str(profraw), "-o", str(profdata)], check=True)
+    files = [str(src_dir / s) for s in facts["sources"]]
+    report = subprocess.run(["llvm-cov", "export", str(exe), f"-instr-profile={profdata}",
+                             "-summary-only", *files], capture_output=True, text=True, check=True)
+    totals = {}
+    for entry in json.loads(report.stdout)["data"][0]["files"]:
+        for kind in ("lines", "regions", "branches", "functions"):
+            s = entry["summary"][kind]
+            t = totals.setdefault(kind, [0, 0])
+            t[0] += s["covered"]
+            t[1] += s["count"]
+    text = subprocess.run(["llvm-cov", "report", str(exe), f"-instr-profile={profdata}", *files],
+                          capture_output=True, text=True).stdout
+    (out / "coverage.txt").write_text(text)
+    return {k: {"covered": c, "count": n, "percent": round(100.0 * c / n, 1) if n else None}
+            for k, (c, n) in totals.items()}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("fmu", type=Path)
+    ap.add_argument("--seconds", type=int, default=600)
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--cc", default="clang")
+    args = ap.parse_args(argv)
+    if shutil.which(args.cc) is None:
+        raise SystemExit(f"{args.cc} not found: apt-get install -y clang")
+    out = (args.out or HERE / "out" / args.fmu.stem).resolve()
+    if out.exists():
+        shutil.rmtree(out)
+    src_root = out / "fmu"
+    with zipfile.ZipFile(args.fmu) as z:
+        z.extractall(src_root)
+    facts = model_facts(src_root)
+    src_dir = src_root / "sources"
+    corpus, crashes = out / "corpus", out / "crashes"
+    corpus.mkdir(parents=True)
+    crashes.mkdir()
+    for name, data in seeds(facts["n_vr"]).items():
+        (corpus / f"seed_{name}").write_bytes(data)
+    exe = out / "fuzz_fmi_calls"
+    build_cmd = compile_fuzzer(facts, src_dir, exe, SANITIZE, args.cc)
+    log = out / "fuzz.log"
+    t0 = time.time()
+    run_cmd = run_fuzzer(exe, corpus, crashes, args.seconds, log)
+    wall = time.time() - t0
+    summary = {
+        "fmu": str(args.fmu), "guid": facts["guid"], "sources": facts["sources"],
+        "clang": tool_version(args.cc), "llvm_cov": tool_version("llvm-cov"),
+        "build": " ".join(build_cmd), "run": " ".join(run_cmd),
+        "wall_seconds": round(wall, 1), **parse_log(log.read_text(errors="replace")),
+        "crashes": sorted(p.name for p in crashes.iterdir()),
+        "source_coverage": source_coverage(facts, src_dir, corpus, out, args.cc),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
+    return 1 if summary["crashes"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
