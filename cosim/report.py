@@ -57,6 +57,10 @@ SUMMARY_COLUMNS: list[Column] = [
     _strain("peak_follower", "peak dyn. follower"),
     _strain("residual_crank", "residual crank"),
     _strain("residual_follower", "residual follower"),
+    # honest comparison metrics (cosim.metrics.comparison_metrics, H11): one window for all runs
+    _strain("residual_common_crank", "residual crank, common window"),
+    _strain("residual_common_follower", "residual follower, common window"),
+    Column("added_time", "added time", "s", 1.0, 3),
     _strain("rms_crank", "RMS dyn. crank"),
     _strain("rms_follower", "RMS dyn. follower"),
     Column("peak_tau", "peak tau", "s", 1.0, 3),
