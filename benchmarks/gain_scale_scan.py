@@ -19,17 +19,18 @@ import time
 from cosim.metrics import run_metrics
 from cosim.paper import static_strain_tables
 from drc_fmu.closed_loop import simulate
-from drc_fmu.control.design import PAPER_MANEUVER, parameter_set
+from drc_fmu.control.design import parameter_set
+from drc_fmu.control.motion import PAPER_MOVE
 from drc_fmu.plant.model import Plant
 from drc_fmu.plant.servo import RIGID_INERTIA_DEFAULT, design_gains
 
-GAUGES = {"crank": "strain_crank", "follower": "strain_follower"}
+GAUGES = {"crank": "plant.strain_crank", "follower": "plant.strain_follower"}
 
 
 def metrics(run, tables):
     gauges = {g: (run[col], *tables[g]) for g, col in GAUGES.items()}
-    return run_metrics(run["t"], run["q"], run["q_ref"], run["tau"], gauges, q_start=PAPER_MANEUVER["q_start"],
-                       q_end=PAPER_MANEUVER["q_end"], t_start=PAPER_MANEUVER["t_start"])
+    return run_metrics(run["time"], run["plant.q"], run["DRC.q_ref"], run["DRC.tau"], gauges,
+                       q_start=PAPER_MOVE.q_start, q_end=PAPER_MOVE.q_end, t_start=PAPER_MOVE.t_start)
 
 
 def reduction(m, base, key):

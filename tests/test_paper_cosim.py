@@ -71,34 +71,20 @@ def test_crank_ends_at_the_target(runs):
     assert abs(b["DRC.q_ref"][-1] - 0.7) < 1e-9  # the delayed reference has arrived by 4 s
 
 
-def hand_coupled(preset: str, drc_enabled: bool, steps: int, h: float = H) -> dict:
-    """The same Jacobi coupling written out over the Python APIs (no FMI at all)."""
+def python_run(preset: str, drc_enabled: bool, steps: int, h: float = H) -> dict:
+    """The same experiment over the Python blocks (no FMI at all), through the one coupling function."""
     from dataclasses import replace
 
+    from drc_fmu.closed_loop import simulate
     from drc_fmu.control.design import parameter_set
-    from drc_fmu.control.drc import DelayedReferenceControl
-    from drc_fmu.plant.model import Plant
 
-    params = replace(parameter_set(preset), drc_enabled=drc_enabled)
-    drc = DelayedReferenceControl(params, t0=0.0)
-    plant = Plant()
-    d = drc.outputs()
-    p = plant.output()
-    rows = [(0.0, d[0], d[2], p["q"], p["strain_crank"], p["strain_follower"])]
-    for k in range(steps):
-        t = k * h
-        d_next = drc.step(t, h, (p["strain_crank"], p["strain_follower"]))  # plant outputs at t_k
-        p = dict(plant.step(t, h, {"q_ref": d[0]}))  # q_ref at t_k
-        d = d_next
-        rows.append(((k + 1) * h, d[0], d[2], p["q"], p["strain_crank"], p["strain_follower"]))
-    names = ("time", "DRC.q_ref", "DRC.tau", "plant.q", "plant.strain_crank", "plant.strain_follower")
-    return dict(zip(names, np.array(rows).T))
+    return simulate(replace(parameter_set(preset), drc_enabled=drc_enabled), stop_time=steps * h, h=h)
 
 
-def test_master_equals_a_hand_coupled_python_run(fmus, tmp_path):
+def test_master_equals_the_python_closed_loop(fmus, tmp_path):
     res, status = cosim(fmus, tmp_path, "b", 1.0)
     assert status["algorithm"] == "jacobi" and status["steps"] == 1000
-    ref = hand_coupled("b", True, 1000)
+    ref = python_run("b", True, 1000)
     np.testing.assert_array_equal(res.time, ref["time"])
     for name in ("DRC.q_ref", "DRC.tau", "plant.q"):
         np.testing.assert_allclose(res[name], ref[name], rtol=0, atol=1e-12, err_msg=name)
@@ -143,16 +129,28 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
     assert "| DRC b | yes |" in (out / "eigenvalues.md").read_text()
 
 
-def test_python_closed_loop_is_the_masters_coupling():
+def test_python_closed_loop_is_wired_as_the_paper_scenario():
+    import tomllib
+
+    from drc_fmu.closed_loop import CONNECTIONS
+
+    with open(SCENARIOS / "paper_base.toml", "rb") as f:
+        assert CONNECTIONS == tomllib.load(f)["connections"]
+    run = python_run("b", True, 1000)
+    assert run["DRC.tau"].max() > 0.05          # the loop is closed: the strains did drive the delay
+    inner = python_run("b", False, 1000)
+    assert np.all(inner["DRC.tau"] == 0.0) and np.array_equal(inner["time"], run["time"])
+
+
+def test_tare_is_an_input_transform_of_the_drc():
+    """Tared gauges: the DRC reads strain minus its rest value, so the static gravity strain drives no delay."""
     from drc_fmu.closed_loop import simulate
     from drc_fmu.control.design import parameter_set
 
-    run = simulate(parameter_set("b"), stop_time=1.0)
-    ref = hand_coupled("b", True, 1000)
-    np.testing.assert_array_equal(run["t"], ref["time"])
-    for name, col in (("q_ref", "DRC.q_ref"), ("tau", "DRC.tau"), ("q", "plant.q"), ("strain_crank", "plant.strain_crank")):
-        np.testing.assert_array_equal(run[name], ref[col], err_msg=name)
-    assert run["tau"].max() > 0.05          # the loop is closed: the strains did drive the delay
+    raw = simulate(parameter_set("b"), stop_time=1.0)
+    tared = simulate(parameter_set("b"), stop_time=1.0, tare=True)
+    assert np.array_equal(raw["plant.strain_crank"][:500], tared["plant.strain_crank"][:500])  # rest: same plant
+    assert raw["DRC.tau"].max() > 1.5 * tared["DRC.tau"].max() > 0.0
 
 
 def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
@@ -185,7 +183,10 @@ def test_static_strain_of_the_metrics_comes_from_the_runs_plant(tmp_path):
     scenario.write_text(f'extends = "{(SCENARIO_DIR / "paper_b.toml").as_posix()}"\n'
                         "[components.plant.start]\ngauge_crank = 0.3\nelements_crank = 2\npayload_mass = 0.2\n")
     params = plant_parameters(scenario)
-    assert (params.gauge_crank, params.elements, params.payload_mass) == (0.3, (2, 2, 2), 0.2)
+    from drc_fmu.mechanics.fourbar import FourBarParams
+
+    default_mesh = FourBarParams().elements
+    assert (params.gauge_crank, params.elements, params.payload_mass) == (0.3, (2, *default_mesh[1:]), 0.2)
     default = static_strain_tables()["crank"][1]
     moved = static_strain_tables(params=params)["crank"][1]
     assert np.max(np.abs(moved - default)) > 1e-6   # 5 ue here: 5 % of the dynamic peak, not noise

@@ -1,0 +1,119 @@
+"""The paper's summary table is what it was before the refactor (v0.1), to 1e-12.
+
+`tests/data/paper_summary_v0.1.csv` is the ``summary.csv`` of ``drc-cosim paper`` before the
+architecture refactor: the four runs of the paper (inner loop alone = DRC "b" with
+``drc_enabled = false``; DRC "a", "b", "c") on the plant mesh of that time, elements =
+(1, 2, 2), 4 s at 1 ms, Jacobi, with the metric definitions of that time (the residual
+vibration measured from each run's *own* arrival of the delayed reference). This test
+recomputes it from today's code -- the plain-Python closed loop (`drc_fmu.closed_loop`), and
+the FMU path through the master -- with those definitions written out here from the
+low-level metrics (`cosim.metrics`: static_strain, dynamic_strain, peak_abs, rms,
+residual_peak, rise_time, settling_time, settle_instant), so that later changes of the
+default mesh or of the summary's metrics do not move the reference.
+"""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import metrics as m
+from drc_fmu.closed_loop import simulate
+from drc_fmu.control.design import parameter_set
+from drc_fmu.control.motion import PAPER_MOVE
+from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS
+from drc_fmu.plant.model import Plant
+
+DATA = Path(__file__).resolve().parent / "data" / "paper_summary_v0.1.csv"
+SCENARIOS = Path(__file__).resolve().parents[1] / "cosim" / "scenarios"
+
+RUNS = {"inner": ("b", False), "drc_a": ("a", True), "drc_b": ("b", True), "drc_c": ("c", True)}
+STOP_TIME, STEP = 4.0, 1e-3     # the paper scenario of v0.1 (paper_base.toml)
+BAND, REACH_TOL = 1e-3, 1e-6    # settling band [rad], arrival of the delayed reference [rad] (v0.1)
+
+RTOL = 1e-12
+# Absolute floors for values that are ~0 (an exact 0 or a difference of near-equal numbers), one per
+# unit: 1e-15 rad is ~1e-9 encoder counts, 1e-15 s far below the 1 ms step, 1e-18 strain = 1e-12 ue.
+ATOL = {"rise_time": 1e-15, "settling_time": 1e-15, "final_error": 1e-15, "peak_tau": 1e-15,
+        "peak_torque": 1e-15}
+STRAIN_ATOL = 1e-18
+
+
+def baseline() -> dict[str, dict[str, float]]:
+    with open(DATA, newline="") as f:
+        return {row["run"]: {k: float(v) for k, v in row.items() if k not in ("run", "label")}
+                for row in csv.DictReader(f)}
+
+
+def static_tables(params: FourBarParams) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """v0.1's static gravity strain tables: -0.1 .. 0.8 rad every 0.01 rad, from the plant model."""
+    grid = np.arange(-0.1, 0.8 + 1e-9, 0.01)
+    model = FourBar(params=params)
+    eps = np.array([model.strains(q, model.static_equilibrium(q)[0]) for q in grid])
+    return {"crank": (grid, eps[:, 0]), "follower": (grid, eps[:, 1])}
+
+
+def v01_metrics(t, q, q_ref, tau, torque, strains: dict, tables: dict) -> dict[str, float]:
+    """The summary columns of v0.1 (cosim.metrics.run_metrics of that time, per run's own arrival)."""
+    q_start, q_end, t_start = PAPER_MOVE.q_start, PAPER_MOVE.q_end, PAPER_MOVE.t_start
+    arrival = m.settle_instant(t, q_ref, q_end, REACH_TOL)
+    out = {"rise_time": m.rise_time(t, q, q_start, q_end),
+           "settling_time": m.settling_time(t, q, q_end, t_start, BAND),
+           "final_error": float(q[-1] - q_end),
+           "peak_tau": m.peak_abs(tau),
+           "peak_torque": m.peak_abs(torque)}
+    for gauge, strain in strains.items():
+        dyn = m.dynamic_strain(strain, q, *tables[gauge])
+        out[f"peak_{gauge}"] = m.peak_abs(dyn)
+        out[f"rms_{gauge}"] = m.rms(t, dyn, t_start)
+        out[f"residual_{gauge}"] = m.residual_peak(t, dyn, arrival)
+    return out
+
+
+def metrics_of(res: dict, tables: dict) -> dict[str, float]:
+    """`v01_metrics` of a record named as the master's CSV (``time``, ``plant.q``, ``DRC.tau``...)."""
+    return v01_metrics(np.asarray(res["time"]), np.asarray(res["plant.q"]), np.asarray(res["DRC.q_ref"]),
+                       np.asarray(res["DRC.tau"]), np.asarray(res["plant.motor_torque"]),
+                       {g: np.asarray(res[f"plant.strain_{g}"]) for g in ("crank", "follower")}, tables)
+
+
+def assert_matches(name: str, got: dict, want: dict, rtol: float) -> None:
+    assert set(got) == set(want), (name, sorted(set(got) ^ set(want)))
+    bad = []
+    for key, value in want.items():
+        atol = ATOL.get(key, STRAIN_ATOL)
+        if not abs(got[key] - value) <= max(atol, rtol * abs(value)):
+            bad.append(f"{key}: {got[key]!r} != v0.1 {value!r} (rel {abs(got[key] - value) / abs(value):.2e})")
+    assert not bad, f"{name}: " + "; ".join(bad)
+
+
+PARAMS = FourBarParams(elements=PAPER_ELEMENTS)
+
+
+@pytest.fixture(scope="module")
+def tables():
+    return static_tables(PARAMS)
+
+
+@pytest.mark.parametrize("run", list(RUNS))
+def test_python_closed_loop_reproduces_the_v01_summary(run, tables):
+    preset, enabled = RUNS[run]
+    res = simulate(replace(parameter_set(preset), drc_enabled=enabled), Plant(params=PARAMS),
+                   stop_time=STOP_TIME, h=STEP)
+    assert res["time"][-1] == STOP_TIME and res["time"].size == 4001
+    assert_matches(run, metrics_of(res, tables), baseline()[run], RTOL)
+
+
+def test_baseline_is_the_whole_table():
+    """The reference itself: four runs, every column, and what the paper claims (DRC lowers the peaks)."""
+    rows = baseline()
+    assert list(rows) == list(RUNS)
+    for gauge in ("crank", "follower"):
+        assert all(rows[r][f"peak_{gauge}"] < 0.75 * rows["inner"][f"peak_{gauge}"] for r in ("drc_a", "drc_b", "drc_c"))
