@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.control.design import (GAIN_SCALE, PAPER_GAINS, added_damping_ratio, fmu_start_values,
-                            gain_scale_for, linearized_model_data, load_model_data, parameter_set)
+from drc_fmu.control.design import (GAIN_SCALE, PAPER_GAINS, PRESET_DIR, added_damping_ratio,
+                                    fmu_start_values, gain_scale_for, linearized_model_data,
+                                    load_model_data, parameter_set, preset_start_values)
 from drc_fmu.control.drc import DelayedReferenceControl
 
 
@@ -24,16 +25,40 @@ def test_stored_data_matches_the_current_four_bar_model(live):
 
 def test_parameter_sets_keep_the_paper_ratios_and_constants():
     sets = {name: parameter_set(name) for name in PAPER_GAINS}
+    M_ER = np.array(load_model_data()["M_ER"])
     for name, p in sets.items():
-        assert p.I_cut == 0.15 and p.psi == 1e-4 and np.all(p.Omega == 1.0)
-        assert abs(p.k_crank) == abs(p.k_follower) == pytest.approx(GAIN_SCALE * PAPER_GAINS[name])
-        np.testing.assert_allclose(p.g, p.M_ER / np.linalg.norm(p.M_ER))
+        k_crank, k_follower = p.array("gains")
+        assert p.I_cut == 0.15 and p.psi == 1e-4
+        assert abs(k_crank) == abs(k_follower) == pytest.approx(GAIN_SCALE * PAPER_GAINS[name])
+        # A_dir = M_ER^T Omega g with g = M_ER/|M_ER|, Omega = I: |M_ER| for each gauge; C = |M_ER|^2
+        np.testing.assert_allclose(p.array("A_dir"), [[np.linalg.norm(M_ER)] * 2], rtol=1e-14)
+        np.testing.assert_allclose(p.array("C"), [[M_ER @ M_ER]], rtol=1e-14)
         assert not p.errors()
-    assert sets["a"].k_crank / sets["c"].k_crank == pytest.approx(1.6)
-    assert sets["b"].k_crank / sets["c"].k_crank == pytest.approx(1.25)
+    assert sets["a"].gain_of("crank") / sets["c"].gain_of("crank") == pytest.approx(1.6)
+    assert sets["b"].gain_of("crank") / sets["c"].gain_of("crank") == pytest.approx(1.25)
     values = fmu_start_values(sets["b"])
-    assert {"M_ER[1]", "M_ER[15]", "g[15]", "Omega[15]", "k_crank", "profile"} <= set(values)
-    assert "M_ER[16]" not in values
+    assert {"k_crank", "k_follower", "A_dir[1,1]", "A_dir[1,2]", "C[1,1]", "profile", "q_end"} == \
+        set(values) & {"k_crank", "k_follower", "A_dir[1,1]", "A_dir[1,2]", "C[1,1]", "profile", "q_end",
+                       "M_ER[1]", "A_dir[2,1]"}
+    assert preset_start_values("b") == values
+
+
+def test_overrides_and_tuned_preset_files(tmp_path, monkeypatch):
+    p = parameter_set("b", k_follower=2.5, psi=1e-3)
+    assert p.gain_of("follower") == 2.5 and p.psi == 1e-3
+    assert p.gain_of("crank") == parameter_set("b").gain_of("crank")
+    monkeypatch.setattr("drc_fmu.control.design.PRESET_DIR", tmp_path)
+    (tmp_path / "fast.json").write_text('{"base": "b", "gain_scale": 0.96, "psi": 1e-3, "I_cut": 0.2}')
+    tuned = parameter_set("fast")
+    assert tuned.psi == 1e-3 and tuned.I_cut == 0.2
+    assert tuned.gain_of("crank") == pytest.approx(2.0 * parameter_set("b").gain_of("crank"))
+    assert preset_start_values("fast")["psi"] == 1e-3
+    assert parameter_set("fast", psi=2e-3).psi == 2e-3           # caller overrides the file
+    with pytest.raises(ValueError, match="'slow' must be one of a, b, c, fast"):
+        parameter_set("slow")
+    (tmp_path / "bad.json").write_text('{"base": "z"}')
+    with pytest.raises(ValueError, match="base"):
+        parameter_set("bad")
 
 
 def test_added_damping_matches_table_2_at_the_modal_scale_and_grows_linearly_with_gain():
@@ -41,9 +66,9 @@ def test_added_damping_matches_table_2_at_the_modal_scale_and_grows_linearly_wit
     modal_scale = gain_scale_for(data)          # "b" adds zeta 0.03, as Table 2 implies
     assert modal_scale == pytest.approx(0.12, rel=0.05)   # the value the design docstring quotes
     p = parameter_set("b", data, gain_scale=modal_scale)
-    assert added_damping_ratio(data, p.k_crank, p.k_follower) == pytest.approx(0.03, rel=1e-9)
+    assert added_damping_ratio(data, *p.array("gains")) == pytest.approx(0.03, rel=1e-9)
     p = parameter_set("b")
-    assert added_damping_ratio(data, p.k_crank, p.k_follower) == pytest.approx(0.03 * GAIN_SCALE / modal_scale)
+    assert added_damping_ratio(data, *p.array("gains")) == pytest.approx(0.03 * GAIN_SCALE / modal_scale)
 
 
 def _residual_vibration(k_sign, data, gain_scale=GAIN_SCALE):
@@ -54,19 +79,18 @@ def _residual_vibration(k_sign, data, gain_scale=GAIN_SCALE):
     q'' = alpha(l) l'^2 - beta(l) tau'',  tau' = -I_cut tau - K(beta) eps,  eps = C phi eta.
     """
     p = parameter_set("b", data, gain_scale=gain_scale)
-    p.k_crank *= k_sign
-    p.k_follower *= k_sign
+    p = p.with_gains(k_crank=k_sign * p.gain_of("crank"), k_follower=k_sign * p.gain_of("follower"))
     c = DelayedReferenceControl(p)
     law, w, pm, cphi = c.motion, data["omega_1"], data["phi1_M_ER"], np.array(data["C_phi1"])
     zeta = 1.0 / (2 * w) + 4.5e-5 * w / 2
-    a = np.array([c.a_crank, c.a_follower])
+    a, m2 = np.array(c.A[0]), c.C[0][0]
 
     def rhs(t, y):
         eta, deta, tau = y
         l = t - tau
         _, beta, alpha = (float(x) for x in law.evaluate(l))
-        K = beta * a / (beta * beta * c.m2 + c.psi)
-        dK = alpha * a * (c.psi - beta * beta * c.m2) / (beta * beta * c.m2 + c.psi) ** 2
+        K = beta * a / (beta * beta * m2 + c.psi)
+        dK = alpha * a * (c.psi - beta * beta * m2) / (beta * beta * m2 + c.psi) ** 2
         eps, deps = cphi * eta, cphi * deta
         dtau = -c.I_cut * tau - K @ eps
         # tau'' = -I_cut tau' - dK/dbeta alpha l' eps - K eps'   (dK holds alpha already)

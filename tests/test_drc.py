@@ -6,18 +6,20 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.control.drc import (DelayedReferenceControl, DRCParameters, gain, gain_constants,
-                         gain_peak, simulate)
+from drc_fmu.control.drc import DelayedReferenceControl, DRCParameters, gain, gain_peak, simulate
 
 E = 15
 RNG = np.random.default_rng(7)
 M_ER = RNG.normal(0.0, 0.05, E)          # a generic coupling vector [kg m]
 
 
-def params(**kw):
-    base = dict(k_crank=-2.0, k_follower=-1.5, M_ER=M_ER.copy(), Omega=np.ones(E))
-    base.update(kw)
-    return DRCParameters(**base)
+def params(M=M_ER, Omega=None, k_crank=-2.0, k_follower=-1.5, **kw):
+    """The paper's structure (r = 1, gauges crank and follower) on a generic coupling vector."""
+    return DRCParameters.from_model(M, (k_crank, k_follower), Omega=Omega, **kw)
+
+
+def step(c, t, h, eps):
+    return c.step(t, h, {"strain_crank": eps[0], "strain_follower": eps[1]})
 
 
 def run(p, h, n_steps, strain_fn, t0=0.0):
@@ -51,7 +53,7 @@ def test_closed_form_for_constant_strain_in_the_cruise_phase(I_cut):
     eps = (3e-4, -1e-4)
     c = DelayedReferenceControl(p)
     beta = c.motion.velocity_at(0.8)
-    K = gain(beta, (c.a_crank, c.a_follower), c.m2, c.psi)
+    K = gain(beta, c.A[0], c.C[0][0], c.psi)
     rate = -float(K @ eps)                    # constant while beta is
     k_scale = 0.4 / rate                      # make -K eps = 0.4 s/s: tau reaches ~0.06 s
     p = params(I_cut=I_cut, k_crank=-2.0 * k_scale, k_follower=-1.5 * k_scale)
@@ -70,7 +72,7 @@ def test_rk4_converges_at_fourth_order_to_the_ode_solution():
     c = DelayedReferenceControl(params(**p_kw))
 
     def rhs(t, y):
-        return [c.tau_rate(t, y[0], c.a_crank * eps[0] + c.a_follower * eps[1])]
+        return [c.tau_rate(t, y[0], (c.A[0][0] * eps[0] + c.A[0][1] * eps[1],))]
 
     # make the delay large (peak ~0.1 s) so that discretization errors are well above round-off
     scale = 0.1 / np.max(np.abs(solve_ivp(rhs, (0, 0.6), [0.0], max_step=1e-3).y))
@@ -150,10 +152,10 @@ def test_tau_respects_the_gain_bound_and_the_bound_is_attained():
     # that add up, held at their bound: tau -> |K|max |eps|max / I_cut.
     p = params(k_crank=0.5, k_follower=-0.4, I_cut=0.5)
     c = DelayedReferenceControl(p)
-    beta_star = math.sqrt(c.psi / c.m2)
+    beta_star = math.sqrt(c.psi / c.C[0][0])
     p = params(k_crank=0.5, k_follower=-0.4, I_cut=0.5, t_start=0.0, t_motion=12.0,
                accel_fraction=0.05, q_end=beta_star * 0.95 * 12.0)
-    eps = (-1e-3 * np.sign(c.a_crank), -1e-3 * np.sign(c.a_follower))
+    eps = (-1e-3 * np.sign(c.A[0][0]), -1e-3 * np.sign(c.A[0][1]))
     times, out, c = run(p, 1e-3, 12000, lambda t: eps)
     assert c.motion.velocity_at(6.0) == pytest.approx(beta_star, rel=1e-12)
     bound = c.tau_bound([1e-3, 1e-3])
@@ -161,8 +163,8 @@ def test_tau_respects_the_gain_bound_and_the_bound_is_attained():
 
 
 def test_gain_peak_is_the_maximum_over_beta():
-    a, m2, psi = gain_constants(M_ER, np.ones(E), None, 2.0, -1.0)[:2], gain_constants(
-        M_ER, np.ones(E), None, 1, 1)[2], 1e-4
+    c = DelayedReferenceControl(params(k_crank=2.0, k_follower=-1.0))
+    a, m2, psi = c.A[0], c.C[0][0], 1e-4
     betas = np.linspace(-5, 5, 200001)
     K = np.abs(gain(betas, a, m2, psi))
     np.testing.assert_allclose(K.max(axis=0), gain_peak(a, m2, psi), rtol=1e-6)
@@ -175,20 +177,21 @@ def test_state_rollback_replays_bit_exactly():
     c = DelayedReferenceControl(p)
     sig = lambda t: (3e-4 * math.sin(70 * t), -2e-4)
     for k in range(700):
-        c.step(k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4))
+        step(c, k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4))
     saved = c.get_state()
-    first = [c.step(k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4)) for k in range(700, 2500)]
+    first = [step(c, k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4)) for k in range(700, 2500)]
     c.set_state(saved)
-    again = [c.step(k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4)) for k in range(700, 2500)]
-    assert first == again and first[-1][2] != 0.0
+    again = [step(c, k * 3.7e-4, 3.7e-4, sig(k * 3.7e-4)) for k in range(700, 2500)]
+    assert first == again and first[-1]["tau"] != 0.0
 
 
 @pytest.mark.parametrize("kw, name", [
     (dict(psi=-1e-6), "psi"), (dict(I_cut=-0.1), "I_cut"), (dict(t_motion=0.0), "t_motion"),
     (dict(accel_fraction=0.0), "accel_fraction"), (dict(accel_fraction=0.7), "accel_fraction"),
     (dict(q_end=0.0), "q_end"), (dict(sample_period=0.0), "sample_period"),
-    (dict(sample_period=-1e-3), "sample_period"), (dict(Omega=-np.ones(E)), "Omega"),
-    (dict(k_crank=math.nan), "k_crank"), (dict(M_ER=np.zeros(E)), "M_ER"),
+    (dict(sample_period=-1e-3), "sample_period"), (dict(profile="sine"), "profile"),
+    (dict(k_crank=math.nan), "k_crank"), (dict(k_follower=math.inf), "k_follower"),
+    (dict(Omega=-np.ones(E)), "C"),
 ])
 def test_bad_parameters_raise_value_error_naming_them(kw, name):
     with pytest.raises(ValueError, match=name):
@@ -197,15 +200,16 @@ def test_bad_parameters_raise_value_error_naming_them(kw, name):
 
 def test_hold_position_is_fine_without_drc():
     c = DelayedReferenceControl(params(q_end=0.0, drc_enabled=False))
-    assert c.step(0.0, 1e-3, (1e-3, 1e-3))[0] == 0.0
+    assert step(c, 0.0, 1e-3, (1e-3, 1e-3))["q_ref"] == 0.0
 
 
 @pytest.mark.parametrize("bad, name", [((math.nan, 0.0), "strain_crank"),
-                                       ((0.0, math.inf), "strain_follower")])
+                                       ((0.0, math.inf), "strain_follower"),
+                                       ((0.0, 0.02), r"strain_follower = 0.02 rejected: must be in \[-0.01, 0.01\]")])
 def test_non_finite_strain_raises_and_leaves_the_state_alone(bad, name):
     c = DelayedReferenceControl(params())
-    c.step(0.0, 0.6, (1e-4, 1e-4))
+    step(c, 0.0, 0.6, (1e-4, 1e-4))
     before = c.get_state()
     with pytest.raises(ValueError, match=name):
-        c.step(0.6, 1e-3, bad)
+        step(c, 0.6, 1e-3, bad)
     assert c.get_state() == before

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..params import check, spec
+
 PROFILES = ("trapezoidal", "poly345", "cycloidal")
 """Motion law names; the FMU's Integer ``profile`` is the index into this tuple."""
 
@@ -35,38 +37,6 @@ DEFAULT_ACCEL_FRACTION = 1.0 / 3.0
 """Equal thirds (accelerate, cruise, decelerate): the paper does not give the split."""
 
 _TWO_PI = 2.0 * math.pi
-
-
-def check_motion_parameters(q_start, q_end, t_start, t_motion, profile,
-                            accel_fraction):
-    """Return a list of error messages (empty if the motion law is well posed).
-
-    Each message names the parameter and the allowed range, so the FMU can log
-    it verbatim.
-    """
-    errors = []
-    for name, value in (("q_start", q_start), ("q_end", q_end),
-                        ("t_start", t_start), ("t_motion", t_motion),
-                        ("accel_fraction", accel_fraction)):
-        if not is_finite_real(value):
-            errors.append(f"{name} = {value!r} must be a finite real number")
-    if is_finite_real(t_motion) and not t_motion > 0.0:
-        errors.append(f"t_motion = {t_motion!r} s is outside the allowed range (0, inf)")
-    if profile not in PROFILES:
-        errors.append(f"profile = {profile!r} is not one of {PROFILES}")
-    # Checked for every profile so that one declared FMU range holds.
-    if is_finite_real(accel_fraction) and not 0.0 < accel_fraction <= 0.5:
-        errors.append(f"accel_fraction = {accel_fraction!r} is outside the "
-                      "allowed range (0, 0.5]")
-    return errors
-
-
-def is_finite_real(value) -> bool:
-    """True for a value that converts to a finite float."""
-    try:
-        return math.isfinite(float(value))
-    except (TypeError, ValueError):
-        return False
 
 
 @dataclass(frozen=True)
@@ -87,25 +57,27 @@ class MotionLaw:
         Trapezoidal: fraction of ``t_motion`` spent accelerating (and the
         same decelerating), in (0, 0.5]; checked but unused by the others.
 
+    The declared defaults are the paper's move (section 4.2), named
+    :data:`PAPER_MOVE`; ranges come from the declaration (`drc_fmu.params`).
+
     Raises
     ------
     ValueError
         If a parameter is outside its range (message names it and the range).
     """
 
-    q_start: float = 0.0
-    q_end: float = 0.7
-    t_start: float = 0.5
-    t_motion: float = 0.6
-    profile: str = "trapezoidal"
-    accel_fraction: float = DEFAULT_ACCEL_FRACTION
+    q_start: float = spec(0.0, unit="rad", description="initial position")
+    q_end: float = spec(0.7, unit="rad", description="final position")
+    t_start: float = spec(0.5, unit="s", description="value of l at which the motion starts")
+    t_motion: float = spec(0.6, unit="s", low=0.0, low_open=True, description="duration of the motion in l")
+    profile: str = spec("trapezoidal", choices=PROFILES, description="normalized motion law")
+    # Checked for every profile so that one declared FMU range holds.
+    accel_fraction: float = spec(DEFAULT_ACCEL_FRACTION, low=0.0, low_open=True, high=0.5,
+                                 description="trapezoidal: fraction of t_motion accelerating "
+                                             "(0.5 = triangular speed)")
 
     def __post_init__(self):
-        errors = check_motion_parameters(self.q_start, self.q_end, self.t_start,
-                                         self.t_motion, self.profile,
-                                         self.accel_fraction)
-        if errors:
-            raise ValueError("; ".join(errors))
+        check(self)
         # Plain-float constants for the scalar hot path.
         a = float(self.accel_fraction)
         object.__setattr__(self, "_dq", float(self.q_end) - float(self.q_start))
@@ -204,6 +176,11 @@ class MotionLaw:
     def acceleration(self, l):
         """d2q_ref/dl2 [rad/s^2] for scalar or array l [s]."""
         return self.evaluate(l)[2]
+
+
+PAPER_MOVE = MotionLaw()
+"""The paper's maneuver (section 4.2): 0 -> 0.7 rad in 0.6 s from l = 0.5 s, trapezoidal speed in
+equal thirds. The one home of these numbers: everything else reads them from here."""
 
 
 def _shape_scalar(kind, u, a, vmax, amax):

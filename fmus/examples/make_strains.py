@@ -9,7 +9,7 @@ the first elastic mode to the crank acceleration,
     eta'' + 2 zeta omega_1 eta' + omega_1^2 eta = -(phi_1^T M_ER) q''(t),
     eps = strain_static + C phi_1 eta,
 
-with zeta from the Rayleigh damping of DESIGN.md (eta = 1 1/s, lambda = 4.5e-5 s).
+with zeta from the Rayleigh damping of docs/design.md §2 (eta = 1 1/s, lambda = 4.5e-5 s).
 Run: python fmus/examples/make_strains.py
 """
 
@@ -18,22 +18,23 @@ from pathlib import Path
 import numpy as np
 from scipy.signal import lsim
 
-from drc_fmu.control.design import PAPER_MANEUVER, Q_E, model_data
+from drc_fmu.control.design import model_data
+from drc_fmu.control.motion import PAPER_MOVE
 from drc_fmu.mechanics.fourbar import FourBar
-from drc_fmu.control.motion import MotionLaw
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS, PAPER_Q_E, FourBarParams
 
 RAYLEIGH = (1.0, 4.5e-5)          # eta [1/s], lambda [s]
 T_END, DT = 3.0, 1e-3
 
 
 def main(path=Path(__file__).with_name("strains.csv")):
-    lin = FourBar().linearize(Q_E)
+    lin = FourBar(FourBarParams(elements=PAPER_ELEMENTS)).linearize(PAPER_Q_E)
     data = model_data(lin)
     w = data["omega_1"]
     zeta = RAYLEIGH[0] / (2 * w) + RAYLEIGH[1] * w / 2
     # fine time grid for the ODE, then sampled at DT (the jumps of q'' are resolved)
     t = np.linspace(0.0, T_END, int(round(T_END / DT)) * 20 + 1)
-    qdd = MotionLaw(**PAPER_MANEUVER).acceleration(t)
+    qdd = PAPER_MOVE.acceleration(t)
     system = ([-data["phi1_M_ER"]], [1.0, 2 * zeta * w, w * w])
     _, eta, _ = lsim(system, qdd, t)
     eps = np.asarray(lin.strain_static[:2])[None, :] + np.outer(eta, data["C_phi1"])
