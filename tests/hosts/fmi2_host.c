@@ -134,6 +134,7 @@ typedef struct {
     fmi2ValueReference *vrs;
     double *time;              /* rows */
     double *values;            /* rows x cols, row-major */
+    size_t cursor;             /* first row after the last time asked for: O(1) per step */
 } InputTable;
 
 typedef struct {
@@ -286,7 +287,7 @@ static Options parse_options(int argc, char **argv) {
 /* ---- input CSV ---- */
 
 static InputTable read_inputs(const char *path) {
-    InputTable t = {0, 0, NULL, NULL, NULL};
+    InputTable t = {0, 0, NULL, NULL, NULL, 0};
     if (!path) return t;
     FILE *f = fopen(path, "r");
     if (!f) die(EXIT_IO, "cannot open input '%s': %s", path, strerror(errno));
@@ -333,9 +334,11 @@ static InputTable read_inputs(const char *path) {
 }
 
 /* Input values at time t: linear interpolation, held outside the table (FMPy's convention). */
-static void inputs_at(const InputTable *t, double time, double *out) {
-    size_t hi = 0;
+static void inputs_at(InputTable *t, double time, double *out) {
+    size_t hi = t->cursor;
+    if (hi > 0 && t->time[hi - 1] > time) hi = 0;      /* time went back (a new cycle): rescan */
     while (hi < t->rows && t->time[hi] <= time) ++hi; /* first row strictly after t */
+    t->cursor = hi;
     for (size_t c = 0; c < t->cols; ++c) {
         if (hi == 0) out[c] = t->values[c];
         else if (hi == t->rows) out[c] = t->values[(t->rows - 1) * t->cols + c];
@@ -429,7 +432,7 @@ static void record_row(Run *run, const Options *o, double *row) {
     if (o->n_record) check(run, run->api->getReal(run->c, o->record, o->n_record, row), "fmi2GetReal");
 }
 
-static void step_range(Run *run, const Options *o, const InputTable *in, double *u, size_t from,
+static void step_range(Run *run, const Options *o, InputTable *in, double *u, size_t from,
                        size_t to, double *rows) {
     for (size_t k = from; k < to; ++k) {
         double t = time_of(o, k), h = time_of(o, k + 1) - t;
@@ -448,7 +451,7 @@ static int same_bits(const double *a, const double *b, size_t n) {
     return memcmp(a, b, n * sizeof *a) == 0;
 }
 
-static void replay(Run *run, const Options *o, const InputTable *in, double *u, double *rows, size_t steps) {
+static void replay(Run *run, const Options *o, InputTable *in, double *u, double *rows, size_t steps) {
     size_t from = 0;
     while (from < steps && time_of(o, from) < o->replay_at) ++from;
     step_range(run, o, in, u, 0, from, rows);
@@ -476,7 +479,7 @@ static void replay(Run *run, const Options *o, const InputTable *in, double *u, 
     }
 }
 
-static void cycle(const Fmi2Api *api, const Options *o, const InputTable *in, double *u,
+static void cycle(const Fmi2Api *api, const Options *o, InputTable *in, double *u,
                   double *rows, size_t steps) {
     char location[4200];
     snprintf(location, sizeof location, "file://%s/resources", o->fmu_dir);
