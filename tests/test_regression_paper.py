@@ -117,3 +117,27 @@ def test_baseline_is_the_whole_table():
     assert list(rows) == list(RUNS)
     for gauge in ("crank", "follower"):
         assert all(rows[r][f"peak_{gauge}"] < 0.75 * rows["inner"][f"peak_{gauge}"] for r in ("drc_a", "drc_b", "drc_c"))
+
+
+def read_record(path: Path) -> dict[str, np.ndarray]:
+    """A master CSV (header of names, full-precision rows) as ``{name: column}``."""
+    with open(path) as f:
+        names = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(names)}
+
+
+@pytest.mark.fmu
+def test_fmu_path_reproduces_the_v01_summary(fmu_dir, tmp_path, tables):
+    """The four paper scenarios through the FMPy master and both FMUs, the plant mesh set to (1, 2, 2)."""
+    mesh = [f"--set=components.plant.start.elements_{link}={n}"
+            for link, n in zip(("crank", "coupler", "follower"), PAPER_ELEMENTS)]
+    want = baseline()
+    for run in RUNS:
+        scenario = SCENARIOS / f"paper_{run.removeprefix('drc_')}.toml"
+        proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "-o", str(tmp_path),
+                               "--fmu-dir", str(fmu_dir), "-q", *mesh], capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        res = read_record(tmp_path / f"{run}.csv")
+        assert res["time"][-1] == STOP_TIME
+        assert_matches(run, metrics_of(res, tables), want[run], RTOL)
