@@ -1,0 +1,116 @@
+"""Many independent runs on Dask, written as they arrive, resumable.
+
+Every point ``(method, condition)`` is one task (`cosim.study.runner.run_point`), scheduled on a
+`dask.distributed` cluster: a ``LocalCluster`` with one single-threaded worker process per
+local core by default (the plant is pure Python: threads would share one GIL), or an existing
+cluster with ``scheduler="tcp://host:8786"``. Each finished record is appended to a JSON-lines
+file and flushed at once, so an interrupted sweep loses only the runs in flight; run the same
+sweep again with the same file and only the missing points run (matched by
+`cosim.study.runner.point_id`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from .runner import point_id, run_point
+
+
+def read_records(path: Path) -> list[dict]:
+    """Records of a results file (JSON lines); a torn last line (killed mid-write) is ignored."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    records = []
+    for line in path.read_text().splitlines():
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return records
+
+
+def _task(point):
+    method, condition, stop_time = point
+    return run_point(method, condition, stop_time)
+
+
+def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: int | None = None,
+              stop_time: float | None = None, quiet: bool = False, plain: bool = False) -> list[dict]:
+    """Run every ``(method, condition)`` of `points` not yet in `results`; return all their records.
+
+    Parameters
+    ----------
+    points : iterable of (dict, str)
+        Methods (`cosim.study.methods`) and condition names.
+    results : Path
+        JSON-lines file, appended to (created if missing).
+    scheduler : str, optional
+        Address of an existing Dask scheduler; default a LocalCluster.
+    workers : int, optional
+        LocalCluster worker processes (default: the number of cores).
+    stop_time : float, optional
+        Run length [s] (default `cosim.study.runner.STOP_TIME`).
+    plain : bool
+        Run in this process, without Dask (the baseline of benchmarks/bench_dask.py).
+    """
+    from .runner import STOP_TIME
+
+    stop = STOP_TIME if stop_time is None else float(stop_time)
+    results = Path(results)
+    results.parent.mkdir(parents=True, exist_ok=True)
+    points = list(points)
+    wanted = {point_id(m, c): (m, c) for m, c in points}
+    done = {r["id"]: r for r in read_records(results) if r.get("id") in wanted}
+    todo = [(m, c, stop) for i, (m, c) in wanted.items() if i not in done]
+    say = (lambda *a: None) if quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    say(f"sweep: {len(wanted)} runs, {len(done)} already in {results}, {len(todo)} to run")
+    if not todo:
+        return [done[i] for i in wanted]
+    from cosim.progress import Progress
+
+    progress = Progress(["sweep"], **({"tty": False, "plain_every": None} if quiet else {}))
+    t0 = time.perf_counter()
+    with open(results, "a", encoding="utf-8") as sink:
+        def keep(record, k):
+            sink.write(json.dumps(record) + "\n")
+            sink.flush()
+            done[record["id"]] = record
+            progress.update("sweep", k, len(todo))
+
+        if plain:
+            for k, point in enumerate(todo, 1):
+                keep(_task(point), k)
+        else:
+            _run_on_dask(todo, keep, scheduler, workers)
+    progress.close()
+    wall = time.perf_counter() - t0
+    failed = sum(1 for p in todo if done[point_id(p[0], p[1])].get("error"))
+    say(f"sweep: {len(todo)} runs in {wall:.1f} s = {len(todo) / wall:.2f} runs/s"
+        + (f"; {failed} runs failed (recorded with their error)" if failed else ""))
+    return [done[i] for i in wanted]
+
+
+def _run_on_dask(todo, keep, scheduler, workers) -> None:
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        n = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    try:
+        futures = client.map(_task, todo, pure=False)
+        for k, future in enumerate(as_completed(futures), 1):
+            keep(future.result(), k)
+            future.release()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
