@@ -1,117 +1,100 @@
 """``drc-cosim``: build the FMUs, run scenarios, reproduce the paper's section 4.
 
-    drc-cosim build [--force]
-    drc-cosim run SCENARIO.toml [-o OUT] [--set key.path=value ...] [--fmu-dir DIR]
-    drc-cosim show SCENARIO.toml            # the fully resolved scenario (presets expanded)
-    drc-cosim paper [-o OUT] [--jobs 2]     # four runs, metrics table, figures, eigenvalues
-    drc-cosim eigen                         # closed-loop eigenvalues (paper Table 2)
+    drc-cosim build [--force] [--out DIR]
+    drc-cosim run SCENARIO [-o OUT] [--set key.path=value ...] [--fmu-dir DIR] [--master libcosim]
+    drc-cosim show SCENARIO [--set ...]       # the fully resolved scenario (presets expanded)
+    drc-cosim paper [-o OUT] [--jobs 2]       # four runs, metrics table, figures, eigenvalues
+    drc-cosim eigen                           # closed-loop eigenvalues (paper Table 2)
+    drc-cosim reference record SCENARIO -o DIR / reference compare SCENARIO DIR
+    drc-cosim ssp export|validate|run ...     # and the commands of other modules (see OWNER_COMMANDS)
 
-Exit status: 0 on success, 1 when a run stopped early (the message says where), 2 on
-bad input (unknown file, component, variable, malformed scenario).
+SCENARIO is a scenario file or the name of a bundled one (``paper_b``). Exit status: 0 on
+success, 1 when a run stopped early (the message says where) or a comparison failed, 2 on
+bad input (unknown file, key, component, variable, a value of the wrong type), 130 when
+Ctrl-C stopped a run (its rows up to the last communication point are kept).
+
+This module only parses arguments and calls: runs go through the public API
+(:func:`cosim.api.run`), tables through :mod:`cosim.scenario`.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
 
-from .component import CosimError, print_log
-from .scenario import deep_merge, experiment_from_table, load_raw, parse_assignment
+from .errors import CosimError
 
-SCENARIOS = Path(__file__).resolve().parent / "scenarios"
+EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 1, 2, 130  # 130 = 128 + SIGINT, the shell's convention
 
-
-def _scenario_table(args) -> dict:
-    path = Path(args.scenario)
-    if not path.exists() and (SCENARIOS / path).exists():
-        path = SCENARIOS / path  # a packaged scenario by file name
-    table = load_raw(path)
-    for text in args.set or []:
-        table = deep_merge(table, parse_assignment(text))
-    if getattr(args, "algorithm", None):
-        table["algorithm"] = args.algorithm
-    return table
-
-
-def buildable() -> list[str]:
-    """Model identifiers whose FMU script exists in fmus/ (all of them in a complete checkout)."""
-    from drc_fmu.fmi.build import MODEL_SCRIPTS, FMUS
-
-    return [name for name, script in FMUS.items() if (MODEL_SCRIPTS / script).exists()]
+# Commands defined by their owners' modules (contract: ``add_command(subparsers) -> None``).
+# A module that has not landed yet is skipped -- only when that module itself is missing, so an
+# import error inside an existing module still surfaces.
+OWNER_COMMANDS = ("cosim.reference", "cosim.ssp", "drc_fmu.fmi.native_build", "cosim.study.tune",
+                  "cosim.study.compare")
 
 
 def cmd_build(args) -> int:
     from drc_fmu.fmi.build import build
 
-    names = buildable()
     kwargs = {"out": args.out} if args.out else {}
-    for path in build(names, force=args.force, **kwargs):
+    for path in build(None, force=args.force, **kwargs):
         print(path)
     return 0
 
 
-def run_table(table: dict, out: Path, fmu_dir=None, progress=None, timing=False, debug_logging=False,
-              quiet=False):
-    """Run one merged scenario table into folder `out`; write its CSV and a status JSON; return RunResult."""
-    from .master import Master
-    from .results import write_status
-
-    exp = experiment_from_table(table, out, fmu_dir)
-    master = Master(exp, _quiet_log if quiet else print_log)
-    result = master.run(progress=progress, timing=timing, debug_logging=debug_logging)
-    write_status(exp.output.with_suffix(".status.json"), {
-        "name": exp.name, "algorithm": exp.algorithm, "step": exp.step, "stop_time": exp.stop_time,
-        "completed": result.completed, "steps": result.steps, "t_end": result.t_end,
-        "csv": str(exp.output), "failure": None if result.failure is None else vars(result.failure),
-        "failure_text": None if result.failure is None else str(result.failure), "timing": result.timing,
-        "components": {c.name: str(c.fmu) for c in exp.components}, "connections": exp.connections})
-    return result
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """SCENARIO, --set, --fmu-dir, --algorithm: the scenario arguments every running command shares."""
+    p.add_argument("scenario", help="scenario .toml (a path, or the name of a bundled scenario, e.g. paper_b)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override, e.g. components.DRC.start.k_crank=2.0 or stop_time=2 (repeatable; keys "
+                        "are checked as a scenario file's)")
+    p.add_argument("--fmu-dir", help="take every component's FMU (by file name) from this folder")
+    p.add_argument("--algorithm", choices=_algorithms(), help="override the exchange order")
 
 
-def _quiet_log(component, status, category, message):
-    """FMU log sink for --quiet: warnings and errors only."""
-    if status != "ok":
-        print_log(component, status, category, message)
+def _algorithms() -> tuple[str, ...]:
+    from .experiment import ALGORITHMS
+
+    return ALGORITHMS
 
 
-def _stderr_progress(name: str):
-    def show(k, n):
-        print(f"\r{name}: step {k}/{n} ({100.0 * k / max(n, 1):5.1f} %)", end="" if k < n else "\n",
-              file=sys.stderr, flush=True)
-    return show
+def scenario_overrides(args) -> dict | None:
+    """The overrides of the command line that are not --set assignments (--algorithm)."""
+    return {"algorithm": args.algorithm} if getattr(args, "algorithm", None) else None
 
 
 def cmd_run(args) -> int:
-    table = _scenario_table(args)
-    out = Path(args.output or Path("out") / (table.get("name") or Path(args.scenario).stem))
-    result = run_table(table, out, args.fmu_dir, None if args.quiet else _stderr_progress(result_name(table, args)),
-                       args.timing, args.debug_log, quiet=args.quiet)
-    if not args.quiet and not result.completed:
-        print(file=sys.stderr)  # end the progress line
-    print(f"{result.name}: {result.algorithm} order, {result.steps} steps to t = {result.t_end:.6g} s, "
-          f"{len(result.columns) - 1} columns -> {result.output}")
-    if args.timing and result.timing:
-        print(json.dumps(result.timing, indent=2))
-    if not result.completed:
-        print(f"error: {result.name} {result.failure}", file=sys.stderr)
-        return 1
-    return 0
+    from .api import run
+
+    res = run(args.scenario, scenario_overrides(args), assignments=args.set,
+              output=args.output or Path("out") / _default_folder(args), fmu_dir=args.fmu_dir, master=args.master,
+              progress=not args.quiet, log="warnings" if args.quiet else "all", timing=args.timing,
+              debug_logging=args.debug_log)
+    print(f"{res.name}: {res.master}, {res.experiment.algorithm} order, {res.steps} steps to t = {res.t_end:.6g} s, "
+          f"{len(res.columns) - 1} columns -> {res.csv}")
+    if args.timing and res.timing:
+        print(json.dumps(res.timing, indent=2))
+    if res.completed:
+        return 0
+    print(f"error: {res.name} {res.failure}", file=sys.stderr)
+    return EXIT_INTERRUPTED if res.failure.interrupted else EXIT_FAILED
 
 
-def result_name(table, args) -> str:
-    return table.get("name") or Path(args.scenario).stem
+def _default_folder(args) -> str:
+    from .scenario import load_table
+
+    return load_table(args.scenario, None, args.set).get("name") or Path(args.scenario).stem
 
 
 def cmd_show(args) -> int:
-    table = _scenario_table(args)
-    exp = experiment_from_table(table, args.output or "out", args.fmu_dir)
-    print(json.dumps({"name": exp.name, "algorithm": exp.algorithm, "step": exp.step,
-                      "start_time": exp.start_time, "stop_time": exp.stop_time, "record": exp.record,
-                      "output": str(exp.output),
-                      "components": {c.name: {"fmu": str(c.fmu), "start": c.start} for c in exp.components},
-                      "connections": [f"{s} -> {d}" for s, d in exp.connections]}, indent=2, default=str))
+    from .scenario import describe, experiment_from_table, load_table
+
+    exp = experiment_from_table(load_table(args.scenario, scenario_overrides(args), args.set),
+                                args.output or "out", args.fmu_dir)
+    print(json.dumps(describe(exp), indent=2, default=str))
     return 0
 
 
@@ -129,29 +112,41 @@ def cmd_eigen(args) -> int:
     return 0
 
 
+def _owner_commands(sub) -> None:
+    for name in OWNER_COMMANDS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name is not None and (name == e.name or name.startswith(e.name + ".")):
+                continue  # not landed yet: its command appears once the module exists
+            raise
+        module.add_command(sub)
+
+
 def parser() -> argparse.ArgumentParser:
+    from .runner import MASTERS
+
     p = argparse.ArgumentParser(prog="drc-cosim", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
 
-    b = sub.add_parser("build", help="build fmus/*.fmu (python -m drc_fmu.fmi.build)")
+    b = sub.add_parser("build", help="build every FMU (default into the checkout's fmus/)")
     b.add_argument("--force", action="store_true", help="rebuild even when up to date")
     b.add_argument("--out", help="output folder (default: the project's fmus/)")
     b.set_defaults(func=cmd_build)
 
-    for name, func, text in (("run", cmd_run, "run one scenario file"),
-                             ("show", cmd_show, "print a scenario fully resolved")):
-        r = sub.add_parser(name, help=text)
-        r.add_argument("scenario", help="scenario .toml (a path, or a file name in cosim/scenarios)")
-        r.add_argument("-o", "--output", help="output folder (default: out/<scenario name>)")
-        r.add_argument("--set", action="append", metavar="KEY=VALUE",
-                       help="override, e.g. components.DRC.start.k_crank=2.0 or stop_time=2 (repeatable)")
-        r.add_argument("--fmu-dir", help="take every component's FMU (by file name) from this folder")
-        r.add_argument("--algorithm", choices=("jacobi", "gauss-seidel"), help="override the exchange order")
-        r.set_defaults(func=func)
-        if name == "run":
-            r.add_argument("--timing", action="store_true", help="report time spent per FMU doStep and exchange")
-            r.add_argument("--debug-log", action="store_true", help="enable all FMU log categories")
-            r.add_argument("-q", "--quiet", action="store_true", help="no progress, FMU log lines only for warnings and errors")
+    r = sub.add_parser("run", help="run one scenario")
+    add_scenario_arguments(r)
+    r.add_argument("-o", "--output", help="output folder (default: out/<scenario name>)")
+    r.add_argument("--master", choices=MASTERS, default="fmpy", help="co-simulation master (default fmpy)")
+    r.add_argument("--timing", action="store_true", help="report time spent per FMU doStep and exchange")
+    r.add_argument("--debug-log", action="store_true", help="enable all FMU log categories")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress, FMU log lines only for warnings and errors")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("show", help="print a scenario fully resolved (presets expanded, paths absolute)")
+    add_scenario_arguments(s)
+    s.add_argument("-o", "--output", help="output folder the CSV path is shown in (default: out)")
+    s.set_defaults(func=cmd_show)
 
     pp = sub.add_parser("paper", help="reproduce section 4: inner loop alone, DRC a, b, c")
     pp.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
@@ -164,9 +159,7 @@ def parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eigen", help="closed-loop eigenvalues of plant + servo + DRC (paper Table 2)")
     e.set_defaults(func=cmd_eigen)
 
-    from .ssp import add_ssp_command
-
-    add_ssp_command(sub, name="ssp")
+    _owner_commands(sub)
     return p
 
 
@@ -176,7 +169,10 @@ def main(argv=None) -> int:
         return args.func(args)
     except (CosimError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # outside a run (a run keeps its rows and returns EXIT_INTERRUPTED)
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 def entry() -> None:

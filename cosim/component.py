@@ -8,7 +8,6 @@ master's step loop only moves lists of floats.
 from __future__ import annotations
 
 import atexit
-import difflib
 import shutil
 import sys
 from collections.abc import Callable, Mapping
@@ -16,9 +15,11 @@ from ctypes import byref
 from pathlib import Path
 
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference, free)
+
+from .errors import CosimError, UnknownNameError, suggest
+from .naming import expand_start
 
 STATUS_LABELS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -26,26 +27,6 @@ LogSink = Callable[[str, str, str, str], None]
 """``sink(component, status_label, category, message)`` receives every FMU log message."""
 
 SETTABLE_CAUSALITIES = ("parameter", "input")
-
-
-class CosimError(Exception):
-    """A scenario or FMU problem detected by the master, with a message meant for the user."""
-
-
-class UnknownNameError(CosimError, KeyError):
-    """An FMU path, component or variable name that does not exist; the message lists what does."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return self.args[0]
-
-
-def suggest(name: str, choices, what: str, limit: int = 40) -> str:
-    """A sentence naming close matches of `name` among `choices`, then (some of) all choices."""
-    choices = sorted(choices)
-    close = difflib.get_close_matches(name, choices, n=3, cutoff=0.6)
-    hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-    shown = ", ".join(choices[:limit]) + (f", ... ({len(choices) - limit} more)" if len(choices) > limit else "")
-    return f"{hint} Available {what}: {shown or '(none)'}."
 
 
 def print_log(component: str, status: str, category: str, message: str) -> None:
@@ -161,19 +142,10 @@ class Component:
         """Variable names of the given causalities, in modelDescription order."""
         return [v.name for v in self.md.modelVariables if v.causality in causalities]
 
-    def expand(self, name: str, value) -> list[tuple[str, object]]:
-        """Pairs (scalar name, value); a list value for ``x`` fills ``x[1]..x[n]``."""
-        if isinstance(value, (list, tuple)) and name not in self.variables:
-            scalars = [f"{name}[{i}]" for i in range(1, len(value) + 1)]
-            missing = [s for s in scalars if s not in self.variables]
-            size = sum(1 for n in self.variables if n.startswith(name + "["))
-            if missing or f"{name}[{len(value) + 1}]" in self.variables:
-                if size == 0:
-                    self.variable(name)  # raises with suggestions
-                raise CosimError(f"component {self.name!r}: {name} has {size} elements, got a list of "
-                                 f"{len(value)} values")
-            return list(zip(scalars, value))
-        return [(name, value)]
+    def scalar_start(self, start: Mapping[str, object]) -> dict[str, object]:
+        """`start` with vectors expanded to scalars (see :mod:`cosim.naming`), each value type-checked."""
+        scalars = expand_start(start, self.variables, self.name)
+        return {name: self._coerce(self.variable(name), value) for name, value in scalars.items()}
 
     # -- life cycle --------------------------------------------------------------------------
 
@@ -202,51 +174,45 @@ class Component:
         return self.fmu
 
     def real_getter(self, vrs: list[int]) -> Callable[[], list[float]]:
-        """A function returning the current values of Real `vrs` (arrays built once).
+        """A function returning the current values of Real `vrs`.
 
-        Calls the FMU's fmi2GetReal directly through the ctypes function FMPy loaded,
-        saving FMPy's per-call array construction; raises FMPy's FMICallException on
-        statuses above warning, as ``FMU2Slave.getReal`` would.
+        The value-reference and value arrays are built once and passed to FMPy's
+        ``fmi2GetReal`` (the FMI function itself, public on ``FMU2Slave``), which raises
+        ``FMICallException`` on a status above warning; ``FMU2Slave.getReal`` would build
+        both arrays on every call, a third of the exchange time in the paper runs.
         """
         n = len(vrs)
         if n == 0:
             return lambda: []
-        raw = getattr(self.fmu, "_functions", {}).get("fmi2GetReal")
-        if raw is None:  # another FMPy version: the public, slower path
-            return lambda fmu=self.fmu, vrs=list(vrs): fmu.getReal(vrs)
-        vr, buf, component = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)(), self.fmu.component
+        fmu = self.fmu
+        call, component = fmu.fmi2GetReal, fmu.component
+        vr, buf = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)()
 
         def get():
-            status = raw(component, vr, n, buf)
-            if status > 1:
-                raise FMICallException("fmi2GetReal", status)
+            call(component, vr, n, buf)
             return buf[:]
         return get
 
     def real_setter(self, vrs: list[int]) -> Callable[[list[float]], None]:
         """A function setting Real `vrs` to a list of values (arrays built once); see `real_getter`."""
         n = len(vrs)
-        raw = getattr(self.fmu, "_functions", {}).get("fmi2SetReal")
-        if raw is None:
-            return lambda values, fmu=self.fmu, vrs=list(vrs): fmu.setReal(vrs, values)
-        vr, buf, component = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)(), self.fmu.component
+        fmu = self.fmu
+        call, component = fmu.fmi2SetReal, fmu.component
+        vr, buf = (fmi2ValueReference * n)(*vrs), (fmi2Real * n)()
 
         def set_(values):
             buf[:] = values
-            status = raw(component, vr, n, buf)
-            if status > 1:
-                raise FMICallException("fmi2SetReal", status)
+            call(component, vr, n, buf)
         return set_
 
     def apply_start_values(self, values: Mapping[str, object]) -> None:
         """Set start values (call in initialization mode, or before it) with type checks."""
         typed: dict[str, tuple[list[int], list]] = {}
-        for name, value in values.items():
-            for scalar, v in self.expand(name, value):
-                var = self.variable(scalar)
-                vrs, vals = typed.setdefault(var.type, ([], []))
-                vrs.append(var.valueReference)
-                vals.append(self._coerce(var, v))
+        for scalar, value in self.scalar_start(values).items():
+            var = self.variables[scalar]
+            vrs, vals = typed.setdefault(var.type, ([], []))
+            vrs.append(var.valueReference)
+            vals.append(value)
         setters = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Enumeration": self.fmu.setInteger,
                    "Boolean": self.fmu.setBoolean, "String": self.fmu.setString}
         for kind, (vrs, vals) in typed.items():

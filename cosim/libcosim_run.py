@@ -5,10 +5,12 @@ and calls them in-process, so pythonfmu FMUs run exactly as they ship. Its fixed
 algorithm steps every FMU from t_k to t_k+1 and only then transfers outputs to inputs:
 that is Jacobi exchange, the same as the FMPy master's default (``algorithm = "jacobi"``).
 
-What comes in is the same :class:`cosim.master.Experiment` the FMPy master runs (or a dict
-with the same fields, or a scenario TOML read by :mod:`cosim.scenario`); what comes out is a
-:class:`cosim.results.Results` with the same column names ("time", "comp.var"), row k at
-t_k = start_time + k * step, so the two masters' results can be compared column by column.
+What comes in is the same :class:`cosim.experiment.Experiment` the FMPy master runs (or a
+scenario file, bundled name or table, through :func:`cosim.scenario.as_experiment`); what
+comes out is the same :class:`cosim.experiment.RunResult`, with the same column names
+("time", "comp.var", in the same order: :func:`cosim.naming.record_names` on the
+modelDescription) and row k at t_k = start_time + k * step, so the two masters' results
+can be compared column by column.
 
     python -m cosim.libcosim_run scenario.toml --out run.csv
 
@@ -19,14 +21,18 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Mapping
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+from fmpy import read_model_description
 
-from .component import CosimError, UnknownNameError, suggest
+from .component import check_fmu_path
+from .errors import CosimError, UnknownNameError, suggest
+from .experiment import Experiment, Failure, RunResult
+from .naming import expand_start, record_names, split_name
 from .results import CsvWriter, Results
+from .scenario import as_experiment
 
 NS = 1_000_000_000  # libcosim time unit per second
 
@@ -54,68 +60,48 @@ def to_ns(seconds: float, what: str) -> int:
     return int(ns)
 
 
-def as_experiment(scenario, fmu_dir: Path | str | None = None):
-    """An Experiment-like object from an Experiment, a mapping of its fields, or a scenario TOML path.
-
-    A TOML path is read by :func:`cosim.scenario.load_scenario` (with `fmu_dir`, each FMU is
-    taken by file name from that folder). A mapping needs ``components`` (each a mapping with
-    ``name``, ``fmu``, optional ``start``), ``connections`` (pairs "comp.out", "comp.in"),
-    ``step`` and ``stop_time`` [s]; optional ``start_time`` [s], ``record``, ``algorithm``.
-    """
-    if isinstance(scenario, (str, Path)):
-        from .scenario import load_scenario
-
-        return load_scenario(scenario, fmu_dir=fmu_dir)
-    if isinstance(scenario, Mapping):
-        comps = [SimpleNamespace(name=c["name"], fmu=Path(c["fmu"]), start=dict(c.get("start", {})))
-                 for c in scenario["components"]]
-        return SimpleNamespace(components=comps, connections=[tuple(c) for c in scenario["connections"]],
-                               step=float(scenario["step"]), stop_time=float(scenario["stop_time"]),
-                               start_time=float(scenario.get("start_time", 0.0)),
-                               record=scenario.get("record", "*"), algorithm=scenario.get("algorithm", "jacobi"),
-                               name=scenario.get("name", "run"))
-    return scenario
-
-
 class LibcosimRun:
     """An experiment set up in a libcosim execution: slaves added, start values and connections applied.
 
     Parameters
     ----------
-    experiment : Experiment, mapping or path
-        See :func:`as_experiment`. Only Jacobi exchange exists in libcosim's fixed-step algorithm.
+    experiment : Experiment, path, bundled scenario name or scenario table
+        See :func:`cosim.scenario.as_experiment`. Only Jacobi exchange exists in libcosim's
+        fixed-step algorithm.
     log_level : str
         libcosim's own log threshold ("warning" keeps FMU and library chatter off stderr).
     """
 
     def __init__(self, experiment, log_level: str = "warning", fmu_dir: Path | str | None = None):
-        self.exp = as_experiment(experiment, fmu_dir)
-        if getattr(self.exp, "algorithm", "jacobi") != "jacobi":
+        self.exp: Experiment = as_experiment(experiment, fmu_dir)
+        if self.exp.algorithm != "jacobi":
             raise CosimError(f"libcosim's fixed-step algorithm exchanges values Jacobi-style; the experiment "
                              f"asks for {self.exp.algorithm!r}")
         self.lc = _libcosim()
         self.lc.log_output_level(getattr(self.lc.LogLevel, log_level.upper()))
         self.step_ns = to_ns(self.exp.step, "step")
-        self.start_ns = to_ns(getattr(self.exp, "start_time", 0.0), "start_time")
-        self.n_steps = int(round((self.exp.stop_time - getattr(self.exp, "start_time", 0.0)) / self.exp.step))
+        self.start_ns = to_ns(self.exp.start_time, "start_time")
+        self.n_steps = self.exp.n_steps
         self.execution = self.lc.Execution.from_step_size(self.step_ns)
         self.index: dict[str, int] = {}
         self.variables: dict[str, dict[str, object]] = {}
+        self.io_names: dict[str, list[str]] = {}
         for spec in self.exp.components:
-            path = Path(spec.fmu)
-            if not path.is_file():
-                raise UnknownNameError(f"FMU file {path} not found for component {spec.name!r}")
+            path = check_fmu_path(Path(spec.fmu))
             slave = self.lc.LocalSlave(fmu_path=str(path.resolve()), instance_name=spec.name)
             self.index[spec.name] = self.execution.add_local_slave(slave)
             self.variables[spec.name] = {v.name.decode(): v for v in self.execution.slave_variables(self.index[spec.name])}
+            # modelDescription order, as the FMPy master records: the same columns from both masters
+            self.io_names[spec.name] = [v.name for v in read_model_description(str(path), validate=False).modelVariables
+                                        if v.causality in ("input", "output")]
         for spec in self.exp.components:
-            for name, value in spec.start.items():
+            for name, value in expand_start(spec.start, self.variables[spec.name], spec.name).items():
                 self.set_initial(spec.name, name, value)
         self.source_of: dict[str, str] = {}
         for src, dst in self.exp.connections:
             self.connect(src, dst)
             self.source_of[dst] = src
-        self.columns = self._record_names()
+        self.columns = record_names(self.exp.record, self.io_names, self.variable)
         self.observer = self.lc.Observer.create_last_value()
         self.execution.add_observer(self.observer)
         # the last-value observer is read after each step; the initial row (after libcosim's
@@ -133,7 +119,7 @@ class LibcosimRun:
     # -- names -------------------------------------------------------------------------------
     def variable(self, ref: str):
         """(slave index, libcosim variable description) for "comp.var"."""
-        comp, _, var = ref.partition(".")
+        comp, var = split_name(ref)
         if comp not in self.index:
             raise UnknownNameError(f"no component {comp!r}." + suggest(comp, self.index, "components"))
         table = self.variables[comp]
@@ -141,29 +127,9 @@ class LibcosimRun:
             raise UnknownNameError(f"component {comp!r} has no variable {var!r}." + suggest(var, table, "variables"))
         return self.index[comp], table[var]
 
-    def _record_names(self) -> list[str]:
-        record = getattr(self.exp, "record", "*")
-        items = [record] if isinstance(record, str) else list(record)
-        io = (self.lc.Causality.INPUT.value, self.lc.Causality.OUTPUT.value)
-        names: list[str] = []
-        for item in items:
-            comps = list(self.index) if item == "*" else [item[:-2]] if item.endswith(".*") else None
-            if comps is None:
-                self.variable(item)
-                names.append(item)
-                continue
-            for comp in comps:
-                vars_ = sorted(self.variables[comp].values(), key=lambda v: v.reference)
-                names += [f"{comp}.{v.name.decode()}" for v in vars_ if v.causality in io]
-        return list(dict.fromkeys(names))
-
     # -- set-up --------------------------------------------------------------------------------
     def set_initial(self, comp: str, name: str, value) -> None:
-        """Start value of parameter or input `name` (a list fills ``name[1..n]``)."""
-        if isinstance(value, (list, tuple)) and name not in self.variables.get(comp, {}):
-            for i, item in enumerate(value, start=1):
-                self.set_initial(comp, f"{name}[{i}]", item)
-            return
+        """Start value of scalar parameter or input `name` (vectors: :func:`cosim.naming.expand_start`)."""
         index, var = self.variable(f"{comp}.{name}")
         C = self.lc.Causality
         if var.causality not in (C.PARAMETER.value, C.INPUT.value):
@@ -208,53 +174,72 @@ class LibcosimRun:
         for index, reference in {(index, var.reference) for index, var in self._observed}:
             self.initial.stop_time_series(index, reference, self.lc.Type.REAL)
 
-    def override(self, ref: str, value: float) -> None:
-        """Force a Real input or output to `value` from now on (libcosim's override manipulator)."""
-        index, var = self.variable(ref)
-        self.manipulator.slave_real_values(index, [var.reference], [float(value)])
-
-    def run(self, output: Path | str | None = None, on_step=None) -> Results:
-        """Step to the stop time, one communication step at a time, recording every row.
+    def run(self, output: Path | str | None = None, progress=None, progress_every: int = 100) -> RunResult:
+        """Step to the stop time (or the first failure, or Ctrl-C), recording every row.
 
         Parameters
         ----------
         output : path, optional
-            Also stream the rows to this CSV.
-        on_step : callable, optional
-            ``on_step(k, run)`` before step k (e.g. to :meth:`override` a value mid-run).
+            Also stream the rows to this CSV (default: the experiment's ``output``).
+        progress : callable, optional
+            ``progress(k, n)`` every `progress_every` steps and at the end.
 
         Returns
         -------
-        Results
+        RunResult
             Row k holds the values at t_k. Row 0 is what libcosim observed after its
             initialization (its first ``step`` call initializes the FMUs and steps once).
+            libcosim reports a failed step without the component or FMI function: the
+            failure names the master and libcosim's last error message.
         """
+        exp = self.exp
+        output = output if output is not None else exp.output
         read = self._reader()
-        data = np.empty((self.n_steps + 1, len(self.columns) + 1))
-        data[:, 0] = [(self.start_ns + k * self.step_ns) / NS for k in range(self.n_steps + 1)]
-        writer = CsvWriter(output, ["time", *self.columns]) if output else None
+        n = self.n_steps
+        data = np.empty((n + 1, len(self.columns) + 1))
+        data[:, 0] = [(self.start_ns + k * self.step_ns) / NS for k in range(n + 1)]
+        writer = CsvWriter(output, ["time", *self.columns], exp.flush_every) if output else None
+        done, failure = 0, None
         try:
-            for k in range(self.n_steps):
-                if on_step is not None:
-                    on_step(k, self)
+            for k in range(n):
                 if not self.execution.step(1):
                     status = self.execution.status()
-                    raise CosimError(f"libcosim step {k} (t = {data[k, 0]:g} s) failed: {status}")
+                    failure = Failure(data[k, 0], k, None, "cosim_execution_step", "error", None,
+                                      f"libcosim step {k} failed: {getattr(status, 'error_code', status)}")
+                    break
                 if k == 0:
                     self._read_initial(data[0, 1:])
+                    if writer is not None:
+                        writer.write(data[0])
                 read(data[k + 1, 1:])
+                if writer is not None:
+                    writer.write(data[k + 1])
+                done = k + 1
+                if progress is not None and done % progress_every == 0:
+                    progress(done, n)
+        except KeyboardInterrupt:
+            failure = Failure(data[done, 0], done, None, "between steps", "interrupted", None,
+                              "KeyboardInterrupt (Ctrl-C)")
         finally:
             if writer is not None:
-                for row in data:
-                    writer.write(row)
                 writer.close()
-        return Results(["time", *self.columns], data, Path(output) if output else None)
+        if progress is not None:
+            progress(done, n)
+        rows = data[:done + 1] if done > 0 else data[:0]
+        return RunResult(exp.name, exp.algorithm, failure is None, done, float(data[done, 0]), ["time", *self.columns],
+                         Path(output) if output else None, failure, None, rows)
 
 
 def run(experiment, output: Path | str | None = None, log_level: str = "warning",
         fmu_dir: Path | str | None = None) -> Results:
-    """Set up `experiment` in libcosim and run it; see :class:`LibcosimRun`."""
-    return LibcosimRun(experiment, log_level, fmu_dir).run(output)
+    """Set up `experiment` in libcosim, run it, return its rows as :class:`cosim.results.Results`.
+
+    A run that stops early raises CosimError (use :class:`LibcosimRun` for the partial rows).
+    """
+    result = LibcosimRun(experiment, log_level, fmu_dir).run(output)
+    if not result.completed:
+        raise CosimError(f"{result.name} {result.failure}")
+    return Results(result.columns, result.data, result.output)
 
 
 def main(argv=None) -> int:
@@ -263,9 +248,16 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=None, help="results CSV")
     parser.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
     args = parser.parse_args(argv)
-    res = run(args.scenario, args.out, fmu_dir=args.fmu_dir)
-    print(f"{len(res) - 1} steps to t = {res.time[-1]:g} s" + (f", written to {args.out}" if args.out else ""),
+    try:
+        res = LibcosimRun(args.scenario, fmu_dir=args.fmu_dir).run(args.out)
+    except (CosimError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{res.steps} steps to t = {res.t_end:g} s" + (f", written to {args.out}" if args.out else ""),
           file=sys.stderr)
+    if not res.completed:
+        print(f"error: {res.name} {res.failure}", file=sys.stderr)
+        return 130 if res.failure.interrupted else 1
     return 0
 
 

@@ -16,6 +16,12 @@ value the FMU holds at t_k (see :func:`_record_slots`). Rows stream to CSV as th
 goes, so a run stopped by an FMU error status or Ctrl-C keeps every row up to the last
 communication point reached, and :class:`RunResult` says where and why it stopped.
 
+The run is organised the way FMPy's ``simulation.py`` organises ``simulateCS``: an
+exchange object (:class:`_Exchange`: per component, the setter of its connected inputs and
+the reader of its outputs), a recorder (:class:`_Recorder`), an initialization phase and a
+step loop. A failing FMI call raises FMPy's ``FMICallException``, whose ``function`` and
+``status`` say what failed; the loop index says which component.
+
 The master knows nothing of what the FMUs model.
 """
 
@@ -24,107 +30,28 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
 
-from .component import STATUS_LABELS, Component, CosimError, LogSink, UnknownNameError, print_log, suggest
+from .component import STATUS_LABELS, Component, LogSink, print_log
+from .errors import CosimError, UnknownNameError, suggest
+from .experiment import ComponentSpec, Experiment, Failure, RunResult  # noqa: F401 - ComponentSpec re-exported
+from .naming import record_names, split_name
 from .results import CsvWriter
 
-ALGORITHMS = ("jacobi", "gauss-seidel")
+__all__ = ["Master", "RunResult", "Failure", "run"]
 
 
-@dataclass
-class ComponentSpec:
-    """A named FMU instance and its start values (name -> value; a list fills ``x[1..n]``)."""
+class _ComponentFailure(Exception):
+    """An exception raised while the master was calling component `component` (None: the master)."""
 
-    name: str
-    fmu: Path
-    start: dict = field(default_factory=dict)
-
-
-@dataclass
-class Experiment:
-    """Everything the master needs; built from a scenario file by :mod:`cosim.scenario`.
-
-    Parameters
-    ----------
-    components : sequence of ComponentSpec
-        In Gauss-Seidel stepping order.
-    connections : sequence of (str, str)
-        ("comp.output", "comp.input") pairs, Real variables.
-    step, stop_time, start_time : float
-        Communication step and time span [s].
-    record : "*" or sequence of str
-        "comp.var", "comp.*" (its inputs and outputs) or "*" (all inputs and outputs).
-    output : path or None
-        CSV file; None keeps the rows in memory only (``RunResult.data``).
-    """
-
-    components: Sequence[ComponentSpec]
-    connections: Sequence[tuple[str, str]]
-    step: float
-    stop_time: float
-    start_time: float = 0.0
-    algorithm: str = "jacobi"
-    record: str | Sequence[str] = "*"
-    output: Path | None = None
-    flush_every: int = 200
-    name: str = "run"
-
-    def __post_init__(self):
-        if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
-        if not (self.step > 0 and np.isfinite(self.step)):
-            raise ValueError(f"step must be a finite number > 0 s, got {self.step!r}")
-        span = (self.stop_time - self.start_time) / self.step
-        if not span >= 0 or abs(span - round(span)) > 1e-6:
-            raise ValueError(f"stop_time - start_time ({self.stop_time} - {self.start_time} s) must be a "
-                             f"non-negative whole number of steps of {self.step} s")
-        if not isinstance(self.flush_every, int) or self.flush_every < 1:
-            raise ValueError(f"flush_every must be an integer >= 1, got {self.flush_every!r}")
-
-    @property
-    def n_steps(self) -> int:
-        return int(round((self.stop_time - self.start_time) / self.step))
-
-
-@dataclass
-class Failure:
-    """Where and why a run stopped early."""
-
-    time: float
-    step: int
-    component: str | None
-    function: str
-    status: str
-    last_log: str | None
-    message: str
-
-    def __str__(self) -> str:
-        who = f"component {self.component!r}" if self.component else "the master"
-        log = f"; last FMU log: {self.last_log}" if self.last_log else ""
-        return (f"stopped at t = {self.time:.6g} s (step {self.step}) in {who}, {self.function}: "
-                f"{self.status}{log} ({self.message})")
-
-
-@dataclass
-class RunResult:
-    """Outcome of :meth:`Master.run`. ``data`` holds the rows when no CSV was written."""
-
-    name: str
-    algorithm: str
-    completed: bool
-    steps: int
-    t_end: float
-    columns: list[str]
-    output: Path | None
-    failure: Failure | None = None
-    timing: dict | None = None
-    data: np.ndarray | None = None
+    def __init__(self, component: str | None, error: BaseException, function: str | None = None):
+        super().__init__(component, error)
+        self.component, self.error = component, error
+        self.function = getattr(error, "function", None) or function or "(outside an FMI call)"
 
 
 def _timed(function, totals, key=None):
@@ -160,12 +87,75 @@ def _restore_sigint(previous) -> None:
         signal.signal(signal.SIGINT, previous)
 
 
-def split_name(ref: str) -> tuple[str, str]:
-    """("comp", "var") from "comp.var" (the variable part may itself contain dots)."""
-    comp, dot, var = ref.partition(".")
-    if not dot or not comp or not var:
-        raise CosimError(f"{ref!r} is not of the form 'component.variable'")
-    return comp, var
+class _Exchange:
+    """The values moved between FMUs: per component, the buffer of what it was last read to
+    hold, the reader refilling it and the setter of its connected inputs from those buffers.
+
+    ``reads[i]`` lists the ScalarVariables of component i read after each of its steps (the
+    sources of connections and the recorded variables); ``inputs[i]`` lists
+    (input value reference, (source component, slot)) pairs.
+    """
+
+    def __init__(self, components: list[Component], reads: list[list], inputs: list[list]):
+        self.readers = [self._reader(c, variables) for c, variables in zip(components, reads)]
+        self.setters = [(c.real_setter([vr for vr, _ in ins]) if ins else None, [s for _, s in ins])
+                        for c, ins in zip(components, inputs)]
+        self.values: list[list[float]] = [read() for read in self.readers]
+
+    @staticmethod
+    def _reader(comp: Component, variables: list) -> Callable[[], list]:
+        reals = [v.valueReference for v in variables if v.type == "Real"]
+        if len(reals) == len(variables):  # the usual case: one fmi2GetReal call
+            return comp.real_getter(reals)
+        fmu = comp.fmu
+        getters = {"Real": fmu.getReal, "Integer": fmu.getInteger, "Enumeration": fmu.getInteger,
+                   "Boolean": fmu.getBoolean}
+        order = [(getters[v.type], v.valueReference) for v in variables]
+        return lambda: [float(get([vr])[0]) for get, vr in order]
+
+    def set_inputs(self, i: int) -> None:
+        setter, slots = self.setters[i]
+        if setter is not None:
+            values = self.values
+            setter([values[ci][ix] for ci, ix in slots])
+
+    def read(self, i: int) -> None:
+        self.values[i] = self.readers[i]()
+
+
+class _Recorder:
+    """Rows ``[t, recorded values...]`` taken from the exchange buffers, kept in memory (numpy
+    blocks of `BLOCK` rows, 8 bytes a value) and streamed to a CSV when the experiment names
+    one (flushed every `flush_every` rows)."""
+
+    BLOCK = 4096
+
+    def __init__(self, columns: list[str], slots: list[tuple[int, int]], output: Path | None, flush_every: int):
+        self.columns = ["time", *columns]
+        self.slots = slots
+        self._blocks: list[np.ndarray] = []
+        self._k = self.BLOCK  # next free row of the last block
+        self.writer = CsvWriter(output, self.columns, flush_every) if output else None
+
+    def sample(self, t: float, values: list[list[float]]) -> None:
+        row = [t, *[values[ci][ix] for ci, ix in self.slots]]
+        if self._k == self.BLOCK:
+            self._blocks.append(np.empty((self.BLOCK, len(self.columns))))
+            self._k = 0
+        self._blocks[-1][self._k] = row
+        self._k += 1
+        if self.writer is not None:
+            self.writer.write(row)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+    def data(self) -> np.ndarray:
+        """The recorded rows, one per communication point reached."""
+        if not self._blocks:
+            return np.empty((0, len(self.columns)))
+        return np.concatenate([*self._blocks[:-1], self._blocks[-1][:self._k]])
 
 
 class Master:
@@ -184,10 +174,8 @@ class Master:
                 raise CosimError(f"component name {spec.name!r} must not contain '.'")
             self.components.append(Component(spec.name, spec.fmu, log_sink))
         self.index = {c.name: i for i, c in enumerate(self.components)}
-        for spec, comp in zip(experiment.components, self.components):
-            for name, value in spec.start.items():
-                for scalar, v in comp.expand(name, value):
-                    comp._coerce(comp.variable(scalar), v)  # types checked before anything runs
+        # names and types checked before anything runs; these are the values set at initialization
+        self.start = [comp.scalar_start(spec.start) for spec, comp in zip(experiment.components, self.components)]
         self._resolve()
 
     def component(self, name: str) -> Component:
@@ -208,7 +196,7 @@ class Master:
     def _resolve(self) -> None:
         n = len(self.components)
         self._reads: list[list] = [[] for _ in range(n)]  # per component: ScalarVariables read each step
-        slot_of: dict[tuple[int, int], tuple[int, int]] = {}
+        slot_of: dict[tuple[int, int, str], tuple[int, int]] = {}
 
         def slot(ci, var):
             key = (ci, var.valueReference, var.type)
@@ -234,48 +222,97 @@ class Master:
                 raise CosimError(f"input {dst} is connected twice ({self.source_of[key]} and {src})")
             self.source_of[key] = f"{self.components[si].name}.{svar.name}"
             self._inputs[di].append((dvar.valueReference, slot(si, svar)))
-        self.columns = self._record_names()
+        self.columns = record_names(self.exp.record, {c.name: c.names() for c in self.components}, self.lookup)
         self._record = []
         for ref in self.columns:
             ci, var = self.lookup(ref)
             if var.type not in ("Real", "Integer", "Boolean", "Enumeration"):
                 raise CosimError(f"cannot record {ref}: {var.type} variables are not numeric")
+            # a connected input is recorded as its source at t_k: the value the FMU holds at t_k
             source = self.source_of.get(f"{self.components[ci].name}.{var.name}")
             self._record.append(slot(*self.lookup(source)) if source else slot(ci, var))
 
-    def _record_names(self) -> list[str]:
-        spec = self.exp.record
-        items = [spec] if isinstance(spec, str) else list(spec)
-        names: list[str] = []
-        for item in items:
-            if item == "*":
-                names += [f"{c.name}.{v}" for c in self.components for v in c.names()]
-            elif item.endswith(".*"):
-                names += [f"{item[:-2]}.{v}" for v in self.component(item[:-2]).names()]
-            else:
-                self.lookup(item)
-                names.append(item)
-        return list(dict.fromkeys(names))
-
-    def _readers(self) -> list[Callable[[], list]]:
-        """Per component, a function returning the current values of its read slots as floats."""
-        readers = []
-        for comp, variables in zip(self.components, self._reads):
-            fmu = comp.fmu
-            reals = [v.valueReference for v in variables if v.type == "Real"]
-            if len(reals) == len(variables):  # the usual case: one getReal call
-                readers.append(comp.real_getter(reals))
-                continue
-            getters = {"Real": fmu.getReal, "Integer": fmu.getInteger, "Enumeration": fmu.getInteger,
-                       "Boolean": fmu.getBoolean}
-            order = [(getters[v.type], v.valueReference) for v in variables]
-
-            def read(order=order):
-                return [float(get([vr])[0]) for get, vr in order]
-            readers.append(read)
-        return readers
-
     # -- running ----------------------------------------------------------------------------
+
+    def _initialize(self, debug_logging: bool) -> None:
+        """Instantiate, set up and initialize every FMU with its start values (FMI 2.0 order)."""
+        exp = self.exp
+        comp = None
+        try:
+            for comp, start in zip(self.components, self.start):
+                fmu = comp.instantiate(debug_logging)
+                fmu.setupExperiment(startTime=exp.start_time, stopTime=exp.stop_time)
+                fmu.enterInitializationMode()
+                comp.apply_start_values(start)
+            for comp in self.components:
+                comp.fmu.exitInitializationMode()
+        except Exception as e:  # noqa: BLE001 - attributed to the component being initialized
+            raise _ComponentFailure(comp.name if comp else None, e, "fmi2Instantiate") from e
+
+    def _step_loop(self, exchange: _Exchange, recorder: _Recorder, stop_request: list, progress,
+                   progress_every: int, tm: dict | None) -> int:
+        """Step from start_time to stop_time; return the number of steps done.
+
+        A failure inside raises :class:`_ComponentFailure` carrying the component and the
+        steps done so far (``.steps``).
+        """
+        exp = self.exp
+        h, t0, n = exp.step, exp.start_time, exp.n_steps
+        fmus = [c.fmu for c in self.components]
+        set_inputs, read = exchange.set_inputs, exchange.read
+
+        def do_step(i):
+            fmus[i].doStep(t, h)
+
+        if tm is not None:
+            set_inputs, read = (_timed(f, tm, "exchange") for f in (set_inputs, read))
+            do_step = _timed(do_step, tm["doStep"])
+        clock = time.perf_counter
+        # Jacobi: everybody reads the values of t_k, then steps; Gauss-Seidel: in component
+        # order, each one reads what the ones before it have just produced for t_k+1
+        groups = [range(len(fmus))] if exp.algorithm == "jacobi" else [[i] for i in range(len(fmus))]
+        done, i = 0, None
+        try:
+            recorder.sample(t0, exchange.values)
+            for k in range(n):
+                t = t0 + k * h
+                for group in groups:
+                    for i in group:
+                        set_inputs(i)
+                    for i in group:
+                        do_step(i)
+                    for i in group:
+                        read(i)
+                i = None
+                c0 = clock() if tm is not None else 0.0
+                recorder.sample(t0 + (k + 1) * h, exchange.values)
+                done = k + 1  # rows 0..done are recorded: where a failure is reported from
+                if tm is not None:
+                    tm["record"] += clock() - c0
+                    tm["steps"] += 1
+                if progress is not None and done % progress_every == 0:
+                    progress(done, n)
+                if stop_request:
+                    raise KeyboardInterrupt
+        except (Exception, KeyboardInterrupt) as e:  # noqa: BLE001 - any failure ends the run cleanly
+            failure = _ComponentFailure(None if i is None else self.components[i].name, e)
+            failure.steps = done
+            raise failure from e
+        return done
+
+    def _failure(self, f: _ComponentFailure, done: int, between_steps: bool) -> Failure:
+        exp = self.exp
+        t = exp.start_time + done * exp.step
+        e = f.error
+        if isinstance(e, KeyboardInterrupt):
+            return Failure(t, done, None, "between steps" if between_steps else f.function, "interrupted", None,
+                           "KeyboardInterrupt (Ctrl-C)")
+        comp = self.components[self.index[f.component]] if f.component in self.index else None
+        last_log = comp.last_log if comp else None
+        if isinstance(e, FMICallException):
+            status = STATUS_LABELS[e.status] if 0 <= e.status < len(STATUS_LABELS) else str(e.status)
+            return Failure(t, done, f.component, e.function, status, last_log, str(e))
+        return Failure(t, done, f.component, f.function, "exception", last_log, f"{type(e).__name__}: {e}")
 
     def run(self, progress: Callable[[int, int], None] | None = None, progress_every: int = 100,
             timing: bool = False, debug_logging: bool = False) -> RunResult:
@@ -286,125 +323,47 @@ class Master:
         progress : callable, optional
             ``progress(k, n)`` every `progress_every` steps and at the end.
         timing : bool
-            Accumulate wall time per FMU doStep, get/set exchange and CSV writing into
-            ``RunResult.timing`` (off: a couple of boolean tests per step).
+            Accumulate wall time per FMU doStep, get/set exchange and recording into
+            ``RunResult.timing`` (off: one test per step).
         debug_logging : bool
             Enable all FMU log categories (also "ok" messages).
         """
         exp = self.exp
-        h, t0, n = exp.step, exp.start_time, exp.n_steps
-        jacobi = exp.algorithm == "jacobi"
-        writer = CsvWriter(exp.output, ["time", *self.columns], exp.flush_every) if exp.output else None
-        memory: list[list[float]] | None = [] if writer is None else None
-        clock = time.perf_counter
-        tm = {"doStep": [0.0] * len(self.components), "exchange": 0.0, "record": 0.0, "steps": 0}
-        t_start_run = clock()
-        stop_request = []  # Ctrl-C sets it; the loop stops at the next communication point
+        t0, h, n = exp.start_time, exp.step, exp.n_steps
+        recorder = _Recorder(self.columns, self._record, exp.output, exp.flush_every)
+        tm = {"doStep": [0.0] * len(self.components), "exchange": 0.0, "record": 0.0, "steps": 0} if timing else None
+        t_start_run = time.perf_counter()
+        stop_request: list = []  # Ctrl-C sets it; the loop stops at the next communication point
         previous_handler = _catch_sigint(stop_request)
-        where = [None, "fmi2Instantiate"]  # component name, FMI function: updated before each call
-        done = 0
-        failure = None
+        done, failure = 0, None
         try:
-            for comp, spec in zip(self.components, exp.components):
-                where[:] = [comp.name, "fmi2Instantiate"]
-                fmu = comp.instantiate(debug_logging)
-                where[1] = "fmi2SetupExperiment"
-                fmu.setupExperiment(startTime=t0, stopTime=exp.stop_time)
-                where[1] = "fmi2EnterInitializationMode"
-                fmu.enterInitializationMode()
-                where[1] = "fmi2Set* (start values)"
-                comp.apply_start_values(spec.start)
-            for comp in self.components:
-                where[:] = [comp.name, "fmi2ExitInitializationMode"]
-                comp.fmu.exitInitializationMode()
-            readers = self._readers()
-            fmus = [c.fmu for c in self.components]
-            names = [c.name for c in self.components]
-            inputs = [(comp.real_setter([vr for vr, _ in ins]) if ins else None, [s for _, s in ins])
-                      for comp, ins in zip(self.components, self._inputs)]
-            rec = self._record
-            where[:] = [None, "fmi2GetReal"]
-            vals = [read() for read in readers]
-
-            def emit(t):
-                row = [t, *[vals[ci][ix] for ci, ix in rec]]
-                if writer is not None:
-                    writer.write(row)
-                else:
-                    memory.append(row)
-
-            def set_inputs(i):
-                setter, slots = inputs[i]
-                if setter is not None:
-                    where[:] = [names[i], "fmi2SetReal"]
-                    setter([vals[ci][ix] for ci, ix in slots])
-
-            def do_step(i):
-                where[:] = [names[i], "fmi2DoStep"]
-                fmus[i].doStep(t, h)
-
-            def read(i):
-                where[:] = [names[i], "fmi2GetReal"]
-                vals[i] = readers[i]()
-
-            if timing:
-                set_inputs, read = (_timed(f, tm, "exchange") for f in (set_inputs, read))
-                do_step = _timed(do_step, tm["doStep"])
-            # Jacobi: everybody reads the values of t_k, then steps; Gauss-Seidel: in component
-            # order, each one reads what the ones before it have just produced for t_k+1
-            groups = [range(len(fmus))] if jacobi else [[i] for i in range(len(fmus))]
-            emit(t0)
-            for k in range(n):
-                t = t0 + k * h
-                for group in groups:
-                    for i in group:
-                        set_inputs(i)
-                    for i in group:
-                        do_step(i)
-                    for i in group:
-                        read(i)
-                if timing:
-                    c0 = clock()
-                emit(t0 + (k + 1) * h)
-                done = k + 1  # rows 0..done are written: where a failure is reported from
-                if timing:
-                    tm["record"] += clock() - c0
-                    tm["steps"] += 1
-                if progress is not None and done % progress_every == 0:
-                    progress(done, n)
-                if stop_request:
-                    raise KeyboardInterrupt
-        except FMICallException as e:
-            comp = self.component(where[0]) if where[0] else None
-            status = STATUS_LABELS[e.status] if 0 <= e.status < len(STATUS_LABELS) else str(e.status)
-            failure = Failure(t0 + done * h, done, where[0], where[1], status, comp.last_log if comp else None, str(e))
-        except KeyboardInterrupt:
-            failure = Failure(t0 + done * h, done, None, "between steps" if stop_request else where[1],
-                              "interrupted", None, "KeyboardInterrupt (Ctrl-C)")
-        except (CosimError, Exception) as e:  # noqa: BLE001 - any FMU/ctypes failure ends the run cleanly
-            comp = self.component(where[0]) if where[0] in self.index else None
-            failure = Failure(t0 + done * h, done, where[0], where[1], "exception", comp.last_log if comp else None,
-                              f"{type(e).__name__}: {e}")
+            self._initialize(debug_logging)
+            try:
+                exchange = _Exchange(self.components, self._reads, self._inputs)
+            except Exception as e:  # noqa: BLE001 - the first fmi2GetReal, after initialization
+                raise _ComponentFailure(None, e, "fmi2GetReal") from e
+            done = self._step_loop(exchange, recorder, stop_request, progress, progress_every, tm)
+        except _ComponentFailure as f:
+            done = getattr(f, "steps", 0)
+            failure = self._failure(f, done, bool(stop_request))
+        except KeyboardInterrupt as e:  # a second Ctrl-C during initialization
+            failure = self._failure(_ComponentFailure(None, e), done, False)
         finally:
             _restore_sigint(previous_handler)
-            if writer is not None:
-                writer.close()
+            recorder.close()
             for comp in self.components:
                 fatal = failure is not None and failure.component == comp.name and failure.status == "fatal"
                 comp.free(terminate=not fatal)
         if progress is not None:
             progress(done, n)
-        wall = clock() - t_start_run
         timing_out = None
-        if timing:
-            timing_out = {"wall": wall, "steps": tm["steps"], "exchange": tm["exchange"], "record": tm["record"],
-                          "doStep": dict(zip([c.name for c in self.components], tm["doStep"]))}
-        data = np.asarray(memory, dtype=float).reshape(-1, len(self.columns) + 1) if memory is not None else None
-        return RunResult(exp.name, exp.algorithm, failure is None, done, t0 + done * h, ["time", *self.columns],
-                         exp.output, failure, timing_out, data)
+        if tm is not None:
+            timing_out = {"wall": time.perf_counter() - t_start_run, "steps": tm["steps"], "exchange": tm["exchange"],
+                          "record": tm["record"], "doStep": dict(zip([c.name for c in self.components], tm["doStep"]))}
+        return RunResult(exp.name, exp.algorithm, failure is None, done, t0 + done * h, recorder.columns,
+                         exp.output, failure, timing_out, recorder.data())
 
 
 def run(experiment: Experiment, log_sink: LogSink | None = print_log, **kwargs) -> RunResult:
     """Resolve and run `experiment`; keyword arguments go to :meth:`Master.run`."""
     return Master(experiment, log_sink).run(**kwargs)
-

@@ -7,14 +7,15 @@ into one folder: a CSV and status JSON per run, Figs. 4-7 as PNG, ``summary.csv`
 ``summary.md`` with the metrics of :mod:`cosim.metrics`, and ``eigenvalues.md`` (Table 2).
 
 This is the one module of ``cosim`` that knows the four-bar: it reads the static strain
-curve from ``drc_fmu.mechanics.fourbar`` and the controller presets from ``drc_fmu.control.design``.
+curve from ``drc_fmu.mechanics.fourbar``. The maneuver the metrics measure (q_start, q_end,
+t_start) is read from each run's resolved DRC start values (its preset, then the DRC FMU's
+own defaults, which are ``drc_fmu.control.motion.PAPER_MOVE``), never written here.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import sys
-import threading
 import time
 import tomllib
 from concurrent.futures import ProcessPoolExecutor
@@ -22,21 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .progress import Progress, reporter
 from .report import write_summary
-from .scenario import load_raw
+from .runner import run_table
+from .scenario import SCENARIO_DIR, load_raw, resolve_presets
 
-PAPER_FILE = Path(__file__).resolve().parent / "scenarios" / "paper.toml"
+PAPER_FILE = SCENARIO_DIR / "paper.toml"
 GAUGE_INDEX = {"crank": 0, "follower": 1, "coupler": 2}  # order of FourBar.strains
-
-
-def drc_start_values(name: str) -> dict:
-    """FMU start values of DRC controller `name` ("a", "b", "c") from ``drc_fmu.control.design``.
-
-    The preset provider the paper scenarios name (``presets = "cosim.paper:drc_start_values"``).
-    """
-    from drc_fmu.control.design import fmu_start_values, parameter_set
-
-    return fmu_start_values(parameter_set(name))
 
 
 def static_strain_tables(q_grid=None, params=None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -73,13 +66,41 @@ def plant_parameters(scenario: Path | str, component: str = "plant"):
     return replace(defaults, elements=elements, **values)
 
 
+MANEUVER_KEYS = ("q_start", "q_end", "t_start", "t_motion")
+
+
+def maneuver(scenario: Path | str, component: str) -> dict[str, float]:
+    """q_start, q_end [rad], t_start and t_motion [s] of the move the DRC component of `scenario` plans.
+
+    From its resolved start values (preset, then explicit values), else the FMU's own
+    start values (the DRC FMU's defaults are the paper's move).
+    """
+    from fmpy import read_model_description
+
+    comp = load_raw(scenario)["components"][component]
+    start = resolve_presets(component, comp)
+    defaults = {v.name: v.start for v in read_model_description(comp["fmu"], validate=False).modelVariables}
+    return {k: float(start[k] if k in start else defaults[k]) for k in MANEUVER_KEYS}
+
+
 def load_paper(path: Path | str = PAPER_FILE) -> dict:
-    """The paper job file: runs (name, scenario path, label), signals and metric settings."""
+    """The paper job file: runs (name, scenario path, label, maneuver), signals and metric settings.
+
+    Each run's ``maneuver`` comes from its scenario (:func:`maneuver`); ``job["maneuver"]`` is
+    the one they share (the job compares runs of the same move; a run that differs is an error).
+    """
     path = Path(path).resolve()
     with open(path, "rb") as f:
         job = tomllib.load(f)
+    component = job["signals"]["q_ref"].partition(".")[0]  # the component planning the move
     for run in job["runs"]:
         run["scenario"] = str(path.parent / run["scenario"])
+        run["maneuver"] = maneuver(run["scenario"], component)
+    moves = {tuple(r["maneuver"].items()) for r in job["runs"]}
+    if len(moves) != 1:
+        raise ValueError(f"{path}: the runs plan different moves: " + "; ".join(
+            f"{r['name']} {r['maneuver']}" for r in job["runs"]))
+    job["maneuver"] = job["runs"][0]["maneuver"]
     return job
 
 
@@ -95,42 +116,16 @@ def _init_worker(queue) -> None:
 
 def _run_one(name: str, scenario: str, out: str, fmu_dir, stop_time) -> dict:
     """Run one scenario in this (fresh) process; progress goes to the parent's queue."""
-    from .cli import run_table
-
     table = load_raw(scenario)
     if stop_time is not None:
         table["stop_time"] = float(stop_time)
     table["name"] = name
-
-    def progress(k, n):
-        if _QUEUE is not None:
-            _QUEUE.put((name, k, n))
-
+    progress = reporter(_QUEUE, name) if _QUEUE is not None else None
     t0 = time.perf_counter()
     result = run_table(table, Path(out), fmu_dir, progress, timing=True, quiet=True)
     return {"name": name, "completed": result.completed, "steps": result.steps, "t_end": result.t_end,
             "csv": str(result.output), "failure": None if result.failure is None else str(result.failure),
             "wall": time.perf_counter() - t0, "timing": result.timing}
-
-
-def _progress_display(queue, names, stop: threading.Event) -> None:
-    """One status line on stderr: redrawn in place on a terminal, a new line every 2 s otherwise."""
-    state = {n: "queued" for n in names}
-    last = 0.0
-    tty = sys.stderr.isatty()
-    period, end = (0.2, "") if tty else (2.0, "\n")
-    while not stop.is_set() or not queue.empty():
-        try:
-            name, k, n = queue.get(timeout=0.1)
-            state[name] = f"{100.0 * k / max(n, 1):3.0f}%"
-        except Exception:  # noqa: BLE001 - queue.Empty, or the queue closing at the end
-            pass
-        now = time.monotonic()
-        if now - last > period:
-            print(("\r" if tty else "") + "  ".join(f"{n}: {s}" for n, s in state.items()), end=end,
-                  file=sys.stderr, flush=True)
-            last = now
-    print(("\r" if tty else "") + "  ".join(f"{n}: {s}" for n, s in state.items()), file=sys.stderr)
 
 
 def preflight(job: dict, out: Path, fmu_dir=None) -> None:
@@ -146,30 +141,34 @@ def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -
     """Run every run of `job` into `out` with `jobs` processes; return their summaries."""
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    stop = threading.Event()
-    names = [r["name"] for r in job["runs"]]
-    display = threading.Thread(target=_progress_display, args=(queue, names, stop), daemon=True)
-    display.start()
+    progress = Progress([r["name"] for r in job["runs"]])
+    progress.listen(queue)
     try:
         with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker,
                                  initargs=(queue,), max_tasks_per_child=1) as pool:
             futures = [pool.submit(_run_one, r["name"], r["scenario"], str(out),
                                    None if fmu_dir is None else str(fmu_dir), stop_time) for r in job["runs"]]
             results = [f.result() for f in futures]
+        for r in results:
+            if not r["completed"]:
+                progress.fail(r["name"])
     finally:
-        stop.set()
-        display.join(timeout=2)
+        progress.close()
     return results
 
 
-def run_metrics_of(res, job: dict, tables: dict) -> dict:
-    """The metrics of one results table with the paper job's signals and settings."""
+def run_metrics_of(res, job: dict, tables: dict, move: dict | None = None) -> dict:
+    """The metrics of one results table with the paper job's signals and settings.
+
+    `move` (q_start, q_end, t_start) defaults to the job's shared maneuver (:func:`load_paper`).
+    """
     from .metrics import run_metrics
 
-    sig, cfg = job["signals"], job["metrics"]
+    sig, cfg = job["signals"], job.get("metrics", {})
+    move = job["maneuver"] if move is None else move
     gauges = {g: (res[col], *tables[g]) for g, col in sig["gauges"].items()}
     return run_metrics(res[sig.get("time", "time")], res[sig["q"]], res[sig["q_ref"]], res[sig["tau"]], gauges,
-                       q_start=cfg["q_start"], q_end=cfg["q_end"], t_start=cfg["t_start"],
+                       q_start=move["q_start"], q_end=move["q_end"], t_start=move["t_start"],
                        torque=res[sig["torque"]] if "torque" in sig else None,
                        band=cfg.get("settle_band", 1e-3))
 
@@ -186,9 +185,7 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
     if fmu_dir is None and build:
         from drc_fmu.fmi.build import build as build_fmus
 
-        from .cli import buildable
-
-        build_fmus(buildable(), quiet=False)
+        build_fmus(None, quiet=False)
     t_built = time.perf_counter()
     job = load_paper(job_file)
     preflight(job, out, fmu_dir)
@@ -206,9 +203,10 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
         params = plant_parameters(run["scenario"])
         if params not in tables:
             tables[params] = static_strain_tables(params=params)
-        rows.append({"name": run["name"], "label": run["label"], **run_metrics_of(res, job, tables[params])})
+        rows.append({"name": run["name"], "label": run["label"],
+                     **run_metrics_of(res, job, tables[params], run["maneuver"])})
         curves.append((run["label"], res))
-    figures = paper_figures(curves, job["signals"], out) if curves else []
+    figures = paper_figures(curves, job["signals"], out, move=job["maneuver"]) if curves else []
     table = write_summary(rows, out) if rows else ""
     try:
         from .eigen import eigen_report

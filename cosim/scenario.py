@@ -13,9 +13,8 @@ A scenario file::
 
     [components.DRC]
     fmu = "fmus/DelayedReferenceControl.fmu"   # relative to this file, else to the project
-    presets = "cosim.paper:drc_start_values"   # where `start.preset` values come from
+    preset = "b"                        # a DRC design by name: its start values ...
     [components.DRC.start]
-    preset = "b"                        # expands to the provider's start values ...
     drc_enabled = true                  # ... which explicit values override
 
     [connections]
@@ -26,29 +25,67 @@ order, then this file is deep-merged over them: tables merge key by key, everyth
 else (numbers, strings, lists) is replaced. Paths are resolved relative to the file that
 wrote them, so a base file can live anywhere.
 
-Presets (the design choice for controller parameters): a component may name a
-provider ``"module:attribute"``, either a function ``f(name) -> dict`` or a mapping
-``name -> dict`` of start values; ``start.preset = "b"`` is replaced at load time by those
-values, so a scenario always uses the current design (no copied numbers to regenerate).
-``drc-cosim show <scenario>`` prints the fully resolved values.
+Presets (the design choice for controller parameters): ``preset = "b"`` in a component
+table names a DRC design by data; it is resolved when the experiment is built by
+``drc_fmu.control.design.preset_start_values(name)`` ("a", "b", "c" of the paper, or a
+tuned preset file of ``drc_fmu/control/data/presets/``), and explicit ``start`` values win.
+A scenario therefore always uses the current design (no copied numbers to regenerate),
+and renaming a Python module breaks no data file. ``drc-cosim show <scenario>`` prints the
+fully resolved values.
+
+Checks: every key of a file, of a table given in Python and of a command-line override is
+checked against the keys below, with a "did you mean" for a misspelling, and every value
+against its type, with the key in the message (``stop_time = 'abc': must be a number [s]``).
 """
 
 from __future__ import annotations
 
 import copy
-import importlib
 import json
+import math
+import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
-from .component import CosimError, UnknownNameError, suggest
-from .master import ALGORITHMS, ComponentSpec, Experiment
+from .errors import CosimError, UnknownNameError, close_matches, suggest
+from .experiment import ComponentSpec, Experiment
 
-TOP_KEYS = {"name", "label", "extends", "step", "start_time", "stop_time", "algorithm", "record", "output",
-            "flush_every", "components", "connections", "description"}
-COMPONENT_KEYS = {"fmu", "start", "presets"}
-_BASE = "__base__"  # folder a relative path was written in, stored next to it while merging
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+"""The bundled scenarios (``drc-cosim run paper_b`` finds ``paper_b.toml`` here)."""
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _text(value) -> bool:
+    return isinstance(value, str)
+
+
+def _record(value) -> bool:
+    return isinstance(value, str) or (isinstance(value, list) and all(isinstance(v, str) for v in value))
+
+
+# key -> (check, what the value must be); the one table of scenario keys
+TOP_KEYS = {
+    "name": (_text, "a string"), "label": (_text, "a string"), "description": (_text, "a string"),
+    "extends": (_record, "a file name or a list of file names"),
+    "step": (lambda v: _number(v) and v > 0, "a number > 0 [s]"),
+    "start_time": (_number, "a number [s]"), "stop_time": (_number, "a number [s]"),
+    "algorithm": (_text, "a string"),  # its values are checked by Experiment (drc_fmu.blocks.ALGORITHMS)
+    "record": (_record, "\"*\" or a list of \"component.variable\" names"),
+    "output": (_text, "a file name"),
+    "flush_every": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1, "an integer >= 1"),
+    "components": (lambda v: isinstance(v, Mapping), "a table of components"),
+    "connections": (lambda v: isinstance(v, Mapping), "a table \"source\" = \"destination\""),
+}
+COMPONENT_KEYS = {
+    "fmu": (lambda v: isinstance(v, (str, os.PathLike)), "a path to an .fmu file"),
+    "preset": (_text, "a DRC preset name (drc_fmu.control.design.preset_start_values)"),
+    "start": (lambda v: isinstance(v, Mapping), "a table of start values"),
+}
+_BASE = "__base__"  # file a table was read from, stored in the merged table
 
 
 def project_root(start: Path) -> Path:
@@ -68,9 +105,6 @@ def deep_merge(base: Mapping, override: Mapping) -> dict:
         else:
             out[key] = copy.deepcopy(value)
     return out
-
-
-SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 
 def scenario_path(text: str | Path) -> Path:
@@ -99,38 +133,101 @@ def _read_toml(path: Path) -> dict:
         raise CosimError(f"{path}: invalid TOML: {e}") from None
 
 
+def _unknown_key(where: str, key: str, allowed) -> UnknownNameError:
+    close = close_matches(key, allowed)
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    return UnknownNameError(f"{where}unknown key {key!r}{hint} (allowed: {', '.join(sorted(allowed))})")
+
+
+def check_table(table: Mapping, where: str = "scenario") -> None:
+    """Raise CosimError for an unknown key (with a suggestion) or a value of the wrong type (naming its key).
+
+    Checks the scenario keys and the component keys; start values are the FMU's to check
+    (by :class:`cosim.master.Master`, against its modelDescription).
+    """
+    prefix = f"{where}: "
+    for key, value in table.items():
+        if key == _BASE:
+            continue
+        if key not in TOP_KEYS:
+            raise _unknown_key(prefix, key, TOP_KEYS)
+        ok, what = TOP_KEYS[key]
+        if not ok(value):
+            raise CosimError(f"{prefix}{key} = {value!r}: must be {what}")
+    for name, comp in table.get("components", {}).items():
+        if not isinstance(comp, Mapping):
+            raise CosimError(f"{prefix}components.{name} = {comp!r}: must be a table (fmu, preset, start)")
+        for key, value in comp.items():
+            if key not in COMPONENT_KEYS:
+                raise _unknown_key(f"{prefix}components.{name}: ", key, COMPONENT_KEYS)
+            ok, what = COMPONENT_KEYS[key]
+            if not ok(value):
+                raise CosimError(f"{prefix}components.{name}.{key} = {value!r}: must be {what}")
+    for src, dst in table.get("connections", {}).items():
+        if not _record(dst):
+            raise CosimError(f"{prefix}connections.{src!r} = {dst!r}: must be a \"component.input\" name or a list")
+
+
+def compose(table: Mapping, folder: Path, where: str, _seen: tuple = ()) -> dict:
+    """`table` over everything it extends (files relative to `folder`), component paths made absolute."""
+    table = copy.deepcopy(dict(table))
+    check_table(table, where)
+    for name, comp in table.get("components", {}).items():
+        if "fmu" in comp:
+            comp["fmu"] = str(_resolve_path(comp["fmu"], folder, f"components.{name}.fmu"))
+    parents = table.pop("extends", [])
+    parents = [parents] if isinstance(parents, str) else parents
+    merged: dict = {}
+    for parent in parents:
+        merged = deep_merge(merged, load_raw(folder / parent, _seen))
+    return deep_merge(merged, table)
+
+
 def load_raw(path: Path | str, _seen: tuple = ()) -> dict:
     """The merged table of `path` and everything it extends, with component paths made absolute."""
     path = scenario_path(path).resolve()
     if path in _seen:
         raise CosimError("scenario files extend each other in a cycle: "
                          + " -> ".join(str(p) for p in (*_seen, path)))
-    table = _read_toml(path)
-    unknown = set(table) - TOP_KEYS
-    if unknown:
-        raise CosimError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; allowed: "
-                         f"{', '.join(sorted(TOP_KEYS))}")
-    for name, comp in table.get("components", {}).items():
-        if not isinstance(comp, Mapping):
-            raise CosimError(f"{path}: components.{name} must be a table")
-        bad = set(comp) - COMPONENT_KEYS
-        if bad:
-            raise CosimError(f"{path}: components.{name}: unknown key(s) {', '.join(sorted(bad))}; "
-                             f"allowed: {', '.join(sorted(COMPONENT_KEYS))}")
-        if "fmu" in comp:
-            comp["fmu"] = str(_resolve_path(comp["fmu"], path.parent, f"components.{name}.fmu"))
-    parents = table.pop("extends", [])
-    parents = [parents] if isinstance(parents, str) else parents
-    merged: dict = {}
-    for parent in parents:
-        merged = deep_merge(merged, load_raw(path.parent / parent, (*_seen, path)))
-    merged = deep_merge(merged, table)
+    merged = compose(_read_toml(path), path.parent, str(path), (*_seen, path))
     merged[_BASE] = str(path)
     return merged
 
 
+def load_table(scenario, overrides: Mapping | None = None, assignments=()) -> dict:
+    """The merged, checked scenario table of a file, a bundled name or a table, with overrides.
+
+    Parameters
+    ----------
+    scenario : path, str or mapping
+        A scenario file, the name of a bundled scenario (``"paper_b"``), or a table with
+        the keys of a file (relative paths and ``extends`` relative to the working folder).
+    overrides : mapping, optional
+        Deep-merged over the scenario (``{"stop_time": 2.0, "components": {...}}``).
+    assignments : iterable of str
+        Command-line overrides ``"key.path=value"`` (:func:`parse_assignment`), applied last.
+    """
+    if isinstance(scenario, Mapping):
+        table = compose(scenario, Path.cwd(), str(scenario.get("name", "scenario table")))
+    else:
+        table = load_raw(scenario)
+    where = table.get(_BASE, "scenario")
+    for override, label in [(overrides, "override"), *((parse_assignment(a), f"--set {a}") for a in assignments)]:
+        if not override:
+            continue
+        context = f"{where}: {label}" if label != "override" else where
+        check_table(override, context)
+        known = table.get("components", {})
+        for name, comp in override.get("components", {}).items():
+            if name not in known and "fmu" not in comp:  # a misspelt component, not a new one
+                raise UnknownNameError(f"{context}: no component {name!r} in this scenario."
+                                       + suggest(name, known, "components"))
+        table = deep_merge(table, override)
+    return table
+
+
 def _resolve_path(text, folder: Path, what: str) -> Path:
-    if not isinstance(text, str):
+    if not isinstance(text, (str, os.PathLike)):
         raise CosimError(f"{what} must be a path string, got {text!r}")
     p = Path(text)
     if p.is_absolute():
@@ -140,28 +237,26 @@ def _resolve_path(text, folder: Path, what: str) -> Path:
     return (project_root(folder) / p).resolve()
 
 
+def preset_values(name: str) -> dict:
+    """Start values of the DRC FMU for preset `name`, from ``drc_fmu.control.design``."""
+    from drc_fmu.control import design
+
+    try:
+        return dict(design.preset_start_values(name))
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        raise UnknownNameError(f"unknown preset {name!r}: {e}") from None
+
+
 def resolve_presets(comp_name: str, comp: Mapping) -> dict:
-    """The component's start values with a ``preset`` entry expanded from its provider."""
+    """The component's start values: its ``preset``'s values, overridden by its explicit ``start``."""
     start = dict(comp.get("start", {}))
-    if "preset" not in start:
+    if "preset" not in comp:
         return start
-    preset = start.pop("preset")
-    provider = comp.get("presets")
-    if not provider:
-        raise CosimError(f"components.{comp_name}.start.preset = {preset!r} needs components.{comp_name}.presets "
-                         f"= 'module:attribute' naming where presets come from")
-    module_name, _, attr = provider.partition(":")
     try:
-        source = getattr(importlib.import_module(module_name), attr or "PRESETS")
-    except (ImportError, AttributeError) as e:
-        raise CosimError(f"components.{comp_name}.presets = {provider!r} cannot be loaded: {e}") from None
-    try:
-        values = source(preset) if callable(source) else source[preset]
-    except KeyError:
-        names = list(source) if isinstance(source, Mapping) else []
-        raise UnknownNameError(f"components.{comp_name}: unknown preset {preset!r} from {provider}."
-                               + suggest(str(preset), names, "presets")) from None
-    return {**{k: _plain(v) for k, v in dict(values).items()}, **start}
+        values = preset_values(comp["preset"])
+    except UnknownNameError as e:
+        raise UnknownNameError(f"components.{comp_name}.preset: {e}") from None
+    return {**{k: _plain(v) for k, v in values.items()}, **start}
 
 
 def _plain(value):
@@ -183,12 +278,10 @@ def experiment_from_table(table: Mapping, output_dir: Path | str | None = None,
         Look for every component's FMU (by file name) in this folder instead.
     """
     where = table.get(_BASE, "scenario")
+    check_table(table, where)
     for key in ("step", "stop_time"):
         if key not in table:
             raise CosimError(f"{where}: missing {key!r}")
-    algorithm = table.get("algorithm", "jacobi")
-    if algorithm not in ALGORITHMS:
-        raise CosimError(f"{where}: algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
     comps = table.get("components", {})
     if not comps:
         raise CosimError(f"{where}: no [components]")
@@ -210,19 +303,17 @@ def experiment_from_table(table: Mapping, output_dir: Path | str | None = None,
         output = Path(output_dir) / table.get("output", f"{name}.csv")
     try:
         return Experiment(specs, connections, float(table["step"]), float(table["stop_time"]),
-                          float(table.get("start_time", 0.0)), algorithm, table.get("record", "*"), output,
+                          float(table.get("start_time", 0.0)), table.get("algorithm", "jacobi"),
+                          table.get("record", "*"), output,
                           int(table.get("flush_every", 200)), name)
     except (TypeError, ValueError) as e:
         raise CosimError(f"{where}: {e}") from None
 
 
-def load_scenario(path: Path | str, output_dir: Path | str | None = None, fmu_dir: Path | str | None = None,
+def load_scenario(path, output_dir: Path | str | None = None, fmu_dir: Path | str | None = None,
                   overrides: Mapping | None = None) -> Experiment:
-    """Load a scenario file (with what it extends and optional overrides) as an Experiment."""
-    table = load_raw(path)
-    if overrides:
-        table = deep_merge(table, overrides)
-    return experiment_from_table(table, output_dir, fmu_dir)
+    """Load a scenario (file, bundled name or table; see :func:`load_table`) as an Experiment."""
+    return experiment_from_table(load_table(path, overrides), output_dir, fmu_dir)
 
 
 def parse_assignment(text: str) -> dict:
@@ -240,3 +331,26 @@ def parse_assignment(text: str) -> dict:
         except tomllib.TOMLDecodeError as e:
             error = e
     raise CosimError(f"override {text!r} is not a TOML assignment: {error}")
+
+
+def as_experiment(scenario, fmu_dir: Path | str | None = None, output_dir: Path | str | None = None,
+                  overrides: Mapping | None = None) -> Experiment:
+    """An :class:`Experiment` from an Experiment (returned as is), a scenario file, a bundled
+    scenario name or a scenario table (see :func:`load_table`): what both masters and the
+    SSP export accept."""
+    if isinstance(scenario, Experiment):
+        if overrides:
+            raise CosimError("overrides apply to a scenario file or table, not to a built Experiment")
+        return scenario
+    return experiment_from_table(load_table(scenario, overrides), output_dir, fmu_dir)
+
+
+def describe(exp: Experiment) -> dict:
+    """The fully resolved experiment as plain data (JSON-able): what ``drc-cosim show`` prints
+    and what a reference records beside its results (presets expanded, paths absolute)."""
+    return {"name": exp.name, "algorithm": exp.algorithm, "step": exp.step, "start_time": exp.start_time,
+            "stop_time": exp.stop_time, "record": exp.record if isinstance(exp.record, str) else list(exp.record),
+            "output": None if exp.output is None else str(exp.output),
+            "components": {c.name: {"fmu": str(c.fmu), "start": {k: _plain(v) for k, v in c.start.items()}}
+                           for c in exp.components},
+            "connections": [f"{s} -> {d}" for s, d in exp.connections]}

@@ -19,7 +19,7 @@ Runners, and a caveat found by reading and running FMPy 0.3.32:
   every connection at 0.0 instead of the source's initial output. :func:`run_fmpy` passes the
   bindings as that ``parameter_set``, so the exported parameters do reach the FMUs there too.
 
-    python -m cosim.ssp export paper_b paper_b.ssp      # or drc-cosim ssp export ... once wired
+    drc-cosim ssp export paper_b paper_b.ssp           # or python -m cosim.ssp export ...
     python -m cosim.ssp validate paper_b.ssp
     python -m cosim.ssp run paper_b.ssp --step 0.001 --out run.csv
 """
@@ -35,7 +35,9 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from .component import CosimError
+from .errors import CosimError
+from .naming import expand_start, split_name
+from .scenario import as_experiment
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -59,13 +61,6 @@ def _variables(fmu: Path) -> dict:
     return {v.name: v for v in read_model_description(str(fmu), validate=False).modelVariables}
 
 
-def _scalar_values(name: str, value, variables: dict) -> list[tuple[str, object]]:
-    """(scalar name, value) pairs; a list for ``x`` fills ``x[1]..x[n]``."""
-    if isinstance(value, (list, tuple)) and name not in variables:
-        return [(f"{name}[{i}]", item) for i, item in enumerate(value, start=1)]
-    return [(name, value)]
-
-
 def _type_element(parent: ET.Element, ns: str, var, value=None) -> None:
     kind = "Real" if var.type == "Real" else var.type if var.type in ("Integer", "Boolean", "String") else None
     if kind is None:
@@ -83,12 +78,11 @@ def parameter_values(name: str, start: dict, variables: dict) -> bytes:
     """The .ssv document of one component's start values."""
     root = ET.Element(_q(SSV, "ParameterSet"), {"version": "1.0", "name": name})
     params = ET.SubElement(root, _q(SSV, "Parameters"))
-    for key, value in start.items():
-        for scalar, item in _scalar_values(key, value, variables):
-            if scalar not in variables:
-                raise CosimError(f"component {name!r} has no variable {scalar!r}")
-            p = ET.SubElement(params, _q(SSV, "Parameter"), {"name": scalar})
-            _type_element(p, SSV, variables[scalar], item)
+    for scalar, item in expand_start(start, variables, name).items():
+        if scalar not in variables:
+            raise CosimError(f"component {name!r} has no variable {scalar!r}")
+        p = ET.SubElement(params, _q(SSV, "Parameter"), {"name": scalar})
+        _type_element(p, SSV, variables[scalar], item)
     return ET.tostring(root, xml_declaration=True, encoding="UTF-8")
 
 
@@ -100,7 +94,7 @@ def system_structure(experiment, variables: dict[str, dict], sources: dict[str, 
     connected: dict[str, list[str]] = {c.name: [] for c in experiment.components}
     for src, dst in experiment.connections:
         for ref in (src, dst):
-            comp, _, var = ref.partition(".")
+            comp, var = split_name(ref)
             if comp not in connected:
                 raise CosimError(f"connection {src} -> {dst}: no component {comp!r}")
             connected[comp].append(var)
@@ -112,7 +106,7 @@ def system_structure(experiment, variables: dict[str, dict], sources: dict[str, 
         for key, value in spec.start.items():
             # an unconnected input gets its start value from the .ssv alone: FMPy's SSP reader fails
             # on an input connector that no connection feeds
-            names += [scalar for scalar, _ in _scalar_values(key, value, table)
+            names += [scalar for scalar in expand_start({key: value}, table, spec.name)
                       if table.get(scalar) is None or table[scalar].causality != "input"]
         connectors = ET.SubElement(comp, _q(SSD, "Connectors"))
         for var_name in dict.fromkeys(names):
@@ -128,25 +122,23 @@ def system_structure(experiment, variables: dict[str, dict], sources: dict[str, 
                           {"type": SSV_TYPE, "source": f"resources/{spec.name}.ssv"})
     connections = ET.SubElement(system, _q(SSD, "Connections"))
     for src, dst in experiment.connections:
-        (sc, _, sv), (dc, _, dv) = src.partition("."), dst.partition(".")
+        (sc, sv), (dc, dv) = split_name(src), split_name(dst)
         ET.SubElement(connections, _q(SSD, "Connection"),
                       {"startElement": sc, "startConnector": sv, "endElement": dc, "endConnector": dv})
     ET.SubElement(root, _q(SSD, "DefaultExperiment"),
-                  {"startTime": repr(float(getattr(experiment, "start_time", 0.0))),
+                  {"startTime": repr(float(experiment.start_time)),
                    "stopTime": repr(float(experiment.stop_time))})
     return ET.tostring(root, xml_declaration=True, encoding="UTF-8")
 
 
 def export(experiment, path: Path | str, name: str | None = None, fmu_dir: Path | str | None = None) -> Path:
-    """Write `experiment` (an Experiment, its mapping, or a scenario TOML) as the .ssp archive `path`.
+    """Write `experiment` (an Experiment, a scenario file, bundled name or table) as the .ssp archive `path`.
 
     `name` names the system (default: the experiment's name); `fmu_dir` as in
-    :func:`cosim.libcosim_run.as_experiment`.
+    :func:`cosim.scenario.as_experiment`.
     """
-    from .libcosim_run import as_experiment
-
     experiment = as_experiment(experiment, fmu_dir)
-    name = name or getattr(experiment, "name", None) or "system"
+    name = name or experiment.name or "system"
     path = Path(path)
     variables, sources, files = {}, {}, {}
     for spec in experiment.components:
@@ -217,7 +209,7 @@ def run_libcosim(path: Path | str, step: float, stop_time: float | None = None,
                       if d.causality == lc.Causality.OUTPUT.value]
         refs = []
         for ref in record:
-            comp, _, var = ref.partition(".")
+            comp, var = split_name(ref)
             if comp not in tables or var not in tables[comp]:
                 raise CosimError(f"{ref!r} is no variable of the SSP's components")
             refs.append((index[comp], tables[comp][var].reference))
@@ -278,13 +270,13 @@ def run_fmpy(path: Path | str, step: float, stop_time: float, apply_bindings: bo
     return simulate_ssp(str(path), stop_time=stop_time, step_size=step, parameter_set=parameter_set)
 
 
-def add_ssp_command(subparsers, name: str = "ssp"):
-    """Add ``<prog> ssp {export,validate,run}`` to an argparse subparsers object; returns the parser.
+def add_command(subparsers) -> None:
+    """Add ``drc-cosim ssp {export,validate,run}`` to an argparse subparsers object.
 
     Each leaf sets ``func`` (called with the parsed args, returns the exit code), the
     convention of ``drc-cosim``'s main.
     """
-    ssp = subparsers.add_parser(name, help="SSP 1.0: export a scenario, validate an .ssp, run it in libcosim")
+    ssp = subparsers.add_parser("ssp", help="SSP 1.0: export a scenario, validate an .ssp, run it in libcosim")
     sub = ssp.add_subparsers(dest="ssp_command", required=True)
     p = sub.add_parser("export", help="write a scenario (with its FMUs) as an .ssp archive")
     p.add_argument("scenario", help="scenario .toml (a path, or a file name in cosim/scenarios)")
@@ -300,13 +292,12 @@ def add_ssp_command(subparsers, name: str = "ssp"):
     p.add_argument("--stop-time", type=float, default=None, help="stop time [s] (default: the .ssd's)")
     p.add_argument("--out", default=None, help="results CSV")
     p.set_defaults(func=_cli_run)
-    return ssp
 
 
 def main(argv=None) -> int:
     """``python -m cosim.ssp {export,validate,run} ...``"""
     parser = argparse.ArgumentParser(prog="python -m cosim", description=__doc__.splitlines()[0])
-    add_ssp_command(parser.add_subparsers(dest="command", required=True))
+    add_command(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["ssp", *(sys.argv[1:] if argv is None else argv)])
     try:
         return args.func(args)
@@ -316,9 +307,7 @@ def main(argv=None) -> int:
 
 
 def _cli_export(args) -> int:
-    from .scenario import scenario_path
-
-    print(export(scenario_path(args.scenario), args.out, fmu_dir=args.fmu_dir))
+    print(export(args.scenario, args.out, fmu_dir=args.fmu_dir))
     return 0
 
 

@@ -17,6 +17,8 @@ import pytest
 
 from helpers import PROJECT, run_json
 
+pytestmark = pytest.mark.fmu  # builds FMUs and runs them in subprocesses
+
 PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 SCENARIO = PROJECT / "cosim" / "scenarios" / "paper_b.toml"
 COMPARED = ("plant.q", "DRC.tau", "plant.strain_crank", "plant.strain_follower")
@@ -37,9 +39,8 @@ def probe_fmu(tmp_path_factory):
 CHAIN = """
 import json
 from cosim.{module} import run
-res = run({{"components": [{{"name": "a", "fmu": r"{fmu}", "start": {{"gain": 2.0, "u": 1.0}}}},
-                           {{"name": "b", "fmu": r"{fmu}"}}],
-           "connections": [("a.y", "b.u")], "step": 0.1, "stop_time": 1.0}}{extra})
+res = run({{"components": {{"a": {{"fmu": r"{fmu}", "start": {{"gain": 2.0, "u": 1.0}}}}, "b": {{"fmu": r"{fmu}"}}}},
+           "connections": {{"a.y": "b.u"}}, "step": 0.1, "stop_time": 1.0}}{extra})
 data = res.data if hasattr(res, "data") else res
 print(json.dumps({{"columns": {columns}, "data": data.tolist()}}))
 """
@@ -60,26 +61,26 @@ def test_libcosim_applies_start_values_and_rejects_bad_names(probe_fmu):
     out = run_json(f"""
 import json
 from cosim.libcosim_run import LibcosimRun
-from cosim.component import CosimError
-base = {{"components": [{{"name": "a", "fmu": r"{probe_fmu}", "start": {{"gain": 3.0, "u": 2.0, "w": [5.0, 6.0]}}}}],
-        "connections": [], "step": 0.25, "stop_time": 1.0}}
+from cosim.errors import CosimError
+base = {{"components": {{"a": {{"fmu": r"{probe_fmu}", "start": {{"gain": 3.0, "u": 2.0, "w": [5.0, 6.0]}}}}}},
+        "step": 0.25, "stop_time": 1.0, "record": ["a.y"]}}
 res = LibcosimRun(base).run()
 errors = []
-for change in ({{"start": {{"gian": 1.0}}}}, {{"start": {{"y": 1.0}}}}):
-    bad = dict(base, components=[dict(base["components"][0], **change)])
+for start in ({{"gian": 1.0}}, {{"y": 1.0}}, {{"w": [1.0, 2.0, 3.0]}}):
     try:
-        LibcosimRun(bad)
+        LibcosimRun(dict(base, components={{"a": {{"fmu": r"{probe_fmu}", "start": start}}}}))
     except (CosimError, KeyError) as e:
         errors.append(str(e))
 try:
-    LibcosimRun(dict(base, connections=[("a.u", "a.y")]))
+    LibcosimRun(dict(base, connections={{"a.u": "a.y"}}))
 except CosimError as e:
     errors.append(str(e))
-print(json.dumps({{"y": res["a.y"].tolist(), "errors": errors}}))
+print(json.dumps({{"y": res.data[:, 1].tolist(), "completed": res.completed, "errors": errors}}))
 """)
-    assert out["y"] == pytest.approx([0.0, 1.5, 3.0, 4.5, 6.0])
+    assert out["y"] == pytest.approx([0.0, 1.5, 3.0, 4.5, 6.0]) and out["completed"]
     assert "gian" in out["errors"][0] and "gain" in out["errors"][0]  # suggests the close match
-    assert len(out["errors"]) == 3 and "output to an input" in out["errors"][2]
+    assert "w has 2 elements (w[1]..w[2]), got a list of 3 values" in out["errors"][2]  # cosim.naming's check
+    assert len(out["errors"]) == 4 and "output to an input" in out["errors"][3]
 
 
 PAPER = """

@@ -24,14 +24,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.component import CosimError, UnknownNameError
-from cosim.master import ComponentSpec, Experiment, Master
+from cosim.errors import CosimError, UnknownNameError
+from cosim.experiment import ComponentSpec, Experiment
+from cosim.master import Master
 from cosim.results import read_csv
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fmus"))
 from build_test_fmus import build as build_test_fmus  # noqa: E402
 
 H = 0.1
+
+pytestmark = pytest.mark.fmu  # builds the test FMU and runs it through the CLI in subprocesses
 
 
 @pytest.fixture(scope="module")
@@ -110,11 +113,7 @@ def test_time_grid_is_an_integer_step_counter(tmp_path, integrator):
     assert proc.returncode == 0, proc.stderr
     assert len(res) == 3001 and status["steps"] == 3000
     np.testing.assert_array_equal(res.time, np.arange(3001) * h)
-    assert res.time[-1] == stop
-    accumulated = 0.0
-    for _ in range(3000):
-        accumulated += h
-    assert accumulated != stop  # what a float accumulator would have produced instead
+    assert res.time[-1] == stop  # t_0 + k h with an integer k: no drift, the stop time is hit exactly
 
 
 def test_fmu_error_status_keeps_rows_and_says_where(tmp_path, integrator):
@@ -154,7 +153,7 @@ def test_ctrl_c_keeps_complete_rows(tmp_path, integrator):
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 1, stderr
+    assert proc.returncode == 130, stderr  # 128 + SIGINT, as a shell reports an interrupted program
     status = json.loads((out / "long.status.json").read_text())
     assert status["failure"]["status"] == "interrupted"
     assert status["failure"]["function"] == "between steps"  # not inside an FMU's doStep

@@ -1,4 +1,5 @@
-"""Scenario files: extends chains, deep-merged overrides, path resolution, presets, paper runs."""
+"""Scenario files: extends chains, deep-merged overrides, key and value checks, path resolution,
+presets by name, paper runs."""
 
 from __future__ import annotations
 
@@ -7,10 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from cosim.component import CosimError, UnknownNameError
-from cosim.scenario import deep_merge, experiment_from_table, load_raw, load_scenario, parse_assignment
+from cosim.errors import CosimError, UnknownNameError
+from cosim.scenario import (SCENARIO_DIR, deep_merge, experiment_from_table, load_raw, load_scenario, load_table,
+                            parse_assignment)
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "cosim" / "scenarios"
+from cosim.scenario import resolve_presets
+from drc_fmu.control.motion import PAPER_MOVE
+
+SCENARIOS = SCENARIO_DIR
 
 
 def write(path: Path, text: str) -> Path:
@@ -84,11 +89,14 @@ def test_cycles_unknown_keys_and_missing_files_are_reported(tmp_path):
     with pytest.raises(CosimError, match="cycle"):
         load_raw(tmp_path / "a.toml")
     write(tmp_path / "c.toml", "stepsize = 1\n")
-    with pytest.raises(CosimError, match="unknown key\\(s\\) stepsize; allowed: .*step"):
+    with pytest.raises(UnknownNameError, match="unknown key 'stepsize'; did you mean 'step'\\? \\(allowed: .*stop_time"):
         load_raw(tmp_path / "c.toml")
     write(tmp_path / "d.toml", '[components.A]\nfmu = "x.fmu"\nstart_values = {}\n')
-    with pytest.raises(CosimError, match="components.A: unknown key\\(s\\) start_values"):
+    with pytest.raises(UnknownNameError, match="components.A: unknown key 'start_values'; did you mean 'start'"):
         load_raw(tmp_path / "d.toml")
+    write(tmp_path / "e.toml", 'step = "fast"\n')
+    with pytest.raises(CosimError, match="step = 'fast': must be a number > 0"):
+        load_raw(tmp_path / "e.toml")
     with pytest.raises(UnknownNameError, match="bb.toml not found.*Did you mean 'b.toml'.*a.toml, b.toml, c.toml"):
         load_raw(tmp_path / "bb.toml")
     write(tmp_path / "f.toml", 'step = 1\n[components.A]\nfmu = "x.fmu"\n')
@@ -99,35 +107,57 @@ def test_cycles_unknown_keys_and_missing_files_are_reported(tmp_path):
         experiment_from_table(load_raw(tmp_path / "g.toml"))
 
 
-def test_presets_expand_and_explicit_values_win(tmp_path, monkeypatch):
-    write(tmp_path / "fake_presets_mod.py", """
-        PRESETS = {"soft": {"k": 1.0, "n": 2}, "hard": {"k": 10.0, "n": 2}}
-        def by_name(name):
-            return {"k": {"x": 0.5}[name], "vec": [1.0, 2.0]}
-        """)
-    monkeypatch.syspath_prepend(str(tmp_path))
+def test_presets_are_named_by_data_and_explicit_values_win(tmp_path):
+    from drc_fmu.control.design import preset_start_values
+
     write(tmp_path / "s.toml", """
         step = 1.0
         stop_time = 1.0
-        [components.A]
+        [components.C]
         fmu = "x.fmu"
-        presets = "fake_presets_mod"
-        start = { preset = "hard", n = 3 }
-        [components.B]
-        fmu = "x.fmu"
-        presets = "fake_presets_mod:by_name"
-        start = { preset = "x" }
+        preset = "c"
+        start = { drc_enabled = false, I_cut = 0.5 }
         """)
     exp = load_scenario(tmp_path / "s.toml")
-    assert exp.components[0].start == {"k": 10.0, "n": 3}
-    assert exp.components[1].start == {"k": 0.5, "vec": [1.0, 2.0]}
+    expected = dict(preset_start_values("c"), drc_enabled=False, I_cut=0.5)
+    assert exp.components[0].start == expected and len(expected) > 5
     table = load_raw(tmp_path / "s.toml")
-    table["components"]["A"]["start"]["preset"] = "medium"
-    with pytest.raises(UnknownNameError, match="unknown preset 'medium'.*hard, soft"):
+    table["components"]["C"]["preset"] = "zz"
+    with pytest.raises(UnknownNameError, match="components.C.preset: unknown preset 'zz'"):
         experiment_from_table(table)
-    del table["components"]["A"]["presets"]
-    with pytest.raises(CosimError, match="needs components.A.presets"):
-        experiment_from_table(table)
+
+
+def test_overrides_are_checked_like_a_file(tmp_path):
+    write(tmp_path / "s.toml", """
+        step = 0.1
+        stop_time = 1.0
+        [components.A]
+        fmu = "x.fmu"
+        """)
+    with pytest.raises(UnknownNameError, match="--set stoptime=1: unknown key 'stoptime'; did you mean 'stop_time'"):
+        load_table(tmp_path / "s.toml", assignments=["stoptime=1"])
+    with pytest.raises(UnknownNameError, match="--set foo.bar=1: unknown key 'foo' \\(allowed: algorithm"):
+        load_table(tmp_path / "s.toml", assignments=["foo.bar=1"])
+    with pytest.raises(CosimError, match="--set stop_time=abc: stop_time = 'abc': must be a number \\[s\\]"):
+        load_table(tmp_path / "s.toml", assignments=["stop_time=abc"])
+    with pytest.raises(UnknownNameError, match="no component 'a' in this scenario. Did you mean 'A'"):
+        load_table(tmp_path / "s.toml", {"components": {"a": {"start": {"x0": 1.0}}}})
+    with pytest.raises(UnknownNameError, match="components.A: unknown key 'strat'; did you mean 'start'"):
+        load_table(tmp_path / "s.toml", assignments=["components.A.strat.x0=1"])
+    table = load_table(tmp_path / "s.toml", {"stop_time": 2.0}, ["components.A.start.x0=3", "algorithm=gauss-seidel"])
+    assert (table["stop_time"], table["components"]["A"]["start"], table["algorithm"]) == (2.0, {"x0": 3}, "gauss-seidel")
+    with pytest.raises(CosimError, match="algorithm must be one of jacobi, gauss-seidel, got 'newton'"):
+        experiment_from_table(load_table(tmp_path / "s.toml", {"algorithm": "newton"}))
+
+
+def test_a_table_in_python_is_a_scenario_too(tmp_path):
+    (tmp_path / "M.fmu").write_bytes(b"")
+    exp = load_scenario({"name": "t", "step": 0.5, "stop_time": 1.0,
+                         "components": {"A": {"fmu": str(tmp_path / "M.fmu"), "start": {"x0": 1.0}}},
+                         "connections": {"A.y": "A.u"}})
+    assert (exp.name, exp.n_steps, exp.connections, exp.components[0].start) == ("t", 2, [("A.y", "A.u")], {"x0": 1.0})
+    with pytest.raises(UnknownNameError, match="unknown key 'stop'; did you mean 'step' or 'stop_time'"):
+        load_scenario({"step": 0.5, "stop": 1.0})
 
 
 def test_command_line_overrides_parse_as_toml():
@@ -147,22 +177,23 @@ def test_the_four_paper_runs_share_everything_but_the_controller():
                                     "plant.strain_follower": "DRC.strain_follower"}
         for key in ("step", "stop_time", "algorithm", "record"):
             assert t[key] == base[key]
-        assert (t["step"], t["stop_time"], t["algorithm"]) == (1e-3, 4.0, "jacobi")
-        start = t["components"]["DRC"]["start"]
-        assert (start["q_start"], start["q_end"], start["t_start"], start["t_motion"]) == (0.0, 0.7, 0.5, 0.6)
+        assert (t["step"], t["algorithm"]) == (1e-3, "jacobi")
+        start = resolve_presets("DRC", t["components"]["DRC"])
+        # the move is the paper's, written nowhere in the scenarios: it comes with the preset
+        for key in ("q_start", "q_end", "t_start", "t_motion", "profile"):
+            assert start[key] == getattr(PAPER_MOVE, key), key
         assert start["drc_enabled"] is (name != "inner")
         assert t["components"]["plant"] == base["components"]["plant"]
-    assert [tables[n]["components"]["DRC"]["start"]["preset"] for n in "abc"] == ["a", "b", "c"]
+    assert [tables[n]["components"]["DRC"]["preset"] for n in "abc"] == ["a", "b", "c"]
 
 
 def test_paper_presets_come_from_the_design_module():
-    from drc_fmu.control.design import PAPER_GAINS, fmu_start_values, parameter_set
+    from drc_fmu.control.design import PAPER_GAINS, preset_start_values
 
     exps = {n: load_scenario(SCENARIOS / f"paper_{n}.toml") for n in "abc"}
     for n, exp in exps.items():
         start = exp.components[0].start
-        expected = fmu_start_values(parameter_set(n))
-        assert start["k_crank"] == expected["k_crank"] and start["M_ER[3]"] == expected["M_ER[3]"]
+        assert start == dict(preset_start_values(n), drc_enabled=True)
     # the paper's gain ratios 160 : 125 : 100 survive the rescaling
     ratio = exps["a"].components[0].start["k_crank"] / exps["c"].components[0].start["k_crank"]
     assert ratio == pytest.approx(PAPER_GAINS["a"] / PAPER_GAINS["c"])

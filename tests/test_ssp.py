@@ -12,6 +12,8 @@ import pytest
 
 from helpers import PROJECT, run_json
 
+pytestmark = pytest.mark.fmu  # builds FMUs and runs them in subprocesses
+
 PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 SCENARIO = PROJECT / "cosim" / "scenarios" / "paper_b.toml"
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
@@ -27,10 +29,10 @@ def probe_ssp(tmp_path_factory):
     folder = tmp_path_factory.mktemp("probe_ssp")
     fmu = folder / "GlueProbe.fmu"
     FmuBuilder.build_FMU(PROBE, dest=fmu, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
-    return export({"components": [{"name": "a", "fmu": fmu, "start": {"gain": 2.0, "u": 1.0, "w": [3.0, 4.0],
-                                                                     "on": False}},
-                                  {"name": "b", "fmu": fmu, "start": {"gain": 0.5}}],
-                   "connections": [("a.y", "b.u")], "step": 0.1, "stop_time": 1.0}, folder / "probe.ssp")
+    return export({"components": {"a": {"fmu": fmu, "start": {"gain": 2.0, "u": 1.0, "w": [3.0, 4.0], "on": False}},
+                                  "b": {"fmu": fmu, "start": {"gain": 0.5}}},
+                   "connections": {"a.y": "b.u"}, "step": 0.1, "stop_time": 1.0, "name": "probe"},
+                  folder / "probe.ssp")
 
 
 def test_export_is_schema_valid_and_self_contained(probe_ssp):
