@@ -1,0 +1,427 @@
+"""README.md cannot drift: every command in it runs, writes what it says and prints what it shows.
+
+The test is driven by the README's content; the README follows these conventions:
+
+1. **Commands**: every line of a fenced ```` ```bash ```` block is a command (a trailing ``\\``
+   continues it; lines starting with ``#`` are comments). Commands run in README order, with bash,
+   in a temporary copy of the working tree (tracked and untracked files, not ignored ones) with
+   ``PYTHONPATH`` on that copy and the FMUs built there first (``drc-cosim build``), so
+   ``fmus/...`` paths resolve as in a fresh checkout. Each must exit 0 within :data:`TIMEOUT`.
+   The parts of an ``&&`` chain run one after the other; a part matching :data:`SUBSTITUTIONS`
+   is replaced by what the table says, with the reason stated there.
+2. **Files written**: the value of ``-o``, ``--out``, ``--output`` or ``--output-file`` of a
+   command, and every path in a comment ``# writes: PATH, PATH`` (globs allowed; on the command's
+   own line or the comment line right after it), must exist (non-empty) after the command ran.
+3. **Expected output**: a fenced block after a bash block (prose between is fine, no other
+   block) whose info string is ``LANG file=PATH`` is an excerpt of file PATH as that bash block
+   wrote it: its first line must equal the file's header line, and every other line must equal
+   the file's row with the same first value, each number to the digits printed. Info string
+   ``LANG stdout``: every non-blank line must appear in the block's standard output, numbers to
+   the digits printed. A block with any other info string is not checked.
+4. **Files shown**: a ```` ```toml ```` block whose first line is ``# PATH`` of a file in the
+   repository must parse to the same table as that file.
+5. **Python**: a ```` ```python ```` block runs as a script (``python3 -``) in the working copy;
+   ``python norun`` in the info string exempts it.
+6. **Tables**: a Markdown table right after the line ``<!-- check: PATH -->`` must match the
+   table in PATH (written by an earlier command, e.g. ``results/paper/summary.md``): each row by
+   its first cell, each column by its header text, numbers to the digits the README prints.
+
+"To the digits printed": a number shown with d decimals matches a value within half a unit of
+its last digit (``0.345`` matches 0.34484; ``-35`` in ``(-35 %)`` matches -35.4).
+"""
+
+from __future__ import annotations
+
+import csv
+import fnmatch
+import glob
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+README = Path(os.environ.get("DRC_README", REPO / "README.md"))
+"""The README checked; ``DRC_README=draft.md pytest tests/test_readme_commands.py`` checks a draft."""
+TIMEOUT = 600.0
+"""Seconds one command may take (``drc-cosim paper`` takes about 10 s here)."""
+
+
+# -- substitutions: what the test runs instead of a README command, and why -----------------------
+
+def _check_install(args: str, cwd: Path) -> list[str]:
+    """Instead of ``pip install [-e] '.[extras]'``: every requirement it names is already installed.
+
+    Installing would change the environment the rest of the suite runs in, and CI ran exactly this
+    install before the tests; what can drift is ``pyproject.toml`` against the environment.
+    """
+    from packaging.requirements import Requirement
+
+    target = next((a for a in shlex.split(args) if a.startswith(".")), None)
+    if target is None:
+        return [f"pip install {args}: no local project ('.' or '.[extras]') to check"]
+    extras = re.findall(r"[\w-]+", target[target.index("[") + 1:target.index("]")]) if "[" in target else []
+    project = tomllib.loads((cwd / target.split("[")[0] / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    problems = []
+    optional = project.get("optional-dependencies", {})
+    for extra in extras:
+        if extra not in optional:
+            problems.append(f"extra [{extra}] is not in pyproject.toml (has: {', '.join(optional)})")
+    for text in [*project.get("dependencies", []), *(r for e in extras for r in optional.get(e, []))]:
+        req = Requirement(text)
+        try:
+            version = metadata.version(req.name)
+        except metadata.PackageNotFoundError:
+            problems.append(f"{req} is not installed")
+            continue
+        if req.specifier and not req.specifier.contains(version, prereleases=True):
+            problems.append(f"{req}: installed {version}")
+    try:
+        metadata.version(project["name"])
+    except metadata.PackageNotFoundError:
+        problems.append(f"{project['name']} itself is not installed")
+    return problems
+
+
+SUBSTITUTIONS = [
+    # (regex on one command of an && chain, replacement: a shell command template or a check function
+    #  returning a list of problems, reason)
+    (r"^python3? -m pip install (?P<args>.+)$", _check_install,
+     "installing would change the environment under test; CI ran it; checked: what it installs is installed"),
+    (r"^python3? -m pytest\b(?P<args>.*)$", r"python3 -m pytest --collect-only -q -p no:cacheprovider\g<args>",
+     "the suite cannot run itself from inside itself; CI runs it; checked: it collects"),
+]
+
+
+# -- the README as steps --------------------------------------------------------------------------
+
+@dataclass
+class Block:
+    line: int                      # 1-based line of the opening fence
+    info: str                      # the info string: language, then attributes
+    text: str
+    outputs: list = field(default_factory=list)   # expected-output blocks after a bash block
+
+    @property
+    def lang(self) -> str:
+        return self.info.split()[0] if self.info.split() else ""
+
+    def attr(self, name: str) -> str | None:
+        for word in self.info.split()[1:]:
+            key, _, value = word.partition("=")
+            if key == name:
+                return value or ""
+        return None
+
+
+@dataclass
+class TableCheck:
+    line: int
+    path: str
+    rows: list[list[str]]          # header first
+
+
+FENCE = re.compile(r"^(`{3,})(.*)$")
+CHECK = re.compile(r"^<!--\s*check:\s*(\S+)\s*-->\s*$")
+
+
+def parse_readme(text: str) -> list:
+    """The README's fenced blocks and checked tables, in order; output blocks attached to their bash block."""
+    lines = text.splitlines()
+    steps, i, last_bash = [], 0, None
+    while i < len(lines):
+        m = FENCE.match(lines[i])
+        if m:
+            fence, info, start = m.group(1), m.group(2).strip(), i
+            i += 1
+            body = []
+            while i < len(lines) and not lines[i].startswith(fence):
+                body.append(lines[i])
+                i += 1
+            block = Block(start + 1, info, "\n".join(body) + "\n")
+            if block.lang == "bash":
+                steps.append(block)
+                last_bash = block
+            elif last_bash is not None and (block.attr("file") is not None or block.attr("stdout") is not None):
+                last_bash.outputs.append(block)
+            else:
+                steps.append(block)
+                last_bash = None
+        elif CHECK.match(lines[i]):
+            path, start = CHECK.match(lines[i]).group(1), i
+            i += 1
+            while i < len(lines) and not lines[i].strip():
+                i += 1
+            rows = []
+            while i < len(lines) and lines[i].lstrip().startswith("|"):
+                rows.append(lines[i])
+                i += 1
+            steps.append(TableCheck(start + 1, path, [_cells(r) for r in rows if not re.match(r"^\|[-:| ]+\|$", r)]))
+            continue
+        i += 1
+    return steps
+
+
+def _cells(row: str) -> list[str]:
+    return [c.strip() for c in row.strip().strip("|").split("|")]
+
+
+def commands(bash: str) -> list[tuple[str, list[str]]]:
+    """(command, paths from '# writes:' comments) for each logical line of a bash block."""
+    out, pending = [], ""
+    for raw in bash.splitlines():
+        line = raw.rstrip()
+        if pending:
+            line = pending + " " + line.lstrip()
+            pending = ""
+        if line.endswith("\\"):
+            pending = line[:-1].rstrip()
+            continue
+        stripped = line.strip()
+        if not stripped:
+            continue
+        writes = re.search(r"#\s*writes:\s*(.+)$", stripped)
+        paths = [p.strip() for p in re.split(r"[,\s]+", writes.group(1)) if p.strip()] if writes else []
+        if stripped.startswith("#"):
+            if out and paths:
+                out[-1][1].extend(paths)
+            continue
+        out.append((stripped, paths))
+    return out
+
+
+def split_chain(command: str) -> list[str]:
+    """The parts of an ``a && b`` chain (``&&`` inside quotes does not split)."""
+    parts, current, quote = [], [], None
+    i = 0
+    while i < len(command):
+        ch = command[i]
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif command.startswith("&&", i):
+            parts.append("".join(current).strip())
+            current = []
+            i += 2
+            continue
+        current.append(ch)
+        i += 1
+    parts.append("".join(current).strip())
+    return [p for p in parts if p]
+
+
+def written_paths(command: str) -> list[str]:
+    """Values of the output options of `command` (not for pip or pytest, whose -o means otherwise)."""
+    try:
+        words = shlex.split(command, comments=True)
+    except ValueError:
+        return []
+    if any(w in ("pip", "pytest") for w in words[:4]):
+        return []
+    return [words[k + 1] for k, w in enumerate(words[:-1]) if w in ("-o", "--out", "--output", "--output-file")]
+
+
+# -- comparing numbers to the digits printed ------------------------------------------------------
+
+NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+
+
+def half_unit(shown: str) -> float:
+    """Half a unit of the last digit of `shown` ("0.345" -> 5e-4, "1.5e-3" -> 5e-5, "120" -> 0.5)."""
+    mantissa, _, exponent = shown.lower().lstrip("+-").partition("e")
+    decimals = len(mantissa.partition(".")[2]) if "." in mantissa else 0
+    return 0.5 * 10.0 ** (int(exponent or 0) - decimals)
+
+
+def matches(shown: str, actual: str) -> bool:
+    """Same text around the numbers, and each number of `actual` within half a unit of `shown`'s."""
+    shown_nums, actual_nums = NUMBER.findall(shown), NUMBER.findall(actual)
+    if " ".join(NUMBER.split(shown)).split() != " ".join(NUMBER.split(actual)).split():
+        return False
+    if len(shown_nums) != len(actual_nums):
+        return False
+    return all(abs(float(a) - float(s)) <= half_unit(s) * (1 + 1e-9) + 1e-300 for s, a in zip(shown_nums, actual_nums))
+
+
+# -- running --------------------------------------------------------------------------------------
+
+STEPS = parse_readme(README.read_text(encoding="utf-8")) if README.exists() else []
+
+
+def _copy_tree(dest: Path) -> None:
+    try:
+        listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=REPO,
+                                capture_output=True, check=True).stdout.decode().split("\0")
+    except (OSError, subprocess.CalledProcessError):
+        shutil.copytree(REPO, dest, dirs_exist_ok=True, ignore=shutil.ignore_patterns(
+            ".git", "__pycache__", "*.fmu", "out", "results", ".pytest_cache"))
+        return
+    for name in filter(None, listed):
+        src = REPO / name
+        if src.is_file() and not fnmatch.fnmatch(name, "*.fmu"):
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / name)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """A copy of the working tree with the FMUs built in it, and the environment commands run in."""
+    root = tmp_path_factory.mktemp("readme")
+    _copy_tree(root)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
+               MPLBACKEND="Agg")
+    proc = subprocess.run("drc-cosim build", shell=True, cwd=root, env=env, capture_output=True, text=True,
+                          timeout=TIMEOUT)
+    assert proc.returncode == 0, f"drc-cosim build in the working copy failed:\n{proc.stdout}\n{proc.stderr}"
+    return root, env
+
+
+def _run(part: str, root: Path, env: dict) -> tuple[str, str]:
+    """Run one command (after substitution); return (stdout, what was run); fail with the output."""
+    for pattern, replacement, reason in SUBSTITUTIONS:
+        m = re.match(pattern, part)
+        if m:
+            if callable(replacement):
+                problems = replacement(m.group("args"), root)
+                assert not problems, f"{part!r} ({reason}):\n  " + "\n  ".join(problems)
+                return "", f"checked: {part}"
+            part = m.expand(replacement)
+            break
+    proc = subprocess.run(["bash", "-c", part], cwd=root, env=env, capture_output=True, text=True, timeout=TIMEOUT)
+    assert proc.returncode == 0, (f"README command exited {proc.returncode}: {part}\n--- stdout\n{proc.stdout[-4000:]}"
+                                  f"\n--- stderr\n{proc.stderr[-4000:]}")
+    return proc.stdout, part
+
+
+def _assert_written(path: str, root: Path, command: str) -> None:
+    hits = [Path(p) for p in glob.glob(str(root / path))]
+    assert hits, f"{command!r} should write {path}, which does not exist"
+    for p in hits:
+        assert (p.is_dir() and any(p.iterdir())) or (p.is_file() and p.stat().st_size > 0), f"{path} is empty"
+
+
+def _check_file_excerpt(block: Block, root: Path) -> None:
+    path = root / block.attr("file")
+    assert path.is_file(), f"README line {block.line}: the excerpt's file {block.attr('file')} was not written"
+    shown = list(csv.reader(ln for ln in block.text.splitlines() if ln.strip()))
+    header, *rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
+    assert shown[0] == header, f"README line {block.line}: header {shown[0]}, {block.attr('file')} has {header}"
+    first = {}
+    for row in rows:
+        first.setdefault(row[0], row)  # a time written twice (an event) is shown by its first row
+    for row in shown[1:]:
+        candidates = [r for k, r in first.items() if matches(row[0], k)]
+        assert candidates, f"README line {block.line}: no row with first value {row[0]} in {block.attr('file')}"
+        assert any(len(r) == len(row) and all(matches(s, a) for s, a in zip(row, r)) for r in candidates), (
+            f"README line {block.line}: shown {','.join(row)}, {block.attr('file')} has {','.join(candidates[0])}")
+
+
+def _check_stdout(block: Block, stdout: str) -> None:
+    produced = stdout.splitlines()
+    for row in (ln for ln in block.text.splitlines() if ln.strip()):
+        assert any(matches(row, ln) for ln in produced), (
+            f"README line {block.line}: {row!r} not in the output:\n{stdout[-3000:]}")
+
+
+def _check_table(step: TableCheck, root: Path) -> None:
+    path = root / step.path
+    assert path.is_file(), f"README line {step.line}: {step.path} was not written by an earlier command"
+    tables = [[_cells(ln) for ln in group.splitlines() if not re.match(r"^\|[-:| ]+\|$", ln)]
+              for group in re.findall(r"(?:^\|.*\|\s*$\n?)+", path.read_text(encoding="utf-8"), re.M)]
+    assert tables, f"{step.path} holds no Markdown table"
+    header, *rows = tables[0]
+    readme_header, *readme_rows = step.rows
+    missing = [h for h in readme_header[1:] if h not in header]
+    assert not missing, f"README line {step.line}: columns {missing} are not in {step.path} ({header})"
+    by_label = {r[0]: r for r in rows}
+    for row in readme_rows:
+        assert row[0] in by_label, f"README line {step.line}: row {row[0]!r} not in {step.path} ({list(by_label)})"
+        theirs = by_label[row[0]]
+        for h, cell in zip(readme_header[1:], row[1:]):
+            actual = theirs[header.index(h)]
+            assert matches(cell, actual), f"README line {step.line}, {row[0]} / {h}: README {cell!r}, {step.path} {actual!r}"
+
+
+def _step_id(step) -> str:
+    if isinstance(step, TableCheck):
+        return f"L{step.line}-table-{step.path}"
+    first = step.text.strip().splitlines()[0][:40] if step.text.strip() else ""
+    return f"L{step.line}-{step.lang}-{first}"
+
+
+CHECKED = [s for s in STEPS if isinstance(s, TableCheck) or s.lang in ("bash", "python")
+           or (s.lang == "toml" and s.text.lstrip().startswith("#"))]
+
+
+def test_readme_has_commands_to_check():
+    assert any(isinstance(s, Block) and s.lang == "bash" and commands(s.text) for s in STEPS), \
+        "README.md has no ```bash block with a command"
+
+
+@pytest.mark.fmu  # builds FMUs and runs the commands as subprocesses
+@pytest.mark.slow
+@pytest.mark.parametrize("step", CHECKED, ids=[_step_id(s) for s in CHECKED])
+def test_readme_step(step, work):
+    root, env = work
+    if isinstance(step, TableCheck):
+        _check_table(step, root)
+    elif step.lang == "toml":
+        path = step.text.lstrip().splitlines()[0].lstrip("#").strip()
+        assert (root / path).is_file(), f"README line {step.line}: the TOML block names {path}, which does not exist"
+        assert tomllib.loads(step.text) == tomllib.loads((root / path).read_text(encoding="utf-8")), (
+            f"README line {step.line}: the TOML block differs from {path}")
+    elif step.lang == "python":
+        if step.attr("norun") is not None:
+            pytest.skip("python norun: the README marks this block as not runnable")
+        proc = subprocess.run([sys.executable, "-"], input=step.text, cwd=root, env=env, capture_output=True,
+                              text=True, timeout=TIMEOUT)
+        assert proc.returncode == 0, f"README line {step.line}: the Python block failed:\n{proc.stderr[-4000:]}"
+    else:
+        stdout = []
+        for command, writes in commands(step.text):
+            for part in split_chain(command):
+                out, ran = _run(part, root, env)
+                stdout.append(out)
+                for path in written_paths(ran):
+                    _assert_written(path, root, part)
+            for path in writes:
+                _assert_written(path, root, command)
+        for block in step.outputs:
+            if block.attr("file") is not None:
+                _check_file_excerpt(block, root)
+            else:
+                _check_stdout(block, "".join(stdout))
+
+
+# -- the checker itself, on made-up README text (no commands run) ---------------------------------
+
+def test_parser_reads_commands_outputs_and_table_checks():
+    text = ("intro\n```bash\nfmpy simulate a.fmu \\\n    --output-file x.csv  # writes: y.csv\n# a comment\n"
+            "drc-cosim paper -o out && echo done\n```\nSome prose.\n```csv file=x.csv\ntime,q\n0.5,0\n```\n"
+            "<!-- check: out/summary.md -->\n\n| run | a [s] |\n|---|---|\n| r1 | 0.345 |\n")
+    bash, table = parse_readme(text)
+    assert [c for c, _ in commands(bash.text)] == ["fmpy simulate a.fmu --output-file x.csv  # writes: y.csv",
+                                                   "drc-cosim paper -o out && echo done"]
+    assert commands(bash.text)[0][1] == ["y.csv"]
+    assert split_chain("a 'x && y' && b") == ["a 'x && y'", "b"]
+    assert written_paths("fmpy simulate a.fmu --output-file x.csv  # writes: y.csv") == ["x.csv"]
+    assert written_paths("python3 -m pytest -o addopts=") == []
+    assert [b.attr("file") for b in bash.outputs] == ["x.csv"]
+    assert table.path == "out/summary.md" and table.rows == [["run", "a [s]"], ["r1", "0.345"]]
+
+
+def test_numbers_match_to_the_digits_printed_and_text_exactly():
+    assert matches("0.345", "0.34484") and not matches("0.345", "0.3456")
+    assert matches("98.0 (-35 %)", "98.02 (-34.8 %)") and not matches("98.0 (-35 %)", "98.0 (-36 %)")
+    assert matches("0.00785986", "0.007859857") and not matches("0.00785986", "0.0078599")
+    assert not matches("peak 1.0 s", "peak 1.0 ms")
+    assert half_unit("1.5e-3") == pytest.approx(5e-5) and half_unit("120") == 0.5
