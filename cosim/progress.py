@@ -100,7 +100,10 @@ class Progress:
         with self._lock:
             if self._closed:
                 return
-            self._state[str(name)] = (int(k), int(n))
+            state = (int(k), int(n))
+            if self._state.get(str(name)) == state:  # a repeated report (the master's final one) adds nothing
+                return
+            self._state[str(name)] = state
             self._dirty = True
             if self.tty:
                 now = time.monotonic()

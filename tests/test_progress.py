@@ -27,6 +27,7 @@ def test_plain_stream_gets_a_start_line_quarter_lines_and_no_carriage_return():
     p = Progress(["drc_b"], stream=out)
     assert not p.tty
     _run(p, "drc_b")
+    p.update("drc_b", 4000, 4000)  # the master reports the last step again at the end: no second end line
     p.close()
     text = out.getvalue()
     assert "\r" not in text
