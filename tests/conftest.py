@@ -8,10 +8,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests import helpers
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    """Both FMUs freshly built once per test session into a temporary folder."""
-    from drc_fmu.fmi.build import MODEL_SCRIPTS, FMUS, build
+    """Every FMU the project registers (drc_fmu.fmi.build.FMUS), freshly built once per test session.
+
+    A registered FMU that cannot be built (its script renamed, a build error) fails every test
+    that needs an FMU, with the reason: nothing the project builds is ever skipped for being missing.
+    """
+    from drc_fmu.fmi.build import FMUS, build
 
     out = tmp_path_factory.mktemp("fmus")
-    names = [name for name, script in FMUS.items() if (MODEL_SCRIPTS / script).exists()]
-    build(names, out=out, force=True, quiet=True)
+    try:
+        built = build(list(FMUS), out=out, force=True, quiet=True)
+    except Exception as exc:
+        pytest.fail(f"building the FMUs {', '.join(FMUS)} failed: {type(exc).__name__}: {exc}", pytrace=True)
+    missing = [name for name in FMUS if not (out / f"{name}.fmu").is_file()]
+    assert not missing, f"the build reported {built} but did not write {', '.join(missing)} into {out}"
     return out

@@ -51,64 +51,29 @@ def fmpy_cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
-# Python source that loads one FMU through FMPy's FMU2Slave, for the subprocess drivers
-# (format with fmu=<path>): md, vr, types, LOG ([instance, status, message]), new(name),
-# put(f, {name: value}), init(f, values), call(fn) -> [status, error messages], get(f, names),
-# run(f, t0, n, h, watch, inputs) -> rows of the watched outputs.
-FMU_PRELUDE = """
-import json, math, sys
-from fmpy import read_model_description, extract, calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackLoggerTYPE, fmi2CallbackFunctions,
-                       fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE)
-FMU = r"{fmu}"
-md = read_model_description(FMU)
-vr = {{v.name: v.valueReference for v in md.modelVariables}}
-types = {{v.name: v.type for v in md.modelVariables}}
-unzipped = extract(FMU)
-LOG = []
-def _logger(env, name, status, category, message):
-    LOG.append([name.decode(), int(status), message.decode()])
-cb = fmi2CallbackFunctions()
-cb.logger = fmi2CallbackLoggerTYPE(_logger)
-cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+DRIVERS = PROJECT / "tests" / "drivers"
+"""Driver programs the FMU tests run in fresh interpreters: real modules, also runnable as scripts."""
 
-def new(name):
-    f = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=name)
-    f.instantiate(callbacks=cb, loggingOn=True)
-    return f
 
-def put(f, values):
-    for k, v in values.items():
-        {{"Real": f.setReal, "Boolean": f.setBoolean, "String": f.setString,
-          "Integer": f.setInteger}}[types[k]]([vr[k]], [v])
+def run_driver(script: str, *args: str, timeout: float = 600, check: bool = True) -> subprocess.CompletedProcess:
+    """Run ``tests/drivers/<script>.py ARGS`` in a fresh interpreter from the project folder."""
+    proc = subprocess.run([sys.executable, str(DRIVERS / f"{script}.py"), *args], cwd=PROJECT, capture_output=True,
+                          text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"driver {script} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
 
-def init(f, values=None):
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    put(f, values or {{}})
-    f.exitInitializationMode()
 
-def call(fn):
-    n = len(LOG)
-    try:
-        fn(); status = 0
-    except Exception as exc:
-        status = getattr(exc, "status", -1)
-    return [status, [m for _, s, m in LOG[n:] if s >= 2]]
-
-def get(f, names):
-    return [f.getReal([vr[n]])[0] for n in names]
-
-def run(f, t0, n, h, watch, inputs=None):
-    rows = []
-    for k in range(n):
-        t = t0 + k * h
-        if inputs:
-            put(f, inputs(t))
-        f.doStep(t, h)
-        rows.append(get(f, watch))
-    return rows
-out = {{}}
-"""
+# The opening of a driver that loads one FMU (format with fmu=<path>): binds the session of
+# `tests/drivers/fmu_session.py` (md, vr, types, LOG, new, put, init, call, get, run; see there) and
+# an empty `out`. The body that follows is the test's own scenario.
+FMU_PRELUDE = (
+    "import json, math, sys\n"
+    f"sys.path.insert(0, {str(DRIVERS)!r})\n"
+    "from fmu_session import open_fmu\n"
+    "_session = open_fmu(r\"{fmu}\")\n"
+    "md, vr, types, LOG = _session.md, _session.vr, _session.types, _session.LOG\n"
+    "new, put, init, call, get, run = (_session.new, _session.put, _session.init, _session.call, _session.get,\n"
+    "                                  _session.run)\n"
+    "out = {{}}\n"
+)

@@ -24,10 +24,7 @@ H = 1e-3
 
 @pytest.fixture(scope="module")
 def fmus(fmu_dir) -> Path:
-    for name in ("DelayedReferenceControl", "FlexibleFourBar"):
-        if not (fmu_dir / f"{name}.fmu").exists():
-            pytest.skip(f"{name}.fmu is not buildable yet")
-    return fmu_dir
+    return fmu_dir   # both FMUs, built once per session (a build failure fails these tests: conftest)
 
 
 def cosim(fmus: Path, out: Path, run: str, stop: float, *extra: str) -> tuple:
@@ -46,6 +43,7 @@ def runs(fmus, tmp_path_factory):
     return {"inner": cosim(fmus, out, "inner", 2.0)[0], "b": cosim(fmus, out, "b", 4.0)[0]}
 
 
+@pytest.mark.fmu
 def test_drc_lowers_the_peak_dynamic_strain_of_both_gauges(runs):
     tables = static_strain_tables()
     window = {k: r.time <= 2.0 for k, r in runs.items()}
@@ -55,6 +53,7 @@ def test_drc_lowers_the_peak_dynamic_strain_of_both_gauges(runs):
         assert peaks["b"] < 0.9 * peaks["inner"], (gauge, peaks)
 
 
+@pytest.mark.fmu
 def test_tau_is_zero_until_the_motion_starts_and_the_inner_loop_has_none(runs):
     b = runs["b"]
     before = b.time <= 0.5
@@ -65,6 +64,7 @@ def test_tau_is_zero_until_the_motion_starts_and_the_inner_loop_has_none(runs):
     np.testing.assert_allclose(b["DRC.l"], b.time - b["DRC.tau"], atol=1e-12)
 
 
+@pytest.mark.fmu
 def test_crank_ends_at_the_target(runs):
     b = runs["b"]
     assert abs(b["plant.q"][-1] - 0.7) < 1e-3
@@ -81,6 +81,7 @@ def python_run(preset: str, drc_enabled: bool, steps: int, h: float = H) -> dict
     return simulate(replace(parameter_set(preset), drc_enabled=drc_enabled), stop_time=steps * h, h=h)
 
 
+@pytest.mark.fmu
 def test_master_equals_the_python_closed_loop(fmus, tmp_path):
     res, status = cosim(fmus, tmp_path, "b", 1.0)
     assert status["algorithm"] == "jacobi" and status["steps"] == 1000
@@ -92,6 +93,7 @@ def test_master_equals_the_python_closed_loop(fmus, tmp_path):
         np.testing.assert_allclose(res[name], ref[name], rtol=0, atol=1e-15, err_msg=name)
 
 
+@pytest.mark.fmu
 def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
     import csv
 
@@ -153,25 +155,15 @@ def test_tare_is_an_input_transform_of_the_drc():
     assert raw["DRC.tau"].max() > 1.5 * tared["DRC.tau"].max() > 0.0
 
 
+@pytest.mark.fmu
 def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
     """pythonfmu FMUs segfault when instantiated again from a fresh unzip folder in the same process;
     the master unzips each FMU once per process (cosim.component.unzipped)."""
-    from helpers import run_json
+    from helpers import run_driver
 
-    out = run_json(f"""
-        import json
-        from cosim.master import run
-        from cosim.results import read_csv
-        from cosim.scenario import load_scenario
-        finals = []
-        for k in range(3):
-            exp = load_scenario("paper_b", output_dir=r"{tmp_path}/run{{k}}".format(k=k), fmu_dir=r"{fmus}")
-            exp.stop_time = 0.6
-            res = run(exp, log_sink=None)
-            assert res.completed, res.failure
-            finals.append(float(read_csv(res.output)["DRC.tau"][-1]))
-        print(json.dumps(finals))
-    """)
+    proc = run_driver("repeat_scenario", "paper_b", "--fmu-dir", str(fmus), "--out", str(tmp_path), "--times", "3",
+                      "--stop-time", "0.6", "--signal", "DRC.tau")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert len(out) == 3 and out[0] == out[1] == out[2] > 0.0
 
 
