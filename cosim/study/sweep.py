@@ -40,7 +40,8 @@ def _task(point):
 
 
 def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: int | None = None,
-              stop_time: float | None = None, quiet: bool = False, plain: bool = False) -> list[dict]:
+              stop_time: float | None = None, quiet: bool = False, plain: bool = False,
+              client=None) -> list[dict]:
     """Run every ``(method, condition)`` of `points` not yet in `results`; return all their records.
 
     Parameters
@@ -57,6 +58,8 @@ def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: i
         Run length [s] (default `cosim.study.runner.STOP_TIME`).
     plain : bool
         Run in this process, without Dask (the baseline of benchmarks/bench_dask.py).
+    client : dask.distributed.Client, optional
+        Use this client (see :func:`dask_client`) instead of starting a cluster for this sweep.
     """
     from .runner import STOP_TIME
 
@@ -86,7 +89,8 @@ def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: i
             for k, point in enumerate(todo, 1):
                 keep(_task(point), k)
         else:
-            _run_on_dask(todo, keep, scheduler, workers)
+            with (dask_client(scheduler, workers) if client is None else _borrowed(client)) as c:
+                _run_on_dask(todo, keep, c)
     progress.close()
     wall = time.perf_counter() - t0
     failed = sum(1 for p in todo if done[point_id(p[0], p[1])].get("error"))
@@ -95,22 +99,49 @@ def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: i
     return [done[i] for i in wanted]
 
 
-def _run_on_dask(todo, keep, scheduler, workers) -> None:
-    from dask.distributed import Client, LocalCluster, as_completed
+class _borrowed:
+    def __init__(self, client):
+        self.client = client
 
-    cluster = None
-    if scheduler:
-        client = Client(scheduler)
-    else:
-        n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
-        client = Client(cluster)
-    try:
-        futures = client.map(_task, todo, pure=False)
-        for k, future in enumerate(as_completed(futures), 1):
-            keep(future.result(), k)
-            future.release()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    def __enter__(self):
+        return self.client
+
+    def __exit__(self, *exc):
+        return False
+
+
+class dask_client:
+    """``with dask_client(scheduler, workers) as client``: an existing scheduler or a LocalCluster.
+
+    LocalCluster: `workers` single-threaded worker processes (default: every core), no dashboard.
+    """
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+        self.scheduler, self.workers = scheduler, workers
+        self.cluster = self.client = None
+
+    def __enter__(self):
+        from dask.distributed import Client, LocalCluster
+
+        if self.scheduler:
+            self.client = Client(self.scheduler)
+        else:
+            n = self.workers or os.cpu_count() or 1
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            self.client = Client(self.cluster)
+        return self.client
+
+    def __exit__(self, *exc):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+
+def _run_on_dask(todo, keep, client) -> None:
+    from dask.distributed import as_completed
+
+    futures = client.map(_task, todo, pure=False)
+    for k, future in enumerate(as_completed(futures), 1):
+        keep(future.result(), k)
+        future.release()
