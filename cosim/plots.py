@@ -128,7 +128,7 @@ def fig4_crank_angle(runs, signals, move: Mapping, band: float):
                                  fontsize="small")
     axes[0].add_artist(runs_legend)
     styles = [Line2D([], [], color="0.2", lw=1.1, ls="--", dashes=(4, 2.5),
-                     label="reference q_ref* (DRC output; the plan when alone)"),
+                     label="reference q_ref* (delayed plan; the plan itself when alone)"),
               Line2D([], [], color="0.2", lw=3.4, alpha=0.35, label="actual crank angle q (plant)")]
     axes[0].legend(handles=styles, loc="center right", fontsize="small")
     (x0, x1), (y0, y1) = zoom_window(move, runs, signals, band)
@@ -173,7 +173,8 @@ def fig_strain(number: int, gauge: str, runs, signals, static: list):
         for (label, res), color in zip(runs, COLORS):
             ax.plot(res[ts], STRAIN_SCALE * res[col], color=color, lw=1.0, label=label)
         ax.set(xlabel="time [s]", ylabel=f"total strain {unit}",
-               title="the table's metrics use dynamic strain (total - static gravity strain)")
+               title="not what the metrics measure: they use dynamic strain (total - static gravity strain)")
+        ax.title.set_fontsize("medium")
         ax.legend(loc="best", fontsize="small")
         ax.grid(alpha=0.3)
         return fig
