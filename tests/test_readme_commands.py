@@ -425,3 +425,25 @@ def test_numbers_match_to_the_digits_printed_and_text_exactly():
     assert matches("0.00785986", "0.007859857") and not matches("0.00785986", "0.0078599")
     assert not matches("peak 1.0 s", "peak 1.0 ms")
     assert half_unit("1.5e-3") == pytest.approx(5e-5) and half_unit("120") == 0.5
+
+
+def test_table_and_excerpt_checks_catch_a_drifted_number(tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "summary.md").write_text(
+        "# Metrics\n\n| run | peak [µε] | tau [s] |\n|---|---|---|\n| inner | 150.3 | 0.000 |\n"
+        "| DRC b | 98.1 (-35 %) | 0.148 |\n\nnotes\n", encoding="utf-8")
+    (tmp_path / "x.csv").write_text('"time","q"\n0.5,0.0\n0.7,0.0078598612\n', encoding="utf-8")
+    good = TableCheck(1, "out/summary.md", [["run", "tau [s]", "peak [µε]"], ["DRC b", "0.148", "98.1 (-35 %)"]])
+    _check_table(good, tmp_path)
+    for bad in ([["run", "tau [s]"], ["DRC b", "0.149"]], [["run", "tau [ms]"], ["DRC b", "148"]],
+                [["run", "tau [s]"], ["DRC c", "0.148"]]):
+        with pytest.raises(AssertionError):
+            _check_table(TableCheck(1, "out/summary.md", bad), tmp_path)
+    _check_file_excerpt(Block(1, "csv file=x.csv", "time,q\n0.7,0.00785986\n"), tmp_path)
+    with pytest.raises(AssertionError, match="shown 0.7,0.0078598"):
+        _check_file_excerpt(Block(1, "csv file=x.csv", "time,q\n0.7,0.0078598\n"), tmp_path)
+    with pytest.raises(AssertionError, match="no row"):
+        _check_file_excerpt(Block(1, "csv file=x.csv", "time,q\n0.9,0.7\n"), tmp_path)
+    _check_stdout(Block(1, "text stdout", "drc_b: 4000 steps\n"), "x\ndrc_b: 4000 steps\n")
+    with pytest.raises(AssertionError):
+        _check_stdout(Block(1, "text stdout", "drc_b: 4000 steps\n"), "drc_b: 3999 steps\n")
