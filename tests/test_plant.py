@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 
 from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS
 from drc_fmu.plant.integrators import GeneralizedAlpha
 from drc_fmu.control.motion import MotionLaw
 from drc_fmu.plant.model import OUTPUTS, Plant, nonlinear_system, simulate
 from drc_fmu.plant.reference import simulate_reference
 
 GAUGES = ("strain_crank", "strain_follower", "strain_coupler")
+PAPER_MESH = FourBarParams(elements=PAPER_ELEMENTS)
 
 
 def test_energy_balance_of_the_free_undamped_four_bar():
@@ -92,12 +94,15 @@ def maneuver():
     law = MotionLaw(q_start=0.0, q_end=0.7, t_start=0.05, t_motion=0.6, accel_fraction=1.0 / 3.0)
     reference = lambda t: law.at(t)[0]
     t_end = 0.78  # past the follower's peak after the stop
-    return reference, t_end, simulate(Plant("nonlinear"), reference, t_end)
+    return reference, t_end, simulate(Plant("nonlinear", params=PAPER_MESH), reference, t_end)
 
 
+@pytest.mark.slow   # ~11 s: the Radau reference (implicit, 16 DOFs + drive) is the expensive part
 def test_peak_strains_within_one_percent_of_radau(maneuver):
+    """The integrator against Radau on the same model: on the paper's e = 15 mesh, where Radau is
+    affordable (20 s on the finer default mesh against 3 s here); the mesh does not enter the comparison."""
     reference, t_end, plant = maneuver
-    radau = simulate_reference(reference, t_end, atol_scale=100.0)
+    radau = simulate_reference(reference, t_end, params=PAPER_MESH, atol_scale=100.0)
     for gauge in GAUGES:
         peak = np.abs(plant[gauge]).max()
         peak_dynamic = np.abs(plant[gauge] - plant[gauge][0]).max()
