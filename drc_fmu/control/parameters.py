@@ -51,6 +51,15 @@ PLAN_INPUTS = (Param("q_plan", 0.0, unit="rad", description="planned position wr
                Param("qd_plan", 0.0, unit="rad/s", description="planned velocity dq_plan/dt"))
 """Declarations of the planner inputs (planner-input mode only; finite values)."""
 
+OUTPUT_SIGNALS = (
+    Param("q_ref", 0.0, unit="rad", description="delayed position reference q_plan(l)"),
+    Param("qd_ref", 0.0, unit="rad/s", description="its time derivative beta dl/dt"),
+    Param("tau", 0.0, unit="s", description="time delay"),
+    Param("l", 0.0, unit="s", description="action reference parameter t - tau"),
+    Param("beta", 0.0, unit="rad/s", description="planned velocity dq_plan/dl at l"),
+)
+"""Declarations of the outputs (q_ref, qd_ref, beta: one per actuator)."""
+
 _MOTION = {p.name: p for p in declared(MotionLaw)}
 
 

@@ -1,0 +1,88 @@
+/* The Delayed Reference Control law (docs/drc.md): the maths, no FMI.
+ *
+ *   dtau/dt = -I_cut tau - (beta^T A eps) / (beta^T C beta + psi),  A = A_dir diag(k),
+ *   l = t - tau,  q_ref = q_plan(l),  beta = dq_plan/dl (l),  qd_ref = beta dl/dt,
+ *
+ * as a digital controller: explicit RK4 on the grid t_n = t0 + n * sample_period,
+ * the inputs of a communication step held over its sample intervals. It is the
+ * C twin of the Python reference implementation drc_fmu/control/drc.py and
+ * drc_fmu/control/plan_history.py, written in the same order of floating-point
+ * operations (compile with -ffp-contract=off), so both agree to round-off.
+ *
+ * r (DRC_R), n (DRC_N), the plan source (DRC_PLAN_INPUT) and the history size
+ * (DRC_HISTORY) are fixed at build time by the generated drc_config.h.
+ */
+#ifndef DRC_LAW_H
+#define DRC_LAW_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "drc_config.h"
+
+/* The controller's parameters (FMU parameters, copied in at initialization). */
+typedef struct {
+    double k[DRC_N];               /* per-gauge gains */
+    double A_dir[DRC_R][DRC_N];    /* M_ER^T Omega G_dir */
+    double C[DRC_R][DRC_R];        /* M_ER^T Omega M_ER */
+    double I_cut;                  /* rad/s */
+    double psi;
+    int drc_enabled;
+    double q_start[DRC_R];         /* rad; planner mode: the position before the first plan sample */
+    double q_end[DRC_R];           /* rad (built-in plan) */
+    double t_start, t_motion;      /* s (built-in plan) */
+    int profile;                   /* index into DRC_PROFILE_NAMES (built-in plan) */
+    double accel_fraction;
+    double sample_period;          /* s */
+} DrcParams;
+
+/* One joint of the built-in plan: constants of its motion law. */
+typedef struct {
+    double q_start, q_end, dq, a, vmax, amax;   /* the law's shape constants */
+    double scale, k_acc, k_cruise;              /* the velocity function's constants */
+} DrcJoint;
+
+typedef struct {
+    DrcParams p;
+    /* derived once */
+    double A[DRC_R][DRC_N];        /* A_dir diag(k) */
+    double decay;                  /* one RK4 step of dtau/dt = -I_cut tau */
+    DrcJoint joint[DRC_R];
+    double t_end;
+    /* state */
+    double t0;
+    int64_t n;                     /* index of the latest sample instant */
+    double tau;                    /* tau at t_n */
+    int latched_valid;             /* w held over [t_n, t_n+1] has been read */
+    double latched[DRC_R];
+    double held[DRC_R];            /* w held over [t_n-1, t_n] */
+#if DRC_PLAN_INPUT
+    /* plan history: a ring of the last DRC_HISTORY samples */
+    double ht[DRC_HISTORY];
+    double hq[DRC_HISTORY][DRC_R];
+    double hqd[DRC_HISTORY][DRC_R];
+    int h_first;                   /* ring index of the oldest sample */
+    int h_count;
+    int h_dropped;                 /* a sample has fallen out of the ring */
+#endif
+} DrcLaw;
+
+/* Cross-parameter checks (each scalar's range is checked by the FMI glue from the
+ * generated table): C symmetric positive semi-definite; a built-in plan that moves.
+ * Returns 0, or 1 with a message in msg. */
+int drc_check(const DrcParams *p, char *msg, size_t len);
+
+/* Derived constants and the state at t0 (tau = 0). */
+void drc_init(DrcLaw *law, const DrcParams *p, double t0);
+
+/* Advance from t by h [s] with the inputs of this step: eps[n] strains; planner mode
+ * q_plan[r], qd_plan[r] (else NULL). Returns 0, or 1 with a message (state unchanged
+ * except, planner mode, the history may have lost its oldest sample). */
+int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q_plan,
+             const double *qd_plan, char *msg, size_t len);
+
+/* Outputs at the latest sample instant. Returns 0, or 1 with a message. */
+int drc_outputs(const DrcLaw *law, double *q_ref, double *qd_ref, double *tau, double *l,
+                double *beta, char *msg, size_t len);
+
+#endif

@@ -1,0 +1,671 @@
+/* FMI 2.0 co-simulation interface of the DRC law (drc_law.c): the FMI rules, no maths.
+ *
+ * The variable table (value references, names, types, causalities, start values,
+ * ranges) is the X-macro DRC_VARIABLES of the generated drc_config.h, written by
+ * drc_fmu/fmi/native_build.py from the parameter declaration
+ * (drc_fmu/control/parameters.py): the one home of every name and range. Every
+ * value is stored in one array indexed by value reference (Booleans as 0/1, the
+ * String `profile` as the index of its choice).
+ *
+ * Rules (docs/drc.md, "FMI behaviour"): a bad value in fmi2Set* (NaN, inf, out of
+ * range, unknown choice, wrong type or causality), a call out of order, a zero or
+ * negative step and a communication point that is not the FMU's time return
+ * fmi2Error and log the reason (variable, value, allowed range); the instance then
+ * accepts only getters, fmi2SetFMUstate, fmi2Reset and fmi2FreeInstance, as FMI 2.0
+ * prescribes after fmi2Error. The FMU state is the whole DrcState struct, so
+ * fmi2GetFMUstate / fmi2SetFMUstate and their serialized form replay bit-exactly.
+ * No global mutable data: any number of instances per process.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "drc_config.h"
+#include "drc_law.h"
+
+/* A tool compiling the source FMU may define FMI2_FUNCTION_PREFIX; the header then renames
+ * every fmi2 function below. The linux64 binary exports the plain names. */
+#include "fmi2Functions.h"
+
+/* ------------------------------------------------------------ variable table */
+enum { DRC_REAL, DRC_BOOLEAN, DRC_STRING };
+enum { DRC_INPUT, DRC_OUTPUT, DRC_PARAMETER };
+enum { DRC_HAS_LOW = 1, DRC_HAS_HIGH = 2, DRC_LOW_OPEN = 4, DRC_HIGH_OPEN = 8 };
+
+typedef struct {
+    const char *name;
+    int type, causality;
+    double start, low, high;
+    int flags;
+    const char *range;      /* the allowed values in words, as the Python messages say them */
+} DrcVariable;
+
+#define DRC_ROW(vr, name, type, causality, start, low, high, flags, range) \
+    { name, type, causality, start, low, high, flags, range },
+static const DrcVariable VARS[DRC_NVARS] = { DRC_VARIABLES(DRC_ROW) };
+#undef DRC_ROW
+
+static const char *const PROFILE_NAMES[DRC_PROFILE_COUNT] = DRC_PROFILE_NAMES;
+
+/* -------------------------------------------------------------------- state */
+enum { PH_INSTANTIATED = 1, PH_INIT = 2, PH_STEP = 4, PH_TERMINATED = 8, PH_ERROR = 16 };
+#define PH_ANY (PH_INSTANTIATED | PH_INIT | PH_STEP | PH_TERMINATED | PH_ERROR)
+
+typedef struct {                 /* everything an FMU state saves */
+    int phase;
+    double time;                 /* s: the next communication point expected */
+    double start_time;
+    double value[DRC_NVARS];
+    DrcLaw law;
+} DrcState;
+
+#define STATE_MAGIC 0x44524331u  /* "DRC1" */
+
+typedef struct {
+    unsigned magic;
+    unsigned size;
+    DrcState s;
+} SavedState;
+
+typedef struct {
+    DrcState s;
+    fmi2CallbackFunctions cb;
+    char *name;
+    int logging_on;
+    char msg[640];
+} Instance;
+
+static const char *phase_name(int phase)
+{
+    switch (phase) {
+    case PH_INSTANTIATED: return "instantiated";
+    case PH_INIT: return "initialization mode";
+    case PH_STEP: return "step mode";
+    case PH_TERMINATED: return "terminated";
+    default: return "error (after fmi2Error: call fmi2Reset or fmi2SetFMUstate)";
+    }
+}
+
+/* The message is passed pre-formatted, without varargs: FMPy's logger prints the
+ * message argument as it is. */
+static void log_status(Instance *in, fmi2Status status, const char *category, const char *fmt, ...)
+{
+    char text[800];
+    va_list ap;
+    if (!in->cb.logger || (status == fmi2OK && !in->logging_on))
+        return;
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    in->cb.logger(in->cb.componentEnvironment, in->name, status, category, text);
+}
+
+/* fmi2Error: the instance accepts only getters, SetFMUstate, Reset and Free afterwards. */
+static fmi2Status fail(Instance *in, const char *function, const char *fmt, ...)
+{
+    char text[700];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    in->s.phase = PH_ERROR;
+    log_status(in, fmi2Error, "logStatusError", "%s: %s", function, text);
+    return fmi2Error;
+}
+
+static int allowed(Instance *in, int phases, const char *function)
+{
+    if (in->s.phase & phases)
+        return 1;
+    fail(in, function, "not allowed in phase %s", phase_name(in->s.phase));
+    return 0;
+}
+
+#define BEGIN(c, phases, function) \
+    Instance *in = (Instance *)(c); \
+    if (!in) return fmi2Error; \
+    if (!allowed(in, phases, function)) return fmi2Error;
+
+static void set_defaults(DrcState *s)
+{
+    int vr;
+    memset(s, 0, sizeof *s);
+    for (vr = 0; vr < DRC_NVARS; vr++)
+        s->value[vr] = VARS[vr].start;
+    s->phase = PH_INSTANTIATED;
+}
+
+/* The law's parameters from the variable values (VR_* offsets of drc_config.h). */
+static void read_params(const double *v, DrcParams *p)
+{
+    int i, j;
+    memset(p, 0, sizeof *p);
+    for (j = 0; j < DRC_N; j++)
+        p->k[j] = v[VR_K + j];
+    for (i = 0; i < DRC_R; i++) {
+        for (j = 0; j < DRC_N; j++)
+            p->A_dir[i][j] = v[VR_A_DIR + i * DRC_N + j];
+        for (j = 0; j < DRC_R; j++)
+            p->C[i][j] = v[VR_C + i * DRC_R + j];
+        p->q_start[i] = v[VR_Q_START + i];
+    }
+    p->I_cut = v[VR_I_CUT];
+    p->psi = v[VR_PSI];
+    p->drc_enabled = v[VR_DRC_ENABLED] != 0.0;
+    p->sample_period = v[VR_SAMPLE_PERIOD];
+#if DRC_PLAN_INPUT
+    /* no built-in plan: constants that keep the unused motion law well defined */
+    for (i = 0; i < DRC_R; i++)
+        p->q_end[i] = p->q_start[i];
+    p->t_start = 0.0;
+    p->t_motion = 1.0;
+    p->profile = 0;
+    p->accel_fraction = 0.5;
+#else
+    for (i = 0; i < DRC_R; i++)
+        p->q_end[i] = v[VR_Q_END + i];
+    p->t_start = v[VR_T_START];
+    p->t_motion = v[VR_T_MOTION];
+    p->profile = (int)v[VR_PROFILE];
+    p->accel_fraction = v[VR_ACCEL_FRACTION];
+#endif
+}
+
+static int write_outputs(Instance *in, DrcLaw *law, double *v)
+{
+    double q[DRC_R], qd[DRC_R], beta[DRC_R], tau, l;
+    int i;
+    if (drc_outputs(law, q, qd, &tau, &l, beta, in->msg, sizeof in->msg))
+        return 1;
+    for (i = 0; i < DRC_R; i++) {
+        v[VR_Q_REF + i] = q[i];
+        v[VR_QD_REF + i] = qd[i];
+        v[VR_BETA + i] = beta[i];
+    }
+    v[VR_TAU] = tau;
+    v[VR_L] = l;
+    return 0;
+}
+
+/* Why a value is not allowed for variable vr, or NULL (the scalar rules of the declaration). */
+static const char *rejection(int vr, double x)
+{
+    const DrcVariable *var = &VARS[vr];
+    if (var->type == DRC_REAL && !isfinite(x))
+        return var->flags & (DRC_HAS_LOW | DRC_HAS_HIGH) ? "must be a finite number in" : "must be a finite number";
+    if ((var->flags & DRC_HAS_LOW) && (x < var->low || ((var->flags & DRC_LOW_OPEN) && x == var->low)))
+        return "must be in";
+    if ((var->flags & DRC_HAS_HIGH) && (x > var->high || ((var->flags & DRC_HIGH_OPEN) && x == var->high)))
+        return "must be in";
+    return NULL;
+}
+
+/* Common checks of a setter: vr, type, causality, phase. */
+static int settable(Instance *in, const char *function, fmi2ValueReference vr, int type)
+{
+    static const char *type_names[] = { "Real", "Boolean", "String" };
+    if (vr >= DRC_NVARS) {
+        fail(in, function, "no variable has value reference %u (this FMU has 0..%d)", (unsigned)vr, DRC_NVARS - 1);
+        return 0;
+    }
+    if (VARS[vr].type != type) {
+        fail(in, function, "%s is a %s, not a %s", VARS[vr].name, type_names[VARS[vr].type], type_names[type]);
+        return 0;
+    }
+    if (VARS[vr].causality == DRC_OUTPUT) {
+        fail(in, function, "%s is an output: it cannot be set", VARS[vr].name);
+        return 0;
+    }
+    if (VARS[vr].causality == DRC_PARAMETER && !(in->s.phase & (PH_INSTANTIATED | PH_INIT))) {
+        fail(in, function, "%s is a fixed parameter: set it before fmi2ExitInitializationMode "
+             "(or after fmi2Reset)", VARS[vr].name);
+        return 0;
+    }
+    return 1;
+}
+
+static int gettable(Instance *in, const char *function, fmi2ValueReference vr, int type)
+{
+    if (vr >= DRC_NVARS || VARS[vr].type != type) {
+        fail(in, function, "value reference %u is not a variable of this type", (unsigned)vr);
+        return 0;
+    }
+    return 1;
+}
+
+/* In initialization mode the outputs follow the parameters set so far. */
+static void preview_outputs(Instance *in)
+{
+    DrcParams p;
+    read_params(in->s.value, &p);
+    drc_init(&in->s.law, &p, in->s.start_time);
+    if (write_outputs(in, &in->s.law, in->s.value))
+        in->msg[0] = '\0';
+}
+
+/* ------------------------------------------------------- FMI 2.0 functions */
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    Instance *in;
+    const char *name = instanceName ? instanceName : "DRC";
+    (void)fmuResourceLocation;
+    (void)visible;
+    if (!functions)
+        return NULL;
+    if (fmuType != fmi2CoSimulation || !fmuGUID || strcmp(fmuGUID, MODEL_GUID) != 0) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                              fmuType != fmi2CoSimulation
+                                  ? "fmi2Instantiate: this FMU supports co-simulation only"
+                                  : "fmi2Instantiate: GUID does not match this FMU's modelDescription.xml");
+        return NULL;
+    }
+    in = (Instance *)calloc(1, sizeof *in);
+    if (!in)
+        return NULL;
+    in->name = (char *)malloc(strlen(name) + 1);
+    if (!in->name) {
+        free(in);
+        return NULL;
+    }
+    strcpy(in->name, name);
+    in->cb = *functions;
+    in->logging_on = loggingOn != 0;
+    set_defaults(&in->s);
+    return in;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *in = (Instance *)c;
+    if (!in)
+        return;
+    free(in->name);
+    free(in);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    BEGIN(c, PH_ANY, "fmi2SetDebugLogging")
+    (void)nCategories;
+    (void)categories;
+    in->logging_on = loggingOn != 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    BEGIN(c, PH_INSTANTIATED, "fmi2SetupExperiment")
+    (void)toleranceDefined;
+    (void)tolerance;
+    (void)stopTimeDefined;
+    (void)stopTime;
+    if (!isfinite(startTime))
+        return fail(in, "fmi2SetupExperiment", "startTime = %.17g s must be finite", startTime);
+    in->s.start_time = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    BEGIN(c, PH_INSTANTIATED, "fmi2EnterInitializationMode")
+    in->s.phase = PH_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    DrcParams p;
+    BEGIN(c, PH_INIT, "fmi2ExitInitializationMode")
+    read_params(in->s.value, &p);
+    if (drc_check(&p, in->msg, sizeof in->msg))
+        return fail(in, "fmi2ExitInitializationMode", "%s", in->msg);
+    drc_init(&in->s.law, &p, in->s.start_time);
+    if (write_outputs(in, &in->s.law, in->s.value))
+        return fail(in, "fmi2ExitInitializationMode", "%s", in->msg);
+    in->s.time = in->s.start_time;
+    in->s.phase = PH_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    BEGIN(c, PH_STEP, "fmi2Terminate")
+    in->s.phase = PH_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    BEGIN(c, PH_ANY, "fmi2Reset")
+    set_defaults(&in->s);
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------- getters */
+#define GETTABLE (PH_INIT | PH_STEP | PH_TERMINATED | PH_ERROR)
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    size_t i;
+    BEGIN(c, GETTABLE, "fmi2GetReal")
+    if (nvr && (!vr || !value))
+        return fail(in, "fmi2GetReal", "vr and value must not be NULL");
+    if (in->s.phase == PH_INIT)
+        preview_outputs(in);
+    for (i = 0; i < nvr; i++) {
+        if (!gettable(in, "fmi2GetReal", vr[i], DRC_REAL))
+            return fmi2Error;
+        value[i] = in->s.value[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{
+    BEGIN(c, GETTABLE, "fmi2GetInteger")
+    (void)vr;
+    (void)value;
+    return nvr ? fail(in, "fmi2GetInteger", "this FMU has no Integer variables") : fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    size_t i;
+    BEGIN(c, GETTABLE, "fmi2GetBoolean")
+    if (nvr && (!vr || !value))
+        return fail(in, "fmi2GetBoolean", "vr and value must not be NULL");
+    for (i = 0; i < nvr; i++) {
+        if (!gettable(in, "fmi2GetBoolean", vr[i], DRC_BOOLEAN))
+            return fmi2Error;
+        value[i] = in->s.value[vr[i]] != 0.0;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{
+    size_t i;
+    BEGIN(c, GETTABLE, "fmi2GetString")
+    if (nvr && (!vr || !value))
+        return fail(in, "fmi2GetString", "vr and value must not be NULL");
+    for (i = 0; i < nvr; i++) {
+        if (!gettable(in, "fmi2GetString", vr[i], DRC_STRING))
+            return fmi2Error;
+        value[i] = PROFILE_NAMES[(int)in->s.value[vr[i]]];
+    }
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------- setters */
+#define SETTABLE (PH_INSTANTIATED | PH_INIT | PH_STEP)
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    size_t i;
+    BEGIN(c, SETTABLE, "fmi2SetReal")
+    if (nvr && (!vr || !value))
+        return fail(in, "fmi2SetReal", "vr and value must not be NULL");
+    for (i = 0; i < nvr; i++) {
+        const char *why;
+        if (!settable(in, "fmi2SetReal", vr[i], DRC_REAL))
+            return fmi2Error;
+        why = rejection((int)vr[i], value[i]);
+        if (why)
+            return fail(in, "fmi2SetReal", "%s = %.17g rejected: %s %s", VARS[vr[i]].name, value[i], why,
+                        VARS[vr[i]].range);
+        in->s.value[vr[i]] = value[i];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+{
+    BEGIN(c, SETTABLE, "fmi2SetInteger")
+    (void)value;
+    if (nvr)
+        return fail(in, "fmi2SetInteger", "this FMU has no Integer variables (value reference %u)",
+                    vr ? (unsigned)vr[0] : 0u);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
+{
+    size_t i;
+    BEGIN(c, SETTABLE, "fmi2SetBoolean")
+    if (nvr && (!vr || !value))
+        return fail(in, "fmi2SetBoolean", "vr and value must not be NULL");
+    for (i = 0; i < nvr; i++) {
+        if (!settable(in, "fmi2SetBoolean", vr[i], DRC_BOOLEAN))
+            return fmi2Error;
+        in->s.value[vr[i]] = value[i] ? 1.0 : 0.0;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{
+    size_t i;
+    int k;
+    BEGIN(c, SETTABLE, "fmi2SetString")
+    if (nvr && (!vr || !value))
+        return fail(in, "fmi2SetString", "vr and value must not be NULL");
+    for (i = 0; i < nvr; i++) {
+        if (!settable(in, "fmi2SetString", vr[i], DRC_STRING))
+            return fmi2Error;
+        for (k = 0; k < DRC_PROFILE_COUNT; k++)
+            if (value[i] && strcmp(value[i], PROFILE_NAMES[k]) == 0)
+                break;
+        if (k == DRC_PROFILE_COUNT)
+            return fail(in, "fmi2SetString", "%s = '%.100s' rejected: must be %s", VARS[vr[i]].name,
+                        value[i] ? value[i] : "(null)", VARS[vr[i]].range);
+        in->s.value[vr[i]] = (double)k;
+    }
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ step */
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    double t = currentCommunicationPoint, h = communicationStepSize, *v;
+    const double *plan = NULL, *plan_rate = NULL;
+    BEGIN(c, PH_STEP, "fmi2DoStep")
+    (void)noSetFMUStatePriorToCurrentPoint;
+    v = in->s.value;
+    if (!(h > 0.0) || !isfinite(h))
+        return fail(in, "fmi2DoStep", "communicationStepSize = %.17g s rejected: must be a finite number "
+                    "in (0, inf)", h);
+    /* contiguous steps: the master's t_k = t0 + k h and the FMU's sum of steps differ by round-off */
+    if (!isfinite(t) || fabs(t - in->s.time) > 1e-9 * (1.0 + fabs(in->s.time)))
+        return fail(in, "fmi2DoStep", "currentCommunicationPoint = %.17g s rejected: the FMU is at "
+                    "t = %.17g s (%s); restore an earlier state with fmi2SetFMUstate to go back",
+                    t, in->s.time, t < in->s.time ? "time must not go backwards" : "steps must be contiguous");
+#if DRC_PLAN_INPUT
+    plan = &v[VR_Q_PLAN];
+    plan_rate = &v[VR_QD_PLAN];
+#endif
+    /* drc_step commits its state only when it succeeds */
+    if (drc_step(&in->s.law, t, h, &v[VR_STRAIN], plan, plan_rate, in->msg, sizeof in->msg))
+        return fail(in, "fmi2DoStep", "at t = %.17g s: %s", t, in->msg);
+    if (write_outputs(in, &in->s.law, v))
+        return fail(in, "fmi2DoStep", "at t = %.17g s: %s", t, in->msg);
+    in->s.time = t + h;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    BEGIN(c, PH_ANY, "fmi2CancelStep")
+    return fail(in, "fmi2CancelStep", "fmi2DoStep always completes synchronously: nothing to cancel");
+}
+
+static fmi2Status no_status(fmi2Component c, const char *function)
+{
+    BEGIN(c, PH_ANY, function)
+    log_status(in, fmi2Discard, "logStatusError", "%s: fmi2DoStep never returns fmi2Pending: no "
+               "asynchronous status to report", function);
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    (void)s;
+    (void)value;
+    return no_status(c, "fmi2GetStatus");
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    (void)s;
+    (void)value;
+    return no_status(c, "fmi2GetRealStatus");
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    (void)s;
+    (void)value;
+    return no_status(c, "fmi2GetIntegerStatus");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    (void)s;
+    (void)value;
+    return no_status(c, "fmi2GetBooleanStatus");
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    (void)s;
+    (void)value;
+    return no_status(c, "fmi2GetStringStatus");
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    BEGIN(c, PH_ANY, "fmi2SetRealInputDerivatives")
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    return fail(in, "fmi2SetRealInputDerivatives", "not supported (canInterpolateInputs = false)");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    BEGIN(c, PH_ANY, "fmi2GetRealOutputDerivatives")
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    return fail(in, "fmi2GetRealOutputDerivatives", "not supported (maxOutputDerivativeOrder = 0)");
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    BEGIN(c, PH_ANY, "fmi2GetDirectionalDerivative")
+    (void)vUnknown_ref;
+    (void)nUnknown;
+    (void)vKnown_ref;
+    (void)nKnown;
+    (void)dvKnown;
+    (void)dvUnknown;
+    return fail(in, "fmi2GetDirectionalDerivative", "not supported (providesDirectionalDerivative = false)");
+}
+
+/* -------------------------------------------------------------- FMU state */
+#define STATEFUL (PH_INSTANTIATED | PH_INIT | PH_STEP | PH_TERMINATED | PH_ERROR)
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    SavedState *saved;
+    BEGIN(c, STATEFUL & ~PH_ERROR, "fmi2GetFMUstate")
+    if (!FMUstate)
+        return fail(in, "fmi2GetFMUstate", "FMUstate must not be NULL");
+    saved = (SavedState *)*FMUstate;
+    if (!saved) {
+        saved = (SavedState *)malloc(sizeof *saved);
+        if (!saved)
+            return fail(in, "fmi2GetFMUstate", "out of memory");
+    }
+    saved->magic = STATE_MAGIC;
+    saved->size = (unsigned)sizeof *saved;
+    saved->s = in->s;
+    *FMUstate = saved;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    const SavedState *saved = (const SavedState *)FMUstate;
+    BEGIN(c, STATEFUL, "fmi2SetFMUstate")
+    if (!saved || saved->magic != STATE_MAGIC || saved->size != sizeof *saved)
+        return fail(in, "fmi2SetFMUstate", "not a state of this FMU");
+    in->s = saved->s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    BEGIN(c, STATEFUL, "fmi2FreeFMUstate")
+    if (FMUstate) {
+        free(*FMUstate);
+        *FMUstate = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    BEGIN(c, STATEFUL, "fmi2SerializedFMUstateSize")
+    (void)FMUstate;
+    if (!size)
+        return fail(in, "fmi2SerializedFMUstateSize", "size must not be NULL");
+    *size = sizeof(SavedState);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
+{
+    BEGIN(c, STATEFUL, "fmi2SerializeFMUstate")
+    if (!FMUstate || !serializedState || size < sizeof(SavedState))
+        return fail(in, "fmi2SerializeFMUstate", "needs a state and %u bytes, got %lu",
+                    (unsigned)sizeof(SavedState), (unsigned long)size);
+    memcpy(serializedState, FMUstate, sizeof(SavedState));
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *FMUstate)
+{
+    unsigned header[2];
+    BEGIN(c, STATEFUL, "fmi2DeSerializeFMUstate")
+    if (!serializedState || !FMUstate || size != sizeof(SavedState))
+        return fail(in, "fmi2DeSerializeFMUstate", "a state of this FMU has %u bytes, got %lu",
+                    (unsigned)sizeof(SavedState), (unsigned long)size);
+    memcpy(header, serializedState, sizeof header);
+    if (header[0] != STATE_MAGIC || header[1] != sizeof(SavedState))
+        return fail(in, "fmi2DeSerializeFMUstate", "not a state of this FMU");
+    if (!*FMUstate) {
+        *FMUstate = malloc(sizeof(SavedState));
+        if (!*FMUstate)
+            return fail(in, "fmi2DeSerializeFMUstate", "out of memory");
+    }
+    memcpy(*FMUstate, serializedState, sizeof(SavedState));
+    return fmi2OK;
+}
