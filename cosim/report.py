@@ -134,6 +134,24 @@ def markdown_table(rows: list[dict], columns: list[Column] | None = None, baseli
     return "\n".join(lines) + "\n"
 
 
+def read_summary(path: Path | str) -> list[dict]:
+    """Rows of a summary.csv back as dicts (metric values as floats, SI), e.g. for a README table::
+
+        rows = read_summary("results/paper/summary.csv")
+        print(markdown_table(rows, [column(k) for k in ("peak_crank", "peak_follower", "peak_tau")]))
+    """
+    with open(path, newline="", encoding="utf-8") as f:
+        return [{k: (v if k in ("run", "label") else _number(v)) for k, v in r.items()} | {"name": r["run"]}
+                for r in csv.DictReader(f)]
+
+
+def _number(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def write_summary(rows: list[dict], out: Path) -> str:
     """summary.csv (SI units, every digit) and summary.md (readable); return the Markdown table.
 

@@ -7,7 +7,7 @@ import csv
 import pytest
 
 from cosim.report import (STRAIN_UNIT, SUMMARY_COLUMNS, Column, column, format_cell, format_change,
-                          format_value, markdown_table, write_summary)
+                          format_value, markdown_table, read_summary, write_summary)
 
 # The paper summary before the refactor (tests/data/paper_summary_v0.1.csv), two rows of it.
 ROWS = [
@@ -89,3 +89,12 @@ def test_a_column_added_by_another_owner_appears_in_both_tables(tmp_path, monkey
     assert table.splitlines()[3].endswith("| 0.151 |")
     with open(tmp_path / "summary.csv") as f:
         assert float(list(csv.DictReader(f))[1]["added_time"]) == 0.15149
+
+
+def test_read_summary_gives_back_the_rows_for_a_table_of_chosen_columns(tmp_path):
+    write_summary(ROWS, tmp_path)
+    rows = read_summary(tmp_path / "summary.csv")
+    assert rows[0]["peak_crank"] == ROWS[0]["peak_crank"] and rows[1]["label"] == "DRC b"
+    table = markdown_table(rows, [column("peak_crank"), column("peak_tau")])
+    assert table.splitlines()[0] == "| run | peak dyn. crank [µε] | peak tau [s] |"
+    assert table.splitlines()[3] == "| DRC b | 98.0 (-35 %) | 0.151 |"
