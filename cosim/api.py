@@ -51,11 +51,26 @@ class Run(Results):
         self.experiment = exp
         self.scenario = describe(exp)
         self.csv, self.status = result.output, status
+        self._units: dict[str, str] | None = None
 
     @property
     def signals(self) -> dict[str, np.ndarray]:
         """Every recorded signal by name (without "time")."""
         return {c: self[c] for c in self.columns[1:]}
+
+    @property
+    def units(self) -> dict[str, str]:
+        """The FMU unit of every recorded signal ("" when the FMU declares none)."""
+        if self._units is None:
+            from fmpy import read_model_description
+
+            units = {}
+            for spec in self.experiment.components:
+                md = read_model_description(str(spec.fmu), validate=False)
+                units.update({f"{spec.name}.{v.name}": (v.unit or v.declaredType and v.declaredType.unit or "")
+                              if v.type == "Real" else "" for v in md.modelVariables})
+            self._units = {c: units.get(c, "") for c in self.columns[1:]}
+        return self._units
 
     def raise_for_failure(self) -> Run:
         """Raise :class:`cosim.errors.CosimError` with the failure text if the run stopped early; else return self."""
@@ -80,7 +95,7 @@ def _log_sink(log: str):
 def run(scenario, overrides: Mapping | None = None, *, assignments: Iterable[str] = (),
         output: Path | str | None = None, fmu_dir: Path | str | None = None, master: str = "fmpy",
         progress: bool | Callable[[int, int], None] = False, log: str = "warnings", timing: bool = False,
-        debug_logging: bool = False) -> Run:
+        debug_logging: bool = False, isolate: bool = False) -> Run:
     """Run one scenario and return its results in memory.
 
     Parameters
@@ -108,6 +123,12 @@ def run(scenario, overrides: Mapping | None = None, *, assignments: Iterable[str
         Which FMU log messages reach standard error (FMPy master).
     timing, debug_logging : bool
         Per-phase wall time into ``Run.timing``; all FMU log categories on.
+    isolate : bool
+        Run in a fresh child process and bring the results back: an FMU that crashes its
+        process (a segmentation fault) then fails this run, not the caller; and FMUs whose
+        native code cannot be loaded twice in one process (pythonfmu 0.7 FMUs unzipped
+        anew, as libcosim does for every run) can be run any number of times. Costs the
+        child's start-up, about a second. No progress display in the child.
 
     Returns
     -------
@@ -130,6 +151,9 @@ def run(scenario, overrides: Mapping | None = None, *, assignments: Iterable[str
             exp.output = Path(output) / f"{exp.name}.csv"
     else:
         exp = experiment_from_table(load_table(scenario, overrides, assignments), output, fmu_dir)
+    if isolate:
+        result = _run_isolated(exp, master, log)
+        return Run(result, exp, master, write_run_status(exp, result, master))
     display = None
     if progress is True:
         from .progress import Progress
@@ -151,3 +175,48 @@ def run(scenario, overrides: Mapping | None = None, *, assignments: Iterable[str
     status = write_run_status(exp, result, master)
     return Run(result, exp, master, status)
 
+
+def _child_main(job: str, answer: str) -> None:
+    """The isolated run's child process: unpickle (exp, master, log), run, pickle the RunResult."""
+    import os
+    import pickle
+    import sys
+
+    from .runner import run_experiment
+
+    with open(job, "rb") as f:
+        exp, master, log = pickle.load(f)
+    result = run_experiment(exp, master, _log_sink(log))
+    with open(answer, "wb") as f:
+        pickle.dump(result, f)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)  # the results are out: no interpreter finalization for native FMU code to trip over
+
+
+def _run_isolated(exp: Experiment, master: str, log: str) -> RunResult:
+    """Run `exp` in a fresh Python process; a crash of that process becomes the run's failure."""
+    import pickle
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="cosim_run_") as tmp:
+        job, answer = Path(tmp) / "job.pickle", Path(tmp) / "result.pickle"
+        job.write_bytes(pickle.dumps((exp, master, log)))
+        code = f"from cosim.api import _child_main; _child_main({str(job)!r}, {str(answer)!r})"
+        proc = subprocess.run([sys.executable, "-c", code])
+        if proc.returncode == 0 and answer.is_file():
+            return pickle.loads(answer.read_bytes())
+    how = f"signal {-proc.returncode}" if proc.returncode < 0 else f"exit status {proc.returncode}"
+    failure = Failure(exp.start_time, 0, None, "(child process)", "crashed", None,
+                      f"the process running the FMUs died ({how})")
+    rows, columns = np.empty((0, 1)), ["time"]
+    if exp.output is not None and Path(exp.output).is_file():  # what was streamed before the crash
+        from .results import read_csv
+
+        done = read_csv(exp.output)
+        rows, columns = done.data, done.columns
+        if len(done):
+            failure.time, failure.step = float(done.time[-1]), len(done) - 1
+    return RunResult(exp.name, exp.algorithm, False, failure.step, failure.time, columns, exp.output, failure, None, rows)
