@@ -26,7 +26,13 @@ from matplotlib.lines import Line2D  # noqa: E402
 from .metrics import DEFAULT_BAND, dynamic_strain  # noqa: E402
 from .report import STRAIN_SCALE, STRAIN_UNIT  # noqa: E402
 
-COLORS = ("0.15", "tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown")  # orange: l = t
+COLORS = ("0.15", "tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
+          "tab:cyan", "0.55")  # not orange: that is Fig. 5's l = t
+
+
+def _colors(runs) -> list[str]:
+    """One color per run, in order (repeating after len(COLORS) runs rather than dropping any)."""
+    return [COLORS[i % len(COLORS)] for i in range(len(runs))]
 MOVE_KEYS = ("q_start", "q_end", "t_start", "t_motion")
 
 
@@ -117,13 +123,13 @@ def fig4_crank_angle(runs, signals, move: Mapping, band: float):
     # q follows q_ref* within a few mrad, so at full scale the two coincide: q is a wide, light
     # band and q_ref* a thin dashed line on top of it, so both stay visible.
     for ax, width in zip(axes, (3.4, 2.4)):
-        for (label, res), color in zip(runs, COLORS):
+        for (label, res), color in zip(runs, _colors(runs)):
             ax.plot(res[ts], res[signals["q"]], "-", color=color, lw=width, alpha=0.35, label=label, zorder=2,
                     solid_capstyle="butt")
             ax.plot(res[ts], res[signals["q_ref"]], "--", color=color, lw=1.1, dashes=(4, 2.5), zorder=3)
         ax.set(xlabel="time [s]", ylabel="crank angle [rad]")
         ax.grid(alpha=0.3)
-    handles = [Line2D([], [], color=c, lw=3.4, alpha=0.6) for c in COLORS[:len(runs)]]
+    handles = [Line2D([], [], color=c, lw=3.4, alpha=0.6) for c in _colors(runs)]
     runs_legend = axes[0].legend(handles, [label for label, _ in runs], loc="lower right", title="run",
                                  fontsize="small")
     axes[0].add_artist(runs_legend)
@@ -146,7 +152,7 @@ def fig5_tau_l(runs, signals):
     """Fig. 5 as a matplotlib Figure."""
     ts = signals.get("time", "time")
     fig, (ax_tau, ax_l) = _figure("Fig. 5: time delay tau and action reference parameter l", rows=2)
-    for (label, res), color in zip(runs, COLORS):
+    for (label, res), color in zip(runs, _colors(runs)):
         ax_tau.plot(res[ts], res[signals["tau"]], color=color, lw=1.4, label=label)
         ax_l.plot(res[ts], res[signals["l"]], color=color, lw=1.4, label=label)
     t = runs[0][1][ts]
@@ -170,7 +176,7 @@ def fig_strain(number: int, gauge: str, runs, signals, static: list):
     unit = f"[{STRAIN_UNIT}]"
     if any(s is None or gauge not in s for s in static):
         fig, (ax,) = _figure(f"Fig. {number}: {gauge} gauge strain, total (gravity included)")
-        for (label, res), color in zip(runs, COLORS):
+        for (label, res), color in zip(runs, _colors(runs)):
             ax.plot(res[ts], STRAIN_SCALE * res[col], color=color, lw=1.0, label=label)
         ax.set(xlabel="time [s]", ylabel=f"total strain {unit}",
                title="not what the metrics measure: they use dynamic strain (total - static gravity strain)")
@@ -179,7 +185,7 @@ def fig_strain(number: int, gauge: str, runs, signals, static: list):
         ax.grid(alpha=0.3)
         return fig
     fig, (ax_tot, ax_dyn) = _figure(f"Fig. {number}: {gauge} gauge strain", rows=2, height=2.9)
-    for (label, res), color, table in zip(runs, COLORS, static):
+    for (label, res), color, table in zip(runs, _colors(runs), static):
         total = np.asarray(res[col], dtype=float)
         dyn = dynamic_strain(total, res[signals["q"]], *table[gauge])
         ax_tot.plot(res[ts], STRAIN_SCALE * total, color=color, lw=1.0, label=label)
