@@ -125,3 +125,9 @@ def test_paper_figures_writes_four_pngs_and_checks_the_static_list(tmp_path):
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
     with pytest.raises(ValueError, match="1 tables for 2 runs"):
         paper_figures(RUNS, SIGNALS, tmp_path, static=[STATIC], move=MOVE)
+
+
+def test_every_run_gets_a_line_even_beyond_the_palette():
+    many = [(f"run {i}", RUNS[i % 2][1]) for i in range(13)]
+    fig = fig4_crank_angle(many, SIGNALS, MOVE, 1e-3)
+    assert len([ln for ln in fig.axes[0].get_lines() if ln.get_linestyle() == "-"]) == 13

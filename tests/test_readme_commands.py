@@ -98,6 +98,8 @@ SUBSTITUTIONS = [
      "installing would change the environment under test; CI ran it; checked: what it installs is installed"),
     (r"^python3? -m pytest\b(?P<args>.*)$", r"python3 -m pytest --collect-only -q -p no:cacheprovider\g<args>",
      "the suite cannot run itself from inside itself; CI runs it; checked: it collects"),
+    (r"^drc-cosim compare\b(?P<args>.*)$", r"drc-cosim compare\g<args> --study tiny --stop-time 2",
+     "the default study takes up to 10 min on 2 cores; the tiny one runs the same code and writes the same files"),
 ]
 
 
@@ -219,6 +221,19 @@ def split_chain(command: str) -> list[str]:
     return [p for p in parts if p]
 
 
+def strip_comment(command: str) -> str:
+    """`command` without a trailing ``# comment`` (a ``#`` inside quotes or a word stays)."""
+    quote = None
+    for i, ch in enumerate(command):
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#" and (i == 0 or command[i - 1].isspace()):
+            return command[:i].rstrip()
+    return command
+
+
 def written_paths(command: str) -> list[str]:
     """Values of the output options of `command` (not for pip or pytest, whose -o means otherwise)."""
     try:
@@ -287,6 +302,7 @@ def work(tmp_path_factory):
 
 def _run(part: str, root: Path, env: dict) -> tuple[str, str]:
     """Run one command (after substitution); return (stdout, what was run); fail with the output."""
+    part = strip_comment(part)
     for pattern, replacement, reason in SUBSTITUTIONS:
         m = re.match(pattern, part)
         if m:
@@ -413,6 +429,8 @@ def test_parser_reads_commands_outputs_and_table_checks():
                                                    "drc-cosim paper -o out && echo done"]
     assert commands(bash.text)[0][1] == ["y.csv"]
     assert split_chain("a 'x && y' && b") == ["a 'x && y'", "b"]
+    assert strip_comment("drc-cosim ssp export a b.ssp   # SystemStructure.ssd + 'x'") == "drc-cosim ssp export a b.ssp"
+    assert strip_comment("echo '# not a comment' x#y") == "echo '# not a comment' x#y"
     assert written_paths("fmpy simulate a.fmu --output-file x.csv  # writes: y.csv") == ["x.csv"]
     assert written_paths("python3 -m pytest -o addopts=") == []
     assert [b.attr("file") for b in bash.outputs] == ["x.csv"]
