@@ -16,13 +16,10 @@ PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 
 @pytest.fixture(scope="module")
 def probe_fmu(tmp_path_factory):
-    from pythonfmu.builder import FmuBuilder
-
-    from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR
+    from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR, build_pythonfmu
 
     out = tmp_path_factory.mktemp("probe") / "GlueProbe.fmu"
-    FmuBuilder.build_FMU(PROBE, dest=out, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
-    return out
+    return build_pythonfmu(PROBE, out, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
 
 
 DRIVER = FMU_PRELUDE + """
@@ -62,12 +59,12 @@ f.exitInitializationMode()
 out["refused_by_gain"] = call(lambda: f.doStep(0.0, 0.1))
 """)
     status, messages = out["step_before_init"]
-    assert status == 2 and "before initialization" in messages[0]
+    assert status == 3 and "before initialization" in messages[0]
     status, messages = out["bad_gain"]
-    assert status == 0 and "gain = -1.0" in messages[0] and "(0, inf)" in messages[0]
+    assert status == 3 and "gain = -1.0" in messages[0] and "(0, inf)" in messages[0]
     assert "'a', 'b'" in out["bad_mode"][1][0]
     status, messages = out["refused_by_gain"]
-    assert status == 2 and "gain" in messages[0]
+    assert status == 3 and "gain" in messages[0]
 
 
 def test_nan_input_refuses_step_keeps_outputs_and_recovers(probe_fmu):
@@ -86,12 +83,12 @@ f.terminate()
 out["after_terminate"] = call(lambda: f.doStep(0.2, 0.1))
 """)
     assert "u = nan" in out["nan"][1][0]
-    assert out["refused"][0] == 2
+    assert out["refused"][0] == 3
     assert out["y_after_refusal"] == pytest.approx(0.1)
     assert out["recovered"][0] == 0 and out["y_after_recovery"] == pytest.approx(0.2)
-    assert out["zero_step"][0] == 2 and "step size" in out["zero_step"][1][0]
-    assert out["backwards"][0] == 2 and "backwards" in out["backwards"][1][0]
-    assert out["after_terminate"][0] == 2 and "fmi2Terminate" in out["after_terminate"][1][0]
+    assert out["zero_step"][0] == 3 and "step size" in out["zero_step"][1][0]
+    assert out["backwards"][0] == 3 and "backwards" in out["backwards"][1][0]
+    assert out["after_terminate"][0] == 3 and "fmi2Terminate" in out["after_terminate"][1][0]
 
 
 def test_state_rollback_serialization_and_reset(probe_fmu):
@@ -129,8 +126,8 @@ f.setReal([vr["w[1]"]], [500.0])
 out["exit"] = call(lambda: f.exitInitializationMode())
 out["step"] = call(lambda: f.doStep(0.0, 0.1))
 """)
-    assert out["exit"][0] == 0 and "w[1] too big" in out["exit"][1][0]
-    assert out["step"][0] == 2 and "initialization failed" in out["step"][1][0]
+    assert out["exit"][0] == 3 and "w[1] too big" in out["exit"][1][0]
+    assert out["step"][0] == 3 and "initialization failed" in out["step"][1][0]
 
 
 def test_state_restores_into_a_reset_instance_with_its_own_parameters(probe_fmu):
@@ -171,4 +168,4 @@ out["statuses"] = sorted(statuses)
 out["gap"] = call(lambda: f.doStep(t0 + 201 * h, h))  # a whole step skipped is still refused
 """)
     assert out["statuses"] == [0]
-    assert out["gap"][0] == 2
+    assert out["gap"][0] == 3

@@ -10,7 +10,7 @@ import pytest
 from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
 
 EXAMPLE = PROJECT / "fmus" / "examples" / "q_ref_step.csv"
-DISCARD = 2
+ERROR = 3   # fmi2Error (drc_fmu/fmi/glue.py: statuses)
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +122,7 @@ out["q"] = get(f, ["q"])[0]
 """)
     messages = out["set"][1] + out["exit"][1] + out["step"][1]
     assert any(name in m for m in messages), messages
-    assert out["step"][0] == DISCARD
+    assert out["step"][0] == ERROR
     assert np.isfinite(out["q"])
 
 
@@ -139,5 +139,5 @@ out["zero_step"] = call(lambda: f.doStep(1e-3, 0.0))
 out["outputs"] = get(f, ["q", "strain_crank"])
 """)
     assert any("q_ref" in m for m in out["set"][1]), out["set"]
-    assert out["step"][0] == DISCARD and out["zero_step"][0] == DISCARD
+    assert out["step"][0] == ERROR and out["zero_step"][0] == ERROR
     assert np.all(np.isfinite(out["outputs"]))

@@ -1,9 +1,10 @@
 """Rough handling of both FMUs, the way a careless importer would treat them.
 
 Every answer must be a clear FMI status plus a log line naming what was wrong, never a
-crash and never a silent NaN. The glue's policy (drc_fmu/fmi_glue.py): a rejected value
-is logged at error level and the next fmi2DoStep returns fmi2Discard (status 2); outputs
-keep their last valid values.
+crash and never a silent NaN. The glue's policy (drc_fmu/fmi/glue.py): the fmi2Set* call
+given a bad value returns fmi2Error (status 3) with a message naming the variable, its value
+and the allowed range; every fmi2DoStep is refused the same way until the value is fixed, the
+FMU reset or an earlier state restored; outputs keep their last valid values.
 
 Policy for finite but absurd values (1e30):
 - a DRC strain of 1e30 is rejected like any out-of-range value: the strain inputs are
@@ -31,7 +32,7 @@ from hypothesis import strategies as st
 
 from helpers import FMU_PRELUDE, PROJECT, run_json
 
-DISCARD = 2
+ERROR = 3   # fmi2Error: this instance refuses; reset or an earlier state recovers
 
 # per FMU: the input to abuse, a valid value for it, a parameter out of range, and a
 # parameter change that makes two instances visibly different
@@ -87,9 +88,9 @@ def test_non_finite_input_mid_run_is_rejected_then_recovers(model, bad):
     out["finite"] = all(math.isfinite(x) for x in get(f, {m['watch']!r}))
     """)
     status, messages = out["set"]
-    assert status == 0 and any(m["input"] in msg and "rejected" in msg for msg in messages), messages
+    assert status == ERROR and any(m["input"] in msg and "rejected" in msg for msg in messages), messages
     status, messages = out["step"]
-    assert status == DISCARD and any(m["input"] in msg for msg in messages), messages
+    assert status == ERROR and any(m["input"] in msg for msg in messages), messages
     assert out["kept"][0] == out["kept"][1]  # outputs untouched by the refused step
     assert out["value"][0] == out["value"][1]  # the rejected value never reached the FMU
     assert out["again"][0] == 0 and out["finite"]
@@ -118,7 +119,7 @@ def test_huge_finite_input_follows_the_documented_policy(model):
     assert hi is not None and hi < 1e30, f"{name} declares no upper bound for {m['input']}"
     status, messages = out["set"]
     assert any(m["input"] in msg and "1e+30" in msg and f"{hi:g}" in msg for msg in messages), messages
-    assert out["step"][0] == DISCARD and out["after"] == out["before"]
+    assert out["step"][0] == ERROR and out["after"] == out["before"]
 
 
 def test_parameter_out_of_range_is_named_and_blocks_stepping(model):
@@ -132,15 +133,15 @@ def test_parameter_out_of_range_is_named_and_blocks_stepping(model):
     out["after_init"] = call(lambda: put(f, {{{param!r}: 1.0}}))
     """)
     status, messages = out["set"]
-    assert status == 0 and any(param in msg and "rejected" in msg and "[" in msg for msg in messages), messages
-    assert out["step"][0] == DISCARD and any(param in msg for msg in out["step"][1])
+    assert status == ERROR and any(param in msg and "rejected" in msg and "[" in msg for msg in messages), messages
+    assert out["step"][0] == ERROR and any(param in msg for msg in out["step"][1])
     assert any("fixed parameter" in msg for msg in out["after_init"][1])
 
 
 # ------------------------------------------------------------------------ call order
 
 
-def test_step_out_of_order_is_discarded_with_a_reason(model):
+def test_step_out_of_order_is_refused_with_a_reason(model):
     name, fmu, m = model
     out = drive(fmu, """
     f = new("a"); f.setupExperiment(startTime=0.0)
@@ -163,7 +164,7 @@ def test_step_out_of_order_is_discarded_with_a_reason(model):
               "after_terminate": "fmi2Terminate"}
     for label, text in expect.items():
         status, messages = out[label]
-        assert status == DISCARD and any(text in msg for msg in messages), (label, out[label])
+        assert status == ERROR and any(text in msg for msg in messages), (label, out[label])
     # a refused call leaves the FMU usable: the valid calls in between all succeeded
     assert [out[k][0] for k in ("ok1", "ok2", "ok3")] == [0, 0, 0]
 
@@ -278,8 +279,7 @@ def test_drc_tau_stays_within_its_bound_for_bounded_strains(drc_worker, amplitud
     drc_worker.stdin.write(json.dumps({"h": 1e-3, "n": 1800, "hold": hold, "eps": eps}) + "\n")
     drc_worker.stdin.flush()
     result = json.loads(drc_worker.stdout.readline())
-    params = parameter_set("b")
-    params.Omega = np.ones(len(params.M_ER))
+    params = parameter_set("b")   # the DRC FMU's defaults
     strain_max = np.max(np.abs(np.array(eps)), axis=0)
     bound = DelayedReferenceControl(params).tau_bound(strain_max)
     assert result["statuses"] == [0]

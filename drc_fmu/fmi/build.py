@@ -9,6 +9,14 @@ Each FMU embeds the `drc_fmu` package (its model code) under a name of its own
 ``documentation/index.html`` generated from its variable table, and declares
 ``needsExecutionTool="false"``: it runs in any Python environment that has
 those packages, with no trace of this project installed.
+
+The binary in ``binaries/linux64`` is NOT pythonfmu's prebuilt ``libpythonfmu-export.so``: it is
+the project's build of pythonfmu 0.7.0's export sources, patched (`drc_fmu.fmi.export`), because
+the prebuilt one aborts processes at exit (a static ``shared_ptr`` used after its destruction),
+segfaults in fmi2Instantiate when an FMU is loaded again from a new unzip folder, cannot be
+loaded by a host without Python, and never forwards an error message unless logging is on.
+Building therefore needs a C++17 compiler (``g++``, or ``$CXX``) and the running Python's
+headers; the compiled library is cached in ``<out>/.build`` (one file per source and flag set).
 """
 
 from __future__ import annotations
@@ -21,6 +29,8 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
+
+from . import export
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]   # drc_fmu/
 MODEL_SCRIPTS = Path(__file__).resolve().parent / "models"
@@ -100,7 +110,8 @@ def embed(model: str, script: Path, into: Path) -> tuple[Path, Path]:
     """Copy `drc_fmu` and the FMU script into `into`, imports renamed; return (package, script)."""
     alias = embedded_package_name(model)
     package = into / alias
-    shutil.copytree(PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    # the export library's C++ sources (drc_fmu/fmi/export) are built into the binary, not shipped
+    shutil.copytree(PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "export"))
     for path in [*package.rglob("*.py")]:
         path.write_text(_IMPORT.sub(rf"\1\2\3{alias}", path.read_text(encoding="utf-8")), encoding="utf-8")
     embedded_script = into / script.name
@@ -120,14 +131,29 @@ def is_stale(fmu: Path, script: Path) -> bool:
     if not fmu.exists():
         return True
     built = fmu.stat().st_mtime
-    sources = [script, *PACKAGE_DIR.rglob("*.py"), *PACKAGE_DIR.rglob("*.json")]
+    sources = [script, *PACKAGE_DIR.rglob("*.py"), *PACKAGE_DIR.rglob("*.json"),
+               *(p for p in export.SOURCES.rglob("*") if p.is_file())]
     return any(p.stat().st_mtime > built for p in sources)
+
+
+def build_pythonfmu(script: Path | str, dest: Path | str, cache: Path | str | None = None, **options) -> Path:
+    """Build the pythonfmu FMU of `script` into the file `dest`, with the project's export library.
+
+    ``pythonfmu.builder.FmuBuilder.build_FMU(script, dest=dest, **options)``, then its Linux binary
+    replaced by `drc_fmu.fmi.export`'s build (cached in `cache`, default ``<dest folder>/.build``).
+    Every pythonfmu FMU a test or a user builds should go through here: an FMU with pythonfmu's
+    prebuilt binary brings its abort at exit into any process that loads it.
+    """
+    from pythonfmu.builder import FmuBuilder
+
+    dest = Path(dest)
+    FmuBuilder.build_FMU(Path(script), dest=dest, **options)
+    export.replace_linux_binary(dest, export.build_export_library(Path(cache) if cache else dest.parent / ".build"))
+    return dest
 
 
 def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet: bool = False) -> list[Path]:
     """Build the named FMUs (default: all) into `out`; skip up-to-date ones unless `force`."""
-    from pythonfmu.builder import FmuBuilder
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     built = []
@@ -151,8 +177,8 @@ def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet:
             source.mkdir()
             package, embedded_script = embed(name, script, source)
             try:
-                FmuBuilder.build_FMU(embedded_script, dest=fmu, project_files=[package, requirements],
-                                     documentation_folder=docs, **BUILD_OPTIONS)
+                build_pythonfmu(embedded_script, fmu, project_files=[package, requirements],
+                                documentation_folder=docs, cache=out / ".build", **BUILD_OPTIONS)
             finally:
                 _forget(tmp, package.name, script.stem)
         if not quiet:

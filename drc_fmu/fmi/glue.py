@@ -16,28 +16,40 @@ three small hooks on top of `FmuModel`:
     a deep-copyable snapshot of everything that is not an FMI variable, so
     that fmi2GetFMUstate / fmi2SetFMUstate roll back bit-exactly.
 
-Error handling, and why it looks the way it does
------------------------------------------------
-pythonfmu turns *any* Python exception into ``fmi2Fatal`` (the instance is
-dead, and so, by the standard, every instance of the FMU), and a ``False``
-returned by ``do_step`` into ``fmi2Discard``. Discard is therefore the only
-non-fatal failure status a pythonfmu FMU can give. The glue never raises:
+Error handling: FMI statuses, and why these
+--------------------------------------------
+FMI 2.0 gives a refused call three failure statuses: fmi2Discard (a doStep that could be
+repeated with a smaller step; with fmi2Terminated the slave asks to end the run normally),
+fmi2Error (this instance cannot go on; the master may fmi2SetFMUstate to an earlier state,
+fmi2Reset or free it) and fmi2Fatal (every instance of the FMU is dead). The glue answers
+everything it refuses with **fmi2Error**, the message naming the variable, the value and the
+allowed range, through the importer's logger (the project's export library,
+`drc_fmu.fmi.export`, forwards Warning and worse even when ``loggingOn`` is false):
 
-* a bad value passed to fmi2SetReal/Integer/Boolean/String (NaN, inf, out of
-  range, unknown choice, a fixed parameter after initialization) is logged at
-  error level with the variable's name and allowed range, rejected (the
-  previous value stays), and the next fmi2DoStep is refused with Discard;
-  setting the variable again to a valid value clears the error;
-* cross-parameter errors found by ``setup()`` and exceptions it raises (for
-  instance a linkage that does not assemble) are logged the same way when
-  initialization mode is left, and every fmi2DoStep is refused until the
-  parameters are fixed and the FMU is reset;
-* fmi2DoStep called out of order (before initialization, after terminate),
-  with a zero, negative or non-finite step, or with a current time that is
-  not the FMU's own time (time going backwards) is refused with Discard;
-* a step whose outputs would not be finite is refused, the outputs keep their
-  last valid values and the instance stays failed until reset or until an
-  earlier FMU state is restored. No NaN ever reaches the importer.
+* a bad value passed to fmi2SetReal/Integer/Boolean/String (NaN, inf, out of range, unknown
+  choice, a fixed parameter after initialization, an output): the call returns fmi2Error after
+  the other values of the same call are taken; the bad value is not (the previous value stays);
+* every later fmi2DoStep returns fmi2Error with the same reason until the variable is set again
+  to a valid value, the FMU is reset or an earlier FMU state is restored;
+* cross-parameter errors found by ``setup()`` and exceptions it raises (for instance a linkage
+  that does not assemble): fmi2ExitInitializationMode returns fmi2Error;
+* fmi2DoStep out of order (before initialization, after terminate), with a zero, negative or
+  non-finite step, or with a current time that is not the FMU's own (time going backwards);
+* a step whose model code raised, or whose outputs would not be finite: the outputs keep their
+  last valid values and the instance stays failed until reset or an earlier state is restored.
+  No NaN ever reaches the importer.
+
+Why not fmi2Discard, which pythonfmu's own binary offers for ``do_step`` returning False: its
+binary also sets fmi2Terminated then, and FMPy (0.3.32, ``simulateCS``) reads Discard plus
+Terminated as "the FMU ended the run": ``fmpy simulate`` wrote a CSV cut short and exited 0.
+With fmi2Error FMPy raises ``FMICallException`` and its command line exits 1, the FMU's message
+on the terminal. How a master recovers: catch the status, then fmi2Reset (start values again)
+or fmi2SetFMUstate with a state saved before (bit-exact replay from there); as a convenience
+beyond the standard, setting the offending input to a valid value also clears the error.
+
+The status travels as a Python exception with an ``fmi2_status`` attribute
+(:class:`FmuStatusError`), which the project's export library maps to that status; under
+pythonfmu's own binary (Windows) it would be fmi2Fatal, with the same message.
 
 An FMU state carries the variables (parameters included) and the hooks'
 internal state; restoring it into an instance whose maths objects were built
@@ -71,6 +83,12 @@ _CAUSALITY = {
 _TIME_TOLERANCE = 1e-6
 
 
+class FmuStatusError(Exception):
+    """A refused FMI call: the export library returns ``fmi2_status`` (fmi2Error) and logs the message."""
+
+    fmi2_status = int(Fmi2Status.error.value)
+
+
 class FmuModel(Fmi2Slave):
     """Base class of the project's FMUs: variables as data, FMI rules enforced once."""
 
@@ -81,6 +99,7 @@ class FmuModel(Fmi2Slave):
         self.v: dict[str, Any] = {}
         self._spec: dict[str, Var] = {}
         self._errors: dict[str, str] = {}
+        self._refused: list[str] = []    # what the current fmi2Set* call refused (raised at its end)
         self._phase = "instantiated"
         self._time = 0.0
         self._start_time = 0.0
@@ -170,6 +189,27 @@ class FmuModel(Fmi2Slave):
                 setters[vr](value)
         except KeyError:
             super().set_real(vrs, values)
+        if self._refused:
+            self._raise_refused()
+
+    def set_integer(self, vrs, values):
+        super().set_integer(vrs, values)
+        if self._refused:
+            self._raise_refused()
+
+    def set_boolean(self, vrs, values):
+        super().set_boolean(vrs, values)
+        if self._refused:
+            self._raise_refused()
+
+    def set_string(self, vrs, values):
+        super().set_string(vrs, values)
+        if self._refused:
+            self._raise_refused()
+
+    def _raise_refused(self):
+        messages, self._refused = self._refused, []
+        raise FmuStatusError(f"[{self.instance_name}] " + "; ".join(messages))
 
     def _set(self, var: Var, kind: type, scalar: str, index: int | None, value):
         value = kind(value)
@@ -193,12 +233,12 @@ class FmuModel(Fmi2Slave):
             self.v[var.name][index] = value
 
     def _reject(self, key: str, message: str):
+        """Refuse a value: remembered (doStep refuses until it is fixed) and raised when the call ends."""
         self._errors[key] = message
-        self.log(f"[{self.instance_name}] {message}", Fmi2Status.error)
+        self._refused.append(message)
 
-    def _fail(self, message: str) -> bool:
-        self.log(f"[{self.instance_name}] {message}", Fmi2Status.error)
-        return False
+    def _fail(self, message: str):
+        raise FmuStatusError(f"[{self.instance_name}] {message}")
 
     # ------------------------------------------------------- FMI life cycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -214,20 +254,22 @@ class FmuModel(Fmi2Slave):
         except Exception as exc:  # the maths modules raise ValueError naming the variable
             problems = [f"{type(exc).__name__}: {exc}"]
         for problem in problems:
-            self._reject("setup", problem)
+            self._errors["setup"] = problem
         self._phase = "error" if problems else "stepping"
         self._built_from = None if problems else self._parameters()
+        if problems:
+            self._fail("initialization failed: " + "; ".join(problems))
 
     def do_step(self, current_time, step_size, no_set_fmu_state_prior=False):
         if self._phase != "stepping":
-            return self._fail(self._out_of_order())
+            self._fail(self._out_of_order())
         if self._errors:
-            return self._fail("doStep refused: " + "; ".join(self._errors.values()))
+            self._fail("doStep refused: " + "; ".join(self._errors.values()))
         if not (step_size > 0.0 and math.isfinite(step_size)):
-            return self._fail(f"communication step size = {step_size!r} rejected: must be a finite number > 0")
+            self._fail(f"communication step size = {step_size!r} rejected: must be a finite number > 0")
         if abs(current_time - self._time) > (_TIME_TOLERANCE * step_size
                                              + 4.0 * math.ulp(max(abs(current_time), abs(self._time)))):
-            return self._fail(f"current time {current_time!r} does not match the FMU time {self._time!r}: "
+            self._fail(f"current time {current_time!r} does not match the FMU time {self._time!r}: "
                               "time must advance without gaps or going backwards "
                               "(restore an FMU state to roll back)")
         try:
@@ -240,14 +282,14 @@ class FmuModel(Fmi2Slave):
                 np.all(np.isfinite(value)) for value in values)
         except Exception as exc:
             self._phase = "failed"
-            return self._fail(f"step at t = {current_time:g} s failed ({type(exc).__name__}: {exc}); "
+            self._fail(f"step at t = {current_time:g} s failed ({type(exc).__name__}: {exc}); "
                               f"reset the FMU or restore a saved state. "
                               + traceback.format_exc(limit=3).replace("\n", " | "))
         if not finite:
             self._phase = "failed"
             bad = ", ".join(f"{name} = {value!r}" for name, value in zip(self._outputs, values)
                             if not np.all(np.isfinite(value)))
-            return self._fail(f"step at t = {current_time:g} s produced {bad}; outputs keep their last "
+            self._fail(f"step at t = {current_time:g} s produced {bad}; outputs keep their last "
                               "finite values; reset the FMU or restore a saved state")
         v = self.v
         for name, value in zip(self._outputs, values):
@@ -305,7 +347,6 @@ class FmuModel(Fmi2Slave):
             if problems:
                 self._phase = "failed"
                 self._fail("fmi2SetFMUstate: the saved parameters no longer build a model: " + "; ".join(problems))
-                return
             self._built_from = self._parameters()
             self.v = copy.deepcopy(state["v"])  # setup() wrote initial outputs
         self.restore_internal_state(copy.deepcopy(state["internal"]))
@@ -320,4 +361,22 @@ class FmuModel(Fmi2Slave):
 
     # ------------------------------------------------- modelDescription.xml
     def to_xml(self, model_options=dict()):
-        return annotate_model_description(super().to_xml(model_options), self.VARIABLES)
+        root = annotate_model_description(super().to_xml(model_options), self.VARIABLES)
+        declare_no_feedthrough(root)
+        return root
+
+
+def declare_no_feedthrough(root) -> None:
+    """Declare in ``<ModelStructure>`` that no output depends on an input at the same instant.
+
+    True of every FmuModel by construction: fmi2Set* only stores a value (``_set``), and the
+    outputs change only in fmi2DoStep (``step(t, h)`` returns the outputs at t + h, computed from
+    the inputs held over the step) and when initialization mode is left. An fmi2GetReal after an
+    fmi2SetReal at the same communication point returns the same outputs as before it: for the
+    plant they are states of its integrator, for a sampled controller values of the last sample.
+    ``dependencies=""`` says exactly that (FMI 2.0: an empty list means "depends on no knowns");
+    without the attribute an importer must assume every output depends on every input, i.e. an
+    algebraic loop through any feedback connection.
+    """
+    for unknown in root.iterfind("ModelStructure/Outputs/Unknown"):
+        unknown.set("dependencies", "")

@@ -1,0 +1,134 @@
+"""Count crashes of processes that load the plant FMU: at reload, at exit, in every kind of host.
+
+    python benchmarks/abort_counts.py                      # the targets of issue 10 (about 6 min on 2 cores)
+    python benchmarks/abort_counts.py --fmpy 25 --libcosim 10 --c-host 10 --reload 20
+    python benchmarks/abort_counts.py --fmu /tmp/old/FlexibleFourBar.fmu --fmpy 200   # an FMU built elsewhere
+
+Each run is a fresh process started the way a user starts it, with no workaround of this
+project (no ``os._exit``, no unzip-once, no preload):
+
+``fmpy``      ``python -m fmpy simulate FlexibleFourBar.fmu --stop-time 0.2``
+``libcosim``  ``python -m cosim.libcosim_run paper_b --out X.csv`` (both FMUs of the paper scenario)
+``c-host``    the generic C host of ``tests/hosts`` (no Python in the program; the FMU's binary
+              brings libpython in itself), 2 s of the plant
+``reload``    ONE Python process calling ``fmpy.simulate_fmu(<the .fmu path>)`` N times (FMPy
+              unzips into a new temporary folder and deletes it on every call); the count is
+              the number of calls that completed
+
+A run is counted as an *abort* when it ends by a signal (SIGSEGV, SIGABRT: "corrupted
+double-linked list", ...), as *failed* when it exits non-zero otherwise, and is printed with
+its stderr tail either way. Runs go ``--jobs`` at a time under ``nice``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+PROJECT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(PROJECT))
+
+RELOAD = textwrap.dedent("""
+    import sys, fmpy
+    path, n = sys.argv[1], int(sys.argv[2])
+    for i in range(n):
+        r = fmpy.simulate_fmu(path, stop_time=0.05, output_interval=0.01)
+        assert len(r) == 6, len(r)
+        print("call", i + 1, "ok", flush=True)
+""")
+
+
+def _outcome(proc: subprocess.CompletedProcess) -> str:
+    if proc.returncode < 0:
+        return f"abort ({signal.Signals(-proc.returncode).name})"
+    return "ok" if proc.returncode == 0 else f"failed (exit {proc.returncode})"
+
+
+def _run(cmd: list[str], cwd: Path, env=None, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(["nice", "-n", "10", *cmd], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def fmpy_run(fmu: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
+    return _run([sys.executable, "-m", "fmpy", "simulate", str(fmu), "--stop-time", "0.2",
+                 "--output-file", str(tmp / f"fmpy_{k}.csv")], tmp)
+
+
+def libcosim_run(fmu: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
+    return _run([sys.executable, "-m", "cosim.libcosim_run", "paper_b", "--fmu-dir", str(fmu.parent),
+                 "--out", str(tmp / f"libcosim_{k}.csv")], PROJECT)
+
+
+def c_host_run(host: Path, unzipped: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
+    from tests.hosts import host_command
+
+    return _run(host_command(host, unzipped, stop_time=2.0, step=1e-3, output=tmp / f"host_{k}.csv"), tmp)
+
+
+def count(name: str, n: int, job, jobs: int) -> dict:
+    t0 = time.perf_counter()
+    outcomes: dict[str, int] = {}
+    with concurrent.futures.ThreadPoolExecutor(jobs) as pool:
+        for k, proc in enumerate(pool.map(job, range(n))):
+            outcome = _outcome(proc)
+            outcomes[outcome] = outcomes.get(outcome, 0) + 1
+            if outcome != "ok":
+                tail = "\n    ".join(proc.stderr.strip().splitlines()[-4:])
+                print(f"  {name} run {k}: {outcome}\n    {tail}", flush=True)
+    aborts = sum(v for o, v in outcomes.items() if o.startswith("abort"))
+    failed = sum(v for o, v in outcomes.items() if o.startswith("failed"))
+    print(f"{name:9s} runs {n:4d}  exit 0 {outcomes.get('ok', 0):4d}  aborts {aborts:3d}  other failures {failed:3d}"
+          f"  ({time.perf_counter() - t0:.0f} s)  {outcomes}", flush=True)
+    return {"runs": n, "aborts": aborts, "failed": failed}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fmu", type=Path, default=PROJECT / "fmus" / "FlexibleFourBar.fmu")
+    parser.add_argument("--fmpy", type=int, default=200, help="runs of `python -m fmpy simulate`")
+    parser.add_argument("--libcosim", type=int, default=50, help="runs of the libcosim runner")
+    parser.add_argument("--c-host", type=int, default=50, help="runs of the C host")
+    parser.add_argument("--reload", type=int, default=20, help="simulate_fmu calls in one process")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    fmu = args.fmu.resolve()
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="abort_counts_") as tmp:
+        tmp = Path(tmp)
+        if args.fmpy:
+            results["fmpy"] = count("fmpy", args.fmpy, lambda k: fmpy_run(fmu, tmp, k), args.jobs)
+        if args.libcosim:
+            results["libcosim"] = count("libcosim", args.libcosim, lambda k: libcosim_run(fmu, tmp, k), args.jobs)
+        if args.c_host:
+            from fmpy import extract
+
+            from tests.hosts import compile_host
+
+            host = compile_host(tmp)
+            unzipped = Path(extract(str(fmu), str(tmp / "unzipped")))
+            results["c-host"] = count("c-host", args.c_host, lambda k: c_host_run(host, unzipped, tmp, k),
+                                      args.jobs)
+        if args.reload:
+            proc = _run([sys.executable, "-c", RELOAD, str(fmu), str(args.reload)], tmp)
+            done = proc.stdout.count(" ok")
+            print(f"reload    simulate_fmu calls in one process: {done} of {args.reload} completed, "
+                  f"process {_outcome(proc)}", flush=True)
+            if proc.returncode:
+                print("    " + "\n    ".join(proc.stderr.strip().splitlines()[-6:]))
+            results["reload"] = {"runs": args.reload, "aborts": int(proc.returncode < 0),
+                                 "failed": args.reload - done}
+    bad = sum(r["aborts"] + r["failed"] for r in results.values())
+    print("all clean" if not bad else f"{bad} bad runs")
+    return 0 if not bad else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
