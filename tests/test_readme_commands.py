@@ -418,6 +418,24 @@ def test_readme_step(step, work):
                 _check_stdout(block, "".join(stdout))
 
 
+def repo_paths(text: str, top: set[str]) -> list[str]:
+    """Paths the README names: Markdown link targets and backticked words under a top-level entry of the repo.
+
+    Built or written files are not in the repository and are left out: ``*.fmu`` and anything with
+    a placeholder (``<name>``, ``*``); a word whose first part is not in `top` is no path of ours.
+    """
+    words = re.findall(r"\]\(([^)#\s]+)", text) + [w.split()[0] for w in re.findall(r"`([^`\n]+)`", text) if w.split()]
+    return sorted({w.rstrip(".,;:") for w in words if not re.match(r"^[a-z]+:", w) and "/" in w
+                   and w.split("/")[0] in top and not re.search(r"[<>*]", w) and not w.endswith(".fmu")})
+
+
+def test_every_repository_path_the_readme_names_exists():
+    top = {p.name for p in REPO.iterdir() if p.name not in (".git", "results", "out")}
+    text = README.read_text(encoding="utf-8")
+    missing = [p for p in repo_paths(text, top) if not (REPO / p).exists()]
+    assert not missing, f"{README.name} names paths that do not exist: {', '.join(missing)}"
+
+
 # -- the checker itself, on made-up README text (no commands run) ---------------------------------
 
 def test_parser_reads_commands_outputs_and_table_checks():
@@ -465,3 +483,9 @@ def test_table_and_excerpt_checks_catch_a_drifted_number(tmp_path):
     _check_stdout(Block(1, "text stdout", "drc_b: 4000 steps\n"), "x\ndrc_b: 4000 steps\n")
     with pytest.raises(AssertionError):
         _check_stdout(Block(1, "text stdout", "drc_b: 4000 steps\n"), "drc_b: 3999 steps\n")
+
+
+def test_repo_paths_takes_links_and_backticked_paths_under_the_repo():
+    text = ("See [the law](docs/drc.md) and `benchmarks/bench_x.py --real`, `fmus/A.fmu`, `<out>/<name>.csv`,\n"
+            "`get_state()/set_state()`, `results/paper/` and [web](https://x.org/a/b).")
+    assert repo_paths(text, {"docs", "benchmarks", "fmus"}) == ["benchmarks/bench_x.py", "docs/drc.md"]
