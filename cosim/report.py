@@ -152,11 +152,11 @@ def _number(text: str):
         return text
 
 
-def write_summary(rows: list[dict], out: Path) -> str:
+def write_summary(rows: list[dict], out: Path, *, title: str = "Metrics") -> str:
     """summary.csv (SI units, every digit) and summary.md (readable); return the Markdown table.
 
     `rows`: one dict per run with "name", "label" and metric values by key (SI units); the
-    first row is the baseline the relative changes refer to.
+    first row is the baseline the relative changes refer to. `title`: summary.md's heading.
     """
     out = Path(out)
     keys = [c.key for c in SUMMARY_COLUMNS if any(c.key in r for r in rows)]
@@ -169,7 +169,7 @@ def write_summary(rows: list[dict], out: Path) -> str:
     table = markdown_table(rows)
     base = rows[0]["label"] if rows else ""
     (out / "summary.md").write_text(
-        "# Metrics\n\n" + table
+        f"# {title}\n\n" + table
         + f"\nChanges in parentheses: against the first row ({base}). Dynamic strain = gauge strain - static "
           "gravity strain at the current crank angle; peak = max |dynamic strain| over the record; RMS from "
           "the motion start; residual = peak after the delayed reference reached its target; settling: "
