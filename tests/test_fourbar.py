@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
-from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS, PAPER_Q_E
 
-Q_TEST = [0.0, 0.35, 0.7, 1.4]
+Q_TEST = [0.0, PAPER_Q_E, 0.7, 1.4]
 
 
 @pytest.fixture(scope="module")
@@ -74,11 +74,11 @@ def _jacobians(model, q, qd, u, ud):
 
 
 def test_linearize_is_exact_jacobian_at_static_equilibrium(fb):
-    lin = fb.linearize(0.35)
+    lin = fb.linearize(PAPER_Q_E)
     e = fb.n_elastic
     M, C, K = lin.matrices()
-    jx, jv = _jacobians(fb, 0.35, 0.0, lin.u_static, np.zeros(e))
-    m_gen, _ = fb.evaluate(0.35, 0.0, lin.u_static, np.zeros(e))
+    jx, jv = _jacobians(fb, PAPER_Q_E, 0.0, lin.u_static, np.zeros(e))
+    m_gen, _ = fb.evaluate(PAPER_Q_E, 0.0, lin.u_static, np.zeros(e))
     np.testing.assert_allclose(M, m_gen, rtol=0, atol=0)
     np.testing.assert_allclose(C, -jv, rtol=0, atol=1e-8 * np.max(np.abs(C)))
     np.testing.assert_allclose(K[:e, :e], -jx[:e, :e], rtol=0, atol=1e-9 * np.max(np.abs(K)))
@@ -104,16 +104,16 @@ def test_tangent_matches_finite_differences_in_motion(fb):
 
 
 def test_condensed_rigid_stiffness_is_slope_of_holding_torque(fb):
-    lin, h = fb.linearize(0.35), 1e-5
-    slope = (fb.static_equilibrium(0.35 + h)[1] - fb.static_equilibrium(0.35 - h)[1]) / (2 * h)
+    lin, h = fb.linearize(PAPER_Q_E), 1e-5
+    slope = (fb.static_equilibrium(PAPER_Q_E + h)[1] - fb.static_equilibrium(PAPER_Q_E - h)[1]) / (2 * h)
     assert lin.K_RR_condensed == pytest.approx(slope, rel=1e-6)
     # close to the rigid linkage's d2 V_rig / dq2 (elastic sag changes it by a few %)
     z = np.zeros(fb.n_elastic)
-    v = [fb.energy(0.35 + k * 1e-4, 0.0, z, z) for k in (-1, 0, 1)]
+    v = [fb.energy(PAPER_Q_E + k * 1e-4, 0.0, z, z) for k in (-1, 0, 1)]
     assert lin.K_RR_condensed == pytest.approx((v[0] - 2 * v[1] + v[2]) / 1e-8, rel=0.1)
 
 
-@pytest.mark.parametrize("q", [0.0, 0.35, 0.7])
+@pytest.mark.parametrize("q", [0.0, PAPER_Q_E, 0.7])
 def test_static_equilibrium_is_at_rest(fb, q):
     e = fb.n_elastic
     u_s, torque = fb.static_equilibrium(q)
@@ -178,7 +178,7 @@ def test_energy_rate_equals_damping_and_motor_power(fb, seed):
 
 def test_clamped_crank_frequencies_converge_under_refinement():
     meshes = [(1, 2, 2), (2, 4, 4), (4, 8, 8), (8, 16, 16)]
-    freqs = np.array([FourBar(elements=m).clamped_crank_frequencies(0.35, 6) for m in meshes])
+    freqs = np.array([FourBar(elements=m).clamped_crank_frequencies(PAPER_Q_E, 6) for m in meshes])
     # nested conforming meshes: Rayleigh-Ritz, frequencies never rise
     assert np.all(np.diff(freqs, axis=0) <= 1e-9 * freqs[:-1])
     changes = np.abs(np.diff(freqs, axis=0)) / freqs[1:]
@@ -223,15 +223,15 @@ def test_gravity_sags_horizontal_crank_tension_on_top(fb):
 
 
 def test_dstrain_dq_is_derivative_of_rows_at_static_deflection(fb):
-    lin, h = fb.linearize(0.35), 1e-6
-    fd = (fb.strain_rows(0.35 + h) - fb.strain_rows(0.35 - h)) / (2 * h) @ lin.u_static
+    lin, h = fb.linearize(PAPER_Q_E), 1e-6
+    fd = (fb.strain_rows(PAPER_Q_E + h) - fb.strain_rows(PAPER_Q_E - h)) / (2 * h) @ lin.u_static
     np.testing.assert_allclose(lin.dstrain_dq, fd, atol=1e-9 * np.max(np.abs(lin.strain_static)))
-    np.testing.assert_allclose(lin.strain_static, fb.strains(0.35, lin.u_static))
+    np.testing.assert_allclose(lin.strain_static, fb.strains(PAPER_Q_E, lin.u_static))
 
 
 def test_payload_lowers_frequencies():
-    base = FourBar().clamped_crank_frequencies(0.35, 3)
-    loaded = FourBar(payload_mass=0.2).clamped_crank_frequencies(0.35, 3)
+    base = FourBar().clamped_crank_frequencies(PAPER_Q_E, 3)
+    loaded = FourBar(payload_mass=0.2).clamped_crank_frequencies(PAPER_Q_E, 3)
     assert np.all(loaded < base)
 
 

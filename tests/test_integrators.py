@@ -94,13 +94,16 @@ def test_energy_is_conserved_by_free_rotation_without_gravity():
 
 
 def test_second_order_convergence_on_a_transient():
-    """Gravity swing with a smooth torque; soft modes only (resolved), errors vs Radau at rtol 1e-11."""
+    """Gravity swing with a smooth torque; soft modes only (resolved), errors vs DOP853 at rtol 1e-12.
+
+    The modes are soft (150 and 40 rad/s), so an explicit reference is accurate (it agrees with Radau at
+    rtol 1e-11 to 1e-12) and 20x cheaper."""
     system = SpringPendulum(w_axial=150.0, w_bend=40.0)
     torque = lambda t: 0.3 * np.sin(20.0 * t)
     x0, v0 = np.zeros(3), np.zeros(3)
     t_end = 0.4
-    ref = solve_ivp(system.rhs, (0, t_end), np.zeros(6), args=(torque,), method="Radau", rtol=1e-11,
-                    atol=1e-13).y[:, -1]
+    ref = solve_ivp(system.rhs, (0, t_end), np.zeros(6), args=(torque,), method="DOP853", rtol=1e-12,
+                    atol=1e-14).y[:, -1]
     errors = []
     for h in (2e-3, 1e-3, 5e-4):
         load = np.zeros(3)

@@ -17,6 +17,7 @@ import pytest
 from cosim.metrics import dynamic_strain
 from cosim.paper import static_strain_tables
 from cosim.results import read_csv
+from drc_fmu.control.motion import PAPER_MOVE
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "cosim" / "scenarios"
 H = 1e-3
@@ -56,7 +57,7 @@ def test_drc_lowers_the_peak_dynamic_strain_of_both_gauges(runs):
 @pytest.mark.fmu
 def test_tau_is_zero_until_the_motion_starts_and_the_inner_loop_has_none(runs):
     b = runs["b"]
-    before = b.time <= 0.5
+    before = b.time <= PAPER_MOVE.t_start
     assert np.all(b["DRC.tau"][before] == 0.0)
     assert np.abs(b["DRC.tau"]).max() > 1e-3  # and it does act during the motion
     assert np.all(runs["inner"]["DRC.tau"] == 0.0)
@@ -67,8 +68,8 @@ def test_tau_is_zero_until_the_motion_starts_and_the_inner_loop_has_none(runs):
 @pytest.mark.fmu
 def test_crank_ends_at_the_target(runs):
     b = runs["b"]
-    assert abs(b["plant.q"][-1] - 0.7) < 1e-3
-    assert abs(b["DRC.q_ref"][-1] - 0.7) < 1e-9  # the delayed reference has arrived by 4 s
+    assert abs(b["plant.q"][-1] - PAPER_MOVE.q_end) < 1e-3
+    assert abs(b["DRC.q_ref"][-1] - PAPER_MOVE.q_end) < 1e-9  # the delayed reference has arrived by 4 s
 
 
 def python_run(preset: str, drc_enabled: bool, steps: int, h: float = H) -> dict:

@@ -1,15 +1,16 @@
 """The plant (four-bar + servo + integrator): energy, convergence, Radau accuracy, linear vs nonlinear,
 rest, step splitting, state save/restore and bad input."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from drc_fmu.mechanics.fourbar import FourBar, FourBarParams
-from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS, PAPER_Q_E
 from drc_fmu.plant.integrators import GeneralizedAlpha
-from drc_fmu.control.motion import MotionLaw
+from drc_fmu.control.motion import PAPER_MOVE, MotionLaw
 from drc_fmu.plant.model import OUTPUTS, Plant, nonlinear_system, simulate
 from drc_fmu.plant.reference import simulate_reference
 
@@ -89,9 +90,9 @@ def test_holds_still_at_a_constant_reference(model):
 
 @pytest.fixture(scope="module")
 def maneuver():
-    """The paper's rest-to-rest motion (0 -> 0.7 rad, 0.6 s, accel fraction 1/3), started at t = 0.05 s
-    instead of 0.5 s (the plant rests in equilibrium before, so only the idle time is cut)."""
-    law = MotionLaw(q_start=0.0, q_end=0.7, t_start=0.05, t_motion=0.6, accel_fraction=1.0 / 3.0)
+    """The paper's rest-to-rest motion (`PAPER_MOVE`), started at t = 0.05 s instead of its own start
+    (the plant rests in equilibrium before, so only the idle time is cut)."""
+    law = dataclasses.replace(PAPER_MOVE, t_start=0.05)
     reference = lambda t: law.at(t)[0]
     t_end = 0.78  # past the follower's peak after the stop
     return reference, t_end, simulate(Plant("nonlinear", params=PAPER_MESH), reference, t_end)
@@ -114,9 +115,9 @@ def test_peak_strains_within_one_percent_of_radau(maneuver):
 
 
 def test_linear_and_nonlinear_agree_for_a_small_motion_near_q_e():
-    law = MotionLaw(q_start=0.35, q_end=0.37, t_start=0.02, t_motion=0.2)
+    law = MotionLaw(q_start=PAPER_Q_E, q_end=PAPER_Q_E + 0.02, t_start=0.02, t_motion=0.2)
     reference = lambda t: law.at(t)[0]
-    runs = {m: simulate(Plant(m, q0=0.35), reference, 0.4) for m in ("nonlinear", "linear")}
+    runs = {m: simulate(Plant(m, q0=PAPER_Q_E), reference, 0.4) for m in ("nonlinear", "linear")}
     for gauge in GAUGES:
         a, b = runs["nonlinear"][gauge], runs["linear"][gauge]
         dynamic = np.abs(a - a[0]).max()
