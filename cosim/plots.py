@@ -119,7 +119,9 @@ def fig4_crank_angle(runs, signals, move: Mapping, band: float):
     """Fig. 4 as a matplotlib Figure; `move` as :func:`resolve_move` returns it, `band` [rad]."""
     ts = signals.get("time", "time")
     fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.0), gridspec_kw={"width_ratios": [3, 2]})
-    fig.suptitle("Fig. 4: reference q_ref* (dashed) and actual crank angle q (solid)")
+    fig.suptitle("Fig. 4: reference q_ref* (dashed) and actual crank angle q (solid); planned move "
+                 f"{move['q_start']:.4g} → {move['q_end']:.4g} rad in {move['t_motion']:.4g} s from t = "
+                 f"{move['t_start']:.4g} s")
     # q follows q_ref* within a few mrad, so at full scale the two coincide: q is a wide, light
     # band and q_ref* a thin dashed line on top of it, so both stay visible.
     for ax, width in zip(axes, (3.4, 2.4)):
