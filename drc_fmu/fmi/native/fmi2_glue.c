@@ -115,6 +115,15 @@ static fmi2Status fail(Instance *in, const char *function, const char *fmt, ...)
     return fmi2Error;
 }
 
+/* The shortest of %.15g / %.17g that reads back as x: "0.012", not "0.012000000000000001". */
+static const char *num(char buf[32], double x)
+{
+    snprintf(buf, 32, "%.15g", x);
+    if (strtod(buf, NULL) != x)
+        snprintf(buf, 32, "%.17g", x);
+    return buf;
+}
+
 static int allowed(Instance *in, int phases, const char *function)
 {
     if (in->s.phase & phases)
@@ -310,7 +319,10 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     (void)stopTimeDefined;
     (void)stopTime;
     if (!isfinite(startTime))
-        return fail(in, "fmi2SetupExperiment", "startTime = %.17g s must be finite", startTime);
+    {
+        char a[32];
+        return fail(in, "fmi2SetupExperiment", "startTime = %s s must be finite", num(a, startTime));
+    }
     in->s.start_time = startTime;
     return fmi2OK;
 }
@@ -417,12 +429,13 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         return fail(in, "fmi2SetReal", "vr and value must not be NULL");
     for (i = 0; i < nvr; i++) {
         const char *why;
+        char text[32];
         if (!settable(in, "fmi2SetReal", vr[i], DRC_REAL))
             return fmi2Error;
         why = rejection((int)vr[i], value[i]);
         if (why)
-            return fail(in, "fmi2SetReal", "%s = %.17g rejected: %s %s", VARS[vr[i]].name, value[i], why,
-                        VARS[vr[i]].range);
+            return fail(in, "fmi2SetReal", "%s = %s rejected: %s %s", VARS[vr[i]].name, num(text, value[i]),
+                        why, VARS[vr[i]].range);
         in->s.value[vr[i]] = value[i];
     }
     return fmi2OK;
@@ -479,26 +492,28 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
 {
     double t = currentCommunicationPoint, h = communicationStepSize, *v;
     const double *plan = NULL, *plan_rate = NULL;
+    char a[32], b[32];
     BEGIN(c, PH_STEP, "fmi2DoStep")
     (void)noSetFMUStatePriorToCurrentPoint;
     v = in->s.value;
     if (!(h > 0.0) || !isfinite(h))
-        return fail(in, "fmi2DoStep", "communicationStepSize = %.17g s rejected: must be a finite number "
-                    "in (0, inf)", h);
+        return fail(in, "fmi2DoStep", "communicationStepSize = %s s rejected: must be a finite number "
+                    "in (0, inf)", num(a, h));
     /* contiguous steps: the master's t_k = t0 + k h and the FMU's sum of steps differ by round-off */
     if (!isfinite(t) || fabs(t - in->s.time) > 1e-9 * (1.0 + fabs(in->s.time)))
-        return fail(in, "fmi2DoStep", "currentCommunicationPoint = %.17g s rejected: the FMU is at "
-                    "t = %.17g s (%s); restore an earlier state with fmi2SetFMUstate to go back",
-                    t, in->s.time, t < in->s.time ? "time must not go backwards" : "steps must be contiguous");
+        return fail(in, "fmi2DoStep", "currentCommunicationPoint = %s s rejected: the FMU is at "
+                    "t = %s s (%s); restore an earlier state with fmi2SetFMUstate to go back",
+                    num(a, t), num(b, in->s.time),
+                    t < in->s.time ? "time must not go backwards" : "steps must be contiguous");
 #if DRC_PLAN_INPUT
     plan = &v[VR_Q_PLAN];
     plan_rate = &v[VR_QD_PLAN];
 #endif
     /* drc_step commits its state only when it succeeds */
     if (drc_step(&in->s.law, t, h, &v[VR_STRAIN], plan, plan_rate, in->msg, sizeof in->msg))
-        return fail(in, "fmi2DoStep", "at t = %.17g s: %s", t, in->msg);
+        return fail(in, "fmi2DoStep", "at t = %s s: %s", num(a, t), in->msg);
     if (write_outputs(in, &in->s.law, v))
-        return fail(in, "fmi2DoStep", "at t = %.17g s: %s", t, in->msg);
+        return fail(in, "fmi2DoStep", "at t = %s s: %s", num(a, t), in->msg);
     in->s.time = t + h;
     return fmi2OK;
 }
