@@ -40,7 +40,7 @@ FMU_SOURCES = PROJECT_DIR / "fmus"
 # model identifier -> FMU script (module and class names are unique per FMU, since all
 # pythonfmu FMUs loaded in one process share one interpreter and one sys.modules)
 FMUS = {
-    "DelayedReferenceControl": "delayed_reference_control.py",
+    "DelayedReferenceControl": "native",   # the C FMU: drc_fmu.fmi.native_build.build(out, force, quiet)
     "FlexibleFourBar": "flexible_four_bar.py",
 }
 
