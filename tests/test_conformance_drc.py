@@ -343,3 +343,42 @@ def test_random_call_sequences_get_the_right_statuses(md, unzipped):
     run.settings = settings(max_examples=60, stateful_step_count=40, deadline=None,
                             suppress_health_check=[HealthCheck.too_slow])
     run("runTest").runTest()
+
+
+# ------------------------------------------------------------------------------ fuzz findings
+# Found by benchmarks/fuzz (libFuzzer + UBSan, docs/conformance.md): drc_step converts the number
+# of sample instants (t + h - t0) / sample_period to int64 without a bound; beyond 2^63 that is
+# undefined behaviour (UBSan: "outside the range of representable values of type 'long'"); on
+# x86-64 it gives INT64_MIN, no sample is processed and fmi2DoStep returns fmi2OK with the outputs
+# of the previous step: a silently wrong result. For H9 (drc_law.c / fmi2_glue.c).
+
+@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: fmi2DoStep(t, 1e300) returns fmi2OK and "
+                   "processes no sample (float->int64 overflow in drc_step); should be fmi2Error naming "
+                   "communicationStepSize")
+def test_a_step_too_long_to_count_its_samples_is_refused(md, unzipped):
+    fmu = Instance(md, unzipped)
+    try:
+        fmu.start()
+        status, _ = fmu.call("doStep", 0.0, 1e300)
+        assert status == ERROR and "communicationStepSize" in fmu.messages(), (status, fmu.messages())
+    finally:
+        fmu.free()
+
+
+@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: sample_period = 1e-300 is inside the declared "
+                   "range (0, 1], then every fmi2DoStep returns fmi2OK without processing a sample (l stays "
+                   "0: float->int64 overflow in drc_step); the range or the step should refuse it")
+def test_a_sample_period_too_small_to_count_samples_is_refused(md, unzipped):
+    fmu = Instance(md, unzipped)
+    try:
+        fmu.call("setupExperiment", None, 0.0)
+        set_status, _ = fmu.call("setReal", [fmu.vr["sample_period"]], [1e-300])
+        step_status = None
+        if set_status == OK:
+            fmu.call("enterInitializationMode")
+            fmu.call("exitInitializationMode")
+            step_status, _ = fmu.call("doStep", 0.0, 1e-3)
+        assert ERROR in (set_status, step_status), (set_status, step_status, fmu.messages())
+        assert "sample_period" in fmu.messages(), fmu.messages()
+    finally:
+        fmu.free()

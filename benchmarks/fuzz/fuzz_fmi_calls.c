@@ -116,6 +116,30 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
 
 static const fmi2CallbackFunctions CALLBACKS = {logger, calloc, free, NULL, NULL};
 
+/* FUZZ_TRACE=1: print each call as it is made (to turn a crash file into a test). */
+static void trace(const char *fmt, ...) {
+    static int on = -1;
+    if (on < 0) on = getenv("FUZZ_TRACE") != NULL;
+    if (!on) return;
+    va_list args;
+    va_start(args, fmt);
+    vfprintf(stderr, fmt, args);
+    va_end(args);
+}
+
+static void trace_values(const char *what, const fmi2ValueReference *vr, size_t n, const fmi2Real *reals,
+                         const fmi2Integer *ints, const fmi2Boolean *bools, const fmi2String *strings) {
+    trace("%s(", what);
+    for (size_t i = 0; i < n; ++i) {
+        if (reals) trace("%s%u=%.17g", i ? ", " : "", vr[i], reals[i]);
+        else if (ints) trace("%s%u=%d", i ? ", " : "", vr[i], ints[i]);
+        else if (bools) trace("%s%u=%d", i ? ", " : "", vr[i], bools[i]);
+        else if (strings) trace("%s%u='%s'", i ? ", " : "", vr[i], strings[i]);
+        else trace("%s%u", i ? ", " : "", vr[i]);
+    }
+    trace(")\n");
+}
+
 /* ---- instances ---- */
 
 typedef struct {
@@ -151,6 +175,7 @@ static void instantiate(Slot *s, Reader *r) {
     const char *location = (flags & 0x40) ? "" : "file:///nonexistent/resources";
     s->c = fmi2Instantiate((flags & 0x80) ? "" : "fuzz", type, guid, location, &CALLBACKS,
                            fmi2False, (flags & 1) ? fmi2True : fmi2False);
+    trace("fmi2Instantiate(type=%d, guid=%s) -> %p\n", (int)type, guid, s->c);
 }
 
 static void serialize_round_trip(Slot *s, Reader *r) {
@@ -169,6 +194,7 @@ static void serialize_round_trip(Slot *s, Reader *r) {
             memcpy(bytes + (u32(r) % (size - 7)), &d, sizeof d);
         }
         int target = u8(r) % N_STATES;
+        trace("fmi2DeSerializeFMUstate(%zu of %zu bytes, corrupted) into state %d\n", n, size, target);
         fmi2FMUstate restored = s->states[target]; /* deserialize into an existing state or a new one */
         if (seen(s, fmi2DeSerializeFMUstate(s->c, bytes, n, &restored)) <= fmi2Warning)
             s->states[target] = restored;
@@ -192,30 +218,36 @@ static void call(Slot *slots, Reader *r) {
     fmi2String strings[MAX_VALUES];
     char scratch[MAX_VALUES][64];
     switch (op % 24) {
-    case 1: free_slot(s); break;
+    case 1: trace("fmi2FreeInstance (slot %d)\n", (int)(s - slots)); free_slot(s); break;
     case 2: {
         fmi2Boolean tol_defined = u8(r) & 1, stop_defined = u8(r) & 1;
         double tol = real_value(r), start = real_value(r), stop = real_value(r);
+        trace("fmi2SetupExperiment(tol %d %.17g, start %.17g, stop %d %.17g)\n", tol_defined, tol, start,
+              stop_defined, stop);
         if (seen(s, fmi2SetupExperiment(c, tol_defined, tol, start, stop_defined, stop)) <= fmi2Warning)
             s->time = start;
         break;
     }
-    case 3: seen(s, fmi2EnterInitializationMode(c)); break;
-    case 4: seen(s, fmi2ExitInitializationMode(c)); break;
+    case 3: trace("fmi2EnterInitializationMode\n"); seen(s, fmi2EnterInitializationMode(c)); break;
+    case 4: trace("fmi2ExitInitializationMode\n"); seen(s, fmi2ExitInitializationMode(c)); break;
     case 5: case 6: case 7: /* the common case: inputs and parameters */
         for (size_t i = 0; i < n; ++i) reals[i] = real_value(r);
+        trace_values("fmi2SetReal", vr, n, reals, NULL, NULL, NULL);
         seen(s, fmi2SetReal(c, vr, n, reals));
         break;
     case 8:
         for (size_t i = 0; i < n; ++i) ints[i] = (fmi2Integer)u32(r);
+        trace_values("fmi2SetInteger", vr, n, NULL, ints, NULL, NULL);
         seen(s, fmi2SetInteger(c, vr, n, ints));
         break;
     case 9:
         for (size_t i = 0; i < n; ++i) bools[i] = (u8(r) % 4 == 0) ? (fmi2Boolean)u32(r) : (u8(r) & 1);
+        trace_values("fmi2SetBoolean", vr, n, NULL, NULL, bools, NULL);
         seen(s, fmi2SetBoolean(c, vr, n, bools));
         break;
     case 10:
         for (size_t i = 0; i < n; ++i) strings[i] = string_value(r, scratch[i], sizeof scratch[i]);
+        trace_values("fmi2SetString", vr, n, NULL, NULL, NULL, strings);
         seen(s, fmi2SetString(c, vr, n, strings));
         break;
     case 11: seen(s, fmi2GetReal(c, vr, n, reals)); break;
@@ -230,17 +262,19 @@ static void call(Slot *slots, Reader *r) {
         uint8_t k = u8(r);
         double h = (k < 160) ? 1e-3 * (1 + k % 7) * ((k & 8) ? 0.25 : 1.0) : real_value(r);
         double t = (u8(r) < 200) ? s->time : real_value(r);
+        trace("fmi2DoStep(%.17g, %.17g)\n", t, h);
         if (seen(s, fmi2DoStep(c, t, h, u8(r) & 1)) <= fmi2Warning) s->time = t + h;
         break;
     }
     case 18: {
         int k = u8(r) % N_STATES;
+        trace("fmi2GetFMUstate(state %d)\n", k);
         seen(s, fmi2GetFMUstate(c, &s->states[k])); /* NULL: new state; else: overwrite it */
         break;
     }
     case 19: {
         int k = u8(r) % N_STATES;
-        if (s->states[k]) seen(s, fmi2SetFMUstate(c, s->states[k]));
+        if (s->states[k]) { trace("fmi2SetFMUstate(state %d)\n", k); seen(s, fmi2SetFMUstate(c, s->states[k])); }
         break;
     }
     case 20: {
@@ -252,8 +286,8 @@ static void call(Slot *slots, Reader *r) {
     case 21: serialize_round_trip(s, r); break;
     case 22:
         switch (u8(r) % 3) {
-        case 0: seen(s, fmi2Reset(c)); break;
-        case 1: seen(s, fmi2Terminate(c)); break;
+        case 0: trace("fmi2Reset\n"); seen(s, fmi2Reset(c)); break;
+        case 1: trace("fmi2Terminate\n"); seen(s, fmi2Terminate(c)); break;
         default: seen(s, fmi2CancelStep(c)); break;
         }
         break;
