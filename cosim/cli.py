@@ -176,22 +176,14 @@ def main(argv=None) -> int:
 
 
 def entry() -> None:
-    """The `drc-cosim` program: `main`, then exit without interpreter finalization.
+    """The `drc-cosim` program: exit with `main`'s code, after a normal interpreter finalization.
 
-    pythonfmu's native library keeps C++ state that refers to the embedded interpreter; tearing
-    it down during finalization has, rarely, aborted the process *after* all results were
-    written ("corrupted double-linked list", exit 134). Everything is flushed and closed by then,
-    so the program skips finalization and its exit code stays the run's.
+    Until issue 10 this ended with ``os._exit``: pythonfmu 0.7's prebuilt binary aborted processes
+    at exit now and then ("corrupted double-linked list", exit 134). The project's FMUs now carry
+    the project's build of that library without the defect (`drc_fmu.fmi.export`; counted by
+    ``benchmarks/abort_counts.py``), so the workaround is gone.
     """
-    import os
-
-    from .component import remove_unzipped
-
-    code = main()
-    remove_unzipped()  # atexit handlers do not run under os._exit
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(int(code or 0))
+    sys.exit(main())
 
 
 if __name__ == "__main__":
