@@ -13,9 +13,11 @@ PROJECT = Path(__file__).resolve().parents[1]
 
 
 # Appended to every driver: once the code has run to its end, leave without interpreter
-# finalization. pythonfmu 0.7 tears down FMU instances that are still alive at exit (the
-# drivers do not free every instance) after Python itself is gone, which aborts the process
-# now and then ("corrupted double-linked list", exit -6) although everything ran and was printed.
+# finalization. The project's FMUs no longer need this (their binary is the project's build of
+# pythonfmu's export library, drc_fmu.fmi.export: no abort at exit, benchmarks/abort_counts.py), but
+# the test FMUs under tests/fmus and the probes of test_libcosim/test_ssp are built with
+# pythonfmu's FmuBuilder directly and carry its prebuilt binary, which aborts a process at exit now
+# and then ("corrupted double-linked list", exit -6; a use-after-free of a static in that binary).
 _CLEAN_EXIT = "\nimport os as _os, sys as _sys\n_sys.stdout.flush(); _sys.stderr.flush(); _os._exit(0)\n"
 
 
@@ -35,14 +37,9 @@ def run_json(code: str, timeout: float = 600):
 
 
 def fmpy_cli_command(python, *args: str) -> list[str]:
-    """`python -m fmpy ARGS`: fmpy's own command-line entry point (fmpy.cli.main) with these arguments,
-    then the clean exit of `_CLEAN_EXIT` (a pythonfmu FMU can abort the process in teardown after the
-    command has finished and written its results; that would fail the test for nothing fmpy or the FMU
-    did while running)."""
-    code = ("import sys\nfrom fmpy.cli import main\nsys.argv = ['fmpy', *sys.argv[1:]]\ntry:\n    main()\n"
-            "except SystemExit as exc:\n    code = exc.code\nelse:\n    code = 0\n"
-            "import os\nsys.stdout.flush(); sys.stderr.flush(); os._exit(code if isinstance(code, int) else 1)\n")
-    return [str(python), "-c", code, *args]
+    """`python -m fmpy ARGS`: fmpy's own command line, exactly as a user runs it (exit code and output
+    are fmpy's; nothing is done at exit that a user would not do)."""
+    return [str(python), "-m", "fmpy", *args]
 
 
 def fmpy_cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
