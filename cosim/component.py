@@ -48,10 +48,13 @@ def check_fmu_path(path: Path) -> Path:
 
 _LOG_ROUTES: dict[bytes, "Component"] = {}
 
-# One unzip folder per FMU file for the life of the process. A pythonfmu FMU keeps state in its
-# (never really unloaded) native library that points into the folder it was first loaded from:
-# deleting that folder and instantiating the FMU again from a fresh one segfaults in
-# fmi2Instantiate (seen with pythonfmu 0.7: two runs of the paper scenario in one process).
+# One unzip folder per FMU file for the life of the process. Kept although the project's FMUs no
+# longer need it to survive a reload (their binary, drc_fmu.fmi.export, loads again from a fresh
+# folder: 20 fmpy.simulate_fmu calls in one process pass, benchmarks/abort_counts.py), because
+# (1) it saves ~43 ms of unzip + delete per instantiation (FlexibleFourBar.fmu, measured), and
+# (2) FMUs built with pythonfmu's own binary (e.g. tests/fmus) still segfault in fmi2Instantiate
+# when loaded again from a new folder once their script cannot run a second time there, and
+# pythonfmu imports an FMU's Python code once per process, from the first folder it was given.
 _UNZIPPED: dict[tuple[str, int], str] = {}
 
 
