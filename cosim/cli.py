@@ -1,4 +1,4 @@
-"""``drc-cosim``: build the FMUs, run scenarios, reproduce the paper's section 4.
+"""drc-cosim: build the FMUs, run scenarios, reproduce the paper's section 4.
 
     drc-cosim build [--force] [--out DIR]
     drc-cosim run SCENARIO [-o OUT] [--set key.path=value ...] [--fmu-dir DIR] [--master libcosim]

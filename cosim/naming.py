@@ -57,8 +57,9 @@ def scalar_values(name: str, value, variables: Mapping, component: str = "") -> 
         size += 1
     who = f"component {component!r}: " if component else ""
     if size == 0:
+        vectors = {v.split("[", 1)[0] for v in variables if v.endswith("]")}
         raise UnknownNameError(f"{who}no variable {name!r} and no vector {name}[1..n]."
-                               + suggest(name, variables, "variables"))
+                               + suggest(name, vectors, "vectors"))
     if size != len(values):
         raise CosimError(f"{who}{name} has {size} elements ({name}[1]..{name}[{size}]), got a list of "
                          f"{len(values)} values")

@@ -79,8 +79,10 @@ def maneuver(scenario: Path | str, component: str) -> dict[str, float]:
 
     comp = load_raw(scenario)["components"][component]
     start = resolve_presets(component, comp)
-    defaults = {v.name: v.start for v in read_model_description(comp["fmu"], validate=False).modelVariables}
-    return {k: float(start[k] if k in start else defaults[k]) for k in MANEUVER_KEYS}
+    if any(k not in start for k in MANEUVER_KEYS):
+        defaults = {v.name: v.start for v in read_model_description(comp["fmu"], validate=False).modelVariables}
+        start = {**defaults, **start}
+    return {k: float(start[k]) for k in MANEUVER_KEYS}
 
 
 def load_paper(path: Path | str = PAPER_FILE) -> dict:
