@@ -382,3 +382,22 @@ def test_a_sample_period_too_small_to_count_samples_is_refused(md, unzipped):
         assert "sample_period" in fmu.messages(), fmu.messages()
     finally:
         fmu.free()
+
+
+# FMI 2.0 makes the logger's `message` a printf format (its varargs follow). fmi2_glue.c passes
+# its pre-formatted text, which quotes a rejected String value, AS the format: a profile value
+# with % directives is then expanded by the host's logger (FMPy's logger proxy, the C host and
+# the fuzz harness all vsnprintf it). "%d-%x" prints stack contents; "%s...%n" crashes the host.
+# Found by benchmarks/fuzz (ASan SEGV in the harness logger's vsnprintf, from fmi2SetString's
+# fail()). Fix for H9: call the logger with "%s" as the format and the text as its argument.
+
+@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: a String value with % directives reaches the "
+                   "host logger as its printf format (fmi2_glue.c log_status): `fmpy simulate --start-values "
+                   "profile '%s%s...%n'` dies with SIGSEGV instead of exiting 1 with the message")
+def test_a_string_value_is_logged_verbatim_not_as_a_format(drc_fmu, tmp_path):
+    value = "%s" * 12 + "%n"
+    proc = subprocess.run([sys.executable, "-c", "from fmpy.cli import main; main()", "simulate", str(drc_fmu),
+                           "--start-values", "profile", value, "--output-file", str(tmp_path / "out.csv")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, f"exit {proc.returncode}: {proc.stdout[-500:]} {proc.stderr[-500:]}"
+    assert value in proc.stdout, proc.stdout

@@ -11,7 +11,9 @@ What it does, in ``--out`` (default ``benchmarks/fuzz/out/<model>/``, not in git
 2. compiles those sources together with the harness by clang with
    ``-fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all`` (every UB report is a crash);
 3. writes a seed corpus (a few well-formed sessions: instantiate, setup, start values, initialize,
-   many steps with strains, states, reset), runs libFuzzer for ``--seconds`` with one job;
+   many steps with strains, states, reset), runs libFuzzer for ``--seconds`` in fork mode with one
+   job, going on after crashes and timeouts (``-ignore_crashes=1``), and re-runs every artifact to
+   name it by its sanitizer summary line (``distinct_findings``);
 4. rebuilds with ``-fprofile-instr-generate -fcoverage-mapping``, replays the final corpus and
    reports line/region/branch coverage of the FMU's own sources with ``llvm-cov``;
 5. writes ``summary.json`` (tool versions, command, duration, executions, libFuzzer's edge
@@ -110,25 +112,42 @@ def tool_version(cmd: str) -> str:
 
 
 def run_fuzzer(exe: Path, corpus: Path, crashes: Path, seconds: int, log: Path) -> list[str]:
-    cmd = [str(exe), str(corpus), f"-max_total_time={seconds}", "-print_final_stats=1",
-           f"-artifact_prefix={crashes}/", "-max_len=4096", "-timeout=10", "-rss_limit_mb=2048",
-           "-use_value_profile=1"]
+    """libFuzzer in fork mode (one job): it goes on after a crash, so one run finds several bugs."""
+    cmd = [str(exe), str(corpus), "-fork=1", "-ignore_crashes=1", "-ignore_timeouts=1", "-ignore_ooms=1",
+           f"-max_total_time={seconds}", "-print_final_stats=1", f"-artifact_prefix={crashes}/",
+           "-max_len=4096", "-timeout=10", "-rss_limit_mb=2048", "-use_value_profile=1"]
     with open(log, "w") as f:
-        subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT,
-                       env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1",
-                            "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"})
+        subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, **SANITIZER_ENV})
     return cmd
 
 
+SANITIZER_ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1",
+                 "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}
+
+
 def parse_log(text: str) -> dict:
-    stats = dict(re.findall(r"stat::(\w+):\s+(\d+)", text))
-    last = re.findall(r"#(\d+)\s+\w+\s+cov: (\d+) ft: (\d+) corp: (\d+)", text)
-    executions, cov, ft, corp = (int(x) for x in last[-1]) if last else (0, 0, 0, 0)
-    return {"executions": int(stats.get("number_of_executed_units", executions)),
-            "executions_per_second": int(stats.get("average_exec_per_sec", 0)),
-            "edges_covered": cov, "features": ft, "corpus_size": corp,
-            "peak_rss_mb": int(stats.get("peak_rss_mb", 0)),
-            "sanitizer_reports": len(re.findall(r"ERROR: (AddressSanitizer|LeakSanitizer)|runtime error:", text))}
+    """The fork-mode status lines: '#N: cov: C ft: F corp: K exec/s E oom/timeout/crash: a/b/c time: Ts'."""
+    last = re.findall(r"#(\d+): cov: (\d+) ft: (\d+) corp: (\d+) exec/s (\d+) "
+                      r"oom/timeout/crash: (\d+)/(\d+)/(\d+) time: (\d+)s", text)
+    if not last:
+        return {"executions": 0}
+    n, cov, ft, corp, eps, oom, timeout, crash, secs = (int(x) for x in last[-1])
+    return {"executions": n, "fuzzing_seconds": secs, "executions_per_second": round(n / max(secs, 1)),
+            "coverage_counters": cov, "features": ft, "corpus_size": corp,
+            "ooms": oom, "timeouts": timeout, "crashes_total": crash}
+
+
+def classify(exe: Path, artifact: Path) -> str:
+    """Re-run one crash/timeout file; the sanitizer's one-line summary (dedupes the artifacts)."""
+    try:
+        proc = subprocess.run([str(exe), str(artifact)], capture_output=True, text=True, timeout=60,
+                              env={**os.environ, **SANITIZER_ENV})
+        out = proc.stdout + proc.stderr
+    except subprocess.TimeoutExpired:
+        return "timeout: one input ran > 60 s"
+    m = re.search(r"^SUMMARY: (.*)$", out, re.MULTILINE) or re.search(r"^(==\d+== ?ERROR: .*)$", out, re.MULTILINE)
+    line = m.group(1) if m else f"no sanitizer report (exit {proc.returncode})"
+    return re.sub(r"/\S*/sources/", "sources/", line)
 
 
 def source_coverage(facts: dict, src_dir: Path, corpus: Path, out: Path, cc: str) -> dict:
@@ -190,12 +209,13 @@ def main(argv=None) -> int:
         "clang": tool_version(args.cc), "llvm_cov": tool_version("llvm-cov"),
         "build": " ".join(build_cmd), "run": " ".join(run_cmd),
         "wall_seconds": round(wall, 1), **parse_log(log.read_text(errors="replace")),
-        "crashes": sorted(p.name for p in crashes.iterdir()),
+        "artifacts": {p.name: classify(exe, p) for p in sorted(crashes.iterdir())},
         "source_coverage": source_coverage(facts, src_dir, corpus, out, args.cc),
     }
+    summary["distinct_findings"] = sorted(set(summary["artifacts"].values()))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
-    return 1 if summary["crashes"] else 0
+    return 1 if summary["artifacts"] else 0
 
 
 if __name__ == "__main__":
