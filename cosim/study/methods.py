@@ -45,16 +45,17 @@ def nominal_mode() -> tuple[float, float]:
 
 
 def label(method: dict) -> str:
-    """Short readable name of a method, e.g. "zvd T=0.70" or "drc g=0.96 psi=1e-3"."""
+    """Short readable name of a method, e.g. "zvd T=0.70", "drc tuned" or "drc g=0.96 psi=0.001"."""
     f = method["family"]
     if f in OPEN_LOOP:
         return f"{f} T={method['t_motion']:.2f}"
-    name = method.get("preset")
-    if name:
-        return f"{f} {name}"
+    if f not in FEEDBACK:
+        return f"{f} (unknown family)"
+    stretch = "" if abs(method["t_motion"] - paper_move().t_motion) < 1e-12 else f" T={method['t_motion']:.2f}"
+    if method.get("preset"):
+        return f"{f} {method['preset']}{stretch}"
     extra = f" r={method['gauge_ratio']:g}" if method.get("gauge_ratio", 1.0) != 1.0 else ""
-    return (f"{f} g={method['gain_scale']:g} psi={method['psi']:.0e} I={method['I_cut']:g}{extra}"
-            + ("" if abs(method["t_motion"] - paper_move().t_motion) < 1e-12 else f" T={method['t_motion']:.2f}"))
+    return f"{f} g={method['gain_scale']:g} psi={method['psi']:.2g} I={method['I_cut']:g}{extra}{stretch}"
 
 
 def drc_parameters(method: dict):

@@ -78,6 +78,9 @@ def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: i
 
     progress = Progress(["sweep"], **({"tty": False, "plain_every": None} if quiet else {}))
     t0 = time.perf_counter()
+    if results.exists() and results.stat().st_size and not results.read_bytes().endswith(b"\n"):
+        with open(results, "a", encoding="utf-8") as sink:   # a torn last line: end it, read_records skips it
+            sink.write("\n")
     with open(results, "a", encoding="utf-8") as sink:
         def keep(record, k):
             sink.write(json.dumps(record) + "\n")
@@ -113,7 +116,7 @@ class _borrowed:
 class dask_client:
     """``with dask_client(scheduler, workers) as client``: an existing scheduler or a LocalCluster.
 
-    LocalCluster: `workers` single-threaded worker processes (default: every core), no dashboard.
+    LocalCluster: `workers` single-threaded worker processes (default: every core), dashboard on a free port.
     """
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None):
@@ -127,7 +130,7 @@ class dask_client:
             self.client = Client(self.scheduler)
         else:
             n = self.workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
             self.client = Client(self.cluster)
         return self.client
 

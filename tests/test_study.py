@@ -1,0 +1,126 @@
+"""The comparison study on a handful of runs: its results, its resumption, its Dask path.
+
+The default study (about 2000 runs) is not run here: `drc-cosim compare` runs it. These tests
+run the tiny study (4 methods x 2 conditions) once on a two-worker LocalCluster and check what
+a physicist would expect of its numbers, then that an interrupted results file is resumed
+without re-running what it holds, and that the sweep's plain-Python plant is the plant FMU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from cosim.study import design
+from cosim.study.runner import point_id, run_point
+from cosim.study.sweep import read_records, run_sweep
+
+pytestmark = pytest.mark.fmu   # Dask worker processes, and an FMU in the last test
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    points = design.points("tiny")
+    records = run_sweep(points, out / "runs.jsonl", workers=2, quiet=True)
+    return out, points, {(r["label"], r["condition"]): r for r in records}
+
+
+def test_tiny_study_results_are_physical(tiny):
+    _, points, rec = tiny
+    assert len(rec) == len(points) == 8
+    assert all(r["error"] is None for r in rec.values())
+    nominal = {lab: r for (lab, c), r in rec.items() if c == "nominal"}
+    inner, slow = nominal["trapezoid T=0.60"], nominal["trapezoid T=0.80"]
+    # the planned trapezoid arrives a few ms after its planned end (servo lag); 0.2 s longer, ~0.17 s later
+    assert 0.0 < inner["added_time"] < 0.03
+    assert 0.12 < slow["added_time"] - inner["added_time"] < 0.2
+    # a slower move and a ZV shaper both lower the peak; the shaper designed on this mode kills the residual
+    assert slow["peak_crank"] < 0.7 * inner["peak_crank"]
+    assert nominal["zv T=0.60"]["residual_common_crank"] < 0.3 * inner["residual_common_crank"]
+    # the open-loop planners never delay: tau = 0; the DRC does
+    assert inner["peak_tau"] == 0.0 and nominal["drc b"]["peak_tau"] > 0.1
+    # EI -20 %: a softer arm bends more under the same move, and the nominal ZV is mistuned
+    soft = {lab: r for (lab, c), r in rec.items() if c == "EI_-20"}
+    assert soft["trapezoid T=0.60"]["peak_crank"] > inner["peak_crank"]
+    assert soft["zv T=0.60"]["residual_common_crank"] > 2 * nominal["zv T=0.60"]["residual_common_crank"]
+
+
+def test_interrupted_sweep_resumes_only_the_missing_runs(tiny, tmp_path):
+    out, points, rec = tiny
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    partial = tmp_path / "runs.jsonl"
+    # three finished runs and a fourth torn mid-write, as a killed sweep leaves the file
+    partial.write_text("\n".join(lines[:3]) + "\n" + lines[3][: len(lines[3]) // 2])
+    kept = {json.loads(line)["id"] for line in lines[:3]}
+    records = run_sweep(points, partial, plain=True, quiet=True)
+    ids = [r["id"] for r in read_records(partial)]
+    assert len(ids) == 3 + 5 and set(ids) == {point_id(m, c) for m, c in points}
+    assert set(ids[:3]) == kept                       # nothing finished was re-run
+    # the resumed runs are the same numbers: runs are deterministic
+    for r in records:
+        assert r["peak_crank"] == rec[(r["label"], r["condition"])]["peak_crank"]
+    # a third call has nothing left to do
+    assert len(run_sweep(points, partial, plain=True, quiet=True)) == 8
+    assert len(read_records(partial)) == 8
+
+
+def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys):
+    from cosim.study import compare
+
+    out, _, _ = tiny
+    args = argparse.Namespace(out=str(out), study="tiny", conditions=None, scheduler=None, workers=1,
+                              stop_time=None, quiet=True)
+    assert compare.main(args) == 0
+    text = capsys.readouterr().out
+    assert "compare: 8 runs (0 failed)" in text and "runs/s" in text
+    assert "goal NOT reached" in text or "goal REACHED" in text
+    goal = (out / "goal.md").read_text()
+    assert "drc b" in goal
+    for name in ("pareto_nominal.png", "pareto_EI_-20.png", "table.csv", "matched.csv"):
+        assert (out / name).stat().st_size > 1000 or name.endswith(".csv")
+
+
+def test_a_failing_point_is_recorded_not_raised():
+    r = run_point({"family": "nonsense", "t_motion": 0.6}, "nominal")
+    assert r["error"].startswith("ValueError: method family = 'nonsense'")
+    assert "peak_crank" not in r
+
+
+def test_study_plant_is_the_plant_fmu(fmu_dir):
+    """The sweep's plain-Python plant vs the plant FMU driven step by step through FMPy's FMU2Slave
+    with the same reference: the FMU runs the same Python, so they are bit-identical. (The DRC FMU
+    is C; its own tests hold it to 1e-12 of the Python law, so a closed-loop FMU comparison would
+    need that tolerance; the study's loop uses the Python DRC.)"""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from cosim.study.loop import plant_block, run_loop
+    from cosim.study.methods import reference_block
+
+    ref, _ = reference_block({"family": "zv", "t_motion": 0.6})
+    py = run_loop(ref, plant_block(), False, 1.5)
+    path = str(fmu_dir / "FlexibleFourBar.fmu")
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    names = ("q", "strain_crank", "strain_follower", "motor_torque")
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="study_plant")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    rows = [fmu.getReal([vr[n] for n in names])]
+    for k in range(len(py["time"]) - 1):
+        fmu.setReal([vr["q_ref"]], [py["DRC.q_ref"][k]])
+        fmu.doStep(py["time"][k], 1e-3)
+        rows.append(fmu.getReal([vr[n] for n in names]))
+    fmu.terminate()
+    fmu.freeInstance()
+    rows = np.array(rows)
+    for i, name in enumerate(names):
+        assert np.max(np.abs(py[f"plant.{name}"])) > 0
+        assert np.array_equal(rows[:, i], py[f"plant.{name}"]), name
