@@ -3,7 +3,9 @@
 import sys
 import zipfile
 
-from drc_fmu.fmi.build import FMUS, build, embedded_package_name, is_stale
+from drc_fmu.fmi.build import FMUS, NATIVE, build, embedded_package_name, is_stale
+
+PYTHONFMU = [m for m, script in FMUS.items() if script != NATIVE]
 
 
 def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
@@ -11,21 +13,23 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
     second = build(out=tmp_path / "two", force=True, quiet=True)   # the first build's temp copies are gone
     assert [p.name for p in first] == [p.name for p in second] == [f"{m}.fmu" for m in FMUS]
     assert not any(embedded_package_name(m) in sys.modules for m in FMUS)
-    for fmu in second:
+    for fmu in (p for p in second if p.stem in PYTHONFMU):
         with zipfile.ZipFile(fmu) as z:
             names = set(z.namelist())
             index = z.read("documentation/index.html").decode()
             requirements = z.read("resources/requirements.txt").decode()
         model = fmu.stem
-        assert f"resources/{embedded_package_name(model)}/control/data/m_er_default.json" in names
+        assert f"resources/{embedded_package_name(model)}/plant/model.py" in names
+        assert not any("/fmi/export/" in n for n in names)        # C++ sources are built, not shipped
+        assert "binaries/linux64/FlexibleFourBar.so" in names
         assert "numpy" in requirements and "scipy" in requirements
         assert "Caracciolo" in index and "<td>" in index
 
 
 def test_up_to_date_fmus_are_not_rebuilt(tmp_path):
-    (fmu,) = build(["DelayedReferenceControl"], out=tmp_path, force=True, quiet=True)
+    (fmu,) = build(["FlexibleFourBar"], out=tmp_path, force=True, quiet=True)
     stamp = fmu.stat().st_mtime_ns
     from drc_fmu.fmi.build import MODEL_SCRIPTS
-    assert not is_stale(fmu, MODEL_SCRIPTS / FMUS["DelayedReferenceControl"])
-    build(["DelayedReferenceControl"], out=tmp_path, quiet=True)
+    assert not is_stale(fmu, MODEL_SCRIPTS / FMUS["FlexibleFourBar"])
+    build(["FlexibleFourBar"], out=tmp_path, quiet=True)
     assert fmu.stat().st_mtime_ns == stamp

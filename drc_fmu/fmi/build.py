@@ -1,9 +1,10 @@
-"""Build the project's FMUs with pythonfmu.
+"""Build the project's FMUs: the plant with pythonfmu, the DRC from its C sources.
 
     python -m drc_fmu.fmi.build                # both FMUs into fmus/
     python -m drc_fmu.fmi.build --only FlexibleFourBar --out /tmp/fmus --force
 
-Each FMU embeds the `drc_fmu` package (its model code) under a name of its own
+An `FMUS` entry ``"native"`` is built by `drc_fmu.fmi.native_build.build` (the C DRC FMU). Each
+pythonfmu FMU embeds the `drc_fmu` package (its model code) under a name of its own
 (`embedded_package_name`), a
 ``resources/requirements.txt`` naming the numeric packages it imports, and a
 ``documentation/index.html`` generated from its variable table, and declares
@@ -43,6 +44,8 @@ FMUS = {
     "DelayedReferenceControl": "native",   # the C FMU: drc_fmu.fmi.native_build.build(out, force, quiet)
     "FlexibleFourBar": "flexible_four_bar.py",
 }
+
+NATIVE = "native"   # an FMUS entry built by drc_fmu.fmi.native_build (C sources), not by pythonfmu
 
 REQUIREMENTS = ["numpy>=2.0", "scipy>=1.10"]
 
@@ -160,6 +163,11 @@ def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet:
     for name in names or FMUS:
         if name not in FMUS:
             raise ValueError(f"unknown FMU {name!r}; choose from {', '.join(FMUS)}")
+        if FMUS[name] == NATIVE:
+            from .native_build import build as build_native
+
+            built.append(build_native(out, force=force, quiet=quiet))
+            continue
         script = MODEL_SCRIPTS / FMUS[name]
         fmu = out / f"{name}.fmu"
         if not force and not is_stale(fmu, script):
