@@ -15,7 +15,7 @@ The public API (everything else in ``cosim`` is internal and may change):
 ``metrics``
     The metrics of :mod:`cosim.metrics` (``peak_abs``, ``rms``, ``rise_time``,
     ``settling_time``, ``settle_instant``, ``residual_peak``, ``dynamic_strain``, ...),
-    functions of numpy arrays: ``metrics.rise_time(run.time, run["plant.q"], 0.0, 0.7)``.
+    functions of numpy arrays: ``metrics.rise_time(run.time, run["plant.q"], q_start, q_end)``.
 ``record_reference(scenario, folder, ...)``, ``compare_reference(run, folder, ...)``
     Keep a run as a reference; compare a run with it in FMPy's cross-check tolerance band
     (:mod:`cosim.reference`).
@@ -30,6 +30,8 @@ Example::
     run = cosim.run("paper_b", {"stop_time": 2.0})
     peak = cosim.metrics.peak_abs(run["plant.strain_follower"])      # [1]
     t_peak = run.time[abs(run["plant.strain_follower"]).argmax()]     # [s]
+    move = run.scenario["components"]["DRC"]["start"]                 # the resolved preset
+    rise = cosim.metrics.rise_time(run.time, run["plant.q"], move["q_start"], move["q_end"])  # [s]
 """
 
 from . import metrics

@@ -1,7 +1,9 @@
 """Closed-loop eigenvalues of linearized plant + servo + DRC, in the spirit of the paper's Table 2.
 
-Around q_e (0.35 rad) with the planned velocity frozen at beta (the cruise speed of the
-paper's trapezoid, 0.7 / (0.6 * 2/3) = 1.75 rad/s), the DRC adds one state tau:
+Around the paper's linearization angle q_e (``drc_fmu.mechanics.fourbar_params.PAPER_Q_E``)
+with the planned velocity frozen at beta (the cruise speed of each controller's planned
+move, ``MotionLaw.peak_velocity``: 1.75 rad/s for the paper's trapezoid), the DRC adds one
+state tau:
 
     dtau/dt = -I_cut tau - K(beta) . eps,     eps = C x  (crank and follower strain rows)
     q_ref*  = q_ref(t - tau)  ->  dq_ref* = -beta tau  (small-signal reference deviation)
@@ -70,12 +72,18 @@ def _unique(eig) -> list[complex]:
     return [z for z in eig if z.imag >= -1e-12 * max(1.0, abs(z.real))]
 
 
-def eigen_report(q_e: float = 0.35, controllers=("a", "b", "c"), show: int = 12) -> str:
-    """Markdown report: the inner loop alone and with each DRC controller at cruise speed."""
+def eigen_report(q_e: float | None = None, controllers=("a", "b", "c"), show: int = 12) -> str:
+    """Markdown report: the inner loop alone and with each DRC controller at cruise speed.
+
+    `q_e` [rad] defaults to the paper's linearization angle, ``PAPER_Q_E``.
+    """
     from drc_fmu.control.design import parameter_set
     from drc_fmu.control.drc import DelayedReferenceControl
     from drc_fmu.mechanics.fourbar import FourBar
+    from drc_fmu.mechanics.fourbar_params import PAPER_Q_E
     from drc_fmu.plant.servo import ServoGains, closed_loop_matrix
+
+    q_e = PAPER_Q_E if q_e is None else q_e
 
     lin = FourBar().linearize(q_e)
     gains = ServoGains()
