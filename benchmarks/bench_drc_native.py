@@ -164,9 +164,9 @@ def fmpy_timing_code(fmus: dict[str, tuple[str, dict, tuple, tuple]], rounds: in
     strains = np.loadtxt(STRAINS, delimiter=",", skiprows=1)[:, 1:].tolist()
     body = FMPY_TIMING + textwrap.dedent(f'''
         strains = {json.dumps(strains)}
-        fmus = {{name: timer(*spec) for name, spec in {json.dumps(fmus)}.items()}}
+        fmus = {{name: timer(*spec) for name, spec in {fmus!r}.items()}}
         median, times = measure(fmus, strains, {rounds})
-        ratios = [t / e for t, e in zip(times[{json.dumps(list(fmus)[1])}], times["empty"])]
+        ratios = [t / e for t, e in zip(times[{list(fmus)[1]!r}], times["empty"])]
         print(json.dumps({{"median_s": median, "ratio_median": statistics.median(ratios)}}))
         sys.stdout.flush()
     ''')
