@@ -17,7 +17,8 @@ The test is driven by the README's content; the README follows these conventions
    wrote it: its first line must equal the file's header line, and every other line must equal
    the file's row with the same first value, each number to the digits printed. Info string
    ``LANG stdout``: every non-blank line must appear in the block's standard output, numbers to
-   the digits printed. A block with any other info string is not checked.
+   the digits printed. A block with any other info string is not checked; every block has an
+   info string (an untagged block is refused: it is most likely an output nobody checks).
 4. **Files shown**: a ```` ```toml ```` block whose first line is ``# PATH`` of a file in the
    repository must parse to the same table as that file.
 5. **Python**: a ```` ```python ```` block runs as a script (``python3 -``) in the working copy;
@@ -427,6 +428,15 @@ def repo_paths(text: str, top: set[str]) -> list[str]:
     words = re.findall(r"\]\(([^)#\s]+)", text) + [w.split()[0] for w in re.findall(r"`([^`\n]+)`", text) if w.split()]
     return sorted({w.rstrip(".,;:") for w in words if not re.match(r"^[a-z]+:", w) and "/" in w
                    and w.split("/")[0] in top and not re.search(r"[<>*]", w) and not w.endswith(".fmu")})
+
+
+def test_every_fenced_block_says_what_it_is():
+    """An untagged block is most likely output that nobody checks: tag it ``csv file=PATH``, ``text stdout``,
+    or with its language (``text`` for prose that is neither)."""
+    untagged = [s.line for s in STEPS if isinstance(s, Block) and not s.info]
+    untagged += [b.line for s in STEPS if isinstance(s, Block) for b in s.outputs if not b.info]
+    assert not untagged, (f"{README.name}: fenced blocks without an info string at lines {untagged}; an expected "
+                          "output is tagged 'csv file=PATH' or 'text stdout' (see this test's docstring)")
 
 
 def test_every_repository_path_the_readme_names_exists():
