@@ -101,7 +101,7 @@ def test_study_plant_is_the_plant_fmu(fmu_dir):
     from cosim.study.loop import plant_block, run_loop
     from cosim.study.methods import reference_block
 
-    ref, _ = reference_block({"family": "zv", "t_motion": 0.6})
+    ref, _, _ = reference_block({"family": "zv", "t_motion": 0.6})
     py = run_loop(ref, plant_block(), False, 1.5)
     path = str(fmu_dir / "FlexibleFourBar.fmu")
     md = read_model_description(path)

@@ -1,8 +1,9 @@
 """What the study runs: the methods x conditions of the default study (and of a tiny one for CI).
 
 Open-loop families are swept over the planned duration T (`T_GRID`): that is how they trade
-time for vibration. DRC families are swept over their gains (`DRC_GRID`), plus the paper's
-presets, the tuned preset and the tuned DRC on stretched moves. Conditions whose only change
+time for vibration. DRC families are swept over their gains (`DRC_GRID`; on the smooth laws
+`SMOOTH_DRC_GRID`; on a ZV/ZVD-shaped plan, the DRC in planner-input mode, `SHAPED_DRC_GRID`),
+plus the paper's presets, the tuned preset and the tuned DRC on stretched moves. Conditions whose only change
 is in the gauges (bias, noise) leave the open-loop runs identical to the nominal ones, so
 those are not re-run: :func:`resolve` maps them to the nominal records.
 """
@@ -14,12 +15,13 @@ import itertools
 import numpy as np
 
 from .conditions import CONDITIONS
-from .methods import FEEDBACK, OPEN_LOOP, paper_move
+from .methods import FEEDBACK, OPEN_LOOP, SHAPED_DRC, paper_move
 
 T_GRID = tuple(float(x) for x in np.round(np.arange(0.48, 1.2401, 0.04), 2))
 """Planned durations of the open-loop sweeps [s] (the paper's 0.6 s included)."""
 DRC_GRID = {"gain_scale": (0.24, 0.48, 0.72, 0.96, 1.2, 1.5), "psi": (1e-4, 1e-3, 4.5e-3)}
 SMOOTH_DRC_GRID = {"gain_scale": (0.48, 0.96, 1.2, 1.5), "psi": (1e-3, 4.5e-3)}
+SHAPED_DRC_GRID = {"gain_scale": (0.24, 0.48, 0.96), "psi": (1e-4, 1e-3)}
 PRESETS = ("a", "b", "c", "tuned")
 TUNED_STRETCH = (0.7, 0.8, 0.9)
 SENSOR_ONLY = ("gauge_bias_noise",)
@@ -32,7 +34,9 @@ def default_methods() -> list[dict]:
     out += [{"family": "drc", "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": 0.15, "gauge_ratio": 1.0}
             for g, p in itertools.product(*DRC_GRID.values())]
     out += [{"family": f, "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": 0.15, "gauge_ratio": 1.0}
-            for f in FEEDBACK[1:] for g, p in itertools.product(*SMOOTH_DRC_GRID.values())]
+            for f in ("drc-poly345", "drc-cycloidal") for g, p in itertools.product(*SMOOTH_DRC_GRID.values())]
+    out += [{"family": f, "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": 0.15, "gauge_ratio": 1.0}
+            for f in SHAPED_DRC for g, p in itertools.product(*SHAPED_DRC_GRID.values())]
     out += [{"family": "drc", "t_motion": T0, "preset": name} for name in PRESETS]
     out += [{"family": "drc", "t_motion": t, "preset": "tuned"} for t in TUNED_STRETCH]
     return out

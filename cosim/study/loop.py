@@ -92,7 +92,7 @@ def drc_block(params):
 
 
 def run_loop(reference, plant, feedback: bool, stop_time: float, *, disturbance=None,
-             gauge_transform: Mapping | None = None) -> dict:
+             gauge_transform: Mapping | None = None, planner=None) -> dict:
     """Couple `reference` (block "DRC") and `plant` (block "plant"); return the recorded signals.
 
     Parameters
@@ -107,6 +107,9 @@ def run_loop(reference, plant, feedback: bool, stop_time: float, *, disturbance=
         Torque disturbance at the crank [N.m].
     gauge_transform : mapping input name -> f(true strain), optional
         What the DRC measures (bias, noise); the metrics use the plant's true strains.
+    planner : Block, optional
+        A planner (block "plan") whose ``q_ref``/``qd_ref`` feed the DRC's ``q_plan``/``qd_plan``
+        inputs (the DRC in planner-input mode).
 
     Returns
     -------
@@ -118,6 +121,10 @@ def run_loop(reference, plant, feedback: bool, stop_time: float, *, disturbance=
         connections.update({"plant.strain_crank": "DRC.strain_crank", "plant.strain_follower": "DRC.strain_follower"})
     exogenous = {"plant.torque_disturbance": disturbance} if disturbance is not None else {}
     transform = {f"DRC.{k}": f for k, f in (gauge_transform or {}).items()} if feedback else {}
+    blocks = {"DRC": reference, "plant": plant}
+    if planner is not None:
+        blocks = {"plan": planner, **blocks}
+        connections.update({"plan.q_ref": "DRC.q_plan", "plan.qd_ref": "DRC.qd_plan"})
     record = [f"plant.{s}" for s in PLANT_SIGNALS] + [f"DRC.{s}" for s in REFERENCE_SIGNALS]
-    return interconnect({"DRC": reference, "plant": plant}, connections, step=STEP, stop_time=stop_time,
+    return interconnect(blocks, connections, step=STEP, stop_time=stop_time,
                         exogenous=exogenous, record=record, transform=transform)

@@ -21,10 +21,13 @@ from __future__ import annotations
 from functools import lru_cache
 
 OPEN_LOOP = ("trapezoid", "poly345", "cycloidal", "zv", "zvd", "ei")
-FEEDBACK = ("drc", "drc-poly345", "drc-cycloidal")
+FEEDBACK = ("drc", "drc-poly345", "drc-cycloidal", "drc-zv", "drc-zvd")
+SHAPED_DRC = {"drc-zv": "zv", "drc-zvd": "zvd"}
+"""DRC in planner-input mode fed by a shaped trapezoid: the shaper and the delay together."""
 PROFILE = {"trapezoid": "trapezoidal", "poly345": "poly345", "cycloidal": "cycloidal",
            "zv": "trapezoidal", "zvd": "trapezoidal", "ei": "trapezoidal",
-           "drc": "trapezoidal", "drc-poly345": "poly345", "drc-cycloidal": "cycloidal"}
+           "drc": "trapezoidal", "drc-poly345": "poly345", "drc-cycloidal": "cycloidal",
+           "drc-zv": "trapezoidal", "drc-zvd": "trapezoidal"}
 
 
 def paper_move():
@@ -65,6 +68,8 @@ def drc_parameters(method: dict):
     from drc_fmu.control import design
 
     overrides = dict(profile=PROFILE[method["family"]], t_motion=float(method["t_motion"]))
+    if method["family"] in SHAPED_DRC:
+        overrides["plan"] = "input"
     if method.get("preset"):
         return replace(design.parameter_set(method["preset"]), **overrides)
     scale = float(method["gain_scale"])
@@ -79,23 +84,26 @@ def follower_gain(params) -> float:
 
 
 def reference_block(method: dict, sample_period: float = 1e-3):
-    """The Block that generates the position reference for `method`, and whether it reads the gauges."""
+    """(reference Block, reads the gauges?, planner Block feeding the DRC's plan inputs or None)."""
     from dataclasses import replace
 
     from drc_fmu.control import planners, shapers
 
     family = method["family"]
+    if family not in OPEN_LOOP + FEEDBACK:
+        raise ValueError(f"method family = {family!r} must be one of {', '.join(OPEN_LOOP + FEEDBACK)}")
+    law = replace(paper_move(), profile=PROFILE[family], t_motion=float(method["t_motion"]))
+    shaper_name = SHAPED_DRC.get(family, family)
+    plan = None
+    if shaper_name in shapers.SHAPERS:
+        plan = planners.ShapedReference(law, shapers.design(shaper_name, *nominal_mode()), sample_period)
+    elif family in OPEN_LOOP:
+        plan = planners.PlannedReference(law, sample_period)
     if family in FEEDBACK:
         from .loop import drc_block
 
-        return drc_block(drc_parameters(method)), True
-    if family not in OPEN_LOOP:
-        raise ValueError(f"method family = {family!r} must be one of {', '.join(OPEN_LOOP + FEEDBACK)}")
-    law = replace(paper_move(), profile=PROFILE[family], t_motion=float(method["t_motion"]))
-    if family in shapers.SHAPERS:
-        shaper = shapers.design(family, *nominal_mode())
-        return planners.ShapedReference(law, shaper, sample_period), False
-    return planners.PlannedReference(law, sample_period), False
+        return drc_block(drc_parameters(method)), True, plan if family in SHAPED_DRC else None
+    return plan, False, None
 
 
 def planned_end(method: dict) -> float:

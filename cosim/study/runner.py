@@ -64,10 +64,10 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
               "family": method["family"], "label": label(method), "error": None}
     t0 = time.perf_counter()
     try:
-        reference, feedback = reference_block(method)
+        reference, feedback, planner = reference_block(method)
         plant = plant_block(cond.four_bar_params(), cond.servo_gains())
         res = run_loop(reference, plant, feedback, stop_time, disturbance=cond.disturbance(),
-                       gauge_transform=cond.gauge_transform())
+                       gauge_transform=cond.gauge_transform(), planner=planner)
         tables = _static_tables(cond.name) if isinstance(condition, str) else None
         if tables is None:
             from cosim.paper import static_strain_tables
