@@ -1,6 +1,15 @@
-"""The FlexibleFourBar FMU, run the way importers run it: fmpy CLI and FMU2Slave, in subprocesses."""
+"""The FlexibleFourBar FMU, run the way importers run it: fmpy CLI and FMU2Slave, in subprocesses;
+a user's own pytest file; a C host with no Python; reloads and exits as a third party does them.
+
+Nothing here ends a process early or unzips once: the processes exit the way a user's would. The
+counts over many runs (200 fmpy, 50 libcosim, 50 C host) are `benchmarks/abort_counts.py`; the
+tests run a few representative ones.
+"""
 
 import csv
+import os
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -8,6 +17,8 @@ import numpy as np
 import pytest
 
 from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
+
+pytestmark = pytest.mark.fmu
 
 EXAMPLE = PROJECT / "fmus" / "examples" / "q_ref_step.csv"
 ERROR = 3   # fmi2Error (drc_fmu/fmi/glue.py: statuses)
@@ -141,3 +152,114 @@ out["outputs"] = get(f, ["q", "strain_crank"])
     assert any("q_ref" in m for m in out["set"][1]), out["set"]
     assert out["step"][0] == ERROR and out["zero_step"][0] == ERROR
     assert np.all(np.isfinite(out["outputs"]))
+
+
+# ------------------------------------------------------------- third-party hosts (issue 10)
+
+
+def test_user_style_pytest_file_passes_in_one_pytest_process(fmu):
+    """tests/user_style: five tests each calling fmpy.simulate_fmu on the .fmu path, one process."""
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-o", "addopts=", "-p", "no:cacheprovider", "-q",
+                           str(PROJECT / "tests" / "user_style")], cwd=PROJECT, capture_output=True, text=True,
+                          timeout=600, env={**os.environ, "DRC_PLANT_FMU": str(fmu)})
+    print(proc.stdout.strip().splitlines()[-1])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "5 passed" in proc.stdout, proc.stdout
+
+
+RELOADS = """
+import sys, fmpy
+for i in range(20):
+    r = fmpy.simulate_fmu(sys.argv[1], stop_time=0.05, output_interval=0.01)
+    assert len(r) == 6 and abs(r["q"][-1]) < 1.0, r
+    print("call", i + 1, "ok", flush=True)
+"""
+
+
+def test_twenty_simulate_fmu_calls_on_the_fmu_path_in_one_process(fmu):
+    """Each call unzips into a new folder, loads the binary, frees it and deletes the folder."""
+    proc = subprocess.run([sys.executable, "-c", RELOADS, str(fmu)], capture_output=True, text=True, timeout=600)
+    print(f"{proc.stdout.count(' ok')} of 20 calls, exit {proc.returncode}")
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
+    assert proc.stdout.count(" ok") == 20
+
+
+def test_fmpy_cli_exits_0_every_time(fmu, tmp_path):
+    """A few runs of the real `python -m fmpy simulate`; benchmarks/abort_counts.py does 200."""
+    codes = [fmpy_cli("simulate", str(fmu), "--stop-time", "0.2", "--output-file", str(tmp_path / f"{k}.csv"))
+             .returncode for k in range(5)]
+    assert codes == [0] * 5
+
+
+def test_libcosim_runner_exits_0_every_time(fmu_dir, tmp_path):
+    """`python -m cosim.libcosim_run paper_b` (both FMUs) as a user runs it; 50 runs in the benchmark."""
+    codes = [subprocess.run([sys.executable, "-m", "cosim.libcosim_run", "paper_b", "--fmu-dir", str(fmu_dir),
+                             "--out", str(tmp_path / f"{k}.csv")], cwd=PROJECT, capture_output=True,
+                            timeout=600).returncode for k in range(2)]
+    assert codes == [0, 0]
+
+
+def _write_csv(path, header, rows):
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+    return path
+
+
+@pytest.mark.parametrize("args, reason, call", [
+    ("input", "q_ref = nan rejected: must be a finite number in [-3.14159, 3.14159]", "fmi2SetReal"),
+    (("--start-values", "model", "nonlinar"),
+     "model = 'nonlinar' rejected: must be one of 'nonlinear', 'linear'", "fmi2SetString"),
+], ids=["nan-in-input-csv", "misspelt-enum"])
+def test_fmpy_cli_on_bad_input_exits_1_with_the_reason_on_the_terminal(fmu, tmp_path, args, reason, call):
+    """Without --debug-logging: the FMU's message on stdout (fmpy's logger), the failed call on stderr."""
+    if args == "input":
+        bad = _write_csv(tmp_path / "bad.csv", ["time", "q_ref"], [(0, 0), (0.05, 0.01), (0.1, "nan"), (0.2, 0)])
+        args = ("--input-file", str(bad))
+    proc = fmpy_cli("simulate", str(fmu), "--stop-time", "0.2", *args)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert f"[ERROR] [FlexibleFourBar] {reason}" in proc.stdout, proc.stdout
+    assert f"{call} failed with status 3 (error)" in proc.stderr, proc.stderr[-1000:]
+
+
+def test_a_c_host_without_python_runs_the_plant_as_fmpy_does(fmu, tmp_path):
+    """tests/hosts/fmi2_host: dlopen of the binary from a program with no Python in it (no preload)."""
+    from hosts import EXIT_OK, compile_host, run_host, unzip
+
+    host = compile_host(tmp_path)
+    dynamic = subprocess.run(["readelf", "-d", str(host)], capture_output=True, text=True, check=True).stdout
+    assert "libpython" not in dynamic
+    unzipped = unzip(fmu, tmp_path / "unzipped")
+    ramp = _write_csv(tmp_path / "ramp.csv", ["time", "q_ref"], [(0, 0), (0.1, 0), (0.3, 0.05), (0.5, 0.05)])
+    watch = ["q", "strain_crank", "strain_follower"]
+    assert "LD_PRELOAD" not in os.environ           # the binary brings its libpython itself
+    run = run_host(host, unzipped, inputs=ramp, record=watch, stop=0.5, step=1e-3, cycles=3,
+                   work_dir=tmp_path)
+    assert run.returncode == EXIT_OK, run.stderr      # three cycles, each bit-identical to the first
+    reference = tmp_path / "fmpy.csv"
+    proc = fmpy_cli("simulate", str(fmu), "--input-file", str(ramp), "--stop-time", "0.5",
+                    "--output-interval", "0.001", "--output-file", str(reference))
+    assert proc.returncode == 0, proc.stderr
+    with open(reference) as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(run.outputs["time"]) == 501
+    # same code, same interpreter; the hosts interpolate the input table each in its own arithmetic
+    # (ulps of q_ref), which the plant's Newton solver (tolerance 1e-9 m) carries into ~1e-14 of q
+    for name in watch:
+        expected = np.array([float(r[name]) for r in rows])
+        np.testing.assert_allclose(run.outputs[name], expected, rtol=1e-9, atol=1e-13, err_msg=name)
+    assert np.ptp(run.outputs["q"]) > 0.04                  # the ramp moved the crank
+
+
+def test_the_binary_is_the_projects_build_of_the_export_library(fmu, tmp_path):
+    """-z nodelete and libpython named as an auxiliary dependency (drc_fmu.fmi.export: why)."""
+    from drc_fmu.fmi.export import libpython_soname
+
+    with zipfile.ZipFile(fmu) as z:
+        binary = tmp_path / "plant.so"
+        binary.write_bytes(z.read("binaries/linux64/FlexibleFourBar.so"))
+    dynamic = subprocess.run(["readelf", "-d", str(binary)], capture_output=True, text=True, check=True).stdout
+    assert "NODELETE" in dynamic
+    assert f"Auxiliary library: [{libpython_soname()}]" in dynamic
+    assert "NEEDED" in dynamic and "Shared library: [libpython" not in dynamic  # not a hard dependency
