@@ -183,6 +183,54 @@ PAPER_MOVE = MotionLaw()
 equal thirds. The one home of these numbers: everything else reads them from here."""
 
 
+@dataclass(frozen=True)
+class MoveSequence:
+    """Consecutive rest-to-rest moves, as a machine's own planner runs them (planner-input mode).
+
+    Each `MotionLaw` starts at rest where the previous one ended, no earlier
+    than its end: q(t) = q_start of the first move plus the displacement of
+    every move up to t.
+
+    Parameters
+    ----------
+    moves : tuple of MotionLaw
+        In time order; ``moves[i].q_start == moves[i-1].q_end`` and
+        ``moves[i].t_start >= moves[i-1].t_end``.
+    """
+
+    moves: tuple
+
+    def __post_init__(self):
+        if not self.moves:
+            raise ValueError("moves must hold at least one MotionLaw")
+        for i, (a, b) in enumerate(zip(self.moves, self.moves[1:])):
+            if b.q_start != a.q_end or b.t_start < a.t_end:
+                raise ValueError(f"move {i + 2} must start at rest where move {i + 1} ends: q_start = "
+                                 f"{b.q_start!r} rad (needs {a.q_end!r}), t_start = {b.t_start!r} s "
+                                 f"(needs >= {a.t_end!r})")
+
+    @classmethod
+    def back_and_forth(cls, q_a: float, q_b: float, count: int, t_first: float, t_motion: float,
+                       dwell: float, profile: str = "trapezoidal") -> "MoveSequence":
+        """`count` moves q_a -> q_b -> q_a ..., each `t_motion` [s], `dwell` [s] at rest between them."""
+        moves, q0, q1 = [], q_a, q_b
+        for i in range(count):
+            moves.append(MotionLaw(q_start=q0, q_end=q1, t_start=t_first + i * (t_motion + dwell),
+                                   t_motion=t_motion, profile=profile))
+            q0, q1 = q1, q0
+        return cls(tuple(moves))
+
+    def at(self, t: float) -> tuple[float, float]:
+        """Position [rad] and velocity [rad/s] of the sequence at time t [s]."""
+        q, qd = self.moves[0].q_start, 0.0
+        for law in self.moves:
+            if t <= law.t_start:
+                break
+            qi, vi = law.at(t)
+            q, qd = qi, vi
+        return q, qd
+
+
 def _shape_scalar(kind, u, a, vmax, amax):
     """Shape s(u) and s'(u) for 0 < u < 1 (plain floats)."""
     if kind == 0:
