@@ -100,13 +100,15 @@ def assert_completed(res) -> None:
 
 
 def assert_peak_below(res, signal: str, limit: float, unit: str | None = None, *, t_from: float | None = None,
-                      t_to: float | None = None) -> float:
+                      t_to: float | None = None, plot: bool = True) -> float:
     """``max |signal|`` over ``t_from <= t <= t_to`` stays at or below `limit`; returns the peak [SI].
 
     Parameters
     ----------
     limit : float
         In `unit` ("µε", "mrad", "s", ...; default: the signal's SI unit).
+    plot : bool
+        Write the plot of a failure (its path ends the message); False for none.
     """
     __tracebackhide__ = True
     assert_completed(res)
@@ -127,17 +129,18 @@ def assert_peak_below(res, signal: str, limit: float, unit: str | None = None, *
         ax.plot([t[k]], [x[k] * scale], "o", mfc="none", color="C3")
         return f"peak {q(peak)} > limit {q(bound)} at t = {t[k]:.4g} s"
 
-    plot = _plot(res, signal, "peak", draw)
+    where = f"; plot: {_plot(res, signal, 'peak', draw)}" if plot else ""
     raise AssertionError(f"{signal} peak {q(peak)} > limit {q(bound)} at t = {t[k]:.4g} s{span}; over the limit "
-                         f"from t = {t[over[0]]:.4g} s to {t[over[-1]]:.4g} s ({over.size} samples); plot: {plot}")
+                         f"from t = {t[over[0]]:.4g} s to {t[over[-1]]:.4g} s ({over.size} samples){where}")
 
 
 def assert_settles(res, signal: str, target: float, band: float, within: float, *, t_from: float = 0.0,
-                   unit: str | None = None) -> float:
+                   unit: str | None = None, plot: bool = True) -> float:
     """`signal` enters ``target ± band`` for good no later than `within` seconds after `t_from`.
 
     `target` and `band` are in `unit` (default: the signal's SI unit), `within` and
-    `t_from` in s. Returns the settling time after `t_from` [s].
+    `t_from` in s; `plot` as for :func:`assert_peak_below`. Returns the settling time
+    after `t_from` [s].
     """
     __tracebackhide__ = True
     assert_completed(res)
@@ -169,11 +172,11 @@ def assert_settles(res, signal: str, target: float, band: float, within: float, 
         ax.set_ylim(span.min(), span.max())
         return what.split(";")[0]
 
-    plot = _plot(res, signal, "settling", draw)
-    raise AssertionError(f"{what}; plot: {plot}")
+    raise AssertionError(what + (f"; plot: {_plot(res, signal, 'settling', draw)}" if plot else ""))
 
 
-def assert_within_reference(res, folder: Path | str, signals: Iterable[str] | None = None, **band) -> None:
+def assert_within_reference(res, folder: Path | str, signals: Iterable[str] | None = None, *, plot: bool = True,
+                            **band) -> None:
     """Every signal of the reference in `folder` (or `signals`) stays in its tolerance band.
 
     The band is FMPy's cross-check band (:mod:`cosim.reference`); ``num``, ``dx``, ``dy``
@@ -184,6 +187,7 @@ def assert_within_reference(res, folder: Path | str, signals: Iterable[str] | No
 
     __tracebackhide__ = True
     assert_completed(res)
-    result = compare(res, folder, signals, plot_dir=artifact_dir() / f"{_name(res)}-vs-reference", **band)
+    plots = artifact_dir() / f"{_name(res)}-vs-reference" if plot else None
+    result = compare(res, folder, signals, plot_dir=plots, **band)
     if not result.ok:
         raise AssertionError(str(result))

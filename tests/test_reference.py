@@ -87,26 +87,27 @@ def test_peak_limit_message_names_signal_value_limit_time_and_plot(tmp_path):
     assert message.startswith("plant.strain_follower peak 12.3 µε > limit 10 µε at t = 0.125 s;"), message
     plot = tmp_path / "synthetic-plant.strain_follower-peak.png"
     assert f"plot: {plot}" in message and plot.read_bytes()[:4] == b"\x89PNG"
-    with pytest.raises(AssertionError, match=r"peak 12.3 µε > limit 10 µε at t = 1.125 s \(window t = 1 .. 2 s\)"):
-        assert_peak_below(res, "plant.strain_follower", 10e-6, t_from=1.0, t_to=2.0)  # SI limit, a window
+    with pytest.raises(AssertionError, match=r"peak 12.3 µε > limit 10 µε at t = 1.125 s \(window t = 1 .. 2 s\); "
+                                             r"over the limit from t = 1.076 s to 1.924 s \(396 samples\)$"):
+        assert_peak_below(res, "plant.strain_follower", 10e-6, t_from=1.0, t_to=2.0, plot=False)  # SI limit, a window
 
 
 def test_settling_message_says_when_and_how_far(tmp_path):
     set_artifact_dir(tmp_path)
     assert assert_settles(results(), "plant.q", 0.7, 1e-3, within=0.61, t_from=0.5) == pytest.approx(0.6, abs=1e-3)
     with pytest.raises(AssertionError, match=r"plant.q settles in 0.7 rad ± 0.001 rad 0.59\d* s after t = 0.5 s > "
-                                             r"limit 0.5 s; last outside at t = 1.09\d* s"):
+                                             r"limit 0.5 s; last outside at t = 1.09\d* s \(0.001\d* rad off\); plot: "):
         assert_settles(results(), "plant.q", 0.7, 1e-3, within=0.5, t_from=0.5)
     drifting = Q + 0.01 * np.clip(T - 1.5, 0.0, None)  # leaves the band again at t = 1.6 s
     with pytest.raises(AssertionError, match=r"never settles in 0.7 rad ± 0.001 rad: still 0.005 rad off at the end"):
-        assert_settles(results(q=drifting), "plant.q", 700, 1, within=1.0, t_from=0.5, unit="mrad")
+        assert_settles(results(q=drifting), "plant.q", 700, 1, within=1.0, t_from=0.5, unit="mrad", plot=False)
 
 
 def test_reference_assertion_lists_every_violation(reference, tmp_path):
     set_artifact_dir(tmp_path)
     with pytest.raises(AssertionError) as e:
-        assert_within_reference(results(STRAIN * 1.5, Q + 0.1), reference)
+        assert_within_reference(results(STRAIN * 1.5, Q + 0.1), reference, plot=False)
     message = str(e.value)
     assert "2 signal(s) against the reference" in message and ": 2 failed" in message
     assert "plant.strain_follower left the reference band" in message and "plant.q left the reference band" in message
-    assert message.count("plot: ") == 2
+    assert "plot: " not in message
