@@ -3,7 +3,11 @@
 import sys
 import zipfile
 
+import pytest
+
 from drc_fmu.fmi.build import FMUS, NATIVE, build, embedded_package_name, is_stale
+
+pytestmark = pytest.mark.fmu
 
 PYTHONFMU = [m for m, script in FMUS.items() if script != NATIVE]
 

@@ -11,6 +11,8 @@ import pytest
 
 from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
 
+pytestmark = pytest.mark.fmu
+
 PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 
 

@@ -7,11 +7,14 @@ the same checks, so a passing check means something.
 import re
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 import zipfile
 
 import pytest
 
 from helpers import fmpy_cli
+
+pytestmark = pytest.mark.fmu
 
 MODELS = ("DelayedReferenceControl", "FlexibleFourBar")
 
@@ -65,3 +68,15 @@ def test_checkers_reject_a_broken_copy(fmu, tmp_path):
     proc = fmpy_cli("validate", str(bad))
     assert proc.returncode != 0, proc.stdout + proc.stderr
 
+
+
+def test_plant_outputs_declare_no_direct_feedthrough(fmu_dir):
+    """<ModelStructure>: every output of the plant is listed with dependencies="" (glue.declare_no_feedthrough:
+    outputs are states of the plant's integrator, changed only by fmi2DoStep)."""
+    with zipfile.ZipFile(fmu_dir / "FlexibleFourBar.fmu") as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    variables = list(root.iter("ScalarVariable"))
+    outputs = {str(i + 1) for i, sv in enumerate(variables) if sv.get("causality") == "output"}
+    unknowns = {u.get("index"): u.get("dependencies") for u in root.iterfind("ModelStructure/Outputs/Unknown")}
+    assert set(unknowns) == outputs and len(outputs) >= 5
+    assert all(deps == "" for deps in unknowns.values()), unknowns

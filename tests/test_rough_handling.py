@@ -32,6 +32,8 @@ from hypothesis import strategies as st
 
 from helpers import FMU_PRELUDE, PROJECT, run_json
 
+pytestmark = pytest.mark.fmu
+
 ERROR = 3   # fmi2Error: this instance refuses; reset or an earlier state recovers
 
 # per FMU: the input to abuse, a valid value for it, a parameter out of range, and a

@@ -86,8 +86,12 @@ table{{border-collapse:collapse}}</style></head><body>
 <h2>Requirements</h2><p>An FMI 2.0 co-simulation importer running in a CPython process (for example FMPy)
 with these packages installed: {", ".join(REQUIREMENTS)} (also listed in resources/requirements.txt).
 The model code and pythonfmu's Python part travel inside resources/.</p>
-<h2>Errors</h2><p>Bad values are logged at error level with the variable name and its allowed range and
-are rejected; the next fmi2DoStep then returns fmi2Discard. Outputs never become NaN.</p>
+<h2>Errors</h2><p>A bad value (NaN, inf, out of range, an unknown choice) given to fmi2Set* is rejected:
+the call returns fmi2Error with a message naming the variable, the value and its allowed range
+(sent to the importer's logger even with logging off), and every fmi2DoStep returns fmi2Error until
+the value is set again validly, the FMU is reset (fmi2Reset) or an earlier state is restored
+(fmi2SetFMUstate). Outputs never become NaN. Outputs depend on no input at the same instant
+(ModelStructure dependencies=""): they change only in fmi2DoStep.</p>
 <h2>Variables</h2>
 <table><tr><th>name</th><th>causality</th><th>unit</th><th>start</th><th>allowed</th><th>description</th></tr>
 {chr(10).join(rows)}
