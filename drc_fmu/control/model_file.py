@@ -19,6 +19,8 @@ Instead of M_ER (and Omega, G...), an already reduced model may give
 ``"A_dir"`` (r x n) and ``"C"`` (r x r) directly. r and n are inferred from the
 names and checked against the arrays; ``parameters`` takes any
 `DRCParameters` field (docs/drc.md lists them with units and ranges).
+Keys starting with ``_`` are notes (a comment, data for another tool) and are
+ignored; ``description`` becomes the FMU's model description.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import numpy as np
 from .parameters import DRCParameters
 
 KEYS = ("gauges", "actuators", "M_ER", "Omega", "G_dir", "G0", "g", "gains", "A_dir", "C", "parameters",
-        "_comment", "description")
+        "description")
 
 
 def _read(path: Path) -> dict:
@@ -57,6 +59,12 @@ def _read(path: Path) -> dict:
     raise ValueError(f"{path}: model files are .json or .npz (got {path.suffix!r})")
 
 
+def description_of(path) -> str | None:
+    """The file's ``description`` (the FMU's model description), if it has one."""
+    text = _read(Path(path)).get("description")
+    return None if text is None else str(text)
+
+
 def load_model(path, **overrides) -> DRCParameters:
     """`DRCParameters` of the model file at `path` (format: module docstring).
 
@@ -69,9 +77,11 @@ def load_model(path, **overrides) -> DRCParameters:
     """
     path = Path(path)
     data = _read(path)
-    unknown = sorted(set(data) - set(KEYS))
+    # keys starting with "_" are the file's own notes (comments, data for other tools)
+    unknown = sorted(k for k in set(data) - set(KEYS) if not k.startswith("_"))
     if unknown:
-        raise ValueError(f"{path}: unknown keys {', '.join(unknown)}; a model file has {', '.join(KEYS[:-2])}")
+        raise ValueError(f"{path}: unknown keys {', '.join(unknown)}; a model file has {', '.join(KEYS)} "
+                         "(and notes under keys starting with '_')")
     for key in ("gauges", "actuators"):
         if key not in data:
             raise ValueError(f"{path}: {key!r} (a list of names) is required")

@@ -177,17 +177,19 @@ def build(out: Path | str = PROJECT_FMUS, force: bool = False, quiet: bool = Fal
         A model file (`drc_fmu.control.model_file`), ready parameters, or None
         for the paper's controller "b".
     """
-    from ..control.model_file import load_model
+    from ..control.model_file import description_of, load_model
 
     out = Path(out)
+    description = None
     if model is None:
         params, name = paper_parameters(), DEFAULT_MODEL
     elif isinstance(model, DRCParameters):
         params, name = model, DEFAULT_MODEL
     else:
-        params, name = load_model(model), Path(model).stem
+        params, name, description = load_model(model), Path(model).stem, description_of(model)
     fmu = out if out.suffix == ".fmu" else out / f"{name}.fmu"
-    return build_fmu(params, fmu, model=fmu.stem if out.suffix == ".fmu" else name, force=force, quiet=quiet)
+    return build_fmu(params, fmu, model=fmu.stem if out.suffix == ".fmu" else name, force=force, quiet=quiet,
+                     description=description)
 
 
 # --------------------------------------------------------------------- CLI
@@ -209,10 +211,11 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args) -> int:
-    from ..control.model_file import load_model
+    from ..control.model_file import description_of, load_model
 
     overrides = {k: v for k, v in (("plan", args.plan), ("history", args.history)) if v is not None}
     try:
+        description = None
         if args.model_file is None:
             import dataclasses
 
@@ -220,10 +223,10 @@ def _run(args) -> int:
             name = DEFAULT_MODEL
         else:
             params = load_model(args.model_file, **overrides)
-            name = args.model_file.stem
+            name, description = args.model_file.stem, description_of(args.model_file)
         fmu = args.out or PROJECT_FMUS / f"{args.name or name}.fmu"
         build_fmu(params, fmu, model=args.name or (name if args.out is None else None),
-                  force=args.force, quiet=args.quiet)
+                  force=args.force, quiet=args.quiet, description=description)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         print(f"build-drc: {exc}", file=sys.stderr)
         return 2

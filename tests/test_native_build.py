@@ -1,0 +1,224 @@
+"""`drc-cosim build-drc`: a DRC FMU for a user's own mechanism, on the made-up two-axis arm.
+
+The example `fmus/examples/two_axis_arm.json` (r = 2 joints, n = 3 gauges, e = 3 modes) is
+built with the command a user types, checked as a tool reads it, and run in a closed loop
+against the toy plant that the file describes (`_plant`): the C FMU through FMU2Slave and the
+Python core give the same loop, and the DRC damps the vibration the arm carries into the move.
+"""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from scipy.linalg import expm
+
+from drc_fmu.blocks import interconnect
+from drc_fmu.control.drc import DelayedReferenceControl
+from drc_fmu.control.model_file import load_model
+from drc_fmu.control.parameters import start_values
+
+pytestmark = pytest.mark.fmu
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "fmus" / "examples" / "two_axis_arm.json"
+
+
+@pytest.fixture(scope="module")
+def example_fmu(tmp_path_factory):
+    out = tmp_path_factory.mktemp("build_drc") / "TwoAxisArm.fmu"
+    proc = subprocess.run([shutil.which("drc-cosim"), "build-drc", str(EXAMPLE), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.strip() == str(out)
+    return out
+
+
+def test_the_example_fmu_has_the_users_names_and_the_files_model(example_fmu):
+    md = read_model_description(str(example_fmu), validate=True)
+    causal = {c: [v.name for v in md.modelVariables if v.causality == c] for c in ("input", "output")}
+    assert causal["input"] == ["strain_root", "strain_mid", "strain_tip"]
+    assert causal["output"] == ["q_ref_shoulder", "q_ref_elbow", "qd_ref_shoulder", "qd_ref_elbow", "tau", "l",
+                                "beta_shoulder", "beta_elbow"]
+    starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
+    want = start_values(load_model(EXAMPLE))
+    assert set(starts) == set(want)
+    assert {"k_root", "A_dir[2,3]", "C[2,2]", "q_end_elbow"} <= set(starts)
+    for name, value in want.items():
+        if isinstance(value, (bool, str)):
+            assert starts[name] == str(value).lower() or starts[name] == value, name
+        else:
+            assert float(starts[name]) == value, name
+    # A_dir = M_ER^T Omega G_dir with G_dir = S^-1: the file's own numbers, reduced offline
+    data = json.loads(EXAMPLE.read_text())
+    M, G = np.array(data["M_ER"]), np.array(data["G_dir"])
+    np.testing.assert_allclose([[float(starts[f"A_dir[{i + 1},{j + 1}]"]) for j in range(3)] for i in range(2)],
+                               M.T @ G, rtol=1e-14)
+    proc = subprocess.run([shutil.which("fmpy"), "validate", str(example_fmu)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout
+
+
+def test_planner_mode_build_from_the_module_entry_point(tmp_path):
+    out = tmp_path / "ArmPlanner.fmu"
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu.fmi.native_build", str(EXAMPLE), "--out", str(out),
+                           "--plan", "input", "--history", "300", "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    md = read_model_description(str(out))
+    names = {v.name: v for v in md.modelVariables}
+    assert [v.name for v in md.modelVariables if v.causality == "input"] == [
+        "strain_root", "strain_mid", "strain_tip", "q_plan_shoulder", "q_plan_elbow", "qd_plan_shoulder",
+        "qd_plan_elbow"]
+    assert "q_start_elbow" in names and not {"q_end_elbow", "t_start", "profile"} & set(names)
+    with open(Path(extract(str(out), str(tmp_path / "x"))) / "sources" / "drc_config.h") as f:
+        config = f.read()
+    assert "#define DRC_PLAN_INPUT 1" in config and "#define DRC_HISTORY 300" in config
+
+
+@pytest.mark.parametrize("change, text", [
+    (lambda d: d.pop("gauges"), "'gauges' (a list of names) is required"),
+    (lambda d: d.update(M_ER=[[0.1, 0.2, 0.3]] * 3), "M_ER must be e x r = e x 2"),
+    (lambda d: d.update(G_dir=[[1.0, 0.0]] * 3), "G_dir / G0 must be e x n = 3 x 3, got (3, 2)"),
+    (lambda d: d.pop("G_dir"), "with r = 2 actuators give G_dir"),
+    (lambda d: d.update(gains={"root": 1.0, "mid": 1.0, "toe": 1.0}), "gains must name each gauge"),
+    (lambda d: d.update(Mer=[1.0]), "unknown keys Mer"),
+    (lambda d: d["parameters"].update(psi=-1.0), "psi = -1.0 rejected: must be in [0, inf)"),
+    (lambda d: d["parameters"].update(q_end=[0.8]), "q_end must have shape (2,)"),
+    (lambda d: d.update(actuators=["shoulder", "shoulder"]), "must be distinct names"),
+])
+def test_a_bad_model_file_is_refused_naming_the_key(tmp_path, change, text):
+    data = json.loads(EXAMPLE.read_text())
+    change(data)
+    path = tmp_path / "arm.json"
+    path.write_text(json.dumps(data))
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu.fmi.native_build", str(path), "--out",
+                           str(tmp_path / "Arm.fmu")], capture_output=True, text=True)
+    assert proc.returncode == 2 and text in proc.stderr, proc.stderr
+    assert not (tmp_path / "Arm.fmu").exists()
+
+
+def test_npz_model_files_give_the_same_controller(tmp_path):
+    data = json.loads(EXAMPLE.read_text())
+    arrays = {k: np.array(v) for k, v in data.items() if not k.startswith("_") and k not in ("parameters", "gains")}
+    arrays["gains"] = np.array([data["gains"][g] for g in data["gauges"]])
+    arrays.update({f"parameters.{k}": np.array(v) for k, v in data["parameters"].items()})
+    np.savez(tmp_path / "arm.npz", **arrays)
+    assert start_values(load_model(tmp_path / "arm.npz")) == start_values(load_model(EXAMPLE))
+
+
+# ------------------------------------------------------------ closed loop
+class ToyArm:
+    """The example's toy plant (`_plant`): two servoed joints, three lightly damped modes, three gauges.
+
+    x = [q (2), qd (2), u (3), ud (3)]; q'' = ws^2 (q_ref - q) - 2 zs ws q';
+    u'' + 2 zeta w u' + w^2 u = -M_ER q''; strains = S u. Exact discretization with q_ref held.
+    """
+
+    inputs = ("q_ref_shoulder", "q_ref_elbow")
+    outputs = ("strain_root", "strain_mid", "strain_tip")
+
+    def __init__(self, data, h=1e-3, u0=(0.0, 0.0, 0.0)):
+        p = data["_plant"]
+        w, zeta, M = np.array(p["omega"]), p["zeta"], np.array(data["M_ER"])
+        ws, zs = p["servo_omega"], p["servo_zeta"]
+        self.S, self.u0 = np.array(p["S"]), np.array(u0)
+        A, B = np.zeros((10, 10)), np.zeros((10, 2))
+        A[0:2, 2:4] = np.eye(2)
+        A[2:4, 0:2], A[2:4, 2:4], B[2:4] = -ws ** 2 * np.eye(2), -2 * zs * ws * np.eye(2), ws ** 2 * np.eye(2)
+        A[4:7, 7:10] = np.eye(3)
+        A[7:10, 4:7], A[7:10, 7:10] = -np.diag(w ** 2), -np.diag(2 * zeta * w)
+        A[7:10] -= M @ A[2:4]
+        B[7:10] -= M @ B[2:4]
+        E = expm(np.block([[A, B], [np.zeros((2, 12))]]) * h)
+        self.Ad, self.Bd = E[:10, :10], E[:10, 10:]
+        self.reset()
+
+    def reset(self, t0=0.0):
+        self.x = np.concatenate([np.zeros(4), self.u0, np.zeros(3)])
+
+    def output(self):
+        return dict(zip(self.outputs, (self.S @ self.x[4:7]).tolist()))
+
+    def step(self, t, h, inputs):
+        self.x = self.Ad @ self.x + self.Bd @ np.array([inputs[n] for n in self.inputs])
+        return self.output()
+
+    def get_state(self):
+        return self.x.copy()
+
+    def set_state(self, state):
+        self.x = state.copy()
+
+
+class FmuBlock:
+    """An FMU in the `drc_fmu.blocks` interface, through FMPy's FMU2Slave (what a master does)."""
+
+    def __init__(self, fmu, unzipped, start=None):
+        self.md = read_model_description(str(fmu))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.inputs = tuple(v.name for v in self.md.modelVariables if v.causality == "input")
+        self.outputs = tuple(v.name for v in self.md.modelVariables if v.causality == "output")
+        self.start, self.unzipped, self.slave = dict(start or {}), unzipped, None
+
+    def reset(self, t0=0.0):
+        if self.slave is not None:
+            self.slave.freeInstance()
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipped,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="DRC")
+        self.slave.instantiate()
+        self.slave.setupExperiment(startTime=t0)
+        for name, value in self.start.items():
+            self.slave.setReal([self.vr[name]], [value])
+        self.slave.enterInitializationMode()
+        self.slave.exitInitializationMode()
+
+    def output(self):
+        return dict(zip(self.outputs, self.slave.getReal([self.vr[n] for n in self.outputs])))
+
+    def step(self, t, h, inputs):
+        self.slave.setReal([self.vr[n] for n in inputs], list(inputs.values()))
+        self.slave.doStep(t, h)
+        return self.output()
+
+    def close(self):
+        self.slave.freeInstance()
+        self.slave = None
+
+
+WIRING = {"DRC.q_ref_shoulder": "arm.q_ref_shoulder", "DRC.q_ref_elbow": "arm.q_ref_elbow",
+          "arm.strain_root": "DRC.strain_root", "arm.strain_mid": "DRC.strain_mid", "arm.strain_tip": "DRC.strain_tip"}
+U0 = (3e-4, 2e-4, 0.0)          # modal deflection the arm carries into the move (unknown to the planner)
+
+
+def closed_loop(drc, arm):
+    return interconnect({"DRC": drc, "arm": arm}, WIRING, step=1e-3, stop_time=2.5)
+
+
+def residual(res, after=1.5):
+    strains = np.column_stack([res[f"arm.strain_{g}"] for g in ("root", "mid", "tip")])
+    return np.abs(strains[res["time"] > after]).max()
+
+
+def test_the_example_fmu_runs_the_arm_like_the_python_core_and_damps_its_vibration(example_fmu, tmp_path):
+    data = json.loads(EXAMPLE.read_text())
+    params = load_model(EXAMPLE)
+    fmu = FmuBlock(example_fmu, extract(str(example_fmu), str(tmp_path / "arm")))
+    with_fmu = closed_loop(fmu, ToyArm(data, u0=U0))
+    fmu.close()
+    with_python = closed_loop(DelayedReferenceControl(params), ToyArm(data, u0=U0))
+    for key in ("DRC.tau", "DRC.q_ref_shoulder", "DRC.q_ref_elbow", "arm.strain_tip"):
+        np.testing.assert_allclose(with_fmu[key], with_python[key], rtol=1e-12, atol=1e-300, err_msg=key)
+    assert np.max(np.abs(with_fmu["DRC.tau"])) > 1e-3
+    # the same move with the DRC off: the vibration the arm started with rings on longer
+    import dataclasses
+
+    off = closed_loop(DelayedReferenceControl(dataclasses.replace(params, drc_enabled=False)), ToyArm(data, u0=U0))
+    assert residual(with_fmu) < 0.75 * residual(off), (residual(with_fmu), residual(off))
+    # path-preserving plan: with tau the joints move along the same straight line in joint space
+    q = np.column_stack([with_fmu["DRC.q_ref_shoulder"], with_fmu["DRC.q_ref_elbow"]])
+    start, end = np.array(data["parameters"]["q_start"]), np.array(data["parameters"]["q_end"])
+    s = (q - start) @ (end - start) / ((end - start) @ (end - start))
+    np.testing.assert_allclose(q, start + np.outer(s, end - start), atol=1e-15)
