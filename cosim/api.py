@@ -125,9 +125,10 @@ def run(scenario, overrides: Mapping | None = None, *, assignments: Iterable[str
         Per-phase wall time into ``Run.timing``; all FMU log categories on.
     isolate : bool
         Run in a fresh child process and bring the results back: an FMU that crashes its
-        process (a segmentation fault) then fails this run, not the caller; and FMUs whose
-        native code cannot be loaded twice in one process (pythonfmu 0.7 FMUs unzipped
-        anew, as libcosim does for every run) can be run any number of times. Costs the
+        process (a segmentation fault, an abort) then fails this run, not the caller, and
+        FMUs whose native code cannot be loaded twice in one process can still be run again
+        (pythonfmu 0.7's stock export library could not be re-instantiated from a fresh
+        unzip folder; the project's FMUs carry a fixed build, docs/third-party.md). Costs the
         child's start-up, about a second. No progress display in the child.
 
     Returns

@@ -25,11 +25,11 @@ Options
     (default: ``cosim`` under pytest's temporary folder); upload it from CI.
 ``--cosim-reference-root=DIR``
     Look up reference folders by name under DIR instead of next to the test files.
-``--cosim-isolate=auto|yes|no``
-    Run each scenario in a fresh child process (``cosim.api.run(isolate=True)``). ``auto``
-    (default) isolates every run: the pythonfmu 0.7 FMUs of this project cannot be loaded
-    again from a fresh unzip folder in one process (libcosim unzips for every run), and a
-    crash in an FMU then fails one test instead of the session.
+``--cosim-isolate``
+    Run each scenario in a fresh child process (``cosim.api.run(isolate=True)``, about a
+    second more per run): an FMU that crashes its process then fails its tests, not the
+    whole session. Off by default: the project's FMUs run any number of times, with either
+    master, in one process.
 
 The assertion helpers are :mod:`cosim.testing`.
 """
@@ -54,8 +54,8 @@ def pytest_addoption(parser) -> None:
                     help="folder for run results and failure plots (default: pytest's temporary folder/cosim)")
     group.addoption("--cosim-reference-root", default=None,
                     help="look up reference folders by name here instead of next to the test files")
-    group.addoption("--cosim-isolate", choices=("auto", "yes", "no"), default="auto",
-                    help="run each scenario in a fresh child process (default auto: yes, see cosim.pytest_plugin)")
+    group.addoption("--cosim-isolate", action="store_true",
+                    help="run each scenario in a fresh child process (a crashing FMU fails its tests, not the session)")
 
 
 def pytest_configure(config) -> None:
@@ -113,8 +113,7 @@ def cosim_run(request, pytestconfig, cosim_master, cosim_artifacts):
         scenario = _resolve(scenario, test_dir)
         options.setdefault("master", cosim_master)
         options.setdefault("fmu_dir", pytestconfig.getoption("--cosim-fmu-dir"))
-        isolate = pytestconfig.getoption("--cosim-isolate")
-        options.setdefault("isolate", isolate != "no")
+        options.setdefault("isolate", pytestconfig.getoption("--cosim-isolate"))
         table = isinstance(scenario, dict)
         key = json.dumps([scenario if table else str(scenario), overrides, options], sort_keys=True, default=str)
         if key not in cache:

@@ -55,9 +55,12 @@ def test_the_recorded_reference_holds_the_run_the_scenario_and_the_fmus(referenc
                                                         for f in fmus.values())
 
 
-@pytest.mark.parametrize("master", ["fmpy", "libcosim"])
-def test_the_examples_pass_on_both_masters(fmu_dir, references, tmp_path, master):
-    proc = pytest_examples(fmu_dir, references, tmp_path / "artifacts", f"--cosim-master={master}")
+@pytest.mark.parametrize("master, isolate", [("fmpy", False),
+                                             pytest.param("libcosim", True, marks=pytest.mark.slow)])  # ~20 s
+def test_the_examples_pass_on_both_masters(fmu_dir, references, tmp_path, master, isolate):
+    # in one process (the default), and each run in its own child process (--cosim-isolate)
+    proc = pytest_examples(fmu_dir, references, tmp_path / "artifacts", f"--cosim-master={master}",
+                           *(["--cosim-isolate"] if isolate else []))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert re.search(r"\b7 passed\b", proc.stdout), proc.stdout
 
