@@ -34,13 +34,26 @@ Example::
     rise = cosim.metrics.rise_time(run.time, run["plant.q"], move["q_start"], move["q_end"])  # [s]
 """
 
-from . import metrics
-from .api import Failure, Run, run
-from .errors import CosimError
-from .reference import compare as compare_reference
-from .reference import record as record_reference
-from .results import Results
-from .results import read_csv as read_results
+import importlib
 
-__all__ = ["run", "Run", "Failure", "CosimError", "Results", "read_results", "metrics", "record_reference",
-           "compare_reference"]
+# name -> (module, attribute); imported on first use (PEP 562), so that ``import cosim`` -- and
+# the pytest plugin, which every pytest session of an environment with drc-cosim loads -- stays cheap
+_EXPORTS = {
+    "run": ("api", "run"), "Run": ("api", "Run"), "Failure": ("experiment", "Failure"),
+    "CosimError": ("errors", "CosimError"), "Results": ("results", "Results"),
+    "read_results": ("results", "read_csv"), "metrics": ("metrics", None),
+    "record_reference": ("reference", "record"), "compare_reference": ("reference", "compare"),
+}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'cosim' has no attribute {name!r}")
+    module, attribute = _EXPORTS[name]
+    value = importlib.import_module(f"{__name__}.{module}")
+    return value if attribute is None else getattr(value, attribute)
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])
