@@ -100,7 +100,7 @@ class _Exchange:
         self.readers = [self._reader(c, variables) for c, variables in zip(components, reads)]
         self.setters = [(c.real_setter([vr for vr, _ in ins]) if ins else None, [s for _, s in ins])
                         for c, ins in zip(components, inputs)]
-        self.values: list[list[float]] = [read() for read in self.readers]
+        self.values: list[list[float]] = [[] for _ in self.readers]
 
     @staticmethod
     def _reader(comp: Component, variables: list) -> Callable[[], list]:
@@ -338,10 +338,12 @@ class Master:
         done, failure = 0, None
         try:
             self._initialize(debug_logging)
-            try:
-                exchange = _Exchange(self.components, self._reads, self._inputs)
-            except Exception as e:  # noqa: BLE001 - the first fmi2GetReal, after initialization
-                raise _ComponentFailure(None, e, "fmi2GetReal") from e
+            exchange = _Exchange(self.components, self._reads, self._inputs)
+            for i, comp in enumerate(self.components):  # the outputs at start_time, after initialization
+                try:
+                    exchange.read(i)
+                except Exception as e:  # noqa: BLE001
+                    raise _ComponentFailure(comp.name, e, "fmi2GetReal") from e
             done = self._step_loop(exchange, recorder, stop_request, progress, progress_every, tm)
         except _ComponentFailure as f:
             done = getattr(f, "steps", 0)
