@@ -287,30 +287,31 @@ class DelayedReferenceControl:
                 acc += row[j] * eps[j]
             w.append(acc)
         w = tuple(w)
-        appended = False
+        undo = None
         if not self.builtin:
             q = self._read(inputs, self._plan_inputs[0], PLAN_INPUTS[0])
             qd = self._read(inputs, self._plan_inputs[1], PLAN_INPUTS[1])
-            appended = t != self.history.latest_time
-            self.history.append(t, q, qd)
+            undo = self.history.append(t, q, qd)
         x_end = (t + h - self.t0) / self.sample_period
         m = math.floor(x_end + 1e-6)             # snap to the grid within 1e-6 samples
         on_grid = abs(x_end - round(x_end)) <= 1e-6
         n, tau, latched, held = self._n, self._tau, self._latched, self._held
         if latched is None and n < x_end - 1e-6:
             latched = w                          # t_n is the start of this step
+        before = (self._n, self._tau, self._latched, self._held)
         try:
             while n < m:
                 held = latched
                 tau = self._rk4(n, tau, held)
                 n += 1
                 latched = w if (n < m or not on_grid) else None
+            self._n, self._tau, self._latched, self._held = n, tau, latched, held
+            return self.output()
         except PlanHistoryError:
-            if appended:
-                self.history.pop()
+            # a step the plan history cannot serve changes nothing (planner mode only)
+            self._n, self._tau, self._latched, self._held = before
+            self.history.undo(undo)
             raise
-        self._n, self._tau, self._latched, self._held = n, tau, latched, held
-        return self.output()
 
     def output(self) -> dict[str, float]:
         """The outputs at the latest sample instant, by name."""

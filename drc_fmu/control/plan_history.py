@@ -70,32 +70,37 @@ class PlanHistory:
     def oldest_time(self) -> float:
         return self._t[self._first]
 
-    def append(self, t: float, q, qd) -> None:
-        """Add the plan sample of communication point t [s]; a sample at the latest time replaces it."""
+    def append(self, t: float, q, qd):
+        """Add the plan sample of communication point t [s]; a sample at the latest time replaces it.
+
+        Returns a token for :meth:`undo` (used when the step that added the sample fails).
+        """
         q = tuple(float(x) for x in q)
         qd = tuple(float(x) for x in qd)
+        token = (self._first, self.dropped, len(self._t), self._q[-1], self._qd[-1])
         if t == self._t[-1]:
             self._q[-1], self._qd[-1] = q, qd
-            return
+            return token
         if t < self._t[-1]:
             raise PlanHistoryError(f"plan sample at t = {t!r} s is before the latest one "
                                    f"({self._t[-1]!r} s): time must not go backwards")
+        if self._first > self.capacity:     # compact now and then (amortized O(1)), keeping the last dropped
+            lo = self._first - 1
+            self._t, self._q, self._qd, self._first = self._t[lo:], self._q[lo:], self._qd[lo:], 1
+            token = (self._first, self.dropped, len(self._t), self._q[-1], self._qd[-1])
         self._t.append(float(t))
         self._q.append(q)
         self._qd.append(qd)
         if len(self._t) - self._first > self.capacity:
             self._first += 1
             self.dropped = True
-            if self._first > self.capacity:     # compact now and then: amortized O(1)
-                lo = self._first
-                self._t, self._q, self._qd, self._first = self._t[lo:], self._q[lo:], self._qd[lo:], 0
+        return token
 
-    def pop(self) -> None:
-        """Undo the latest `append` of a new time (used when the step that added it failed)."""
-        if len(self._t) - self._first > 1:
-            self._t.pop()
-            self._q.pop()
-            self._qd.pop()
+    def undo(self, token) -> None:
+        """Back to the history before the `append` that returned `token`."""
+        self._first, self.dropped, size, q, qd = token
+        del self._t[size:], self._q[size:], self._qd[size:]
+        self._q[-1], self._qd[-1] = q, qd
 
     def _segment(self, l):
         """Index k of the sample starting the segment that contains l, -1 before, len-1 after."""

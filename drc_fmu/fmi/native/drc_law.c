@@ -14,6 +14,7 @@
 
 /* ------------------------------------------------------------------ the plan */
 
+#if !DRC_PLAN_INPUT   /* the built-in plan */
 /* Shape s(u) and s'(u) for 0 < u < 1 (motion._shape_scalar). */
 static void shape(int kind, double u, double a, double vmax, double amax, double *s, double *ds)
 {
@@ -74,10 +75,18 @@ static double joint_beta(const DrcLaw *law, int i, double l)
     shape(law->p.profile, u, 0.0, 0.0, 0.0, &s, &ds);
     return j->scale * ds;
 }
+#endif
 
 #if DRC_PLAN_INPUT
 /* ---------------------------------------------------------- the plan history */
-#define H_AT(law, k) (((law)->h_first + (k)) % DRC_HISTORY)   /* k-th oldest sample */
+#define H_RING (DRC_HISTORY + 1)
+#define H_AT(law, k) (((law)->h_first + (k)) % H_RING)   /* ring slot of the k-th oldest sample */
+
+/* What an append changed (PlanHistory.append's token). */
+typedef struct {
+    int first, count, dropped;
+    double q[DRC_R], qd[DRC_R];
+} HistoryUndo;
 
 /* Logical index of the sample starting the segment of l: -1 before the first,
  * h_count - 1 at or after the latest; -2 before the oldest kept (an error). */
@@ -165,27 +174,42 @@ static void history_reset(DrcLaw *law, double t0)
     }
 }
 
-/* PlanHistory.append; returns 1 if a new time was added. */
-static int history_append(DrcLaw *law, double t, const double *q, const double *qd)
+/* PlanHistory.append, recording in *undo what it changes. */
+static void history_append(DrcLaw *law, double t, const double *q, const double *qd, HistoryUndo *undo)
 {
     int last = H_AT(law, law->h_count - 1), slot, i;
+    undo->first = law->h_first;
+    undo->count = law->h_count;
+    undo->dropped = law->h_dropped;
+    memcpy(undo->q, law->hq[last], sizeof undo->q);
+    memcpy(undo->qd, law->hqd[last], sizeof undo->qd);
     if (t == law->ht[last]) {
         slot = last;
     } else {
-        if (law->h_count == DRC_HISTORY) {
-            law->h_first = (law->h_first + 1) % DRC_HISTORY;
-            law->h_count--;
-            law->h_dropped = 1;
-        }
-        slot = H_AT(law, law->h_count);
-        law->h_count++;
+        slot = H_AT(law, law->h_count);         /* the spare slot: no sample is overwritten */
         law->ht[slot] = t;
+        if (law->h_count == DRC_HISTORY) {
+            law->h_first = (law->h_first + 1) % H_RING;
+            law->h_dropped = 1;
+        } else {
+            law->h_count++;
+        }
     }
     for (i = 0; i < DRC_R; i++) {
         law->hq[slot][i] = q[i];
         law->hqd[slot][i] = qd[i];
     }
-    return slot != last;
+}
+
+static void history_undo(DrcLaw *law, const HistoryUndo *undo)
+{
+    int last;
+    law->h_first = undo->first;
+    law->h_count = undo->count;
+    law->h_dropped = undo->dropped;
+    last = H_AT(law, law->h_count - 1);
+    memcpy(law->hq[last], undo->q, sizeof undo->q);
+    memcpy(law->hqd[last], undo->qd, sizeof undo->qd);
 }
 #endif
 
@@ -371,23 +395,26 @@ void drc_init(DrcLaw *law, const DrcParams *p, double t0)
 }
 
 int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q_plan,
-             const double *qd_plan, char *msg, size_t len)
+             const double *qd_plan, DrcOutputs *out, char *msg, size_t len)
 {
     double w[DRC_R], latched[DRC_R], held[DRC_R], tau, x_end;
-    int64_t n, m;
-    int i, j, on_grid, latched_valid;
+    double saved_tau = law->tau, saved_latched[DRC_R], saved_held[DRC_R];
+    int64_t n, m, saved_n = law->n;
+    int i, j, on_grid, latched_valid, saved_valid = law->latched_valid;
 #if DRC_PLAN_INPUT
-    int appended;
+    HistoryUndo undo;
     if (t < law->ht[H_AT(law, law->h_count - 1)]) {
         snprintf(msg, len, "plan sample at t = %.17g s is before the latest one (%.17g s): time "
                  "must not go backwards", t, law->ht[H_AT(law, law->h_count - 1)]);
         return 1;
     }
-    appended = history_append(law, t, q_plan, qd_plan);
+    history_append(law, t, q_plan, qd_plan, &undo);
 #else
     (void)q_plan;
     (void)qd_plan;
 #endif
+    memcpy(saved_latched, law->latched, sizeof saved_latched);
+    memcpy(saved_held, law->held, sizeof saved_held);
     for (i = 0; i < DRC_R; i++) {
         double acc = law->A[i][0] * eps[0];
         for (j = 1; j < DRC_N; j++)
@@ -408,13 +435,8 @@ int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q
     }
     while (n < m) {
         memcpy(held, latched, sizeof held);
-        if (rk4(law, n, tau, held, &tau, msg, len)) {
-#if DRC_PLAN_INPUT
-            if (appended && law->h_count > 1)
-                law->h_count--;
-#endif
-            return 1;
-        }
+        if (rk4(law, n, tau, held, &tau, msg, len))
+            goto failed;
         n++;
         if (n < m || !on_grid) {
             memcpy(latched, w, sizeof latched);
@@ -428,22 +450,34 @@ int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q
     law->latched_valid = latched_valid;
     memcpy(law->latched, latched, sizeof latched);
     memcpy(law->held, held, sizeof held);
+    if (drc_outputs(law, out, msg, len))
+        goto failed;
     return 0;
+
+failed:                                          /* a failed step changes nothing */
+    law->n = saved_n;
+    law->tau = saved_tau;
+    law->latched_valid = saved_valid;
+    memcpy(law->latched, saved_latched, sizeof saved_latched);
+    memcpy(law->held, saved_held, sizeof saved_held);
+#if DRC_PLAN_INPUT
+    history_undo(law, &undo);
+#endif
+    return 1;
 }
 
-int drc_outputs(const DrcLaw *law, double *q_ref, double *qd_ref, double *tau, double *l,
-                double *beta, char *msg, size_t len)
+int drc_outputs(const DrcLaw *law, DrcOutputs *out, char *msg, size_t len)
 {
     double t = law->t0 + (double)law->n * law->p.sample_period;
     double rate, dl;
     int i;
-    *tau = law->tau;
-    *l = t - law->tau;
-    if (plan_at(law, *l, q_ref, beta, msg, len))
+    out->tau = law->tau;
+    out->l = t - law->tau;
+    if (plan_at(law, out->l, out->q_ref, out->beta, msg, len))
         return 1;
-    rate = law->p.drc_enabled ? law_rate(law, law->tau, beta, law->held) : 0.0;
+    rate = law->p.drc_enabled ? law_rate(law, law->tau, out->beta, law->held) : 0.0;
     dl = 1.0 - rate;
     for (i = 0; i < DRC_R; i++)
-        qd_ref[i] = beta[i] * dl;
+        out->qd_ref[i] = out->beta[i] * dl;
     return 0;
 }

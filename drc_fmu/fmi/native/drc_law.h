@@ -57,10 +57,11 @@ typedef struct {
     double latched[DRC_R];
     double held[DRC_R];            /* w held over [t_n-1, t_n] */
 #if DRC_PLAN_INPUT
-    /* plan history: a ring of the last DRC_HISTORY samples */
-    double ht[DRC_HISTORY];
-    double hq[DRC_HISTORY][DRC_R];
-    double hqd[DRC_HISTORY][DRC_R];
+    /* plan history: the last DRC_HISTORY samples in a ring of DRC_HISTORY + 1 slots (the spare
+     * slot keeps the sample a step dropped until the step has succeeded) */
+    double ht[DRC_HISTORY + 1];
+    double hq[DRC_HISTORY + 1][DRC_R];
+    double hqd[DRC_HISTORY + 1][DRC_R];
     int h_first;                   /* ring index of the oldest sample */
     int h_count;
     int h_dropped;                 /* a sample has fallen out of the ring */
@@ -75,14 +76,19 @@ int drc_check(const DrcParams *p, char *msg, size_t len);
 /* Derived constants and the state at t0 (tau = 0). */
 void drc_init(DrcLaw *law, const DrcParams *p, double t0);
 
+/* The outputs at the latest sample instant. */
+typedef struct {
+    double q_ref[DRC_R], qd_ref[DRC_R], beta[DRC_R];
+    double tau, l;
+} DrcOutputs;
+
 /* Advance from t by h [s] with the inputs of this step: eps[n] strains; planner mode
- * q_plan[r], qd_plan[r] (else NULL). Returns 0, or 1 with a message (state unchanged
- * except, planner mode, the history may have lost its oldest sample). */
+ * q_plan[r], qd_plan[r] (else NULL); the outputs at the end into *out. Returns 0, or 1
+ * with a message and the state unchanged. */
 int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q_plan,
-             const double *qd_plan, char *msg, size_t len);
+             const double *qd_plan, DrcOutputs *out, char *msg, size_t len);
 
 /* Outputs at the latest sample instant. Returns 0, or 1 with a message. */
-int drc_outputs(const DrcLaw *law, double *q_ref, double *qd_ref, double *tau, double *l,
-                double *beta, char *msg, size_t len);
+int drc_outputs(const DrcLaw *law, DrcOutputs *out, char *msg, size_t len);
 
 #endif

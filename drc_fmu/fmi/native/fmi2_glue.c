@@ -182,20 +182,16 @@ static void read_params(const double *v, DrcParams *p)
 #endif
 }
 
-static int write_outputs(Instance *in, DrcLaw *law, double *v)
+static void write_outputs(const DrcOutputs *out, double *v)
 {
-    double q[DRC_R], qd[DRC_R], beta[DRC_R], tau, l;
     int i;
-    if (drc_outputs(law, q, qd, &tau, &l, beta, in->msg, sizeof in->msg))
-        return 1;
     for (i = 0; i < DRC_R; i++) {
-        v[VR_Q_REF + i] = q[i];
-        v[VR_QD_REF + i] = qd[i];
-        v[VR_BETA + i] = beta[i];
+        v[VR_Q_REF + i] = out->q_ref[i];
+        v[VR_QD_REF + i] = out->qd_ref[i];
+        v[VR_BETA + i] = out->beta[i];
     }
-    v[VR_TAU] = tau;
-    v[VR_L] = l;
-    return 0;
+    v[VR_TAU] = out->tau;
+    v[VR_L] = out->l;
 }
 
 /* Why a value is not allowed for variable vr, or NULL (the scalar rules of the declaration). */
@@ -248,10 +244,11 @@ static int gettable(Instance *in, const char *function, fmi2ValueReference vr, i
 static void preview_outputs(Instance *in)
 {
     DrcParams p;
+    DrcOutputs out;
     read_params(in->s.value, &p);
     drc_init(&in->s.law, &p, in->s.start_time);
-    if (write_outputs(in, &in->s.law, in->s.value))
-        in->msg[0] = '\0';
+    if (drc_outputs(&in->s.law, &out, in->msg, sizeof in->msg) == 0)
+        write_outputs(&out, in->s.value);
 }
 
 /* ------------------------------------------------------- FMI 2.0 functions */
@@ -337,13 +334,15 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     DrcParams p;
+    DrcOutputs out;
     BEGIN(c, PH_INIT, "fmi2ExitInitializationMode")
     read_params(in->s.value, &p);
     if (drc_check(&p, in->msg, sizeof in->msg))
         return fail(in, "fmi2ExitInitializationMode", "%s", in->msg);
     drc_init(&in->s.law, &p, in->s.start_time);
-    if (write_outputs(in, &in->s.law, in->s.value))
+    if (drc_outputs(&in->s.law, &out, in->msg, sizeof in->msg))
         return fail(in, "fmi2ExitInitializationMode", "%s", in->msg);
+    write_outputs(&out, in->s.value);
     in->s.time = in->s.start_time;
     in->s.phase = PH_STEP;
     return fmi2OK;
@@ -492,6 +491,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
 {
     double t = currentCommunicationPoint, h = communicationStepSize, *v;
     const double *plan = NULL, *plan_rate = NULL;
+    DrcOutputs out;
     char a[32], b[32];
     BEGIN(c, PH_STEP, "fmi2DoStep")
     (void)noSetFMUStatePriorToCurrentPoint;
@@ -509,11 +509,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     plan = &v[VR_Q_PLAN];
     plan_rate = &v[VR_QD_PLAN];
 #endif
-    /* drc_step commits its state only when it succeeds */
-    if (drc_step(&in->s.law, t, h, &v[VR_STRAIN], plan, plan_rate, in->msg, sizeof in->msg))
+    /* a step that fails changes nothing (drc_step restores the law's state) */
+    if (drc_step(&in->s.law, t, h, &v[VR_STRAIN], plan, plan_rate, &out, in->msg, sizeof in->msg))
         return fail(in, "fmi2DoStep", "at t = %s s: %s", num(a, t), in->msg);
-    if (write_outputs(in, &in->s.law, v))
-        return fail(in, "fmi2DoStep", "at t = %s s: %s", num(a, t), in->msg);
+    write_outputs(&out, v);
     in->s.time = t + h;
     return fmi2OK;
 }
