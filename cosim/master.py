@@ -42,7 +42,7 @@ from .experiment import ComponentSpec, Experiment, Failure, RunResult  # noqa: F
 from .naming import record_names, split_name
 from .results import CsvWriter
 
-__all__ = ["Master", "RunResult", "Failure", "run"]
+__all__ = ["Master", "RunResult", "Failure", "Experiment", "ComponentSpec", "run"]
 
 
 class _ComponentFailure(Exception):

@@ -109,15 +109,19 @@ def load_paper(path: Path | str = PAPER_FILE) -> dict:
 # -- running (worker processes) ----------------------------------------------------------------
 
 _QUEUE = None
+_STOP = None  # set by the parent on Ctrl-C: a worker that has not started its run yet does not start it
 
 
-def _init_worker(queue) -> None:
-    global _QUEUE
-    _QUEUE = queue
+def _init_worker(queue, stop) -> None:
+    global _QUEUE, _STOP
+    _QUEUE, _STOP = queue, stop
 
 
 def _run_one(name: str, scenario: str, out: str, fmu_dir, stop_time) -> dict:
     """Run one scenario in this (fresh) process; progress goes to the parent's queue."""
+    if _STOP is not None and _STOP.is_set():
+        return {"name": name, "completed": False, "steps": 0, "t_end": float("nan"), "csv": None,
+                "failure": "not started (interrupted)", "wall": 0.0, "timing": None}
     table = load_raw(scenario)
     if stop_time is not None:
         table["stop_time"] = float(stop_time)
@@ -142,19 +146,26 @@ def preflight(job: dict, out: Path, fmu_dir=None) -> None:
 def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -> list[dict]:
     """Run every run of `job` into `out` with `jobs` processes; return their summaries."""
     ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
+    queue, stop = ctx.Queue(), ctx.Event()
     progress = Progress([r["name"] for r in job["runs"]])
     progress.listen(queue)
+    pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker,
+                               initargs=(queue, stop), max_tasks_per_child=1)
     try:
-        with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker,
-                                 initargs=(queue,), max_tasks_per_child=1) as pool:
-            futures = [pool.submit(_run_one, r["name"], r["scenario"], str(out),
-                                   None if fmu_dir is None else str(fmu_dir), stop_time) for r in job["runs"]]
+        futures = [pool.submit(_run_one, r["name"], r["scenario"], str(out),
+                               None if fmu_dir is None else str(fmu_dir), stop_time) for r in job["runs"]]
+        try:
             results = [f.result() for f in futures]
+        except KeyboardInterrupt:
+            stop.set()
+            raise
         for r in results:
             if not r["completed"]:
                 progress.fail(r["name"])
     finally:
+        # after Ctrl-C (which reached the running workers too, one process group: they stop at their
+        # next communication point and keep their rows) the runs not started yet are not started
+        pool.shutdown(wait=True, cancel_futures=True)
         progress.close()
     return results
 
