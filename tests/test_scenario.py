@@ -197,3 +197,19 @@ def test_paper_presets_come_from_the_design_module():
     # the paper's gain ratios 160 : 125 : 100 survive the rescaling
     ratio = exps["a"].components[0].start["k_crank"] / exps["c"].components[0].start["k_crank"]
     assert ratio == pytest.approx(PAPER_GAINS["a"] / PAPER_GAINS["c"])
+
+
+def test_the_paper_job_measures_the_move_its_runs_plan(tmp_path):
+    from cosim.paper import load_paper, maneuver
+
+    job = load_paper()
+    assert job["maneuver"] == {k: getattr(PAPER_MOVE, k) for k in ("q_start", "q_end", "t_start", "t_motion")}
+    assert all(run["maneuver"] == job["maneuver"] for run in job["runs"])
+    # a scenario that moves elsewhere is measured on its own move, read from its start values
+    moved = write(tmp_path / "moved.toml", f"""
+        extends = "{(SCENARIOS / 'paper_b.toml').as_posix()}"
+        [components.DRC.start]
+        q_end = 0.5
+        t_start = 0.25
+        """)
+    assert maneuver(moved, "DRC") == dict(job["maneuver"], q_end=0.5, t_start=0.25)
