@@ -68,3 +68,25 @@ def test_scenario_arguments_are_shared():
     cli.add_scenario_arguments(p)
     args = p.parse_args(["x.toml", "--set", "a=1", "--set", "b=2", "--algorithm", "jacobi"])
     assert (args.set, cli.scenario_overrides(args)) == (["a=1", "b=2"], {"algorithm": "jacobi"})
+
+
+def test_a_crashed_child_process_fails_the_run_and_keeps_its_rows(tmp_path, monkeypatch):
+    import subprocess
+
+    from cosim.api import _run_isolated
+    from cosim.experiment import ComponentSpec, Experiment
+    from cosim.results import CsvWriter
+
+    exp = Experiment([ComponentSpec("A", tmp_path / "A.fmu")], [], 0.1, 1.0, output=tmp_path / "run.csv", name="crash")
+
+    def segfault(args, **kwargs):  # the child streamed three rows, then died of SIGSEGV
+        with CsvWriter(exp.output, ["time", "A.y"]) as w:
+            for k in range(3):
+                w.write([0.1 * k, float(k)])
+        return subprocess.CompletedProcess(args, -11)
+
+    monkeypatch.setattr(subprocess, "run", segfault)
+    result = _run_isolated(exp, "fmpy", "none")
+    assert not result.completed and result.columns == ["time", "A.y"] and result.data.shape == (3, 2)
+    assert (result.failure.status, result.failure.step, result.failure.time) == ("crashed", 2, 0.2)
+    assert "the process running the FMUs died (signal 11)" in str(result.failure)
