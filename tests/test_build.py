@@ -13,11 +13,11 @@ PYTHONFMU = [m for m, script in FMUS.items() if script != NATIVE]
 
 
 def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
-    first = build(out=tmp_path / "one", force=True, quiet=True)
-    second = build(out=tmp_path / "two", force=True, quiet=True)   # the first build's temp copies are gone
-    assert [p.name for p in first] == [p.name for p in second] == [f"{m}.fmu" for m in FMUS]
-    assert not any(embedded_package_name(m) in sys.modules for m in FMUS)
-    for fmu in (p for p in second if p.stem in PYTHONFMU):
+    first = build(PYTHONFMU, out=tmp_path / "one", force=True, quiet=True)
+    second = build(PYTHONFMU, out=tmp_path / "two", force=True, quiet=True)   # the first build's temp copies are gone
+    assert [p.name for p in first] == [p.name for p in second] == [f"{m}.fmu" for m in PYTHONFMU]
+    assert not any(embedded_package_name(m) in sys.modules for m in PYTHONFMU)
+    for fmu in second:
         with zipfile.ZipFile(fmu) as z:
             names = set(z.namelist())
             index = z.read("documentation/index.html").decode()

@@ -1,4 +1,4 @@
-"""Rough handling of both FMUs, the way a careless importer would treat them.
+"""Rough handling of the plant FMU (and the DRC under random strains), the way a careless importer would treat them.
 
 Every answer must be a clear FMI status plus a log line naming what was wrong, never a
 crash and never a silent NaN. The glue's policy (drc_fmu/fmi/glue.py): the fmi2Set* call
@@ -38,9 +38,9 @@ ERROR = 3   # fmi2Error: this instance refuses; reset or an earlier state recove
 
 # per FMU: the input to abuse, a valid value for it, a parameter out of range, and a
 # parameter change that makes two instances visibly different
+# (the DRC FMU is a native C FMU since issue 9, strict about calls after fmi2Error: its rough handling is
+# tests/test_conformance_drc*.py; the random-strain test at the end still runs it)
 MODELS = {
-    "DelayedReferenceControl": dict(input="strain_crank", ok=1e-4, bad_param=("I_cut", -1.0),
-                                    other=("k_crank", -30.0), watch=["q_ref", "tau"]),
     "FlexibleFourBar": dict(input="q_ref", ok=0.05, bad_param=("payload_mass", -1.0),
                             other=("payload_mass", 0.5), watch=["q", "strain_crank", "strain_follower"]),
 }
