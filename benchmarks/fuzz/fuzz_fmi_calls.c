@@ -7,7 +7,8 @@
  * instances: instantiate (right or wrong GUID, right or wrong interface type), setup, enter/exit
  * initialization, set/get Real/Integer/Boolean/String with arbitrary value references (biased
  * towards the FMU's range) and values (NaN, +-inf, +-0, huge, tiny, denormal, raw bits), doStep
- * with arbitrary current times and step sizes, get/set/free/serialize/deserialize of FMU states
+ * with arbitrary current times and step sizes (and runs of up to 256 contiguous 1 ms steps, to
+ * reach the motion), get/set/free/serialize/deserialize of FMU states
  * (the serialized bytes flipped, truncated or extended at random), reset, terminate, free,
  * debug logging, status queries. Calls may come in any order: refusing an out-of-order call is
  * the FMU's job, and the harness checks that every returned status is a valid fmi2Status.
@@ -88,7 +89,7 @@ static fmi2ValueReference value_reference(Reader *r) {
 }
 
 static const char *string_value(Reader *r, char *scratch, size_t size) {
-    static const char *const table[] = {"trapezoidal", "cycloidal", "polynomial_345", "harmonic",
+    static const char *const table[] = {"trapezoidal", "cycloidal", "poly345", "harmonic",
                                         "", "trapezoidal ", "TRAPEZOIDAL", "%s%s%s%n", "%d%x%p",
                                         "trapez", "\xff\xfe", "cycloidal\n"};
     uint8_t k = u8(r);
@@ -107,7 +108,10 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     va_list args;
     (void)env; (void)status;
     va_start(args, message);
-    if (message) vsnprintf(buffer, sizeof buffer, message, args);
+    static int verbatim = -1; /* FUZZ_LOG_VERBATIM=1: a known format-string finding is masked */
+    if (verbatim < 0) verbatim = getenv("FUZZ_LOG_VERBATIM") != NULL;
+    if (message && verbatim) snprintf(buffer, sizeof buffer, "%s", message);
+    else if (message) vsnprintf(buffer, sizeof buffer, message, args);
     va_end(args);
     if (instance) (void)strlen(instance);
     if (category) (void)strlen(category);
@@ -258,12 +262,21 @@ static void call(Slot *slots, Reader *r) {
         if (seen(s, fmi2GetString(c, vr, n, strings)) <= fmi2Warning)
             for (size_t i = 0; i < n; ++i) if (strings[i]) (void)strlen(strings[i]);
         break;
-    case 15: case 16: case 17: { /* doStep: mostly from the FMU's time, sometimes anything */
+    case 15: case 16: { /* doStep: mostly from the FMU's time, sometimes anything */
         uint8_t k = u8(r);
         double h = (k < 160) ? 1e-3 * (1 + k % 7) * ((k & 8) ? 0.25 : 1.0) : real_value(r);
         double t = (u8(r) < 200) ? s->time : real_value(r);
         trace("fmi2DoStep(%.17g, %.17g)\n", t, h);
         if (seen(s, fmi2DoStep(c, t, h, u8(r) & 1)) <= fmi2Warning) s->time = t + h;
+        break;
+    }
+    case 17: { /* up to 256 contiguous 1 ms steps with the inputs held: reaches the move and beyond */
+        int count = 1 + u8(r);
+        trace("fmi2DoStep x %d of 1 ms from %.17g\n", count, s->time);
+        for (int i = 0; i < count && !s->dead; ++i) {
+            if (seen(s, fmi2DoStep(c, s->time, 1e-3, fmi2False)) > fmi2Warning) break;
+            s->time += 1e-3;
+        }
         break;
     }
     case 18: {

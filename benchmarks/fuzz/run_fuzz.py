@@ -43,6 +43,12 @@ HERE = Path(__file__).resolve().parent
 HARNESS = HERE / "fuzz_fmi_calls.c"
 HEADERS = Path(fmpy.__file__).parent / "c-code"     # FMI 2.0 headers (FMPy pins them)
 SANITIZE = ["-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all"]
+# --mask-known: the findings already reported (docs/conformance.md) stop being crashes, so that a
+# run spends its time looking for new ones: the float->int64 overflow of the sample count is
+# made recoverable and suppressed in drc_law.c, and the harness logger prints the FMU's message
+# verbatim instead of expanding it as a format.
+MASK_FLAGS = ["-fsanitize-recover=float-cast-overflow"]
+MASK_SUPPRESSIONS = "float-cast-overflow:drc_law.c\n"
 COVERAGE = ["-fsanitize=fuzzer", "-fprofile-instr-generate", "-fcoverage-mapping"]
 
 
@@ -87,7 +93,9 @@ def seeds(n_vr: int) -> dict[str, bytes]:
     setup = _call(0, body=b"\x00") + _call(2, vrs=(), body=b"\x00\x00" + _raw(0.0) * 3)
     init = _call(3) + _call(4)
     strains = lambda k: _call(5, vrs=(0, 1), body=_moderate(k) + _moderate(-k))  # noqa: E731
+    four = lambda k: _call(5, vrs=(0, 1, 2, 3), body=_moderate(k) * 2 + _moderate(k) + _moderate(1))  # noqa: E731
     step = _call(15, body=b"\x00\x00\x00")                       # 1 ms from the FMU's time
+    run_on = _call(17, body=b"\xff")                               # 256 steps of 1 ms
     run = b"".join(strains(k % 100) + step for k in range(60))
     params = b"".join(_call(5, vrs=(v,), body=_moderate(3)) for v in range(2, min(n_vr, 40)))
     state = _call(18, body=b"\x00") + run[:200] + _call(21, body=bytes([0, 0, 1, 0, 1, 0])) + _call(19, body=b"\x00")
@@ -98,6 +106,10 @@ def seeds(n_vr: int) -> dict[str, bytes]:
         "bad_values": setup + init + _call(5, vrs=(0,), body=b"\x00") + step + _call(22, body=b"\x00")
         + init + run[:100],
         "strings": setup + _call(10, vrs=tuple(range(min(n_vr, 8))), body=bytes(range(8))) + init + run[:100],
+        "through_the_move": setup + init + strains(5) + run_on * 2 + strains(-5) + run_on * 2
+        + _call(18, body=b"\x00") + run_on + _call(21, body=bytes([0, 0, 1, 0, 1, 0])) + _call(19, body=b"\x00")
+        + run_on,
+        "four_inputs": setup + init + b"".join(four(k % 100) + step for k in range(80)),  # planner mode
         "out_of_order": step + init + _call(4) + setup + step + _call(1) + step,
         "two_instances": setup + _call(0, slot=1, body=b"\x00") + init + _call(3, slot=1)
         + _call(4, slot=1) + run[:200] + _call(15, slot=1, body=b"\x00\x00\x00") + _call(1, slot=1),
@@ -111,13 +123,13 @@ def tool_version(cmd: str) -> str:
     return out.splitlines()[0] if out else "unknown"
 
 
-def run_fuzzer(exe: Path, corpus: Path, crashes: Path, seconds: int, log: Path) -> list[str]:
+def run_fuzzer(exe: Path, corpus: Path, crashes: Path, seconds: int, log: Path, env: dict) -> list[str]:
     """libFuzzer in fork mode (one job): it goes on after a crash, so one run finds several bugs."""
     cmd = [str(exe), str(corpus), "-fork=1", "-ignore_crashes=1", "-ignore_timeouts=1", "-ignore_ooms=1",
            f"-max_total_time={seconds}", "-print_final_stats=1", f"-artifact_prefix={crashes}/",
            "-max_len=4096", "-timeout=10", "-rss_limit_mb=2048", "-use_value_profile=1"]
     with open(log, "w") as f:
-        subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, **SANITIZER_ENV})
+        subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
     return cmd
 
 
@@ -137,11 +149,10 @@ def parse_log(text: str) -> dict:
             "ooms": oom, "timeouts": timeout, "crashes_total": crash}
 
 
-def classify(exe: Path, artifact: Path) -> str:
+def classify(exe: Path, artifact: Path, env: dict) -> str:
     """Re-run one crash/timeout file; the sanitizer's one-line summary (dedupes the artifacts)."""
     try:
-        proc = subprocess.run([str(exe), str(artifact)], capture_output=True, text=True, timeout=60,
-                              env={**os.environ, **SANITIZER_ENV})
+        proc = subprocess.run([str(exe), str(artifact)], capture_output=True, text=True, timeout=60, env=env)
         out = proc.stdout + proc.stderr
     except subprocess.TimeoutExpired:
         return "timeout: one input ran > 60 s"
@@ -182,6 +193,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=int, default=600)
     ap.add_argument("--out", type=Path)
     ap.add_argument("--cc", default="clang")
+    ap.add_argument("--mask-known", action="store_true", help="suppress the findings already reported")
+    ap.add_argument("--max-classified", type=int, default=12, help="artifacts re-run to name them")
     args = ap.parse_args(argv)
     if shutil.which(args.cc) is None:
         raise SystemExit(f"{args.cc} not found: apt-get install -y clang")
@@ -199,17 +212,26 @@ def main(argv=None) -> int:
     for name, data in seeds(facts["n_vr"]).items():
         (corpus / f"seed_{name}").write_bytes(data)
     exe = out / "fuzz_fmi_calls"
-    build_cmd = compile_fuzzer(facts, src_dir, exe, SANITIZE, args.cc)
+    env = {**os.environ, **SANITIZER_ENV}
+    flags = list(SANITIZE)
+    if args.mask_known:
+        (out / "ubsan.supp").write_text(MASK_SUPPRESSIONS)
+        flags += MASK_FLAGS
+        env["UBSAN_OPTIONS"] += f":suppressions={out / 'ubsan.supp'}"
+        env["FUZZ_LOG_VERBATIM"] = "1"
+    build_cmd = compile_fuzzer(facts, src_dir, exe, flags, args.cc)
     log = out / "fuzz.log"
     t0 = time.time()
-    run_cmd = run_fuzzer(exe, corpus, crashes, args.seconds, log)
+    run_cmd = run_fuzzer(exe, corpus, crashes, args.seconds, log, env)
     wall = time.time() - t0
     summary = {
         "fmu": str(args.fmu), "guid": facts["guid"], "sources": facts["sources"],
         "clang": tool_version(args.cc), "llvm_cov": tool_version("llvm-cov"),
         "build": " ".join(build_cmd), "run": " ".join(run_cmd),
         "wall_seconds": round(wall, 1), **parse_log(log.read_text(errors="replace")),
-        "artifacts": {p.name: classify(exe, p) for p in sorted(crashes.iterdir())},
+        "masked_known_findings": args.mask_known,
+        "artifacts_total": len(list(crashes.iterdir())),
+        "artifacts": {p.name: classify(exe, p, env) for p in sorted(crashes.iterdir())[:args.max_classified]},
         "source_coverage": source_coverage(facts, src_dir, corpus, out, args.cc),
     }
     summary["distinct_findings"] = sorted(set(summary["artifacts"].values()))
