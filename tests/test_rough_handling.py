@@ -98,6 +98,32 @@ def test_non_finite_input_mid_run_is_rejected_then_recovers(model, bad):
     assert out["again"][0] == 0 and out["finite"]
 
 
+def test_after_fmi2error_a_master_recovers_by_state_restore_or_reset(model):
+    """FMI 2.0's ways out of fmi2Error: fmi2SetFMUstate to a state saved before, or fmi2Reset."""
+    name, fmu, m = model
+    out = drive(fmu, f"""
+    inputs = lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}}
+    f = new("a"); init(f)
+    run(f, 0.0, 100, 1e-3, {m['watch']!r}, inputs)
+    saved = f.getFMUstate()
+    out["clean"] = run(f, 0.1, 100, 1e-3, {m['watch']!r}, inputs)
+    f.setFMUstate(saved)
+    out["bad"] = call(lambda: put(f, {{{m['input']!r}: float("nan")}}))
+    out["refused"] = call(lambda: f.doStep(0.1, 1e-3))[0]
+    out["restore"] = call(lambda: f.setFMUstate(saved))[0]
+    out["restored"] = run(f, 0.1, 100, 1e-3, {m['watch']!r}, inputs)
+    out["bad_again"] = call(lambda: put(f, {{{m['input']!r}: float("nan")}}))[0]
+    out["reset"] = call(lambda: f.reset())[0]
+    init(f)
+    out["after_reset"] = run(f, 0.0, 100, 1e-3, {m['watch']!r}, inputs)[-1]
+    f.reset(); init(f)
+    out["fresh"] = run(f, 0.0, 100, 1e-3, {m['watch']!r}, inputs)[-1]
+    """)
+    assert out["bad"][0] == ERROR and out["refused"] == ERROR and out["bad_again"] == ERROR
+    assert out["restore"] == 0 and out["restored"] == out["clean"]   # bit-exact from the saved state
+    assert out["reset"] == 0 and out["after_reset"] == out["fresh"]
+
+
 def test_huge_finite_input_follows_the_documented_policy(model):
     name, fmu, m = model
     lo, hi = declared_range(fmu, m["input"])
