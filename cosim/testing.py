@@ -70,7 +70,8 @@ def _window(res, signal: str, t_from, t_to):
     return t, x, keep
 
 
-def _plot(res, signal: str, tag: str, draw) -> Path:
+def _plot(res, signal: str, tag: str, draw, ylabel: str | None = None) -> Path:
+    """A PNG of `signal` drawn by ``draw(ax, scale) -> title``; its path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -78,10 +79,10 @@ def _plot(res, signal: str, tag: str, draw) -> Path:
 
     label, scale = display_unit(signal, _unit(res, signal))
     fig, ax = plt.subplots(figsize=(8.0, 3.6))
-    ax.plot(res.time, np.asarray(res[signal]) * scale, color="C0", lw=1.2, label=signal)
     title = draw(ax, scale)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"{signal} [{label}]" if label else signal)
+    ylabel = ylabel or signal
+    ax.set_ylabel(f"{ylabel} [{label}]" if label else ylabel)
     ax.set_title(f"{_name(res)}: {title}", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
@@ -123,6 +124,7 @@ def assert_peak_below(res, signal: str, limit: float, unit: str | None = None, *
     span = "" if t_from is None and t_to is None else f" (window t = {t_from or t[0]:g} .. {t_to or t[-1]:g} s)"
 
     def draw(ax, scale):
+        ax.plot(t, x * scale, color="C0", lw=1.2, label=signal)
         ax.axhline(bound * scale, color="C3", lw=0.9, ls="--", label=f"limit ±{q(bound)}")
         ax.axhline(-bound * scale, color="C3", lw=0.9, ls="--")
         ax.plot(t[over], x[over] * scale, ".", color="C3", ms=3, label=f"over the limit ({over.size} samples)")
@@ -162,17 +164,17 @@ def assert_settles(res, signal: str, target: float, band: float, within: float, 
         what = (f"{signal} settles in {band_text} {elapsed:.4g} s after t = {t_from:g} s > limit {within:g} s; "
                 f"last outside at t = {t[last]:.4g} s ({q(err[last])} off)")
 
-    def draw(ax, scale):
-        ax.axhspan((goal - width) * scale, (goal + width) * scale, color="C2", alpha=0.2, label=f"band {band_text}")
+    def draw(ax, scale):  # the error against the target, zoomed on the band: where it leaves it shows
+        ax.plot(t, (x - goal) * scale, color="C0", lw=1.2, label=f"{signal} - {q(goal)}")
+        ax.axhspan(-width * scale, width * scale, color="C2", alpha=0.25, label=f"band ± {q(width)}")
         ax.axvline(t_from + within, color="C3", lw=0.9, ls="--", label=f"limit t = {t_from + within:g} s")
-        lo, hi = t_from - 0.1 * max(within, 0.1), max(t_from + within, t[last]) + 0.5 * max(within, 0.1)
-        ax.set_xlim(max(t[0], lo), min(t[-1], hi))
-        near = (t >= max(t[0], lo)) & (t <= min(t[-1], hi))
-        span = np.concatenate([x[near] * scale, [(goal - 3 * width) * scale, (goal + 3 * width) * scale]])
-        ax.set_ylim(span.min(), span.max())
+        ax.axvline(t[last], color="0.4", lw=0.8, ls=":", label=f"last outside, t = {t[last]:.4g} s")
+        ax.set_xlim(t_from, t[-1])
+        ax.set_ylim(-6 * width * scale, 6 * width * scale)
         return what.split(";")[0]
 
-    raise AssertionError(what + (f"; plot: {_plot(res, signal, 'settling', draw)}" if plot else ""))
+    raise AssertionError(what + (f"; plot: {_plot(res, signal, 'settling', draw, f'{signal} - target')}"
+                                 if plot else ""))
 
 
 def assert_within_reference(res, folder: Path | str, signals: Iterable[str] | None = None, *, plot: bool = True,
