@@ -4,6 +4,7 @@ Every test drives the built `.fmu` through FMPy's public API or its command line
 as a third party would; the FMU is built once per module by `native_build.build`.
 """
 
+import ctypes
 import shutil
 import subprocess
 import sys
@@ -15,6 +16,7 @@ import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.logging import addLoggerProxy
 
 from drc_fmu.control.design import parameter_set, preset_start_values
 from drc_fmu.control.drc import DelayedReferenceControl, simulate
@@ -55,6 +57,7 @@ class Slave:
             lambda env, inst, status, cat, msg: self.messages.append((status, msg.decode())))
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        addLoggerProxy(ctypes.byref(self._callbacks))     # formats the printf-style message in C
         self.slave.instantiate(loggingOn=False, callbacks=self._callbacks)
 
     def start(self, **values):

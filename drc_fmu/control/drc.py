@@ -44,8 +44,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .parameters import (PLAN_INPUTS, STRAIN, DRCParameters, input_names, output_names,
-                         per_actuator, start_values)
+from .parameters import (MAX_SAMPLES_PER_STEP, PLAN_INPUTS, STRAIN, DRCParameters, input_names,
+                         output_names, per_actuator, start_values)
 from .plan_history import PlanHistory, PlanHistoryError
 
 __all__ = ["DRCParameters", "DelayedReferenceControl", "PlanHistoryError", "gain", "gain_peak",
@@ -279,6 +279,9 @@ class DelayedReferenceControl:
         eps = self._read(inputs, self._strains, STRAIN)
         if not (h > 0.0 and math.isfinite(h)):
             raise ValueError(f"step size h = {h!r} s must be finite and > 0")
+        if (t + h - self.t0) / self.sample_period - self._n > MAX_SAMPLES_PER_STEP:
+            raise ValueError(f"step size h = {h!r} s spans more than {MAX_SAMPLES_PER_STEP:.0e} samples of "
+                             f"sample_period = {self.sample_period!r} s: take shorter steps")
         A = self.A
         w = []
         for row in A:

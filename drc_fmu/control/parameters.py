@@ -33,6 +33,10 @@ import numpy as np
 from ..params import Param, declared, spec
 from .motion import PAPER_MOVE, MotionLaw
 
+MAX_SAMPLES_PER_STEP = 10 ** 8
+"""Largest number of sample instants one communication step may span (1e5 s at 1 ms): a longer
+step is refused (it would take minutes, and beyond 2^53 samples the grid is no longer exact)."""
+
 PLANS = ("builtin", "input")
 """``builtin``: the plan is the declared motion law; ``input``: the user's planner writes it."""
 
@@ -117,7 +121,9 @@ class DRCParameters:
     t_motion: float = _motion("t_motion")
     profile: str = _motion("profile")
     accel_fraction: float = _motion("accel_fraction")
-    sample_period: float = spec(1e-3, unit="s", low=0.0, low_open=True, high=1.0,
+    # [1 us, 1 s]: a digital controller's rates; the lower bound keeps every sample count of a
+    # run exact in floating point (t / sample_period < 2^53 for 285 years of run time)
+    sample_period: float = spec(1e-3, unit="s", low=1e-6, high=1.0,
                                 description="controller sample period (RK4 step); any "
                                             "communication step works")
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from xml.etree import ElementTree as ET
 
 from ..control.motion import PROFILES
-from ..control.parameters import (BUILTIN_ONLY, OUTPUT_SIGNALS, PLAN_INPUTS, STRAIN, DRCParameters,
-                                  per_actuator, scalar_parameters)
+from ..control.parameters import (BUILTIN_ONLY, MAX_SAMPLES_PER_STEP, OUTPUT_SIGNALS, PLAN_INPUTS, STRAIN,
+                                  DRCParameters, per_actuator, scalar_parameters)
 from ..params import Param
 from .variables import UNITS
 
@@ -116,6 +116,7 @@ def config_header(params: DRCParameters, model: str, guid: str, table=None) -> s
         f"#define DRC_PLAN_INPUT {int(params.plan == 'input')}",
         f"#define DRC_HISTORY {params.history if params.plan == 'input' else 1}",
         f"#define DRC_NVARS {len(table)}",
+        f"#define DRC_MAX_SAMPLES_PER_STEP {float(MAX_SAMPLES_PER_STEP)!r}",
         f"#define DRC_PROFILE_COUNT {len(PROFILES)}",
         "#define DRC_PROFILE_NAMES { " + ", ".join(_c_string(p) for p in PROFILES) + " }", "",
         "/* value reference of the first scalar of each quantity (vectors: row-major) */",

@@ -88,8 +88,7 @@ static const char *phase_name(int phase)
     }
 }
 
-/* The message is passed pre-formatted, without varargs: FMPy's logger prints the
- * message argument as it is. */
+/* Log a message formatted here (numbers in shortest round-trip form). */
 static void log_status(Instance *in, fmi2Status status, const char *category, const char *fmt, ...)
 {
     char text[800];
@@ -99,7 +98,9 @@ static void log_status(Instance *in, fmi2Status status, const char *category, co
     va_start(ap, fmt);
     vsnprintf(text, sizeof text, fmt, ap);
     va_end(ap);
-    in->cb.logger(in->cb.componentEnvironment, in->name, status, category, text);
+    /* the logger's message is a printf format: the text (which may quote a user's string) is its
+     * argument, never the format itself */
+    in->cb.logger(in->cb.componentEnvironment, in->name, status, category, "%s", text);
 }
 
 /* fmi2Error: the instance accepts only getters, SetFMUstate, Reset and Free afterwards. */
@@ -499,6 +500,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     if (!(h > 0.0) || !isfinite(h))
         return fail(in, "fmi2DoStep", "communicationStepSize = %s s rejected: must be a finite number "
                     "in (0, inf)", num(a, h));
+    if ((t + h - in->s.law.t0) / in->s.law.p.sample_period - (double)in->s.law.n > DRC_MAX_SAMPLES_PER_STEP)
+        return fail(in, "fmi2DoStep", "communicationStepSize = %s s rejected: it spans more than %.0e samples "
+                    "of sample_period = %s s; take shorter steps", num(a, h), DRC_MAX_SAMPLES_PER_STEP,
+                    num(b, in->s.law.p.sample_period));
     /* contiguous steps: the master's t_k = t0 + k h and the FMU's sum of steps differ by round-off */
     if (!isfinite(t) || fabs(t - in->s.time) > 1e-9 * (1.0 + fabs(in->s.time)))
         return fail(in, "fmi2DoStep", "currentCommunicationPoint = %s s rejected: the FMU is at "
