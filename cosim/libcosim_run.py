@@ -37,6 +37,10 @@ from .scenario import as_experiment
 NS = 1_000_000_000  # libcosim time unit per second
 
 
+class NotSupportedError(CosimError):
+    """An experiment libcosim cannot run as asked (Gauss-Seidel exchange); the FMPy master can."""
+
+
 def _libcosim():
     """The libcosimpy classes, imported late so that `cosim` imports without libcosim installed."""
     from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
@@ -75,8 +79,8 @@ class LibcosimRun:
     def __init__(self, experiment, log_level: str = "warning", fmu_dir: Path | str | None = None):
         self.exp: Experiment = as_experiment(experiment, fmu_dir)
         if self.exp.algorithm != "jacobi":
-            raise CosimError(f"libcosim's fixed-step algorithm exchanges values Jacobi-style; the experiment "
-                             f"asks for {self.exp.algorithm!r}")
+            raise NotSupportedError(f"libcosim's fixed-step algorithm exchanges values Jacobi-style; the experiment "
+                                    f"asks for {self.exp.algorithm!r}")
         self.lc = _libcosim()
         self.lc.log_output_level(getattr(self.lc.LogLevel, log_level.upper()))
         self.step_ns = to_ns(self.exp.step, "step")

@@ -7,7 +7,8 @@ Fixtures
     (a file -- relative paths are tried next to the test file first --, a bundled name, or a
     table) once per test session and caches it, keyed by the scenario, the overrides and
     the options; later calls with the same arguments get the same results. A run that
-    stops early fails the calling test with where and why.
+    stops early fails the calling test with where and why; a scenario the selected master
+    cannot run (Gauss-Seidel exchange on libcosim) skips it, saying so.
 ``cosim_reference``
     ``cosim_reference("reference") -> Path``: a reference folder, next to the test file,
     or under ``--cosim-reference-root`` when given.
@@ -117,10 +118,17 @@ def cosim_run(request, pytestconfig, cosim_master, cosim_artifacts):
         table = isinstance(scenario, dict)
         key = json.dumps([scenario if table else str(scenario), overrides, options], sort_keys=True, default=str)
         if key not in cache:
+            from .libcosim_run import NotSupportedError
+
             label = scenario.get("name", "table") if table else Path(str(scenario)).stem
             folder = cosim_artifacts / f"{len(cache):03d}-{_slug(label)}"
-            cache[key] = run_scenario(scenario, overrides, output=folder, **options)
+            try:
+                cache[key] = run_scenario(scenario, overrides, output=folder, **options)
+            except NotSupportedError as e:
+                cache[key] = e
         res = cache[key]
+        if isinstance(res, Exception):
+            pytest.skip(f"not on the {options['master']} master: {res}")
         if not res.completed:
             pytest.fail(f"{res.name} ({res.master}) did not complete: {res.failure}; results: {res.csv}",
                         pytrace=False)
