@@ -213,3 +213,70 @@ def test_non_finite_strain_raises_and_leaves_the_state_alone(bad, name):
     with pytest.raises(ValueError, match=name):
         step(c, 0.6, 1e-3, bad)
     assert c.get_state() == before
+
+
+# ------------------------------------------------------------- any r, n
+def two_joint(q_end=(0.7, -0.4), **kw):
+    rng = np.random.default_rng(11)
+    M = rng.normal(0.0, 0.05, (E, 2))
+    return DRCParameters.from_model(M, (-20.0, 15.0, 5.0), G_dir=rng.normal(0.0, 1.0, (E, 3)),
+                                    gauges=("a", "b", "c"), actuators=("x", "y"), q_start=(0.0, 0.1),
+                                    q_end=q_end, **kw)
+
+
+def test_a_joint_that_does_not_move_leaves_the_law_of_the_others():
+    """r = 2 with joint y at rest is the r = 1 law of joint x: beta_y = 0 drops its row and column."""
+    p2 = two_joint(q_end=(0.7, 0.1))
+    A, C = p2.array("A_dir"), p2.array("C")
+    p1 = DRCParameters(gains=p2.array("gains"), A_dir=A[:1], C=C[:1, :1], gauges=p2.gauges, actuators=("x",),
+                       q_start=0.0, q_end=0.7)
+    c2, c1 = DelayedReferenceControl(p2), DelayedReferenceControl(p1)
+    assert c2.inputs == c1.inputs == ("strain_a", "strain_b", "strain_c")
+    assert c2.outputs == ("q_ref_x", "q_ref_y", "qd_ref_x", "qd_ref_y", "tau", "l", "beta_x", "beta_y")
+    for k in range(1800):
+        eps = {n: 2e-4 * math.sin(40 * k * 1e-3 + i) for i, n in enumerate(c1.inputs)}
+        o2, o1 = c2.step(k * 1e-3, 1e-3, eps), c1.step(k * 1e-3, 1e-3, eps)
+        assert o2["tau"] == o1["tau"] and o2["q_ref_x"] == o1["q_ref"] and o2["q_ref_y"] == 0.1
+    assert abs(o1["tau"]) > 1e-4
+
+
+def test_two_joints_in_the_cruise_follow_the_closed_form():
+    p = two_joint(t_start=0.0, t_motion=2.0, accel_fraction=0.05)
+    c = DelayedReferenceControl(p)
+    eps = {"strain_a": 3e-4, "strain_b": -1e-4, "strain_c": 2e-4}
+    beta = np.array([law.velocity_at(1.0) for law in c.laws])
+    w = np.array(c.A) @ [eps[n] for n in c.inputs]
+    rate = -(beta @ w) / (beta @ np.array(c.C) @ beta + c.psi)     # constant while beta is
+    t0 = 0.4
+    times = t0 + np.arange(301) * 1e-3
+    c.reset(t0)
+    out = [c.output()["tau"]] + [c.step(t, 1e-3, eps)["tau"] for t in times[:-1]]
+    exact = rate * (1.0 - np.exp(-c.I_cut * (times - t0))) / c.I_cut
+    np.testing.assert_allclose(out, exact, rtol=1e-10, atol=1e-16)
+    assert abs(exact[-1]) > 1e-3
+    bound = c.tau_bound([3e-4, 1e-4, 2e-4])
+    assert abs(rate) / c.I_cut <= bound
+
+
+@pytest.mark.parametrize("kw, text", [
+    (dict(C=np.array([[1.0, 0.2], [0.3, 1.0]])), "C = .* must be symmetric positive semi-definite"),
+    (dict(C=np.array([[1.0, 2.0], [2.0, 1.0]])), "must be symmetric positive semi-definite"),
+    (dict(A_dir=np.ones((3, 2))), r"A_dir must have shape \(2, 3\) for r = 2, n = 3"),
+    (dict(gains=np.ones(2)), r"gains must have shape \(3,\)"),
+    (dict(gauges=("a", "b", "b")), "must be distinct names"),
+    (dict(actuators=("x", "9y")), "must be distinct names"),
+    (dict(plan="later"), "plan = 'later' must be one of 'builtin', 'input'"),
+    (dict(q_end=(0.0, 0.1)), "q_end = q_start"),
+    (dict(gains=np.array([1.0, math.nan, 1.0])), "k_b = nan rejected"),
+])
+def test_bad_structure_or_values_of_a_general_controller(kw, text):
+    import dataclasses
+
+    with pytest.raises(ValueError, match=text):
+        DelayedReferenceControl(dataclasses.replace(two_joint(), **kw))
+
+
+def test_a_step_spanning_too_many_samples_is_refused():
+    c = DelayedReferenceControl(params())
+    with pytest.raises(ValueError, match=r"step size h = 1e\+300 s spans more than 1e\+08 samples"):
+        step(c, 0.0, 1e300, (0.0, 0.0))

@@ -192,20 +192,23 @@ def five_moves():
     return moves, cycle(moves, PAPER_MOVE.q_start, True), cycle(moves, PAPER_MOVE.q_start, False)
 
 
+@pytest.mark.slow        # ~10 s: 20 s of nonlinear plant; kept out of the 10 s maths subset
 def test_five_consecutive_moves_are_each_damped_like_a_single_one(five_moves):
     moves, on, off = five_moves
+    # the same move alone, from rest, DRC on; without the DRC the moves are independent (the inner
+    # loop has no memory beyond a vibration that has died out), so the cycle's DRC-off run is the
+    # denominator of both ratios
     single = {}
     for direction, (a, b) in {"out": (PAPER_MOVE.q_start, PAPER_MOVE.q_end),
                               "back": (PAPER_MOVE.q_end, PAPER_MOVE.q_start)}.items():
         alone = MoveSequence((MotionLaw(q_start=a, q_end=b, t_start=PAPER_MOVE.t_start, t_motion=MOVE),))
-        single[direction] = (per_move(cycle(alone, a, True), PAPER_MOVE.t_start),
-                             per_move(cycle(alone, a, False), PAPER_MOVE.t_start))
+        single[direction] = per_move(cycle(alone, a, True), PAPER_MOVE.t_start)
     for i, law in enumerate(moves.moves):
         with_drc, without = per_move(on, law.t_start), per_move(off, law.t_start)
-        ref_on, ref_off = single["out" if i % 2 == 0 else "back"]
+        reference = single["out" if i % 2 == 0 else "back"]
         for gauge in ("crank", "follower"):
             peak, rest = (with_drc[gauge][j] / without[gauge][j] for j in (0, 1))
-            peak1, rest1 = (ref_on[gauge][j] / ref_off[gauge][j] for j in (0, 1))
+            peak1, rest1 = (reference[gauge][j] / without[gauge][j] for j in (0, 1))
             assert peak < 1.0, (i, gauge, peak)                     # the DRC lowers every move's peak
             assert abs(peak - peak1) < 0.05, (i, gauge, peak, peak1)
             assert abs(rest - rest1) < 0.15, (i, gauge, rest, rest1)

@@ -90,3 +90,22 @@ def test_smooth_laws_have_zero_end_acceleration_and_known_peak_speed():
 def test_bad_parameters_raise_value_error_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=name):
         MotionLaw(**kwargs)
+
+
+def test_the_paper_move_is_one_value_and_the_declared_default():
+    from drc_fmu.control.motion import PAPER_MOVE
+
+    assert PAPER_MOVE == MotionLaw()
+    assert (PAPER_MOVE.q_start, PAPER_MOVE.t_end, PAPER_MOVE.profile) == (0.0, pytest.approx(1.1), "trapezoidal")
+
+
+def test_a_move_sequence_chains_rest_to_rest_moves():
+    from drc_fmu.control.motion import MoveSequence
+
+    seq = MoveSequence.back_and_forth(0.0, 0.7, 3, 0.5, 0.6, 1.0)
+    assert [m.t_start for m in seq.moves] == pytest.approx([0.5, 2.1, 3.7])
+    assert seq.at(0.0) == (0.0, 0.0) and seq.at(1.5) == (0.7, 0.0) and seq.at(9.0) == (0.7, 0.0)
+    q, qd = seq.at(2.4)
+    assert q == pytest.approx(0.35) and qd < 0.0
+    with pytest.raises(ValueError, match="move 2 must start at rest where move 1 ends"):
+        MoveSequence((MotionLaw(), MotionLaw(q_start=0.1, t_start=2.0)))

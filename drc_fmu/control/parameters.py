@@ -178,8 +178,10 @@ class DRCParameters:
         if problems:
             return problems
         for name in VECTOR_FIELDS:
-            size = np.size(getattr(self, name))
-            if size != int(np.prod(self.shape(name))):
+            value = getattr(self, name)
+            size, dims = np.size(value), np.ndim(value)
+            # a flat vector of the right size is read row-major; an array must have the shape itself
+            if size != int(np.prod(self.shape(name))) or (dims > 1 and np.shape(value) != self.shape(name)):
                 problems.append(f"{name} must have shape {self.shape(name)} for r = {self.r}, "
                                 f"n = {self.n}; got {np.shape(getattr(self, name))}")
         if problems:
