@@ -122,3 +122,24 @@ def test_plant_reset_and_state_round_trip():
     out = plant.output()
     out["q"] = 99.0                                        # output() is a copy
     assert plant.output()["q"] == rest["q"]
+
+
+def test_closed_loop_composes_the_tare_with_a_users_transform():
+    """`closed_loop.simulate` is `interconnect` on CONNECTIONS; with tare and a gauge bias the DRC reads
+    (strain - rest strain) + bias, the tare first."""
+    from drc_fmu.closed_loop import CONNECTIONS, simulate
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import DelayedReferenceControl
+
+    bias = 1e-5
+    run = simulate(parameter_set("b"), Plant("linear"), stop_time=1.2, tare=True,
+                   transform={"DRC.strain_crank": lambda v: v + bias})
+    rest = Plant("linear").output()
+    by_hand = interconnect({"DRC": DelayedReferenceControl(parameter_set("b")), "plant": Plant("linear")},
+                           CONNECTIONS, step=1e-3, stop_time=1.2,
+                           transform={"DRC.strain_crank": lambda v: (v - rest["strain_crank"]) + bias,
+                                      "DRC.strain_follower": lambda v: v - rest["strain_follower"]})
+    assert run.keys() == by_hand.keys()
+    for name in run:
+        assert np.array_equal(run[name], by_hand[name]), name
+    assert np.abs(run["DRC.tau"]).max() > 0.0
