@@ -1,4 +1,6 @@
-"""Cost of one DRC step: Python core, DRC FMU from FMPy, and an empty pythonfmu FMU.
+"""Cost of one DRC step: Python core, the (native C) DRC FMU from FMPy, and an empty pythonfmu FMU.
+
+The C FMU against an empty *C* FMU and in instructions per step: benchmarks/bench_drc_native.py.
 
     python benchmarks/bench_drc.py [--steps 20000]
 
@@ -58,7 +60,7 @@ def bench_core(steps, h=1e-3):
     from drc_fmu.control.drc import DelayedReferenceControl
 
     c = DelayedReferenceControl(parameter_set("b", t_motion=steps * h))   # in motion all along
-    inputs = [strain(k * h) for k in range(steps)]
+    inputs = [dict(zip(c.inputs, strain(k * h))) for k in range(steps)]
     start = time.perf_counter()
     for k in range(steps):
         c.step(k * h, h, inputs[k])
@@ -119,8 +121,8 @@ def main(argv=None):
     print(f"DRC core step (Python):         {core * 1e6:8.2f} us")
     print(f"empty pythonfmu FMU step (FMPy): {t_empty * 1e6:8.2f} us")
     print(f"glue-only FmuModel step (FMPy):  {t_glue * 1e6:8.2f} us  (drc_fmu.fmi.glue, no-op step)")
-    print(f"DRC FMU step (FMPy):             {t_drc * 1e6:8.2f} us")
-    print(f"ratio DRC FMU / empty FMU:       {t_drc / t_empty:8.2f}  (target <= 1.5)")
+    print(f"DRC FMU step (native C, FMPy):   {t_drc * 1e6:8.2f} us")
+    print(f"ratio DRC FMU / empty pythonfmu: {t_drc / t_empty:8.2f}")
     print(f"ratio glue-only / empty FMU:     {t_glue / t_empty:8.2f}  (the glue's share)")
     return 0
 

@@ -143,13 +143,15 @@ class DelayedReferenceControl:
         self.builtin = params.plan == "builtin"
         if self.builtin:
             self.laws = params.motion_laws()
-            self.motion = self.laws[0] if self.r == 1 else None
+            self.motion = self.laws[0] if self.r == 1 else None     # r = 1: output()'s fast path
             self._t_start, self._t_end = self.laws[0].t_start, self.laws[0].t_end
             betas = tuple(law.velocity_function() for law in self.laws)
+            self._beta1 = betas[0]
             self._plan_beta = (lambda l, f=betas[0]: (f(l),)) if self.r == 1 else (
                 lambda l: tuple(f(l) for f in betas))
             self._plan_at = self._builtin_at
         else:
+            self.motion = None
             self.history = PlanHistory(self.r, params.history)
             self._plan_beta = self.history.beta
             self._plan_at = self.history.at
@@ -235,7 +237,26 @@ class DelayedReferenceControl:
         if self.builtin and ((tau == 0.0 and l + h <= self._t_start) or (
                 l >= self._t_end and 1.0 + self.I_cut * tau > 0.0)):
             return tau * self._rk4_decay
-        rate, half = self._rate, 0.5 * h
+        half = 0.5 * h
+        if self.motion is not None:      # r = 1, built-in plan: the law inlined (the study's hot path)
+            beta, i_cut, m2, psi, s = self._beta1, self.I_cut, self.C[0][0], self.psi, w[0]
+            b = beta(l)
+            d = b * b * m2 + psi
+            k1 = -i_cut * tau - (b * s / d if d > 0.0 else 0.0)
+            x = tau + half * k1
+            b = beta(t + half - x)
+            d = b * b * m2 + psi
+            k2 = -i_cut * x - (b * s / d if d > 0.0 else 0.0)
+            x = tau + half * k2
+            b = beta(t + half - x)
+            d = b * b * m2 + psi
+            k3 = -i_cut * x - (b * s / d if d > 0.0 else 0.0)
+            x = tau + h * k3
+            b = beta(t + h - x)
+            d = b * b * m2 + psi
+            k4 = -i_cut * x - (b * s / d if d > 0.0 else 0.0)
+            return tau + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        rate = self._rate
         k1 = rate(l, tau, w)
         x = tau + half * k1
         k2 = rate(t + half - x, x, w)
@@ -247,18 +268,28 @@ class DelayedReferenceControl:
 
     # ---------------------------------------------------------- stepping
     def _read(self, inputs: Mapping, names, param):
-        values = []
-        for name in names:
-            try:
-                value = inputs[name]
-            except KeyError:
-                raise KeyError(f"input {name!r} missing; inputs are {', '.join(self.inputs)}") from None
+        """The named inputs as floats; the declaration's message for a missing or bad one."""
+        try:
+            values = [inputs[name] for name in names]
+        except KeyError as exc:
+            raise KeyError(f"input {exc.args[0]!r} missing; inputs are {', '.join(self.inputs)}") from None
+        low = -math.inf if param.low is None else param.low
+        high = math.inf if param.high is None else param.high
+        try:
+            values = [float(v) for v in values]
+            for v in values:     # nan fails both comparisons, inf - inf is nan
+                if not (low <= v <= high and v - v == 0.0):
+                    break
+            else:
+                return values
+        except (TypeError, ValueError):
+            pass
+        for name, value in zip(names, [inputs[name] for name in names]):
             why = param.check(value)
             if why:
                 unit = f" {param.unit}" if param.unit and param.unit != "1" else ""
                 raise ValueError(f"{name} = {value!r}{unit} rejected: {why}")
-            values.append(float(value))
-        return values
+        return [float(inputs[name]) for name in names]
 
     def step(self, t: float, h: float, inputs: Mapping[str, float]) -> dict[str, float]:
         """Advance from t by h [s] with the inputs (by name) given for this step.
@@ -282,9 +313,8 @@ class DelayedReferenceControl:
         if (t + h - self.t0) / self.sample_period - self._n > MAX_SAMPLES_PER_STEP:
             raise ValueError(f"step size h = {h!r} s spans more than {MAX_SAMPLES_PER_STEP:.0e} samples of "
                              f"sample_period = {self.sample_period!r} s: take shorter steps")
-        A = self.A
         w = []
-        for row in A:
+        for row in self.A:               # w = A eps, accumulated left to right (as the C law)
             acc = row[0] * eps[0]
             for j in range(1, self.n):
                 acc += row[j] * eps[j]
@@ -321,6 +351,13 @@ class DelayedReferenceControl:
         t = self.t0 + self._n * self.sample_period
         tau = self._tau
         l = t - tau
+        if self.motion is not None:      # r = 1, built-in plan: the paper's path, the same float operations
+            q, b = self.motion.at(l)
+            rate = 0.0
+            if self.enabled:
+                d = b * b * self.C[0][0] + self.psi
+                rate = -self.I_cut * tau - (b * self._held[0] / d if d > 0.0 else 0.0)
+            return {"q_ref": q, "qd_ref": b * (1.0 - rate), "tau": tau, "l": l, "beta": b}
         q, beta = self._plan_at(l)
         rate = self._law(tau, beta, self._held) if self.enabled else 0.0
         dl = 1.0 - rate
