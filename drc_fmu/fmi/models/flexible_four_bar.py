@@ -5,11 +5,12 @@ from pythonfmu import DefaultExperiment
 from drc_fmu.fmi.glue import FmuModel, Var
 from drc_fmu.fmi.variables import parameter_vars
 from drc_fmu.mechanics.fourbar import AssemblyError, FourBarParams
-from drc_fmu.params import from_scalars
+from drc_fmu.params import declared, from_scalars
 from drc_fmu.plant.model import INPUT_SIGNALS, OUTPUT_SIGNALS, Plant, PlantOptions
 from drc_fmu.plant.servo import ServoGains
 
-_GEOMETRY = ("frame", "crank", "coupler", "follower")   # named in the message of a linkage that does not assemble
+# the link lengths, named in the message of a linkage that does not assemble
+_GEOMETRY = tuple(p.name for p in declared(FourBarParams) if p.unit == "m")
 
 
 class FlexibleFourBar(FmuModel):
