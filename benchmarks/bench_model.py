@@ -1,4 +1,4 @@
-"""Micro-benchmark of the ERLS four-bar model calls (default mesh 1/2/2).
+"""Micro-benchmark of the ERLS four-bar model calls (on the paper's mesh 1/2/2 unless --mesh).
 
 Prints microseconds per call of `FourBar.evaluate`, `tangent`, `strains` and
 `strain_rows`, and the ratio to a naive baseline measured in the same process:
@@ -16,6 +16,7 @@ import numpy as np
 
 from drc_fmu.mechanics import fem
 from drc_fmu.mechanics.fourbar import FourBar
+from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS, PAPER_Q_E
 
 
 def naive_assembly(model, q):
@@ -42,13 +43,13 @@ def per_call_us(fn, repeat):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--mesh", type=int, nargs=3, default=(1, 2, 2))
+    ap.add_argument("--mesh", type=int, nargs=3, default=PAPER_ELEMENTS)
     ap.add_argument("--repeat", type=int, default=20000)
     args = ap.parse_args()
     fb = FourBar(elements=tuple(args.mesh))
     rng = np.random.default_rng(0)
     e = fb.n_elastic
-    q, qd = 0.35, 1.2
+    q, qd = PAPER_Q_E, 1.2
     u, ud = rng.normal(size=e) * 1e-4, rng.normal(size=e) * 1e-2
     m_gen, f = fb.evaluate(q, qd, u, ud)
     rep = args.repeat
