@@ -83,25 +83,28 @@ def _residual_vibration(k_sign, data, gain_scale=GAIN_SCALE):
     c = DelayedReferenceControl(p)
     law, w, pm, cphi = c.motion, data["omega_1"], data["phi1_M_ER"], np.array(data["C_phi1"])
     zeta = 1.0 / (2 * w) + 4.5e-5 * w / 2
-    a, m2 = np.array(c.A[0]), c.C[0][0]
+    m2, psi, i_cut = c.C[0][0], c.psi, c.I_cut
+    # the gains act on eps = C phi eta only through a . C phi (plain floats: the rhs runs ~1e5 times)
+    a_c = float(np.dot(c.A[0], cphi))
 
     def rhs(t, y):
         eta, deta, tau = y
         l = t - tau
-        _, beta, alpha = (float(x) for x in law.evaluate(l))
-        K = beta * a / (beta * beta * m2 + c.psi)
-        dK = alpha * a * (c.psi - beta * beta * m2) / (beta * beta * m2 + c.psi) ** 2
-        eps, deps = cphi * eta, cphi * deta
-        dtau = -c.I_cut * tau - K @ eps
+        _, beta = law.at(l)
+        alpha = law.acceleration_at(l)
+        den = beta * beta * m2 + psi
+        K = beta * a_c / den
+        dK = alpha * a_c * (psi - beta * beta * m2) / den ** 2
+        dtau = -i_cut * tau - K * eta
         # tau'' = -I_cut tau' - dK/dbeta alpha l' eps - K eps'   (dK holds alpha already)
         dl = 1.0 - dtau
         # no algebraic loop: tau'' and q'' need eta and eta' only, not eta''
-        ddtau = -c.I_cut * dtau - (dK @ eps) * dl - K @ deps
+        ddtau = -i_cut * dtau - dK * eta * dl - K * deta
         qdd = alpha * dl * dl - beta * ddtau
         return [deta, -2 * zeta * w * deta - w * w * eta - pm * qdd, dtau]
 
     t_end = 2.5
-    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0, 0.0], max_step=5e-4, rtol=1e-8, atol=1e-12,
+    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0, 0.0], max_step=1e-3, rtol=1e-8, atol=1e-12,
                     dense_output=True)
     t = np.linspace(1.4, t_end, 2000)
     return np.max(np.abs(cphi[0] * sol.sol(t)[0]))

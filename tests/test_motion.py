@@ -109,3 +109,9 @@ def test_a_move_sequence_chains_rest_to_rest_moves():
     assert q == pytest.approx(0.35) and qd < 0.0
     with pytest.raises(ValueError, match="move 2 must start at rest where move 1 ends"):
         MoveSequence((MotionLaw(), MotionLaw(q_start=0.1, t_start=2.0)))
+
+
+def test_scalar_acceleration_matches_the_array_path():
+    for law in LAWS:
+        l = np.linspace(law.t_start - 0.1, law.t_end + 0.1, 401)
+        np.testing.assert_allclose([law.acceleration_at(x) for x in l], law.acceleration(l), rtol=1e-12, atol=1e-12)

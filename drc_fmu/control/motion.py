@@ -145,6 +145,19 @@ class MotionLaw:
         """Velocity beta = dq_ref/dl [rad/s] at one value of l [s]."""
         return self.at(l)[1]
 
+    def acceleration_at(self, l):
+        """d2q_ref/dl2 [rad/s^2] at one value of l [s] (plain floats; 0 outside the motion)."""
+        u = (l - self.t_start) / self.t_motion
+        if u <= 0.0 or u >= 1.0:
+            return 0.0
+        if self._kind == 0:
+            dds = self._amax if u < self._a else (-self._amax if u > 1.0 - self._a else 0.0)
+        elif self._kind == 1:
+            dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+        else:
+            dds = _TWO_PI * math.sin(_TWO_PI * u)
+        return self._dq * dds / self.t_motion ** 2
+
     # ------------------------------------------------------------ array path
     def evaluate(self, l):
         """Position, velocity and acceleration at l (scalar or array) [s].
