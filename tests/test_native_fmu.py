@@ -42,6 +42,26 @@ def strain(t):
     return 2e-4 + 3e-4 * np.sin(70.0 * t), -2e-4 * np.cos(55.0 * t)
 
 
+# FMPy's logger proxy (fmpy.logging.addLoggerProxy: it formats the printf-style message in C) keeps
+# ONE Python logger for the whole process in a global of its native library, so the logger it is
+# given must outlive every FMU that may log through it: one module-level function, never a
+# per-instance closure (a collected closure there segfaults the next FMU that logs). It records
+# into the list of the Slave with that instance name, or prints as FMPy's default logger does.
+_SINKS = {}
+
+
+def _log(env, instance, status, category, message):
+    text = message.decode(errors="replace")
+    sink = _SINKS.get(instance.decode(errors="replace") if instance else None)
+    if sink is not None:
+        sink.append((status, text))
+    else:
+        print(f"[{status}] {text}")
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_log)
+
+
 class Slave:
     """One FMU2Slave instance with name-based access and the FMI messages it logged."""
 
@@ -53,11 +73,11 @@ class Slave:
                                modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         # capture the FMU's log instead of printing it (the FMU copies the callbacks at instantiation)
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(
-            lambda env, inst, status, cat, msg: self.messages.append((status, msg.decode())))
+        self._callbacks.logger = _LOGGER
         self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
-        addLoggerProxy(ctypes.byref(self._callbacks))     # formats the printf-style message in C
+        addLoggerProxy(ctypes.byref(self._callbacks))
+        _SINKS[name] = self.messages
         self.slave.instantiate(loggingOn=False, callbacks=self._callbacks)
 
     def start(self, **values):
@@ -129,10 +149,11 @@ def test_model_description_a_tool_chain_reads(fmu, unzipped):
     assert {names[int(i) - 1] for i in initial["q_ref"]} == {"q_start", "q_end", "t_start", "t_motion",
                                                                "profile", "accel_fraction"}
     # a source FMU: the C files listed, no Python anywhere
-    assert [f.get("name") for f in root.find("CoSimulation/SourceFiles")] == ["drc_law.c", "fmi2_glue.c"]
+    assert [f.get("name") for f in root.find("CoSimulation/SourceFiles")] == ["drc_law.c", "drc_plan.c", "fmi2_glue.c"]
     with zipfile.ZipFile(fmu) as z:
         files = z.namelist()
-    assert {"sources/drc_law.c", "sources/fmi2_glue.c", "sources/drc_config.h", "sources/drc_law.h",
+    assert {"sources/drc_law.c", "sources/drc_plan.c", "sources/fmi2_glue.c", "sources/drc_config.h",
+            "sources/drc_law.h", "sources/drc_plan.h",
             "binaries/linux64/DelayedReferenceControl.so", "documentation/index.html"} <= set(files)
     assert not any(f.endswith(".py") for f in files)
     ldd = subprocess.run(["ldd", f"{unzipped}/binaries/linux64/DelayedReferenceControl.so"],

@@ -9,8 +9,8 @@ from the DRC parameter declaration (`drc_fmu.control.parameters`) for the
 controller's r, n and names: ``sources/drc_config.h`` (the table the C glue
 validates against) and ``modelDescription.xml`` come from one table
 (:func:`variables`), never from a second hand-written list. The C sources
-(``drc_fmu/fmi/native/``: the law in ``drc_law.c``, the FMI functions in
-``fmi2_glue.c``) are compiled with the system C compiler (``cc``, C99, no
+(``drc_fmu/fmi/native/``: the law in ``drc_law.c``, its plan in ``drc_plan.c``,
+the FMI functions in ``fmi2_glue.c``) are compiled with the system C compiler (``cc``, C99, no
 Python at run time) into ``binaries/linux64/<modelIdentifier>.so``; any other
 tool can compile ``sources/`` for its platform (``<SourceFiles>`` in the model
 description, the FMI headers from the tool).
@@ -33,8 +33,8 @@ from ..control.parameters import DRCParameters
 from . import native_description as describe
 
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
-SOURCES = ("drc_law.c", "fmi2_glue.c")
-HEADERS = ("drc_law.h",)
+SOURCES = ("drc_law.c", "drc_plan.c", "fmi2_glue.c")
+HEADERS = ("drc_law.h", "drc_plan.h")
 DEFAULT_MODEL = "DelayedReferenceControl"
 PROJECT_FMUS = Path(__file__).resolve().parents[2] / "fmus"
 

@@ -172,7 +172,7 @@ def _now() -> str:
 
 
 def model_description(params: DRCParameters, model: str, guid: str, table=None, description=None,
-                      sources=("drc_law.c", "fmi2_glue.c")) -> bytes:
+                      sources=("drc_law.c", "drc_plan.c", "fmi2_glue.c")) -> bytes:
     """``modelDescription.xml`` (FMI 2.0 co-simulation, source FMU + binary)."""
     from importlib.metadata import PackageNotFoundError, version
 

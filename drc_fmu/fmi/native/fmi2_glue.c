@@ -15,6 +15,9 @@
  * prescribes after fmi2Error. The FMU state is the whole DrcState struct, so
  * fmi2GetFMUstate / fmi2SetFMUstate and their serialized form replay bit-exactly.
  * No global mutable data: any number of instances per process.
+ *
+ * Length: the whole FMI 2.0 co-simulation API (33 functions, each a few lines of checks) in one
+ * file, as the issue and the Reference FMUs have it; the maths is in drc_law.c / drc_plan.c.
  */
 #include <math.h>
 #include <stdarg.h>
