@@ -258,7 +258,8 @@ class CallSequence(RuleBasedStateMachine):
         self.fmu = Instance(self.md, self.unzipped, "sequence")
         self.fmu.start()
         self.time, self.errored, self.strains = 0.0, False, [0.0, 0.0]
-        self.saved = None               # (state, time, outputs, first step after: (strains, h, outputs))
+        self.saved = None               # (state, time, outputs, first step after: (strains, t, h, outputs))
+        self.recording = False          # the next good step is the first after the saved state
 
     def teardown(self):
         fmu = getattr(self, "fmu", None)
@@ -290,8 +291,9 @@ class CallSequence(RuleBasedStateMachine):
             self.errored = True
             return
         self.time = t + h
-        if self.saved is not None and self.saved[3] is None:
+        if self.recording:
             self.saved = (*self.saved[:3], (list(self.strains), t, h, self.fmu.outputs()))
+            self.recording = False
 
     @precondition(lambda self: not self.errored)
     @rule()
@@ -301,6 +303,7 @@ class CallSequence(RuleBasedStateMachine):
         status, state = self.fmu.call("getFMUstate")
         assert status == OK, self.fmu.messages()
         self.saved = (state, self.time, self.fmu.outputs(), None)
+        self.recording = True
 
     @precondition(lambda self: self.saved is not None)
     @rule(serialize=st.booleans())
@@ -315,6 +318,7 @@ class CallSequence(RuleBasedStateMachine):
         if serialize:
             assert self.fmu.call("freeFMUstate", state)[0] == OK
         self.errored, self.time = False, self.saved[1]
+        self.recording = self.saved[3] is None
         assert self.fmu.outputs() == self.saved[2], "restored state gives other outputs"
         replay = self.saved[3]
         if replay is not None:          # the first step after the save, again: bit for bit
@@ -329,6 +333,7 @@ class CallSequence(RuleBasedStateMachine):
         assert self.fmu.call("reset")[0] == OK, self.fmu.messages()
         self.fmu.start()          # a saved FMU state outlives fmi2Reset: restore_state may still use it
         self.time, self.errored, self.strains = 0.0, False, [0.0, 0.0]
+        self.recording = False
         assert self.fmu.outputs()[2] == 0.0, "tau after reset"
 
     @invariant()
@@ -340,21 +345,21 @@ class CallSequence(RuleBasedStateMachine):
 def test_random_call_sequences_get_the_right_statuses(md, unzipped):
     CallSequence.md, CallSequence.unzipped = md, unzipped
     run = CallSequence.TestCase
-    run.settings = settings(max_examples=60, stateful_step_count=40, deadline=None,
+    # derandomized: CI runs the same sequences every time (a failure reproduces); 60 x 40 calls
+    run.settings = settings(max_examples=60, stateful_step_count=40, deadline=None, derandomize=True,
                             suppress_health_check=[HealthCheck.too_slow])
     run("runTest").runTest()
 
 
 # ------------------------------------------------------------------------------ fuzz findings
-# Found by benchmarks/fuzz (libFuzzer + UBSan, docs/conformance.md): drc_step converts the number
-# of sample instants (t + h - t0) / sample_period to int64 without a bound; beyond 2^63 that is
-# undefined behaviour (UBSan: "outside the range of representable values of type 'long'"); on
-# x86-64 it gives INT64_MIN, no sample is processed and fmi2DoStep returns fmi2OK with the outputs
-# of the previous step: a silently wrong result. For H9 (drc_law.c / fmi2_glue.c).
+# Found by benchmarks/fuzz (libFuzzer + UBSan/ASan, docs/conformance.md), reported to H9 as strict
+# xfail tests, fixed in 566f3b9; kept as regression tests.
+# 1. drc_step converted the number of sample instants (t + h - t0) / sample_period to int64
+#    without a bound; beyond 2^63 that is undefined behaviour (UBSan: "outside the range of
+#    representable values of type 'long'"); on x86-64 it gave INT64_MIN, no sample was processed
+#    and fmi2DoStep returned fmi2OK with the previous outputs: a silently wrong result, from a
+#    huge step or from sample_period = 1e-300, which the declared range (0, 1] admitted.
 
-@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: fmi2DoStep(t, 1e300) returns fmi2OK and "
-                   "processes no sample (float->int64 overflow in drc_step); should be fmi2Error naming "
-                   "communicationStepSize")
 def test_a_step_too_long_to_count_its_samples_is_refused(md, unzipped):
     fmu = Instance(md, unzipped)
     try:
@@ -365,9 +370,6 @@ def test_a_step_too_long_to_count_its_samples_is_refused(md, unzipped):
         fmu.free()
 
 
-@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: sample_period = 1e-300 is inside the declared "
-                   "range (0, 1], then every fmi2DoStep returns fmi2OK without processing a sample (l stays "
-                   "0: float->int64 overflow in drc_step); the range or the step should refuse it")
 def test_a_sample_period_too_small_to_count_samples_is_refused(md, unzipped):
     fmu = Instance(md, unzipped)
     try:
@@ -384,16 +386,12 @@ def test_a_sample_period_too_small_to_count_samples_is_refused(md, unzipped):
         fmu.free()
 
 
-# FMI 2.0 makes the logger's `message` a printf format (its varargs follow). fmi2_glue.c passes
-# its pre-formatted text, which quotes a rejected String value, AS the format: a profile value
-# with % directives is then expanded by the host's logger (FMPy's logger proxy, the C host and
-# the fuzz harness all vsnprintf it). "%d-%x" prints stack contents; "%s...%n" crashes the host.
-# Found by benchmarks/fuzz (ASan SEGV in the harness logger's vsnprintf, from fmi2SetString's
-# fail()). Fix for H9: call the logger with "%s" as the format and the text as its argument.
+# 2. FMI 2.0 makes the logger's `message` a printf format (its varargs follow). fmi2_glue.c passed
+#    its pre-formatted text, which quotes a rejected String value, AS the format: a profile value
+#    with % directives was expanded by the host's logger (FMPy's logger proxy, the C host and the
+#    fuzz harness all vsnprintf it): "%d-%x" printed stack contents, "%s...%n" crashed fmpy
+#    (SIGSEGV, exit 139). Found as an ASan SEGV in the harness logger, from fmi2SetString's fail().
 
-@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: a String value with % directives reaches the "
-                   "host logger as its printf format (fmi2_glue.c log_status): `fmpy simulate --start-values "
-                   "profile '%s%s...%n'` dies with SIGSEGV instead of exiting 1 with the message")
 def test_a_string_value_is_logged_verbatim_not_as_a_format(drc_fmu, tmp_path):
     value = "%s" * 12 + "%n"
     proc = subprocess.run([sys.executable, "-c", "from fmpy.cli import main; main()", "simulate", str(drc_fmu),

@@ -150,7 +150,13 @@ def parse_log(text: str) -> dict:
 
 
 def classify(exe: Path, artifact: Path, env: dict) -> str:
-    """Re-run one crash/timeout file; the sanitizer's one-line summary (dedupes the artifacts)."""
+    """Re-run one crash file; the sanitizer's one-line summary (dedupes the artifacts).
+
+    A timeout file is named by its longest fmi2DoStep (FUZZ_TRACE, the FMU not called for it)
+    instead: re-running it would take as long again.
+    """
+    if artifact.name.startswith("timeout-"):
+        return "timeout: one input ran > 10 s (-timeout=10)"
     try:
         proc = subprocess.run([str(exe), str(artifact)], capture_output=True, text=True, timeout=60, env=env)
         out = proc.stdout + proc.stderr
