@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drc_fmu.control.design import (GAIN_SCALE, PAPER_GAINS, PRESET_DIR, added_damping_ratio,
+from drc_fmu.control.design import (GAIN_SCALE, PAPER_GAINS, added_damping_ratio,
                                     fmu_start_values, gain_scale_for, linearized_model_data,
                                     load_model_data, parameter_set, preset_start_values)
 from drc_fmu.control.drc import DelayedReferenceControl

@@ -7,7 +7,6 @@ as a third party would; the FMU is built once per module by `native_build.build`
 import ctypes
 import shutil
 import subprocess
-import sys
 import zipfile
 import xml.etree.ElementTree as ET
 

@@ -96,7 +96,7 @@ def assert_agree(py, c):
 
 @st.composite
 def experiment(draw, params: DRCParameters):
-    r, n = params.r, params.n
+    n = params.n
     scale = draw(st.floats(0.2, 5.0))
     changes = dict(
         gains=np.array(params.array("gains")) * scale * np.array(draw(st.lists(st.sampled_from([-1.0, 1.0]),

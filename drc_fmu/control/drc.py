@@ -48,8 +48,8 @@ from .parameters import (MAX_SAMPLES_PER_STEP, PLAN_INPUTS, STRAIN, DRCParameter
                          output_names, per_actuator, start_values)
 from .plan_history import PlanHistory, PlanHistoryError
 
-__all__ = ["DRCParameters", "DelayedReferenceControl", "PlanHistoryError", "gain", "gain_peak",
-           "simulate", "start_values", "tau_bound"]
+__all__ = ["DRCParameters", "DelayedReferenceControl", "PlanHistoryError", "gain", "gain_peak", "input_names",
+           "output_names", "per_actuator", "simulate", "start_values", "tau_bound"]
 
 
 def gain(beta, a, m2, psi):
@@ -404,5 +404,3 @@ def simulate(controller: DelayedReferenceControl, times, inputs) -> np.ndarray:
         out[i + 1] = list(controller.step(times[i], times[i + 1] - times[i], row).values())
     return out
 
-
-__all__ += ["per_actuator", "input_names", "output_names"]
