@@ -222,3 +222,34 @@ def test_the_example_fmu_runs_the_arm_like_the_python_core_and_damps_its_vibrati
     start, end = np.array(data["parameters"]["q_start"]), np.array(data["parameters"]["q_end"])
     s = (q - start) @ (end - start) / ((end - start) @ (end - start))
     np.testing.assert_allclose(q, start + np.outer(s, end - start), atol=1e-15)
+
+
+def test_planner_mode_from_the_command_line_follows_the_planners_csv(tmp_path):
+    """The README's planner-mode commands: build-drc --plan input on the paper, fmpy simulate on a CSV."""
+    import csv
+    import dataclasses
+
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.control.drc import simulate
+
+    fmu = tmp_path / "DRCPlanner.fmu"
+    inputs = EXAMPLE.with_name("planner_inputs.csv")
+    build = subprocess.run([shutil.which("drc-cosim"), "build-drc", "--plan", "input", "--out", str(fmu)],
+                           capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    out = tmp_path / "planner_replay.csv"
+    run = subprocess.run([shutil.which("fmpy"), "simulate", str(fmu), "--input-file", str(inputs),
+                          "--output-interval", "0.001", "--stop-time", "3", "--output-file", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout + run.stderr
+    got = np.genfromtxt(out, delimiter=",", names=True)
+    with open(inputs) as f:
+        rows = np.array([[float(x) for x in row] for row in list(csv.reader(f))[1:]])
+    times = rows[:3001, 0]
+    params = dataclasses.replace(parameter_set("b"), plan="input")
+    ref = simulate(DelayedReferenceControl(params), times, rows[:3000, 1:])
+    np.testing.assert_allclose(got["tau"], ref[:, 2], rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(got["q_ref"], ref[:, 0], rtol=1e-12, atol=1e-300)
+    # the planner wrote the paper's move: the delay is the built-in plan's to within 2e-4 s (0.1 %)
+    builtin = simulate(DelayedReferenceControl(parameter_set("b")), times, rows[:3000, 1:3])
+    assert np.max(np.abs(got["tau"] - builtin[:, 2])) < 2e-4 and np.max(got["tau"]) > 0.2

@@ -10,6 +10,9 @@ the first elastic mode to the crank acceleration,
     eps = strain_static + C phi_1 eta,
 
 with zeta from the Rayleigh damping of docs/design.md §2 (eta = 1 1/s, lambda = 4.5e-5 s).
+Also writes fmus/examples/planner_inputs.csv, the same record plus the plan as a user's planner
+would write it for a planner-input DRC FMU (columns time, strain_crank, strain_follower, q_plan,
+qd_plan: the paper's move sampled at the same instants).
 Run: python fmus/examples/make_strains.py
 """
 
@@ -44,6 +47,11 @@ def main(path=Path(__file__).with_name("strains.csv")):
                header="time,strain_crank,strain_follower", comments="")
     print(f"wrote {path}: {len(table)} rows, zeta_1 = {zeta:.4f}, omega_1 = {w:.2f} rad/s, "
           f"peak dynamic crank strain {np.max(np.abs(eps[:, 0] - lin.strain_static[0])):.3g}")
+    plan = np.array([PAPER_MOVE.at(x) for x in t[every]])
+    planner = path.with_name("planner_inputs.csv")
+    np.savetxt(planner, np.column_stack([table, plan]), delimiter=",", fmt=("%.4f", "%.9e", "%.9e", "%.17g", "%.17g"),
+               header="time,strain_crank,strain_follower,q_plan,qd_plan", comments="")
+    print(f"wrote {planner}: the same strains and the planned move")
 
 
 if __name__ == "__main__":
