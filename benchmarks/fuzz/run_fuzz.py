@@ -167,13 +167,17 @@ def classify(exe: Path, artifact: Path, env: dict) -> str:
     return re.sub(r"/\S*/sources/", "sources/", line)
 
 
-def source_coverage(facts: dict, src_dir: Path, corpus: Path, out: Path, cc: str) -> dict:
-    """Replay the corpus on a coverage build; line/region/branch coverage of the FMU's sources."""
+def source_coverage(facts: dict, src_dir: Path, corpus: Path, out: Path, cc: str, env: dict) -> dict:
+    """Replay the corpus on a coverage build; line/region/branch coverage of the FMU's sources.
+
+    `env` is the fuzzing run's (a masked finding must not crash the replay: the profile is
+    written at exit).
+    """
     exe = out / "fuzz_coverage"
     compile_fuzzer(facts, src_dir, exe, COVERAGE, cc)
     profraw = out / "coverage.profraw"
     subprocess.run([str(exe), str(corpus), "-runs=0"], capture_output=True,
-                   env={**os.environ, "LLVM_PROFILE_FILE": str(profraw)})
+                   env={**env, "LLVM_PROFILE_FILE": str(profraw)})
     profdata = out / "coverage.profdata"
     subprocess.run(["llvm-profdata", "merge", "-sparse", str(profraw), "-o", str(profdata)], check=True)
     files = [str(src_dir / s) for s in facts["sources"]]
@@ -238,7 +242,7 @@ def main(argv=None) -> int:
         "masked_known_findings": args.mask_known,
         "artifacts_total": len(list(crashes.iterdir())),
         "artifacts": {p.name: classify(exe, p, env) for p in sorted(crashes.iterdir())[:args.max_classified]},
-        "source_coverage": source_coverage(facts, src_dir, corpus, out, args.cc),
+        "source_coverage": source_coverage(facts, src_dir, corpus, out, args.cc, env),
     }
     summary["distinct_findings"] = sorted(set(summary["artifacts"].values()))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
