@@ -10,7 +10,9 @@ project (no ``os._exit``, no unzip-once, no preload):
 ``fmpy``      ``python -m fmpy simulate FlexibleFourBar.fmu --stop-time 0.2``
 ``libcosim``  ``python -m cosim.libcosim_run paper_b --out X.csv`` (both FMUs of the paper scenario)
 ``c-host``    the generic C host of ``tests/hosts`` (no Python in the program; the FMU's binary
-              brings libpython in itself), 2 s of the plant
+              brings libpython in itself): 0.1 s of the plant, twice (``--cycles 2``: instantiate,
+              run, free, instantiate again, the second run bit-identical to the first);
+              ``--c-host-preload LIBPYTHON`` for a binary that needs ``LD_PRELOAD`` (pythonfmu's)
 ``reload``    ONE Python process calling ``fmpy.simulate_fmu(<the .fmu path>)`` N times (FMPy
               unzips into a new temporary folder and deletes it on every call); the count is
               the number of calls that completed
@@ -67,10 +69,16 @@ def libcosim_run(fmu: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
                  "--out", str(tmp / f"libcosim_{k}.csv")], PROJECT)
 
 
-def c_host_run(host: Path, unzipped: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
-    from tests.hosts import host_command
+def c_host_run(host: Path, unzipped: Path, tmp: Path, k: int, preload: str | None, stop: float,
+               cycles: int) -> subprocess.CompletedProcess:
+    from tests.hosts import run_host
 
-    return _run(host_command(host, unzipped, stop_time=2.0, step=1e-3, output=tmp / f"host_{k}.csv"), tmp)
+    work = tmp / f"host_{k}"
+    work.mkdir()
+    wrapper = ["env", f"LD_PRELOAD={preload}"] if preload else []
+    run = run_host(host, unzipped, record=["q", "strain_crank"], stop=stop, step=1e-3, cycles=cycles,
+                   wrapper=[*wrapper, "nice", "-n", "10"], work_dir=work, timeout=300)
+    return subprocess.CompletedProcess(["fmi2_host"], run.returncode, run.stdout, run.stderr)
 
 
 def count(name: str, n: int, job, jobs: int) -> dict:
@@ -97,6 +105,10 @@ def main(argv=None) -> int:
     parser.add_argument("--libcosim", type=int, default=50, help="runs of the libcosim runner")
     parser.add_argument("--c-host", type=int, default=50, help="runs of the C host")
     parser.add_argument("--reload", type=int, default=20, help="simulate_fmu calls in one process")
+    parser.add_argument("--c-host-preload", metavar="LIBPYTHON", default=None,
+                        help="run the C host with LD_PRELOAD=LIBPYTHON (what pythonfmu's own binary needs)")
+    parser.add_argument("--c-host-stop", type=float, default=0.1, help="simulated time per C host cycle [s]")
+    parser.add_argument("--c-host-cycles", type=int, default=2, help="instantiate...free cycles per C host run")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
     fmu = args.fmu.resolve()
@@ -114,7 +126,8 @@ def main(argv=None) -> int:
 
             host = compile_host(tmp)
             unzipped = Path(extract(str(fmu), str(tmp / "unzipped")))
-            results["c-host"] = count("c-host", args.c_host, lambda k: c_host_run(host, unzipped, tmp, k),
+            results["c-host"] = count("c-host", args.c_host, lambda k: c_host_run(host, unzipped, tmp, k, args.c_host_preload,
+                                                                args.c_host_stop, args.c_host_cycles),
                                       args.jobs)
         if args.reload:
             proc = _run([sys.executable, "-c", RELOAD, str(fmu), str(args.reload)], tmp)
