@@ -198,7 +198,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
                         help="mechanism model file (.json or .npz; format in docs/drc.md); "
                              "default: the paper's four-bar, controller b")
     parser.add_argument("--out", type=Path, default=None,
-                        help="output .fmu path (default: fmus/<model file stem>.fmu)")
+                        help="output .fmu path (default: fmus/<model file stem>.fmu in the current folder)")
     parser.add_argument("--name", default=None, help="modelIdentifier (default: the output file stem)")
     parser.add_argument("--plan", choices=("builtin", "input"), default=None,
                         help="where q_plan comes from: the built-in law, or inputs q_plan/qd_plan "
@@ -224,7 +224,7 @@ def _run(args) -> int:
         else:
             params = load_model(args.model_file, **overrides)
             name, description = args.model_file.stem, description_of(args.model_file)
-        fmu = args.out or PROJECT_FMUS / f"{args.name or name}.fmu"
+        fmu = args.out or Path("fmus") / f"{args.name or name}.fmu"
         build_fmu(params, fmu, model=args.name or (name if args.out is None else None),
                   force=args.force, quiet=args.quiet, description=description)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
