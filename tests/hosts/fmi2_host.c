@@ -59,6 +59,9 @@
  *   5  a cycle or a replay did not reproduce the first trajectory bit for bit
  *
  * Build: gcc -std=c99 -Wall -Wextra -Werror -O2 fmi2_host.c -o fmi2_host -ldl
+ *
+ * One file of about 550 lines on purpose: a test (or a user) compiles it with one command and
+ * nothing else, like the Reference FMUs' fmusim; it is a program, not a library.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
