@@ -76,7 +76,7 @@ def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys):
                               stop_time=None, quiet=True)
     assert compare.main(args) == 0
     text = capsys.readouterr().out
-    assert "compare: 8 runs (0 failed)" in text and "runs/s" in text
+    assert "compare: 8 runs (0 failed); this call ran 0" in text
     assert "goal NOT reached" in text or "goal REACHED" in text
     goal = (out / "goal.md").read_text()
     assert "drc b" in goal

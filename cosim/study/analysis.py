@@ -115,13 +115,24 @@ def goal_table(records, conditions=MODEL_ERROR) -> list[dict]:
     return rows
 
 
+PAIRS = {"peak": ("peak_crank", "peak_follower"),
+         "residual": ("residual_common_crank", "residual_common_follower")}
+"""The goal counts a metric as beaten only on BOTH gauges: a DRC that halves the follower's
+0.1 µε residual while doubling the crank's 2 µε one has not reduced the vibration."""
+
+
+def both_gauges(row, kind: str) -> float:
+    """The smaller of the two gauges' improvements for `kind` ("peak" or "residual")."""
+    return min(row[f"improvement_{k}"] for k in PAIRS[kind])
+
+
 def best_configurations(rows) -> dict:
-    """For each metric, the goal-table row with the largest improvement."""
+    """For "peak" and "residual": the goal-table row whose worse gauge improves the most."""
     out = {}
-    for k in METRICS:
-        cands = [r for r in rows if finite(r, f"improvement_{k}")]
+    for kind, keys in PAIRS.items():
+        cands = [r for r in rows if all(finite(r, f"improvement_{k}") for k in keys)]
         if cands:
-            out[k] = max(cands, key=lambda r: r[f"improvement_{k}"])
+            out[kind] = max(cands, key=lambda r: both_gauges(r, kind))
     return out
 
 

@@ -34,7 +34,8 @@ GOAL = 0.25
 REFERENCE_METHODS = ("trapezoid T=0.60", "trapezoid T=0.72", "cycloidal T=0.64", "zv T=0.60", "zvd T=0.60",
                      "ei T=0.60", "drc a", "drc b", "drc c", "drc tuned")
 ROBUSTNESS_METHODS = ("trapezoid T=0.60", "trapezoid T=0.72", "zv T=0.60", "zvd T=0.60", "ei T=0.60",
-                      "drc b", "drc tuned")
+                      "cycloidal T=0.64", "drc b", "drc tuned", "drc-poly345 g=0.72 psi=0.0045 I=1",
+                      "drc-cycloidal g=0.36 psi=0.0045 I=0.15")
 
 
 def _fmt(v, scale=1.0, digits=3):
@@ -75,6 +76,7 @@ def analyse(records, out: Path, conditions) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     model = [c for c in MODEL_ERROR if c in conditions]
     goal_rows = analysis.goal_table(records, model) if model else []
+    goal_rows.sort(key=lambda r: -max(analysis.both_gauges(r, kind) for kind in analysis.PAIRS))
     write_table(goal_rows, goal_columns(), out / "goal",
                 f"DRC vs the best time-matched open-loop family, mean over {', '.join(model)}")
     best = analysis.best_configurations(goal_rows)
@@ -104,18 +106,19 @@ def analyse(records, out: Path, conditions) -> dict:
 
 
 def verdict(best: dict) -> str:
-    """The goal in one paragraph: reached or not, with the best numbers."""
+    """The goal in a few lines: reached or not, with the best configuration per metric."""
     if not best:
         return "goal: no DRC configuration ran under every model-error condition within the budget"
-    lines = []
-    reached = False
-    for k, r in best.items():
-        imp = r[f"improvement_{k}"]
-        reached |= imp >= GOAL
-        lines.append(f"  {SHORT[k]}: best {r['method']} ({100 * imp:+.1f} % vs {r[f'best_{k}']} at "
-                     f"{r['added_time']:.3f} s added)")
+    lines, reached = [], False
+    for kind, r in best.items():
+        worse = analysis.both_gauges(r, kind)
+        reached |= worse >= GOAL
+        parts = ", ".join(f"{g} {100 * r[f'improvement_{k}']:+.1f} % vs {r[f'best_{k}']}"
+                          for g, k in zip(("crank", "follower"), analysis.PAIRS[kind]))
+        lines.append(f"  {kind}: best {r['method']} at {r['added_time']:.3f} s added: {parts}")
     head = ("goal REACHED" if reached else "goal NOT reached") + \
-        f" (>= {100 * GOAL:.0f} % better than the best time-matched open-loop family, mean over model error):"
+        f" (>= {100 * GOAL:.0f} % better on both gauges than the best time-matched open-loop family, " \
+        "mean over the model-error conditions):"
     return "\n".join([head, *lines])
 
 
@@ -123,17 +126,21 @@ def main(args) -> int:
     out = Path(args.out)
     conditions = tuple(args.conditions.split(",")) if args.conditions else design.STUDIES[args.study][1]
     pts = design.points(args.study, conditions)
+    from .sweep import read_records
+
+    before = len(read_records(out / "runs.jsonl"))
     t0 = time.perf_counter()
     records = run_sweep(pts, out / "runs.jsonl", scheduler=args.scheduler, workers=args.workers,
                         stop_time=args.stop_time, quiet=args.quiet)
     wall = time.perf_counter() - t0
+    ran = len(read_records(out / "runs.jsonl")) - before
     for r in records:   # labels from the method itself, so an old results file reads the same
         r["label"] = label(r["method"])
     records = design.resolve(records, conditions)
     failed = [r for r in records if r.get("error")]
     result = analyse(records, out, conditions)
-    print(f"compare: {len(pts)} runs ({len(failed)} failed) in {wall:.1f} s = {len(pts) / wall:.2f} runs/s "
-          f"(including results already in {out / 'runs.jsonl'})")
+    print(f"compare: {len(pts)} runs ({len(failed)} failed); this call ran {ran} in {wall:.1f} s"
+          + (f" = {ran / wall:.2f} runs/s" if ran else f" (all were in {out / 'runs.jsonl'})"))
     print(verdict(result["best"]))
     print(f"tables: {out / 'goal.md'}, {out / 'matched.md'}, {out / 'table.md'}; {len(result['figures'])} figures")
     for r in failed[:5]:

@@ -32,7 +32,7 @@ PAYLOAD_20 = 0.352
 """Payload at C [kg] that lowers the closed-loop first mode by 20 % (brentq on the linearization)."""
 PULSE, PULSE_LENGTH, PULSE_TIMES = 0.5, 0.02, (0.8, 1.8)
 """Disturbance pulses [N.m], [s], start times [s] (0.8 s: mid-move; 1.8 s: in the residual window)."""
-KICK, KICK_LENGTH, KICK_TIME = 1.0, 0.01, 0.2
+KICK, KICK_LENGTH, KICK_TIME = 3.0, 0.01, 0.2
 """Pre-move torque impulse [N.m], [s], start [s] that sets the links ringing before the move."""
 GAUGE_BIAS, GAUGE_NOISE = 10e-6, 2e-6
 """Gauge bias and noise standard deviation [1] (10 and 2 µε) on the DRC's strain inputs."""

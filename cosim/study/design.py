@@ -14,7 +14,7 @@ import itertools
 
 import numpy as np
 
-from .conditions import CONDITIONS
+from .conditions import CONDITIONS, MODEL_ERROR
 from .methods import FEEDBACK, OPEN_LOOP, SHAPED_DRC, paper_move
 
 T_GRID = tuple(float(x) for x in np.round(np.arange(0.48, 1.2401, 0.04), 2))
@@ -22,6 +22,12 @@ T_GRID = tuple(float(x) for x in np.round(np.arange(0.48, 1.2401, 0.04), 2))
 DRC_GRID = {"gain_scale": (0.24, 0.48, 0.72, 0.96, 1.2, 1.5), "psi": (1e-4, 1e-3, 4.5e-3)}
 SMOOTH_DRC_GRID = {"gain_scale": (0.48, 0.96, 1.2, 1.5), "psi": (1e-3, 4.5e-3)}
 SHAPED_DRC_GRID = {"gain_scale": (0.24, 0.48, 0.96), "psi": (1e-4, 1e-3)}
+GOAL_SEARCH_GRID = {"gain_scale": (0.24, 0.36, 0.48, 0.72), "psi": (4.5e-3, 1e-2, 2e-2), "I_cut": (0.15, 1.0)}
+"""A finer look, under the goal's conditions only, where the first sweep found the DRC closest to the
+goal (low gain, large psi, on every law)."""
+SHORTLIST = ({"family": "drc-poly345", "gain_scale": 0.72, "psi": 4.5e-3, "I_cut": 1.0},
+             {"family": "drc-cycloidal", "gain_scale": 0.36, "psi": 4.5e-3, "I_cut": 0.15})
+"""The goal search's best configurations (peak; residual), also run under every other condition."""
 PRESETS = ("a", "b", "c", "tuned")
 TUNED_STRETCH = (0.7, 0.8, 0.9)
 SENSOR_ONLY = ("gauge_bias_noise",)
@@ -38,8 +44,29 @@ def default_methods() -> list[dict]:
     out += [{"family": f, "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": 0.15, "gauge_ratio": 1.0}
             for f in SHAPED_DRC for g, p in itertools.product(*SHAPED_DRC_GRID.values())]
     out += [{"family": "drc", "t_motion": T0, "preset": name} for name in PRESETS]
+    out += [{"family": m["family"], "t_motion": T0, "gain_scale": m["gain_scale"], "psi": m["psi"],
+             "I_cut": m["I_cut"], "gauge_ratio": 1.0} for m in SHORTLIST]
     out += [{"family": "drc", "t_motion": t, "preset": "tuned"} for t in TUNED_STRETCH]
     return out
+
+
+def goal_search_methods() -> list[dict]:
+    """The `GOAL_SEARCH_GRID` for the DRC on the three planned laws (not already in the default)."""
+    T0 = paper_move().t_motion
+    base = {json_key(m) for m in default_methods()}
+    out = []
+    for f in ("drc", "drc-poly345", "drc-cycloidal"):
+        for g, p, i in itertools.product(*GOAL_SEARCH_GRID.values()):
+            m = {"family": f, "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": i, "gauge_ratio": 1.0}
+            if json_key(m) not in base:
+                out.append(m)
+    return out
+
+
+def json_key(method: dict) -> str:
+    import json
+
+    return json.dumps(method, sort_keys=True)
 
 
 def tiny_methods() -> list[dict]:
@@ -70,6 +97,8 @@ def points(study: str = "default", conditions=None) -> list[tuple[dict, str]]:
             if c in SENSOR_ONLY and m["family"] not in FEEDBACK:
                 continue
             out.append((m, c))
+        if study == "default" and c in ("nominal", *MODEL_ERROR):
+            out += [(m, c) for m in goal_search_methods()]
     return out
 
 

@@ -10,8 +10,11 @@ from .methods import FEEDBACK, OPEN_LOOP
 
 STYLE = {"trapezoid": ("tab:gray", "-"), "poly345": ("tab:olive", "-"), "cycloidal": ("tab:brown", "-"),
          "zv": ("tab:blue", "--"), "zvd": ("tab:cyan", "--"), "ei": ("tab:purple", "--"),
-         "drc": ("tab:red", "-"), "drc-poly345": ("tab:orange", "-"), "drc-cycloidal": ("tab:pink", "-")}
+         "drc": ("tab:red", "-"), "drc-poly345": ("tab:orange", "-"), "drc-cycloidal": ("tab:pink", "-"),
+         "drc-zv": ("tab:green", "-."), "drc-zvd": ("darkgreen", "-.")}
 UE = 1e6
+PALETTE = ("black", "tab:gray", "tab:blue", "tab:cyan", "tab:purple", "tab:olive", "tab:red", "tab:orange",
+           "tab:green", "tab:brown", "tab:pink")
 
 
 def _plt():
@@ -73,16 +76,19 @@ def robustness_figure(records, methods: list[str], out: Path) -> Path:
                         pts.append((xval(c), r[k] * UE))
                 if pts:
                     fam = next(r["family"] for r in records if r["label"] == lab)
-                    color, ls = STYLE[fam]
-                    ax.plot(*zip(*pts), ls, marker="o", ms=3, color=color if fam not in ("drc",) else None,
-                            label=lab)
+                    ls = "-" if fam in FEEDBACK else "--"
+                    nominal = next((r for r in records if r["label"] == lab and r["condition"] == "nominal"), None)
+                    added = f" ({nominal['added_time']:+.2f} s)" if nominal and usable(nominal) else ""
+                    ax.plot(*zip(*pts), ls, marker="o" if fam in FEEDBACK else "s", ms=3.5, lw=1.4,
+                            color=PALETTE[methods.index(lab) % len(PALETTE)], label=lab + added)
             ax.set_xlabel(xlabel)
             ax.set_ylabel(f"{SHORT[k]} [µε]")
             ax.set_yscale("log")
             ax.grid(True, which="both", alpha=0.3)
     axes[0, 0].legend(fontsize=6)
     fig.suptitle(f"Robustness: every method designed on the nominal model (payload up to {PAYLOAD_20} kg "
-                 "lowers the first mode 20 %)")
+                 "lowers the first mode 20 %)\ndashed = open loop, solid = DRC, (nominal added time); "
+                 "a missing point = arrived later than the 0.6 s budget")
     fig.tight_layout()
     path = out / "robustness.png"
     fig.savefig(path, dpi=110)

@@ -3,7 +3,7 @@
 Every run: the paper's move (0 -> 0.7 rad from t = 0.5 s), 1 ms Jacobi coupling, nonlinear
 plant, `STOP_TIME` s. Metrics (`cosim.metrics.comparison_metrics`), the same for every run:
 
-- peak |dynamic strain| per gauge over the whole run;
+- peak |dynamic strain| per gauge from the planned start t_start on;
 - residual: peak and RMS |dynamic strain| over ONE fixed window [`WINDOW_START`, `STOP_TIME`]
   for every run of the study: the planned end (1.1 s) plus `ADDED_BUDGET`, the largest added
   time the study admits in a comparison (a run that arrives later is not compared);
@@ -39,8 +39,15 @@ def window_start() -> float:
 
 
 def point_id(method: dict, condition: str) -> str:
-    """Stable identifier of a (method, condition) point: what resumption matches on."""
-    text = json.dumps({"method": method, "condition": condition}, sort_keys=True)
+    """Stable identifier of a (method, condition) point: what resumption matches on.
+
+    It hashes the method and the condition's *definition* (every field), so a results file
+    written before a condition was changed is not mistaken for the new condition's results.
+    """
+    from dataclasses import asdict
+
+    cond = asdict(CONDITIONS[condition]) if condition in CONDITIONS else condition
+    text = json.dumps({"method": method, "condition": cond}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
@@ -79,6 +86,15 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
                "gauges": {g: (res[f"plant.strain_{g}"], *tables[g]) for g in GAUGES}}
         (m,) = comparison_metrics([run], q_start=move.q_start, q_end=move.q_end, t_start=move.t_start,
                                   t_motion=planned_end(method) - move.t_start, window_start=window_start())
+        # peak from the planned start: a pre-move kick (condition initial_vibration) is the same for
+        # every method and is not what the methods are judged on (elsewhere the rest before the
+        # start is static equilibrium, dynamic strain 0, so this changes nothing)
+        from cosim.metrics import dynamic_strain
+
+        moving = res["time"] >= move.t_start
+        for g in GAUGES:
+            dyn = dynamic_strain(res[f"plant.strain_{g}"], res["plant.q"], *tables[g])
+            m[f"peak_{g}"] = float(abs(dyn[moving]).max())
         keep = ["added_time", "arrival", "peak_tau", "peak_torque", "final_error", "settling_time"]
         for g in GAUGES:
             keep += [f"peak_{g}", f"residual_common_{g}", f"residual_rms_common_{g}", f"rms_{g}"]
