@@ -194,6 +194,39 @@ def test_c_host_under_memcheck_no_invalid_access_no_leak(host, drc_dir, start_va
     assert "psi" in bad.stderr
 
 
+@pytest.fixture(scope="module")
+def planner_dir(tmp_path_factory) -> Path:
+    """A planner-input DRC FMU with a short history (300 samples: the ring wraps every 0.3 s; the
+    peak delay of preset "b" on the example is 0.249 s), built by the user's ``drc-cosim build-drc``."""
+    exe = Path(sys.executable).with_name("drc-cosim")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "cosim.cli"]
+    out = tmp_path_factory.mktemp("planner") / "DRCPlanner.fmu"
+    proc = subprocess.run([*cmd, "build-drc", "--plan", "input", "--history", "300", "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return unzip(out, out.parent / "unzipped")
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind (optional external) not installed")
+def test_planner_input_fmu_under_memcheck_with_its_history_wrapping(host, planner_dir, start_values, strains,
+                                                                      tmp_path):
+    # the user's planner: a cycloidal move 0 -> 0.7 rad over [0.5, 1.1] s, written as q_plan/qd_plan
+    t = strains["time"]
+    u = np.clip((t - 0.5) / 0.6, 0.0, 1.0)
+    plan = {**strains, "q_plan": 0.7 * (u - np.sin(2 * np.pi * u) / (2 * np.pi)),
+            "qd_plan": 0.7 / 0.6 * (1.0 - np.cos(2 * np.pi * u))}
+    gains = {k: v for k, v in start_values.items() if k.startswith(("k_", "A_dir", "C[", "I_cut", "psi"))}
+    log = tmp_path / "planner.log"
+    wrapper = ["valgrind", "--tool=memcheck", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
+               "--error-exitcode=99", f"--log-file={log}"]
+    run = run_host(host, planner_dir, start_values=gains, inputs=plan, record=OUTPUTS, stop=2.0, cycles=2,
+                   replay=1.0, wrapper=wrapper, work_dir=tmp_path)
+    text = log.read_text()
+    assert run.returncode == EXIT_OK and not memcheck_problems(text), text[-3000:] + run.stderr
+    assert np.max(run.outputs["tau"]) > 0.1, "the DRC acts on the planner's move"
+    assert run.outputs["q_ref"][-1] == pytest.approx(0.7, abs=1e-9), "and delivers its end position"
+
+
 # ------------------------------------------------------------------------------ FMPy
 
 def test_simulate_fmu_20_times_in_one_process(drc_fmu, start_values, strains, reference):
