@@ -93,8 +93,7 @@ class Instance:
             return exc.status, None
 
     def start(self, start_values=None, t0: float = 0.0) -> None:
-        for method in ("setupExperiment",):
-            assert self.call(method, None, t0)[0] == OK
+        assert self.call("setupExperiment", None, t0)[0] == OK, self.log
         for name, value in (start_values or {}).items():
             setter = "setBoolean" if isinstance(value, bool) else "setString" if isinstance(value, str) else "setReal"
             assert self.call(setter, [self.vr[name]], [value])[0] == OK, (name, value, self.log)
