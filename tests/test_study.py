@@ -124,3 +124,28 @@ def test_study_plant_is_the_plant_fmu(fmu_dir):
     for i, name in enumerate(names):
         assert np.max(np.abs(py[f"plant.{name}"])) > 0
         assert np.array_equal(rows[:, i], py[f"plant.{name}"]), name
+
+
+def test_tune_is_deterministic_and_its_preset_reproduces_the_run(tmp_path):
+    from drc_fmu.control import design
+
+    from cosim.study import tune
+
+    grid = {"gain_scale": (0.48, 0.96), "psi": (1e-3,), "I_cut": (0.15,), "gauge_ratio": (1.0,)}
+    first = tune.tune(results=tmp_path / "a.jsonl", grid=grid, rounds=1, plain=True, quiet=True)
+    again = tune.tune(results=tmp_path / "b.jsonl", grid=grid, rounds=1, plain=True, quiet=True)
+    params, record, baseline, j = first
+    assert (params, j) == (again[0], again[3])
+    # the stated objective: the worse gauge's peak relative to the inner loop, within the budget
+    assert j == max(record[f"peak_{g}"] / baseline[f"peak_{g}"] for g in ("crank", "follower"))
+    assert record["added_time"] <= 0.15 and record["peak_tau"] <= 0.5 and j < 0.65
+    path = tune.write_preset("trial", params, record, baseline, "peak", 0.15, 0.5, directory=tmp_path)
+    preset = json.loads(path.read_text())
+    assert preset["base"] == "b" and set(preset) >= {"gain_scale", "psi", "I_cut", "k_follower"}
+    # the preset's arguments give the parameters of the tuned run, so `run`, `paper` and the FMU builds
+    # that read a preset get exactly this controller
+    args = {k: v for k, v in preset.items() if not k.startswith("_") and k != "base"}
+    from cosim.study.methods import drc_parameters
+
+    from_preset = design.fmu_start_values(design.parameter_set("b", **args))
+    assert from_preset == pytest.approx(design.fmu_start_values(drc_parameters(record["method"])), rel=1e-9)

@@ -58,16 +58,26 @@ def score(record, baseline, objective="peak", budget=0.15, max_tau=0.5) -> float
 
 
 def tune(objective="peak", budget=0.15, max_tau=0.5, results=Path("out/tune/runs.jsonl"), scheduler=None,
-         workers=None, quiet=False, grid=None, rounds=ROUNDS):
-    """Run the search; return (best parameters dict, its record, the inner-loop record)."""
+         workers=None, quiet=False, grid=None, rounds=ROUNDS, plain=False):
+    """Run the search; return (best parameters, its record, the inner-loop record, J).
+
+    ``plain=True`` runs every point in this process (no Dask): same results, for small searches.
+    """
     from .sweep import dask_client
 
+    grid = GRID if grid is None else grid
+    if plain:
+        return _search(objective, budget, max_tau, results, None, quiet, grid, rounds)
     with dask_client(scheduler, workers) as client:
-        return _search(objective, budget, max_tau, results, client, quiet, GRID if grid is None else grid, rounds)
+        return _search(objective, budget, max_tau, results, client, quiet, grid, rounds)
 
 
 def _search(objective, budget, max_tau, results, client, quiet, grid, rounds):
+    from functools import partial
+
     from .sweep import run_sweep
+
+    run_sweep = partial(run_sweep, plain=client is None)
 
     inner = {"family": "trapezoid", "t_motion": paper_move().t_motion}
     points = [(inner, "nominal")] + [(method(*p), "nominal") for p in itertools.product(*grid.values())]
