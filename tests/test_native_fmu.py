@@ -281,6 +281,14 @@ def test_inconsistent_parameters_are_refused_at_initialization(fmu, unzipped):
     s.free()
 
 
+def test_a_start_time_too_large_for_the_sample_grid_is_refused(fmu, unzipped):
+    s = Slave(unzipped, fmu)
+    s.slave.setupExperiment(startTime=1e300)
+    s.slave.enterInitializationMode()
+    expect_error(lambda: s.slave.exitInitializationMode(), s, "startTime = 1e+300 s rejected: too large")
+    s.free()
+
+
 def test_fmpy_cli_exits_non_zero_and_prints_the_reason_without_debug_logging(fmu, tmp_path):
     fmpy = shutil.which("fmpy")
     bad = tmp_path / "bad.csv"

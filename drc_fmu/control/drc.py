@@ -161,8 +161,9 @@ class DelayedReferenceControl:
     # ------------------------------------------------------------- state
     def reset(self, t0: float = 0.0) -> None:
         """Back to tau = 0 at the first sample instant t0 [s]."""
-        if not math.isfinite(t0):
-            raise ValueError(f"start time t0 = {t0!r} s must be finite")
+        if not math.isfinite(t0) or abs(t0) / self.sample_period >= 2.0 ** 52:
+            raise ValueError(f"start time t0 = {t0!r} s must be finite and |t0| / sample_period < 2^52 "
+                             "(the sample grid must be countable from it)")
         self.t0 = float(t0)
         self._n = 0                      # index of the latest sample instant reached
         self._tau = 0.0                  # tau at t_n [s]

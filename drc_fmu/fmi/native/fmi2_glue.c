@@ -343,6 +343,12 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     read_params(in->s.value, &p);
     if (drc_check(&p, in->msg, sizeof in->msg))
         return fail(in, "fmi2ExitInitializationMode", "%s", in->msg);
+    if (fabs(in->s.start_time) / p.sample_period >= 4503599627370496.0) {   /* 2^52 */
+        char a[32];
+        return fail(in, "fmi2ExitInitializationMode", "startTime = %s s rejected: too large to count "
+                    "samples of sample_period on it (|startTime| / sample_period must be < 2^52)",
+                    num(a, in->s.start_time));
+    }
     drc_init(&in->s.law, &p, in->s.start_time);
     if (drc_outputs(&in->s.law, &out, in->msg, sizeof in->msg))
         return fail(in, "fmi2ExitInitializationMode", "%s", in->msg);
