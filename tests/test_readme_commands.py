@@ -27,6 +27,9 @@ The test is driven by the README's content; the README follows these conventions
    table in PATH (written by an earlier command, e.g. ``results/paper/summary.md``): each row by
    its first cell, each column by its header text, numbers to the digits the README prints.
 
+The file is longer than the project's ~400 lines on purpose: the conventions, the checker that
+implements them and the checker's own tests (at the end, no commands run) belong in one place.
+
 "To the digits printed": a number shown with d decimals matches a value within half a unit of
 its last digit (``0.345`` matches 0.34484; ``-35`` in ``(-35 %)`` matches -35.4).
 """
