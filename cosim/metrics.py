@@ -22,8 +22,9 @@ Honest comparison metrics (:func:`comparison_metrics`, docs/comparison.md)
 -------------------------------------------------------------------------
 The per-run residual above starts at *that run's own* arrival of q_ref*, so a
 run that arrives later is judged over a later, quieter window: it flatters
-slow runs (DRC "b" measured from its own 1.251 s arrival cuts the residual by
-52 %, from a common instant by 29 %). For a comparison:
+slow runs (on the paper's move DRC "b" measured from its own arrival cuts the
+crank residual by 51 %, over the common window by 27 %; "a" goes from -58 %
+to +29 %, docs/reproduction.md). For a comparison:
 
 - **arrival**: the instant from which |q - q_end| <= ``band`` (1 mrad) to the
   end of the record (the crank, not the reference, so every method, open-loop
