@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
-from scipy.linalg import expm
 
 from drc_fmu.blocks import interconnect
 from drc_fmu.control.drc import DelayedReferenceControl
@@ -26,6 +25,20 @@ from drc_fmu.control.parameters import start_values
 pytestmark = pytest.mark.fmu
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "fmus" / "examples" / "two_axis_arm.json"
+
+
+def _example_module():
+    """fmus/examples/make_arm_strains.py: the example's toy plant `ToyArm` lives with the example."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_arm_strains", EXAMPLE.with_name("make_arm_strains.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+ARM = _example_module()
+ToyArm, U0 = ARM.ToyArm, ARM.U0
 
 
 @pytest.fixture(scope="module")
@@ -110,49 +123,6 @@ def test_npz_model_files_give_the_same_controller(tmp_path):
 
 
 # ------------------------------------------------------------ closed loop
-class ToyArm:
-    """The example's toy plant (`_plant`): two servoed joints, three lightly damped modes, three gauges.
-
-    x = [q (2), qd (2), u (3), ud (3)]; q'' = ws^2 (q_ref - q) - 2 zs ws q';
-    u'' + 2 zeta w u' + w^2 u = -M_ER q''; strains = S u. Exact discretization with q_ref held.
-    """
-
-    inputs = ("q_ref_shoulder", "q_ref_elbow")
-    outputs = ("strain_root", "strain_mid", "strain_tip")
-
-    def __init__(self, data, h=1e-3, u0=(0.0, 0.0, 0.0)):
-        p = data["_plant"]
-        w, zeta, M = np.array(p["omega"]), p["zeta"], np.array(data["M_ER"])
-        ws, zs = p["servo_omega"], p["servo_zeta"]
-        self.S, self.u0 = np.array(p["S"]), np.array(u0)
-        A, B = np.zeros((10, 10)), np.zeros((10, 2))
-        A[0:2, 2:4] = np.eye(2)
-        A[2:4, 0:2], A[2:4, 2:4], B[2:4] = -ws ** 2 * np.eye(2), -2 * zs * ws * np.eye(2), ws ** 2 * np.eye(2)
-        A[4:7, 7:10] = np.eye(3)
-        A[7:10, 4:7], A[7:10, 7:10] = -np.diag(w ** 2), -np.diag(2 * zeta * w)
-        A[7:10] -= M @ A[2:4]
-        B[7:10] -= M @ B[2:4]
-        E = expm(np.block([[A, B], [np.zeros((2, 12))]]) * h)
-        self.Ad, self.Bd = E[:10, :10], E[:10, 10:]
-        self.reset()
-
-    def reset(self, t0=0.0):
-        self.x = np.concatenate([np.zeros(4), self.u0, np.zeros(3)])
-
-    def output(self):
-        return dict(zip(self.outputs, (self.S @ self.x[4:7]).tolist()))
-
-    def step(self, t, h, inputs):
-        self.x = self.Ad @ self.x + self.Bd @ np.array([inputs[n] for n in self.inputs])
-        return self.output()
-
-    def get_state(self):
-        return self.x.copy()
-
-    def set_state(self, state):
-        self.x = state.copy()
-
-
 class FmuBlock:
     """An FMU in the `drc_fmu.blocks` interface, through FMPy's FMU2Slave (what a master does)."""
 
@@ -190,7 +160,6 @@ class FmuBlock:
 
 WIRING = {"DRC.q_ref_shoulder": "arm.q_ref_shoulder", "DRC.q_ref_elbow": "arm.q_ref_elbow",
           "arm.strain_root": "DRC.strain_root", "arm.strain_mid": "DRC.strain_mid", "arm.strain_tip": "DRC.strain_tip"}
-U0 = (3e-4, 2e-4, 0.0)          # modal deflection the arm carries into the move (unknown to the planner)
 
 
 def closed_loop(drc, arm):
@@ -253,3 +222,22 @@ def test_planner_mode_from_the_command_line_follows_the_planners_csv(tmp_path):
     # the planner wrote the paper's move: the delay is the built-in plan's to within 2e-4 s (0.1 %)
     builtin = simulate(DelayedReferenceControl(parameter_set("b")), times, rows[:3000, 1:3])
     assert np.max(np.abs(got["tau"] - builtin[:, 2])) < 2e-4 and np.max(got["tau"]) > 0.2
+
+
+def test_the_readme_replay_of_the_arm_strains(example_fmu, tmp_path):
+    """fmpy simulate on fmus/examples/two_axis_arm_strains.csv (made by make_arm_strains.py) = the Python core."""
+    from drc_fmu.control.drc import simulate
+
+    record = EXAMPLE.with_name("two_axis_arm_strains.csv")
+    out = tmp_path / "arm_replay.csv"
+    proc = subprocess.run([shutil.which("fmpy"), "simulate", str(example_fmu), "--input-file", str(record),
+                           "--output-interval", "0.001", "--stop-time", "2.5", "--output-file", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    got = np.genfromtxt(out, delimiter=",", names=True)
+    rows = np.genfromtxt(record, delimiter=",", skip_header=1)
+    c = DelayedReferenceControl(load_model(EXAMPLE))
+    ref = simulate(c, rows[:, 0], rows[:-1, 1:])
+    for i, name in enumerate(c.outputs):
+        np.testing.assert_allclose(got[name], ref[:, i], rtol=1e-12, atol=1e-300, err_msg=name)
+    assert np.max(np.abs(got["tau"])) > 1e-3
