@@ -18,77 +18,18 @@ STEP = 1e-3
 """Communication step [s]: the paper's 1 kHz outer loop."""
 
 
-class _PlantAsBlock:
-    """The plant as a Block, for a `Plant` that predates the Block interface (step(t, h, q_ref, d))."""
-
-    inputs = ("q_ref", "torque_disturbance")
-
-    def __init__(self, plant):
-        from drc_fmu.plant.model import OUTPUTS
-
-        self.plant = plant
-        self.outputs = OUTPUTS
-
-    def reset(self, t0=0.0):
-        self.plant.reset()
-
-    def output(self):
-        return dict(self.plant.outputs)
-
-    def step(self, t, h, inputs: Mapping):
-        return self.plant.step(t, h, inputs["q_ref"], inputs.get("torque_disturbance", 0.0))
-
-    def get_state(self):
-        return self.plant.state()
-
-    def set_state(self, state):
-        self.plant.set_state(state)
-
-
-class _DRCAsBlock:
-    """`DelayedReferenceControl` as a Block, for a version that predates the Block interface."""
-
-    inputs = ("strain_crank", "strain_follower")
-
-    def __init__(self, controller):
-        self.controller = controller
-        self.outputs = tuple(controller.OUTPUTS)
-
-    def reset(self, t0=0.0):
-        self.controller.reset(t0)
-
-    def output(self):
-        return dict(zip(self.outputs, self.controller.outputs()))
-
-    def step(self, t, h, inputs: Mapping):
-        out = self.controller.step(t, h, (inputs["strain_crank"], inputs["strain_follower"]))
-        return dict(zip(self.outputs, out))
-
-    def get_state(self):
-        return self.controller.get_state()
-
-    def set_state(self, state):
-        self.controller.set_state(state)
-
-
-def _is_block(obj) -> bool:
-    return hasattr(obj, "inputs") and hasattr(obj, "output") and callable(getattr(obj, "output"))
-
-
 def plant_block(params=None, servo=None):
-    """The nonlinear plant for `params` (`FourBarParams`) and `servo` (`ServoGains`) as a Block."""
+    """The nonlinear plant (`drc_fmu.plant.model.Plant`, a Block) for `params` and `servo`."""
     from drc_fmu.plant.model import Plant
 
-    plant = Plant(params=params, servo=servo)
-    return plant if _is_block(plant) else _PlantAsBlock(plant)
+    return Plant(params=params, servo=servo)
 
 
 def drc_block(params):
-    """`DelayedReferenceControl(params)` as a Block."""
+    """`DelayedReferenceControl(params)`, a Block (inputs ``strain_<gauge>`` [, ``q_plan``, ``qd_plan``])."""
     from drc_fmu.control.drc import DelayedReferenceControl
 
-    controller = DelayedReferenceControl(params)
-    return controller if _is_block(controller) else _DRCAsBlock(controller)
+    return DelayedReferenceControl(params)
 
 
 def run_loop(reference, plant, feedback: bool, stop_time: float, *, disturbance=None,
