@@ -77,7 +77,8 @@ def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys):
     assert compare.main(args) == 0
     text = capsys.readouterr().out
     assert "compare: 8 runs (0 failed); this call ran 0" in text
-    assert "goal NOT reached" in text or "goal REACHED" in text
+    # two conditions and one-member families: the verdict must not pass for the goal's
+    assert "PARTIAL study (averaged over EI_-20 only" in text
     goal = (out / "goal.md").read_text()
     assert "drc b" in goal
     for name in ("pareto_nominal.png", "pareto_EI_-20.png", "table.csv", "matched.csv"):

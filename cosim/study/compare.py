@@ -102,11 +102,15 @@ def analyse(records, out: Path, conditions) -> dict:
     pngs = [figures.pareto_figure(records, c, out) for c in conditions]
     if all(c in conditions for c in ("nominal", "payload_20", "EI_-20", "EI_+20")):
         pngs.append(figures.robustness_figure(records, list(ROBUSTNESS_METHODS), out))
-    return {"best": best, "goal_rows": goal_rows, "figures": pngs}
+    return {"best": best, "goal_rows": goal_rows, "figures": pngs, "model": model}
 
 
-def verdict(best: dict) -> str:
-    """The goal in a few lines: reached or not, with the best configuration per metric."""
+def verdict(best: dict, model=MODEL_ERROR) -> str:
+    """The goal in a few lines: reached or not, with the best configuration per metric.
+
+    A study without all of `MODEL_ERROR` (the tiny one, a ``--conditions`` subset) says so first:
+    its numbers are not the goal's.
+    """
     if not best:
         return "goal: no DRC configuration ran under every model-error condition within the budget"
     lines, reached = [], False
@@ -119,6 +123,9 @@ def verdict(best: dict) -> str:
     head = ("goal REACHED" if reached else "goal NOT reached") + \
         f" (>= {100 * GOAL:.0f} % better on both gauges than the best time-matched open-loop family, " \
         "mean over the model-error conditions):"
+    if tuple(model) != tuple(MODEL_ERROR):
+        head = (f"PARTIAL study (averaged over {', '.join(model) or 'nothing'} only, not the goal's "
+                f"{', '.join(MODEL_ERROR)}): " + head)
     return "\n".join([head, *lines])
 
 
@@ -141,7 +148,7 @@ def main(args) -> int:
     result = analyse(records, out, conditions)
     print(f"compare: {len(pts)} runs ({len(failed)} failed); this call ran {ran} in {wall:.1f} s"
           + (f" = {ran / wall:.2f} runs/s" if ran else f" (all were in {out / 'runs.jsonl'})"))
-    print(verdict(result["best"]))
+    print(verdict(result["best"], result["model"]))
     print(f"tables: {out / 'goal.md'}, {out / 'matched.md'}, {out / 'table.md'}; {len(result['figures'])} figures")
     for r in failed[:5]:
         print(f"  failed: {r['label']} under {r['condition']}: {r['error']}", file=sys.stderr)
