@@ -398,3 +398,22 @@ def test_a_string_value_is_logged_verbatim_not_as_a_format(drc_fmu, tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1, f"exit {proc.returncode}: {proc.stdout[-500:]} {proc.stderr[-500:]}"
     assert value in proc.stdout, proc.stdout
+
+
+# 3. (open) fmi2DeSerializeFMUstate checks only the magic number and the size, then
+#    fmi2SetFMUstate copies the bytes over the instance's whole state: a corrupted state (a file
+#    damaged on disk, or a state of another build of the same size) is accepted and the next calls
+#    use its fields as they are. Found by benchmarks/fuzz after the fixes above (UBSan in
+#    fmi2GetString, fmi2_glue.c: "nan is outside the range of representable values of type 'int'":
+#    PROFILE_NAMES[(int)value] with the profile slot NaN); natively the importer dies with SIGSEGV.
+#    tests/hosts/corrupt_state.py overwrites each 8-byte slot with NaN, 1e9 and -1 in turn.
+
+@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: a corrupted serialized state is accepted by "
+                   "fmi2DeSerializeFMUstate/fmi2SetFMUstate (only magic and size checked) and a later "
+                   "fmi2GetString indexes PROFILE_NAMES with it: the importer dies with SIGSEGV; validate the "
+                   "fields (indices, phase, counts, finite values) or refuse states failing a checksum/GUID")
+def test_a_corrupted_serialized_state_never_crashes_the_importer(drc_fmu):
+    driver = Path(__file__).with_name("hosts") / "corrupt_state.py"
+    proc = subprocess.run([sys.executable, str(driver), str(drc_fmu)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"exit {proc.returncode}; last cases:\n{proc.stdout[-600:]}\n{proc.stderr[-600:]}"
+    assert "accepted" in proc.stdout

@@ -1,0 +1,77 @@
+"""Feed an FMU corrupted serialized states through FMPy, the way a host that reads states back from disk would.
+
+Run: ``python -m hosts.corrupt_state FMU`` (from ``tests/``) or ``python tests/hosts/corrupt_state.py FMU``.
+
+The FMU runs 0.6 s of constant strains (into the move), its state is serialized, and each aligned
+8-byte slot after the first 8 bytes is overwritten in turn with NaN, 1e9 and -1 (a double where
+the FMU may keep a double, an index, a count or a phase). Each corrupted copy goes through
+fmi2DeSerializeFMUstate and fmi2SetFMUstate; when the FMU accepts it, fmi2GetString, fmi2GetReal
+and fmi2DoStep follow, as a host would continue. Refusals (fmi2Error) are fine; the instance is
+reset after each case. The process exits 0 and prints "accepted N of M" when no call crashed it;
+a crash kills it (SIGSEGV: exit -11 seen from Python), which is what the test looks at, from
+outside the process.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import sys
+
+
+def main(path: str) -> int:
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    strings = [v.valueReference for v in md.modelVariables if v.type == "String"]
+    reals = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="corrupt")
+    fmu.instantiate()
+
+    def start():
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+
+    start()
+    for k in range(600):
+        fmu.setReal(inputs, [1e-4] * len(inputs))
+        fmu.doStep(k * 1e-3, 1e-3)
+    good = fmu.serializeFMUstate(fmu.getFMUstate())
+    cases = accepted = 0
+    for offset in range(8, len(good) - 7, 8):
+        for bad in (math.nan, 1e9, -1.0):
+            cases += 1
+            data = bytearray(good)
+            data[offset:offset + 8] = struct.pack("d", bad)
+            try:
+                state = fmu.deSerializeFMUstate(bytes(data))
+                fmu.setFMUstate(state)
+                fmu.freeFMUstate(state)
+            except FMICallException:
+                fmu.reset()
+                start()
+                continue
+            accepted += 1
+            print(f"accepted: slot at byte {offset} = {bad!r}", flush=True)
+            for call in (lambda: fmu.getString(strings), lambda: fmu.getReal(reals),
+                         lambda: fmu.doStep(0.6, 1e-3)):
+                try:
+                    call()
+                except FMICallException:
+                    pass
+            fmu.reset()
+            start()
+    fmu.terminate()
+    fmu.freeInstance()
+    print(f"accepted {accepted} of {cases}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))
