@@ -170,20 +170,39 @@ def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -
     return results
 
 
-def run_metrics_of(res, job: dict, tables: dict, move: dict | None = None) -> dict:
-    """The metrics of one results table with the paper job's signals and settings.
+def run_signals(res, job: dict, tables: dict) -> dict:
+    """One run's signals as :func:`cosim.metrics.comparison_metrics` takes them (the job's column names)."""
+    sig = job["signals"]
+    return {"t": res[sig.get("time", "time")], "q": res[sig["q"]], "q_ref": res[sig["q_ref"]],
+            "tau": res[sig["tau"]], "torque": res[sig["torque"]] if "torque" in sig else None,
+            "gauges": {g: (res[col], *tables[g]) for g, col in sig["gauges"].items()}}
 
-    `move` (q_start, q_end, t_start) defaults to the job's shared maneuver (:func:`load_paper`).
-    """
+
+def run_metrics_of(res, job: dict, tables: dict, move: dict | None = None) -> dict:
+    """Per-run metrics of one results table (:func:`cosim.metrics.run_metrics`; residual from its own arrival)."""
     from .metrics import run_metrics
 
-    sig, cfg = job["signals"], job.get("metrics", {})
     move = job["maneuver"] if move is None else move
-    gauges = {g: (res[col], *tables[g]) for g, col in sig["gauges"].items()}
-    return run_metrics(res[sig.get("time", "time")], res[sig["q"]], res[sig["q_ref"]], res[sig["tau"]], gauges,
-                       q_start=move["q_start"], q_end=move["q_end"], t_start=move["t_start"],
-                       torque=res[sig["torque"]] if "torque" in sig else None,
-                       band=cfg.get("settle_band", 1e-3))
+    sig = run_signals(res, job, tables)
+    return run_metrics(sig["t"], sig["q"], sig["q_ref"], sig["tau"], sig["gauges"], q_start=move["q_start"],
+                       q_end=move["q_end"], t_start=move["t_start"], torque=sig["torque"],
+                       band=job.get("metrics", {}).get("settle_band", 1e-3))
+
+
+def comparison_rows(measured: list[dict], job: dict) -> list[dict]:
+    """Metrics of all runs of the job, the residual over ONE window for all of them.
+
+    The window starts at the latest arrival in the settling band among the runs compared
+    (`cosim.metrics.common_window_start`): measured from each run's own arrival, a run that
+    arrives late is measured after more of its vibration has decayed, which flatters the
+    slower method (the inner loop's residual is 61 µε from its own arrival, 34 µε from DRC
+    "a"'s). Added time = arrival minus the planned end, so a delay is paid for in the table.
+    """
+    from .metrics import comparison_metrics
+
+    move = job["maneuver"]
+    return comparison_metrics(measured, q_start=move["q_start"], q_end=move["q_end"], t_start=move["t_start"],
+                              t_motion=move["t_motion"], band=job.get("metrics", {}).get("settle_band", 1e-3))
 
 
 def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_time=None, build: bool = True,
@@ -208,7 +227,7 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
     for r in failed:
         print(f"error: run {r['name']} {r['failure']}", file=sys.stderr)
     tables = {}
-    rows, curves = [], []
+    metas, measured, curves, statics = [], [], [], []
     for run, r in zip(job["runs"], results):
         res = read_csv(r["csv"])
         if len(res) < 2:
@@ -216,11 +235,15 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
         params = plant_parameters(run["scenario"])
         if params not in tables:
             tables[params] = static_strain_tables(params=params)
-        rows.append({"name": run["name"], "label": run["label"],
-                     **run_metrics_of(res, job, tables[params], run["maneuver"])})
+        metas.append({"name": run["name"], "label": run["label"]})
+        measured.append(run_signals(res, job, tables[params]))
         curves.append((run["label"], res))
-    figures = paper_figures(curves, job["signals"], out, move=job["maneuver"]) if curves else []
-    table = write_summary(rows, out) if rows else ""
+        statics.append(tables[params])
+    rows = [{**meta, **m} for meta, m in zip(metas, comparison_rows(measured, job))] if measured else []
+    band = job.get("metrics", {}).get("settle_band", 1e-3)
+    figures = paper_figures(curves, job["signals"], out, move=job["maneuver"], static=statics,
+                            band=band) if curves else []
+    table = write_summary(rows, out, title=job.get("title", "Metrics")) if rows else ""
     try:
         from .eigen import eigen_report
 

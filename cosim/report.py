@@ -55,9 +55,8 @@ def _strain(key: str, title: str) -> Column:
 SUMMARY_COLUMNS: list[Column] = [
     _strain("peak_crank", "peak dyn. crank"),
     _strain("peak_follower", "peak dyn. follower"),
-    _strain("residual_crank", "residual crank"),
-    _strain("residual_follower", "residual follower"),
-    # honest comparison metrics (cosim.metrics.comparison_metrics, H11): one window for all runs
+    # residual vibration over ONE window for all runs (cosim.metrics.comparison_metrics); the per-run
+    # residual from each run's own arrival (residual_crank, ...) flatters the slower run: summary.csv only
     _strain("residual_common_crank", "residual crank, common window"),
     _strain("residual_common_follower", "residual follower, common window"),
     Column("added_time", "added time", "s", 1.0, 3),
@@ -172,7 +171,8 @@ def write_summary(rows: list[dict], out: Path, *, title: str = "Metrics") -> str
         f"# {title}\n\n" + table
         + f"\nChanges in parentheses: against the first row ({base}). Dynamic strain = gauge strain - static "
           "gravity strain at the current crank angle; peak = max |dynamic strain| over the record; RMS from "
-          "the motion start; residual = peak after the delayed reference reached its target; settling: "
+          "the motion start; residual = peak dynamic strain over one window for all runs, from the latest "
+          "arrival in the settling band among them; added time = arrival - planned end; settling: "
           "|q - q_end| stays within the band from the motion start. "
           f"{STRAIN_UNIT} = microstrain (1e-6). Full precision, SI units: summary.csv.\n", encoding="utf-8")
     return table

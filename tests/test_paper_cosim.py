@@ -107,7 +107,7 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
     job, tables = load_paper(), static_strain_tables()
     with open(out / "summary.csv") as f:
         rows = {r["run"]: r for r in csv.DictReader(f)}
-    assert list(rows) == ["inner", "drc_a", "drc_b", "drc_c"]
+    assert list(rows) == ["inner", "drc_a", "drc_b", "drc_c", "drc_tuned"]
     for name, row in rows.items():
         res = read_csv(out / f"{name}.csv")
         assert res.time[-1] == 2.0
@@ -120,8 +120,14 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
         inner = float(rows["inner"][f"peak_{gauge}"])
         for name in ("drc_a", "drc_b", "drc_c"):
             assert float(rows[name][f"peak_{gauge}"]) < 0.75 * inner, (gauge, name)
+        # measured from each run's own arrival, more gain looks like less residual vibration ...
         residuals = [float(rows[n][f"residual_{gauge}"]) for n in ("inner", "drc_c", "drc_b", "drc_a")]
         assert residuals == sorted(residuals, reverse=True), (gauge, residuals)
+        # ... but over one window for all runs "a" (the longest delay) leaves more than "b"
+        common = {n: float(rows[n][f"residual_common_{gauge}"]) for n in rows}
+        assert common["drc_a"] > common["drc_b"] and common["drc_b"] < common["inner"], (gauge, common)
+        assert len({rows[n]["window_start"] for n in rows}) == 1
+    assert float(rows["drc_tuned"]["peak_crank"]) < 0.6 * float(rows["inner"]["peak_crank"])
     delays = [float(rows[n]["peak_tau"]) for n in ("drc_c", "drc_b", "drc_a")]
     assert delays == sorted(delays), delays
     assert float(rows["inner"]["peak_tau"]) == 0.0

@@ -60,9 +60,10 @@ def test_markdown_table_rows_and_columns(tmp_path):
     head, rule, inner, drc = table.splitlines()
     assert head.startswith("| run | peak dyn. crank [µε] | peak dyn. follower [µε] |")
     assert rule == "|---" * (head.count("|") - 1) + "|"
-    assert inner.startswith("| inner loop alone | 150.3 | 7.3 | 61.4 | 3.4 |")
+    assert inner.startswith("| inner loop alone | 150.3 | 7.3 | 34.1 | 1.6 |")
+    assert "61.4" not in table  # the per-run residual (own arrival) flatters the slower run: CSV only
     assert "-0.13 |" in inner and "-0.0001329" not in table
-    assert drc.startswith("| DRC b | 98.0 (-35 %) | 5.1 (-31 %) | 29.6 (-52 %) | 1.6 (-53 %) |")
+    assert drc.startswith("| DRC b | 98.0 (-35 %) | 5.1 (-31 %) | 23.3 (-31 %) | 1.1 (-33 %) |")
     assert "| n/a |" in drc
     assert "reference_arrival" not in table  # no column declared for it: CSV only
 
