@@ -1,13 +1,20 @@
 """The FMUs are self-contained: each runs from the fmpy command line in a fresh virtual
-environment that has only fmpy and the numeric packages the FMU itself declares in
-resources/requirements.txt (this project, pythonfmu and drc_fmu are not installed there).
+environment where this project, pythonfmu and drc_fmu are not installed.
 
-The venv is built once per test session (about 15-20 s with a warm pip cache). Results
-in the clean venv are compared with the project's own Python API run in this process,
-so the test fails if the FMU carried different code, or none.
+- The DRC FMU is native C (`drc_fmu.fmi.native_build`): it carries its C sources and a Linux
+  binary that links only the C library, no Python code and no requirements; it runs in a venv
+  that has only fmpy (and fmpy's own dependencies).
+- The plant FMU is a pythonfmu FMU: it carries its code as an embedded package and declares its
+  numeric packages in resources/requirements.txt; it runs once those are installed too.
+
+One venv per module (``pip install fmpy``, ~18 s with a warm pip cache); the plant's requirements
+are added to it by the plant test's fixture, after the DRC tests (file order), so the DRC runs
+beside fmpy alone. Results in the clean venv are compared with the project's own Python code run
+in this process, so a test fails if an FMU carried different code, or none.
 """
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -18,9 +25,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import fmpy_cli_command
+from helpers import DRIVERS, fmpy_cli_command
 
-MODELS = ("DelayedReferenceControl", "FlexibleFourBar")
+pytestmark = pytest.mark.fmu
+
+DRC, PLANT = "DelayedReferenceControl", "FlexibleFourBar"
 
 
 def requirements(fmu: Path) -> list[str]:
@@ -37,33 +46,34 @@ def clean_env() -> dict:
     return env
 
 
-def built(fmu_dir, name):
-    path = fmu_dir / f"{name}.fmu"
-    if not path.exists():
-        pytest.skip(f"{name}.fmu is not built (its script is missing)")
-    return path
+def pip_install(python, *packages):
+    proc = subprocess.run([str(python), "-m", "pip", "install", "-q", "--disable-pip-version-check", *packages],
+                          capture_output=True, text=True, env=clean_env(), cwd=python.parent, timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-@pytest.fixture(scope="session")
-def clean_python(tmp_path_factory, fmu_dir):
-    """Interpreter of a fresh venv with fmpy and the union of the FMUs' declared requirements."""
+@pytest.fixture(scope="module")
+def fmpy_python(tmp_path_factory):
+    """Interpreter of a fresh venv with this process's fmpy version and nothing else of ours."""
     import fmpy
 
-    reqs = sorted({r for name in MODELS if (fmu_dir / f"{name}.fmu").exists()
-                   for r in requirements(fmu_dir / f"{name}.fmu")})
     venv = tmp_path_factory.mktemp("clean_venv")
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, env=clean_env(), cwd=venv)
     python = venv / "bin" / "python"
-    proc = subprocess.run([str(python), "-m", "pip", "install", "-q", f"fmpy=={fmpy.__version__}", *reqs],
-                          capture_output=True, text=True, env=clean_env(), cwd=venv, timeout=900)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    pip_install(python, f"fmpy=={fmpy.__version__}")
     return python
 
 
+@pytest.fixture(scope="module")
+def plant_python(fmpy_python, fmu_dir):
+    """The same venv once the plant FMU's declared requirements are installed in it."""
+    pip_install(fmpy_python, *requirements(fmu_dir / f"{PLANT}.fmu"))
+    return fmpy_python
+
+
 def run_clean(python, *args, cwd, timeout=600):
-    proc = subprocess.run([str(python), *args], capture_output=True, text=True, env=clean_env(), cwd=cwd,
+    return subprocess.run([str(python), *args], capture_output=True, text=True, env=clean_env(), cwd=cwd,
                           timeout=timeout)
-    return proc
 
 
 def read_csv(path):
@@ -75,95 +85,115 @@ def read_csv(path):
 
 
 def write_csv(path, columns: dict):
-    names = list(columns)
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(names)
+        w.writerow(list(columns))
         for row in zip(*columns.values()):
             w.writerow([repr(float(x)) for x in row])
 
 
-# ------------------------------------------------------------------------------------ the venv
-
-
-def test_clean_venv_has_neither_the_project_nor_pythonfmu(clean_python, tmp_path):
-    for module in ("drc_fmu", "cosim", "pythonfmu"):
-        proc = run_clean(clean_python, "-c", f"import {module}", cwd=tmp_path)
+def assert_not_importable(python, modules, cwd):
+    for module in modules:
+        proc = run_clean(python, "-c", f"import {module}", cwd=cwd)
         assert proc.returncode != 0 and "ModuleNotFoundError" in proc.stderr, (module, proc.stderr)
-    proc = run_clean(clean_python, "-c", "import fmpy, numpy, scipy; print(fmpy.__file__)", cwd=tmp_path)
-    assert proc.returncode == 0 and str(clean_python.parent.parent) in proc.stdout, proc.stderr
 
 
-@pytest.mark.parametrize("name", MODELS)
-def test_fmu_carries_what_it_needs(fmu_dir, name):
-    fmu = built(fmu_dir, name)
+# ------------------------------------------------------------------------------------ what they carry
+
+
+def test_drc_fmu_carries_c_sources_and_a_binary_without_python(fmu_dir, tmp_path):
+    fmu = fmu_dir / f"{DRC}.fmu"
     with zipfile.ZipFile(fmu) as z:
         names = set(z.namelist())
         md = ET.fromstring(z.read("modelDescription.xml"))
-    assert "documentation/index.html" in names
+        z.extractall(tmp_path)
+    assert {f"binaries/linux64/{DRC}.so", "documentation/index.html", "sources/fmi2_glue.c"} <= names
+    sources = {Path(n).name for n in names if n.startswith("sources/")}
+    assert {s for s in sources if s.endswith(".c")} >= {"fmi2_glue.c", "drc_law.c"}
+    # no Python anywhere, no resources to unpack, nothing to install
+    assert not any(n.endswith((".py", ".pyc")) or n.startswith("resources/") for n in names), sorted(names)
+    assert md.find("CoSimulation").get("needsExecutionTool") == "false"
+    # every source the FMU lists in its model description is in the archive
+    listed = {f.get("name") for f in md.iter("File")}
+    assert listed and listed <= sources, (listed, sources)
+    # the binary links the C library and the maths library only: no libpython, no libstdc++
+    dynamic = subprocess.run(["readelf", "-d", str(tmp_path / "binaries" / "linux64" / f"{DRC}.so")],
+                             capture_output=True, text=True, check=True).stdout
+    needed = {line.split("[")[1].rstrip("]") for line in dynamic.splitlines() if "(NEEDED)" in line}
+    assert needed and all(lib.startswith(("libc.so", "libm.so")) for lib in needed), needed
+
+
+def test_plant_fmu_carries_its_package_and_requirements(fmu_dir):
     from drc_fmu.fmi.build import embedded_package_name
 
-    assert {f"resources/{embedded_package_name(name)}/__init__.py", "resources/pythonfmu/fmi2slave.py"} <= names
+    fmu = fmu_dir / f"{PLANT}.fmu"
+    with zipfile.ZipFile(fmu) as z:
+        names = set(z.namelist())
+        md = ET.fromstring(z.read("modelDescription.xml"))
+    package = embedded_package_name(PLANT)
+    assert {"documentation/index.html", f"resources/{package}/__init__.py",
+            f"resources/{package}/plant/model.py", "resources/pythonfmu/fmi2slave.py",
+            f"binaries/linux64/{PLANT}.so"} <= names
     assert not any(n.startswith("resources/drc_fmu/") for n in names)  # never shadows an importer's drc_fmu
     assert {r.split(">")[0].split("=")[0] for r in requirements(fmu)} >= {"numpy", "scipy"}
     assert md.find("CoSimulation").get("needsExecutionTool") == "false"
 
 
-# ------------------------------------------------------------------------------------- the DRC
+# ------------------------------------------------------------------------------------------ the DRC
 
 # breakpoints of a piecewise-linear strain record [s], [1]: linear interpolation by fmpy's
 # input reader is then exact at every communication point
 BREAKS = [0.0, 0.5, 0.7, 0.9, 1.1, 1.4, 2.5]
 CRANK = [0.0, 0.0, 3e-4, -2e-4, 1e-4, 0.0, 0.0]
+FOLLOWER_RATIO = -0.4
 
 
-def strains_at(t):
-    eps_c = np.interp(t, BREAKS, CRANK)
-    return eps_c, -0.4 * eps_c
-
-
-def test_drc_in_clean_venv_matches_the_python_controller(clean_python, fmu_dir, tmp_path):
+def test_drc_in_a_venv_with_only_fmpy_matches_the_python_controller(fmpy_python, fmu_dir, tmp_path):
     from drc_fmu.control.design import parameter_set
     from drc_fmu.control.drc import DelayedReferenceControl, simulate
+    from drc_fmu.control.parameters import from_start_values
 
-    fmu = built(fmu_dir, "DelayedReferenceControl")
+    assert_not_importable(fmpy_python, ("drc_fmu", "cosim", "pythonfmu", "scipy"), tmp_path)
     h, stop = 1e-3, 2.5
-    t_in = np.array(BREAKS)
-    write_csv(tmp_path / "strains.csv", {"time": t_in, "strain_crank": CRANK,
-                                         "strain_follower": [-0.4 * x for x in CRANK]})
-    proc = run_clean(*fmpy_cli_command(clean_python, "simulate", str(fmu), "--input-file", "strains.csv",
-                     "--stop-time", str(stop), "--output-interval", str(h), "--output-file", "out.csv"),
-                     cwd=tmp_path)
+    changed = {"I_cut": 0.3, "psi": 2e-4}                  # start values away from the defaults
+    write_csv(tmp_path / "strains.csv", {"time": BREAKS, "strain_crank": CRANK,
+                                         "strain_follower": [FOLLOWER_RATIO * x for x in CRANK]})
+    start = [str(x) for pair in changed.items() for x in pair]
+    proc = run_clean(*fmpy_cli_command(fmpy_python, "simulate", str(fmu_dir / f"{DRC}.fmu"), "--input-file",
+                     "strains.csv", "--start-values", *start, "--stop-time", str(stop), "--output-interval",
+                     str(h), "--output-file", "out.csv"), cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out = read_csv(tmp_path / "out.csv")
     t = out["time"]
     assert len(t) == round(stop / h) + 1 and t[-1] == pytest.approx(stop)
 
-    params = parameter_set("b")
-    params.Omega = np.ones(len(params.M_ER))
-    ref = simulate(DelayedReferenceControl(params), t, np.column_stack(strains_at(t[:-1])))
-    for i, name in enumerate(("q_ref", "qd_ref", "tau", "l", "beta")):
+    # the FMU's defaults are controller "b" (drc_fmu.fmi.native_build.paper_parameters)
+    params = from_start_values(parameter_set("b"), changed)
+    controller = DelayedReferenceControl(params)
+    eps = np.interp(t[:-1], BREAKS, CRANK)
+    ref = simulate(controller, t, np.column_stack([eps, FOLLOWER_RATIO * eps]))
+    for i, name in enumerate(controller.outputs):
         np.testing.assert_allclose(out[name], ref[:, i], rtol=1e-9, atol=1e-12, err_msg=name)
     # the record made the DRC act, and the delayed reference still ends on the planned target
     assert np.max(np.abs(out["tau"])) > 1e-3
     assert out["q_ref"][-1] == pytest.approx(params.q_end, abs=1e-6)
 
 
-# ----------------------------------------------------------------------------------- the plant
+# ---------------------------------------------------------------------------------------- the plant
 
 Q_BREAKS = [0.0, 0.2, 0.5, 1.5]
 Q_REF = [0.0, 0.0, 0.1, 0.1]
 
 
-def test_plant_in_clean_venv_matches_the_python_plant(clean_python, fmu_dir, tmp_path):
+def test_plant_in_a_venv_with_its_requirements_matches_the_python_plant(plant_python, fmu_dir, tmp_path):
     from drc_fmu.plant.model import Plant
 
-    fmu = built(fmu_dir, "FlexibleFourBar")
+    assert_not_importable(plant_python, ("drc_fmu", "cosim", "pythonfmu"), tmp_path)
     h, stop = 1e-3, 1.5
     write_csv(tmp_path / "q_ref.csv", {"time": Q_BREAKS, "q_ref": Q_REF})
-    proc = run_clean(*fmpy_cli_command(clean_python, "simulate", str(fmu), "--input-file", "q_ref.csv",
-                     "--stop-time", str(stop), "--output-interval", str(h), "--output-file", "out.csv"),
-                     cwd=tmp_path)
+    proc = run_clean(*fmpy_cli_command(plant_python, "simulate", str(fmu_dir / f"{PLANT}.fmu"), "--input-file",
+                     "q_ref.csv", "--stop-time", str(stop), "--output-interval", str(h), "--output-file",
+                     "out.csv"), cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     out = read_csv(tmp_path / "out.csv")
     t = out["time"]
@@ -180,17 +210,11 @@ def test_plant_in_clean_venv_matches_the_python_plant(clean_python, fmu_dir, tmp
     assert abs(out["qd"][-1]) < 0.1 * 0.1 / 0.3
 
 
-def test_in_process_fmu_ignores_the_importers_drc_fmu(fmu_dir):
+def test_in_process_plant_fmu_ignores_the_importers_drc_fmu(fmu_dir):
     """An importer that already loaded (here: sabotaged) its own drc_fmu does not change the FMU's code."""
-    from helpers import run_json
-
-    out = run_json(f"""
-        import json
-        import drc_fmu.control.motion
-        drc_fmu.control.motion.MotionLaw.at = lambda self, l: (123.0, 0.0)      # the importer's copy, broken
-        from fmpy import simulate_fmu
-        res = simulate_fmu(r"{built(fmu_dir, 'DelayedReferenceControl')}", stop_time=1.0, output_interval=1e-3,
-                           start_values={{"drc_enabled": False}}, output=["q_ref"])
-        print(json.dumps([float(res["q_ref"][0]), float(res["q_ref"][-1])]))
-    """)
-    assert out[0] == 0.0 and 0.0 < out[1] < 0.7
+    proc = subprocess.run([sys.executable, str(DRIVERS / "sabotaged_importer.py"), str(fmu_dir / f"{PLANT}.fmu"),
+                           "--q-ref", "0.1", "--stop-time", "1.0"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["broken_calls"] == 0
+    assert out["q_first"] == 0.0 and out["q_last"] == pytest.approx(0.1, abs=5e-3)
