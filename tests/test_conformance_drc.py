@@ -400,7 +400,8 @@ def test_a_string_value_is_logged_verbatim_not_as_a_format(drc_fmu, tmp_path):
     assert value in proc.stdout, proc.stdout
 
 
-# 3. (open) fmi2DeSerializeFMUstate checks only the magic number and the size, then
+# 3. (fixed: a checksum over the saved state, and every field checked before a restored state is
+#    used, fmi2_glue.c state_problem) fmi2DeSerializeFMUstate checked only the magic number and the size, then
 #    fmi2SetFMUstate copies the bytes over the instance's whole state: a corrupted state (a file
 #    damaged on disk, or a state of another build of the same size) is accepted and the next calls
 #    use its fields as they are. Found by benchmarks/fuzz after the fixes above (UBSan in
@@ -408,12 +409,19 @@ def test_a_string_value_is_logged_verbatim_not_as_a_format(drc_fmu, tmp_path):
 #    PROFILE_NAMES[(int)value] with the profile slot NaN); natively the importer dies with SIGSEGV.
 #    tests/hosts/corrupt_state.py overwrites each 8-byte slot with NaN, 1e9 and -1 in turn.
 
-@pytest.mark.xfail(strict=True, reason="fuzz finding for H9: a corrupted serialized state is accepted by "
-                   "fmi2DeSerializeFMUstate/fmi2SetFMUstate (only magic and size checked) and a later "
-                   "fmi2GetString indexes PROFILE_NAMES with it: the importer dies with SIGSEGV; validate the "
-                   "fields (indices, phase, counts, finite values) or refuse states failing a checksum/GUID")
-def test_a_corrupted_serialized_state_never_crashes_the_importer(drc_fmu):
+@pytest.mark.parametrize("rehash", [False, True], ids=["corrupted", "crafted"])
+def test_a_corrupted_serialized_state_never_crashes_the_importer(drc_fmu, rehash):
     driver = Path(__file__).with_name("hosts") / "corrupt_state.py"
-    proc = subprocess.run([sys.executable, str(driver), str(drc_fmu)], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, str(driver), str(drc_fmu), *(["--rehash"] if rehash else [])],
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"exit {proc.returncode}; last cases:\n{proc.stdout[-600:]}\n{proc.stderr[-600:]}"
-    assert "accepted" in proc.stdout
+    summary = [line for line in proc.stdout.splitlines() if line.startswith("accepted ") and " of " in line]
+    assert summary, proc.stdout[-600:]
+    accepted, cases = (int(x) for x in summary[-1].split()[1::2])
+    assert cases > 100
+    if not rehash:
+        assert accepted == 0, summary   # the checksum refuses every damaged copy
+    else:
+        # a crafted state with a valid checksum passes only where the value is allowed in its slot
+        # (an output, an in-range parameter): the field checks refuse the rest
+        assert 0 < accepted < cases / 2, summary

@@ -19,7 +19,17 @@ import struct
 import sys
 
 
-def main(path: str) -> int:
+def fnv1a(data: bytes) -> int:
+    """The FMU's state checksum (FNV-1a, 64 bit; drc_fmu/fmi/native/fmi2_glue.c)."""
+    h = 14695981039346656037
+    for b in data:
+        h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def main(path: str, rehash: bool = False) -> int:
+    """`rehash`: recompute the checksum (bytes 8-15, over bytes 16-) after corrupting a slot, as a
+    deliberately crafted state would, so the FMU's field checks are what stands between it and a crash."""
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import FMU2Slave
@@ -49,6 +59,8 @@ def main(path: str) -> int:
             cases += 1
             data = bytearray(good)
             data[offset:offset + 8] = struct.pack("d", bad)
+            if rehash and offset >= 16:
+                data[8:16] = struct.pack("<Q", fnv1a(bytes(data[16:])))
             try:
                 state = fmu.deSerializeFMUstate(bytes(data))
                 fmu.setFMUstate(state)
@@ -74,4 +86,4 @@ def main(path: str) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    sys.exit(main(sys.argv[1], rehash="--rehash" in sys.argv[2:]))

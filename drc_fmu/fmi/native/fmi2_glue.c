@@ -64,13 +64,30 @@ typedef struct {                 /* everything an FMU state saves */
     DrcLaw law;
 } DrcState;
 
-#define STATE_MAGIC 0x44524331u  /* "DRC1" */
+#define STATE_MAGIC 0x44524332u  /* "DRC2": DRC1 plus the checksum */
 
+/* A saved state and its serialized form (the same bytes). A serialized state comes from outside
+ * the FMU (a file, another process), so before any state is used the checksum (FNV-1a, 64 bit,
+ * over the bytes of `s`) detects a corrupted copy, and state_problem() checks every field the
+ * FMU indexes with, loops over or divides by: a crafted state is refused, never run. */
 typedef struct {
     unsigned magic;
     unsigned size;
+    uint64_t checksum;
     DrcState s;
 } SavedState;
+
+static uint64_t fnv1a(const void *data, size_t size)
+{
+    const unsigned char *byte = (const unsigned char *)data;
+    uint64_t hash = 14695981039346656037ull;
+    size_t i;
+    for (i = 0; i < size; i++) {
+        hash ^= byte[i];
+        hash *= 1099511628211ull;
+    }
+    return hash;
+}
 
 typedef struct {
     DrcState s;
@@ -617,6 +634,67 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 }
 
 /* -------------------------------------------------------------- FMU state */
+static int finite_all(const double *x, int count)
+{
+    int i;
+    for (i = 0; i < count; i++)
+        if (!isfinite(x[i]))
+            return 0;
+    return 1;
+}
+
+/* Why a restored state cannot be used, or NULL. Values are checked by the declaration's rules
+ * (as fmi2Set* checks them); the law's parameters and derived constants are rebuilt from those
+ * values and must match; its counters must lie inside their arrays. */
+static const char *state_problem(const DrcState *s)
+{
+    int vr;
+    DrcParams p;
+    DrcLaw rebuilt;
+    if (s->phase != PH_INSTANTIATED && s->phase != PH_INIT && s->phase != PH_STEP &&
+        s->phase != PH_TERMINATED && s->phase != PH_ERROR)
+        return "unknown phase";
+    if (!isfinite(s->time) || !isfinite(s->start_time))
+        return "time not finite";
+    for (vr = 0; vr < DRC_NVARS; vr++) {
+        double x = s->value[vr];
+        if (VARS[vr].type == DRC_STRING) {
+            if (!(x >= 0.0 && x < DRC_PROFILE_COUNT && x == floor(x)))
+                return "a String variable holds no valid choice";
+        } else if (VARS[vr].type == DRC_BOOLEAN) {
+            if (x != 0.0 && x != 1.0)
+                return "a Boolean variable is neither true nor false";
+        } else if (VARS[vr].causality == DRC_OUTPUT ? !isfinite(x) : rejection(vr, x) != NULL) {
+            return "a variable is outside its allowed range";
+        }
+    }
+    if (!(s->phase & (PH_STEP | PH_TERMINATED | PH_ERROR)))
+        return NULL;   /* the law is rebuilt from the values at fmi2ExitInitializationMode */
+    read_params(s->value, &p);
+    if (!isfinite(s->law.t0) || fabs(s->law.t0) / p.sample_period >= 4503599627370496.0)
+        return "law start time not usable";
+    drc_init(&rebuilt, &p, s->law.t0);
+    if (memcmp(rebuilt.A, s->law.A, sizeof rebuilt.A) != 0 || rebuilt.decay != s->law.decay ||
+        rebuilt.t_end != s->law.t_end || memcmp(rebuilt.joint, s->law.joint, sizeof rebuilt.joint) != 0 ||
+        memcmp(rebuilt.p.k, s->law.p.k, sizeof p.k) != 0 || rebuilt.p.sample_period != s->law.p.sample_period ||
+        rebuilt.p.I_cut != s->law.p.I_cut || rebuilt.p.psi != s->law.p.psi ||
+        rebuilt.p.drc_enabled != s->law.p.drc_enabled || rebuilt.p.profile != s->law.p.profile ||
+        memcmp(rebuilt.p.C, s->law.p.C, sizeof p.C) != 0)
+        return "the law does not match the saved parameters";
+    if (s->law.n < 0 || (double)s->law.n > (s->time - s->law.t0) / p.sample_period + 2.0)
+        return "sample counter outside the run";
+    if (!isfinite(s->law.tau) || (s->law.latched_valid != 0 && s->law.latched_valid != 1) ||
+        !finite_all(s->law.latched, DRC_R) || !finite_all(s->law.held, DRC_R))
+        return "law state not finite";
+#if DRC_PLAN_INPUT
+    if (s->law.h_first < 0 || s->law.h_first > DRC_HISTORY || s->law.h_count < 1 ||
+        s->law.h_count > DRC_HISTORY || (s->law.h_dropped != 0 && s->law.h_dropped != 1) ||
+        !finite_all(s->law.ht, DRC_HISTORY + 1) || !finite_all(&s->law.hq[0][0], (DRC_HISTORY + 1) * DRC_R) ||
+        !finite_all(&s->law.hqd[0][0], (DRC_HISTORY + 1) * DRC_R))
+        return "plan history corrupted";
+#endif
+    return NULL;
+}
 #define STATEFUL (PH_INSTANTIATED | PH_INIT | PH_STEP | PH_TERMINATED | PH_ERROR)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
@@ -634,6 +712,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     saved->magic = STATE_MAGIC;
     saved->size = (unsigned)sizeof *saved;
     saved->s = in->s;
+    saved->checksum = fnv1a(&saved->s, sizeof saved->s);
     *FMUstate = saved;
     return fmi2OK;
 }
@@ -641,9 +720,15 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
     const SavedState *saved = (const SavedState *)FMUstate;
+    const char *why;
     BEGIN(c, STATEFUL, "fmi2SetFMUstate")
     if (!saved || saved->magic != STATE_MAGIC || saved->size != sizeof *saved)
         return fail(in, "fmi2SetFMUstate", "not a state of this FMU");
+    if (saved->checksum != fnv1a(&saved->s, sizeof saved->s))
+        return fail(in, "fmi2SetFMUstate", "state rejected: checksum mismatch (a corrupted copy)");
+    why = state_problem(&saved->s);
+    if (why)
+        return fail(in, "fmi2SetFMUstate", "state rejected: %s", why);
     in->s = saved->s;
     return fmi2OK;
 }
@@ -689,6 +774,16 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     memcpy(header, serializedState, sizeof header);
     if (header[0] != STATE_MAGIC || header[1] != sizeof(SavedState))
         return fail(in, "fmi2DeSerializeFMUstate", "not a state of this FMU");
+    {
+        SavedState probe;
+        const char *why;
+        memcpy(&probe, serializedState, sizeof probe);
+        if (probe.checksum != fnv1a(&probe.s, sizeof probe.s))
+            return fail(in, "fmi2DeSerializeFMUstate", "state rejected: checksum mismatch (a corrupted copy)");
+        why = state_problem(&probe.s);
+        if (why)
+            return fail(in, "fmi2DeSerializeFMUstate", "state rejected: %s", why);
+    }
     if (!*FMUstate) {
         *FMUstate = malloc(sizeof(SavedState));
         if (!*FMUstate)
