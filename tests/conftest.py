@@ -23,3 +23,13 @@ def fmu_dir(tmp_path_factory) -> Path:
     missing = [name for name in FMUS if not (out / f"{name}.fmu").is_file()]
     assert not missing, f"the build reported {built} but did not write {', '.join(missing)} into {out}"
     return out
+
+
+@pytest.fixture(scope="session")
+def export_cache(fmu_dir) -> Path:
+    """Folder of the compiled export library (drc_fmu.fmi.export) that building `fmu_dir` filled.
+
+    Tests that build their own pythonfmu FMUs (`drc_fmu.fmi.build.build_pythonfmu`) pass it as
+    ``cache``, so the library (about 6 s of g++) is compiled once per session.
+    """
+    return fmu_dir / ".build"

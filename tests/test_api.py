@@ -24,8 +24,8 @@ H = 0.1
 
 
 @pytest.fixture(scope="module")
-def integrator(tmp_path_factory) -> Path:
-    return build_test_fmus(tmp_path_factory.mktemp("api_fmus"))["CosimTestIntegrator"]
+def integrator(tmp_path_factory, export_cache) -> Path:
+    return build_test_fmus(tmp_path_factory.mktemp("api_fmus"), export_cache)["CosimTestIntegrator"]
 
 
 def loop(fmu: Path, **b_start) -> dict:

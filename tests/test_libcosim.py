@@ -10,12 +10,14 @@ and physical: crank angle 1e-7 rad (the paper's encoder resolves 7.9e-5 rad), ta
 strains 1e-8 (gauges resolve about 1e-6). Observed over the 2 s paper run (DRC "b"):
 4.5e-9 rad, 5.1e-9 s, 4.9e-10 and 4.1e-10.
 
-libcosim loads pythonfmu FMUs in-process, so every run happens in a fresh interpreter.
+libcosim loads pythonfmu FMUs in-process, so every run happens in a fresh interpreter (a driver
+module under tests/drivers/: probe_runs.py, paper_run.py).
 """
 
 import pytest
 
-from helpers import PROJECT, run_json
+from drc_fmu.control.motion import PAPER_MOVE
+from helpers import PROJECT, driver_json
 
 pytestmark = pytest.mark.fmu  # builds FMUs and runs them in subprocesses
 
@@ -26,30 +28,17 @@ TOLERANCE = {"plant.q": 1e-7, "DRC.tau": 1e-7, "plant.strain_crank": 1e-8, "plan
 
 
 @pytest.fixture(scope="module")
-def probe_fmu(tmp_path_factory):
-    from pythonfmu.builder import FmuBuilder
-
-    from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR
+def probe_fmu(tmp_path_factory, export_cache):
+    from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR, build_pythonfmu
 
     out = tmp_path_factory.mktemp("probe") / "GlueProbe.fmu"
-    FmuBuilder.build_FMU(PROBE, dest=out, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
-    return out
-
-
-CHAIN = """
-import json
-from cosim.{module} import run
-res = run({{"components": {{"a": {{"fmu": r"{fmu}", "start": {{"gain": 2.0, "u": 1.0}}}}, "b": {{"fmu": r"{fmu}"}}}},
-           "connections": {{"a.y": "b.u"}}, "step": 0.1, "stop_time": 1.0}}{extra})
-data = res.data if hasattr(res, "data") else res
-print(json.dumps({{"columns": {columns}, "data": data.tolist()}}))
-"""
+    return build_pythonfmu(PROBE, out, cache=export_cache, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
 
 
 def test_libcosim_exchanges_values_jacobi_style(probe_fmu):
     # a: y_a = 2 t; b integrates y_a as it was at the start of each step (Jacobi):
     # y_b(t_n) = h^2 n (n - 1); Gauss-Seidel would give h^2 n (n + 1)
-    out = run_json(CHAIN.format(module="libcosim_run", fmu=probe_fmu, extra="", columns="res.columns"))
+    out = driver_json("probe_runs", "chain", str(probe_fmu))
     cols = out["columns"]
     for n, row in enumerate(out["data"]):
         assert row[cols.index("a.y")] == pytest.approx(0.2 * n, abs=1e-12)
@@ -58,58 +47,18 @@ def test_libcosim_exchanges_values_jacobi_style(probe_fmu):
 
 
 def test_libcosim_applies_start_values_and_rejects_bad_names(probe_fmu):
-    out = run_json(f"""
-import json
-from cosim.libcosim_run import LibcosimRun
-from cosim.errors import CosimError
-base = {{"components": {{"a": {{"fmu": r"{probe_fmu}", "start": {{"gain": 3.0, "u": 2.0, "w": [5.0, 6.0]}}}}}},
-        "step": 0.25, "stop_time": 1.0, "record": ["a.y"]}}
-res = LibcosimRun(base).run()
-errors = []
-for start in ({{"gian": 1.0}}, {{"y": 1.0}}, {{"w": [1.0, 2.0, 3.0]}}):
-    try:
-        LibcosimRun(dict(base, components={{"a": {{"fmu": r"{probe_fmu}", "start": start}}}}))
-    except (CosimError, KeyError) as e:
-        errors.append(str(e))
-try:
-    LibcosimRun(dict(base, connections={{"a.u": "a.y"}}))
-except CosimError as e:
-    errors.append(str(e))
-print(json.dumps({{"y": res.data[:, 1].tolist(), "completed": res.completed, "errors": errors}}))
-""")
+    out = driver_json("probe_runs", "start-values", str(probe_fmu))
     assert out["y"] == pytest.approx([0.0, 1.5, 3.0, 4.5, 6.0]) and out["completed"]
     assert "gian" in out["errors"][0] and "gain" in out["errors"][0]  # suggests the close match
     assert "w has 2 elements (w[1]..w[2]), got a list of 3 values" in out["errors"][2]  # cosim.naming's check
     assert len(out["errors"]) == 4 and "output to an input" in out["errors"][3]
 
 
-PAPER = """
-import json, numpy as np
-from cosim.scenario import load_scenario
-exp = load_scenario(r"{scenario}", fmu_dir=r"{fmu_dir}", overrides={{"stop_time": {stop}}})
-exp.record = {compared!r}
-if "{master}" == "fmpy":
-    from cosim.master import run
-    res = run(exp, log_sink=None)
-    assert res.completed, str(res.failure)
-    columns, data = res.columns, res.data
-else:
-    from cosim.libcosim_run import run
-    res = run(exp)
-    columns, data = res.columns, res.data
-print(json.dumps({{"columns": columns, "data": np.asarray(data).tolist()}}))
-"""
-
-
 @pytest.fixture(scope="module")
 def paper_runs(fmu_dir):
-    if not all((fmu_dir / f"{m}.fmu").exists() for m in ("DelayedReferenceControl", "FlexibleFourBar")):
-        pytest.skip("both FMUs are needed for the paper scenario")
-    runs = {}
-    for master in ("fmpy", "libcosim"):
-        runs[master] = run_json(PAPER.format(scenario=SCENARIO, fmu_dir=fmu_dir, stop=2.0, compared=list(COMPARED),
-                                             master=master))
-    return runs
+    return {master: driver_json("paper_run", str(SCENARIO), "--fmu-dir", str(fmu_dir), "--stop", "2.0",
+                                "--master", master, "--record", *COMPARED)
+            for master in ("fmpy", "libcosim")}
 
 
 def test_paper_scenario_agrees_between_fmpy_and_libcosim(paper_runs):
@@ -124,5 +73,5 @@ def test_paper_scenario_agrees_between_fmpy_and_libcosim(paper_runs):
         assert np.max(np.abs(a[:, i])) > 100 * TOLERANCE[name], name  # the signal is not trivially small
         assert np.max(np.abs(a[:, i] - b[:, i])) <= TOLERANCE[name], name
     # the move happened in both: the crank reached the target and the DRC acted
-    assert a[-1, 1] == pytest.approx(0.7, abs=5e-3)
+    assert a[-1, 1] == pytest.approx(PAPER_MOVE.q_end, abs=5e-3)
     assert np.max(np.abs(b[:, 2])) > 1e-4

@@ -38,8 +38,8 @@ pytestmark = pytest.mark.fmu  # builds the test FMU and runs it through the CLI 
 
 
 @pytest.fixture(scope="module")
-def integrator(tmp_path_factory) -> Path:
-    return build_test_fmus(tmp_path_factory.mktemp("test_fmus"))["CosimTestIntegrator"]
+def integrator(tmp_path_factory, export_cache) -> Path:
+    return build_test_fmus(tmp_path_factory.mktemp("test_fmus"), export_cache)["CosimTestIntegrator"]
 
 
 def write_loop(folder: Path, fmu: Path, name: str, algorithm: str, order=("A", "B"), step=H, stop=3.0,

@@ -34,9 +34,9 @@ def test_a_run_that_stops(cosim_run):
 
 
 @pytest.fixture(scope="module")
-def suite(tmp_path_factory) -> Path:
+def suite(tmp_path_factory, export_cache) -> Path:
     folder = tmp_path_factory.mktemp("user_suite")
-    fmu = build_test_fmus(folder / "fmus")["CosimTestIntegrator"]
+    fmu = build_test_fmus(folder / "fmus", export_cache)["CosimTestIntegrator"]
     (folder / "loop.toml").write_text(textwrap.dedent(f'''
         name = "loop"
         step = 0.1

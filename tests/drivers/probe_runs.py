@@ -1,0 +1,82 @@
+"""Small experiments on the glue probe FMU (tests/glue/glue_probe.py) in a fresh interpreter; JSON out.
+
+Commands:
+
+``chain FMU``
+    libcosim (`cosim.libcosim_run.run`) on two probes, ``a.y -> b.u``, a with gain 2 and u 1,
+    h = 0.1 s, 1 s. Prints ``{"columns", "data"}``.
+``start-values FMU``
+    libcosim with start values (gain 3, u 2, w [5, 6], h = 0.25 s), then the errors that four
+    bad experiments raise (a misspelt name, an output given a start value, a vector of the wrong
+    length, an output connected to an output). Prints ``{"y", "completed", "errors"}``.
+``ssp-libcosim SSP`` / ``ssp-fmpy SSP``
+    The exported SSP run in libcosim (``{"lc_time", "lc_a"}``), or in FMPy's SSP runner with and
+    without the bindings (``{"ignored", "bound", "bound_b_u"}``), h = 0.1 s, 1 s.
+
+    python tests/drivers/probe_runs.py chain GlueProbe.fmu
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def chain(fmu) -> dict:
+    from cosim.libcosim_run import run
+
+    res = run({"components": {"a": {"fmu": fmu, "start": {"gain": 2.0, "u": 1.0}}, "b": {"fmu": fmu}},
+               "connections": {"a.y": "b.u"}, "step": 0.1, "stop_time": 1.0})
+    return {"columns": list(res.columns), "data": res.data.tolist()}
+
+
+def start_values(fmu) -> dict:
+    from cosim.errors import CosimError
+    from cosim.libcosim_run import LibcosimRun
+
+    base = {"components": {"a": {"fmu": fmu, "start": {"gain": 3.0, "u": 2.0, "w": [5.0, 6.0]}}},
+            "step": 0.25, "stop_time": 1.0, "record": ["a.y"]}
+    res = LibcosimRun(base).run()
+    errors = []
+    for start in ({"gian": 1.0}, {"y": 1.0}, {"w": [1.0, 2.0, 3.0]}):
+        try:
+            LibcosimRun(dict(base, components={"a": {"fmu": fmu, "start": start}}))
+        except (CosimError, KeyError) as e:
+            errors.append(str(e))
+    try:
+        LibcosimRun(dict(base, connections={"a.u": "a.y"}))
+    except CosimError as e:
+        errors.append(str(e))
+    return {"y": res.data[:, 1].tolist(), "completed": bool(res.completed), "errors": errors}
+
+
+def ssp_libcosim(path) -> dict:
+    from cosim import ssp
+
+    lc = ssp.run_libcosim(path, 0.1)
+    return {"lc_time": lc.time.tolist(), "lc_a": lc["a.y"].tolist()}
+
+
+def ssp_fmpy(path) -> dict:
+    from cosim import ssp
+
+    ignored = ssp.run_fmpy(path, 0.1, 1.0, apply_bindings=False)
+    bound = ssp.run_fmpy(path, 0.1, 1.0)
+    return {"ignored": ignored["a.y"].tolist(), "bound": bound["a.y"].tolist(), "bound_b_u": bound["b.u"].tolist()}
+
+
+COMMANDS = {"chain": chain, "start-values": start_values, "ssp-libcosim": ssp_libcosim, "ssp-fmpy": ssp_fmpy}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("command", choices=COMMANDS)
+    parser.add_argument("path", help="the probe FMU (chain, start-values) or the exported SSP")
+    args = parser.parse_args(argv)
+    print(json.dumps(COMMANDS[args.command](args.path)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
