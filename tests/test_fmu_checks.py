@@ -21,10 +21,7 @@ MODELS = ("DelayedReferenceControl", "FlexibleFourBar")
 
 @pytest.fixture(params=MODELS)
 def fmu(request, fmu_dir):
-    path = fmu_dir / f"{request.param}.fmu"
-    if not path.exists():
-        pytest.skip(f"{request.param}.fmu is not built (its script is missing)")
-    return path
+    return fmu_dir / f"{request.param}.fmu"   # built by conftest's fmu_dir, which fails the suite otherwise
 
 
 def fmutool_check(path):
