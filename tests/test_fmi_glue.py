@@ -1,7 +1,8 @@
 """The shared FMI glue: statuses, log messages, call order, units, state, reset.
 
 A probe FMU (tests/glue/glue_probe.py: y integrates gain * u) is built once and driven
-in a subprocess through FMPy's FMU2Slave, the way an importer uses it.
+in a subprocess through FMPy's FMU2Slave, the way an importer uses it (the scenarios:
+tests/drivers/glue_scenarios.py).
 """
 
 import xml.etree.ElementTree as ET
@@ -9,7 +10,7 @@ import zipfile
 
 import pytest
 
-from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
+from helpers import PROJECT, drive_scenario, fmpy_cli
 
 pytestmark = pytest.mark.fmu
 
@@ -17,23 +18,15 @@ PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 
 
 @pytest.fixture(scope="module")
-def probe_fmu(tmp_path_factory):
+def probe_fmu(tmp_path_factory, export_cache):
     from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR, build_pythonfmu
 
     out = tmp_path_factory.mktemp("probe") / "GlueProbe.fmu"
-    return build_pythonfmu(PROBE, out, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
+    return build_pythonfmu(PROBE, out, cache=export_cache, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
 
 
-DRIVER = FMU_PRELUDE + """
-f = new("probe")
-out = {{}}
-{body}
-print(json.dumps(out))
-"""
-
-
-def drive(fmu, body):
-    return run_json(DRIVER.format(fmu=fmu, body=body))
+def drive(fmu, scenario):
+    return drive_scenario("glue_scenarios", fmu, scenario)
 
 
 def test_probe_validates_and_declares_units(probe_fmu):
@@ -50,16 +43,7 @@ def test_probe_validates_and_declares_units(probe_fmu):
 
 
 def test_bad_values_are_rejected_logged_and_refuse_the_next_step(probe_fmu):
-    out = drive(probe_fmu, """
-f.setupExperiment(startTime=0.0)
-out["step_before_init"] = call(lambda: f.doStep(0.0, 0.1))
-f.enterInitializationMode()
-out["bad_gain"] = call(lambda: f.setReal([vr["gain"]], [-1.0]))
-out["bad_mode"] = call(lambda: f.setString([vr["mode"]], ["c"]))
-out["good_mode"] = call(lambda: f.setString([vr["mode"]], ["b"]))
-f.exitInitializationMode()
-out["refused_by_gain"] = call(lambda: f.doStep(0.0, 0.1))
-""")
+    out = drive(probe_fmu, "bad_values")
     status, messages = out["step_before_init"]
     assert status == 3 and "before initialization" in messages[0]
     status, messages = out["bad_gain"]
@@ -70,20 +54,7 @@ out["refused_by_gain"] = call(lambda: f.doStep(0.0, 0.1))
 
 
 def test_nan_input_refuses_step_keeps_outputs_and_recovers(probe_fmu):
-    out = drive(probe_fmu, """
-f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
-f.setReal([vr["u"]], [1.0]); f.doStep(0.0, 0.1)
-out["nan"] = call(lambda: f.setReal([vr["u"]], [float("nan")]))
-out["refused"] = call(lambda: f.doStep(0.1, 0.1))
-out["y_after_refusal"] = f.getReal([vr["y"]])[0]
-f.setReal([vr["u"]], [1.0])
-out["recovered"] = call(lambda: f.doStep(0.1, 0.1))
-out["y_after_recovery"] = f.getReal([vr["y"]])[0]
-out["zero_step"] = call(lambda: f.doStep(0.2, 0.0))
-out["backwards"] = call(lambda: f.doStep(0.1, 0.1))
-f.terminate()
-out["after_terminate"] = call(lambda: f.doStep(0.2, 0.1))
-""")
+    out = drive(probe_fmu, "nan_input")
     assert "u = nan" in out["nan"][1][0]
     assert out["refused"][0] == 3
     assert out["y_after_refusal"] == pytest.approx(0.1)
@@ -94,27 +65,7 @@ out["after_terminate"] = call(lambda: f.doStep(0.2, 0.1))
 
 
 def test_state_rollback_serialization_and_reset(probe_fmu):
-    out = drive(probe_fmu, """
-f.setupExperiment(startTime=0.0); f.enterInitializationMode()
-f.setReal([vr["gain"]], [2.0]); f.exitInitializationMode()
-f.setReal([vr["u"]], [1.0])
-f.doStep(0.0, 0.1)
-s = f.getFMUstate()
-blob = f.serializeFMUstate(s)
-f.doStep(0.1, 0.1); f.setReal([vr["u"]], [5.0]); f.doStep(0.2, 0.1)
-out["y_first"] = f.getReal([vr["y"]])[0]
-f.setFMUstate(s)
-out["y_restored"] = f.getReal([vr["y"]])[0]
-f.doStep(0.1, 0.1); f.setReal([vr["u"]], [5.0]); f.doStep(0.2, 0.1)
-out["y_replayed"] = f.getReal([vr["y"]])[0]
-f.setFMUstate(f.deSerializeFMUstate(blob))
-out["y_deserialized"] = f.getReal([vr["y"]])[0]
-f.terminate(); f.reset()
-out["gain_after_reset"] = f.getReal([vr["gain"]])[0]
-f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
-f.setReal([vr["u"]], [1.0]); f.doStep(0.0, 0.1)
-out["y_second_run"] = f.getReal([vr["y"]])[0]
-""")
+    out = drive(probe_fmu, "rollback")
     assert out["y_restored"] == pytest.approx(0.2)
     assert out["y_first"] == out["y_replayed"]  # bit-exact replay
     assert out["y_deserialized"] == pytest.approx(0.2)
@@ -122,52 +73,19 @@ out["y_second_run"] = f.getReal([vr["y"]])[0]
 
 
 def test_setup_errors_are_logged_and_block_stepping(probe_fmu):
-    out = drive(probe_fmu, """
-f.setupExperiment(startTime=0.0); f.enterInitializationMode()
-f.setReal([vr["w[1]"]], [500.0])
-out["exit"] = call(lambda: f.exitInitializationMode())
-out["step"] = call(lambda: f.doStep(0.0, 0.1))
-""")
+    out = drive(probe_fmu, "setup_error")
     assert out["exit"][0] == 3 and "w[1] too big" in out["exit"][1][0]
     assert out["step"][0] == 3 and "initialization failed" in out["step"][1][0]
 
 
 def test_state_restores_into_a_reset_instance_with_its_own_parameters(probe_fmu):
-    out = drive(probe_fmu, """
-f.setupExperiment(startTime=0.0); f.enterInitializationMode()
-f.setReal([vr["gain"]], [2.0]); f.exitInitializationMode()
-f.setReal([vr["u"]], [1.0]); f.doStep(0.0, 0.1)
-s = f.getFMUstate()
-f.doStep(0.1, 0.1)
-out["y_first"] = f.getReal([vr["y"]])[0]
-f.terminate(); f.reset()                       # pythonfmu: a fresh instance
-out["restore_fresh"] = call(lambda: f.setFMUstate(s))
-out["gain_restored"] = f.getReal([vr["gain"]])[0]
-f.setReal([vr["u"]], [1.0])
-out["step_after_restore"] = call(lambda: f.doStep(0.1, 0.1))
-out["y_replayed"] = f.getReal([vr["y"]])[0]
-f.terminate(); f.reset()
-f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()   # gain 1 now
-f.setFMUstate(s)
-f.setReal([vr["u"]], [1.0]); f.doStep(0.1, 0.1)
-out["y_other_params"] = f.getReal([vr["y"]])[0]
-""")
+    out = drive(probe_fmu, "restore_into_reset")
     assert out["restore_fresh"][0] == 0 and out["step_after_restore"][0] == 0
     assert out["gain_restored"] == 2.0
     assert out["y_first"] == out["y_replayed"] == out["y_other_params"]   # 0.2 + 2 * 0.1, bit-exact
 
 
 def test_long_runs_keep_stepping_on_the_masters_time_grid(probe_fmu):
-    out = drive(probe_fmu, """
-t0, h = 8192.0, 1e-3                            # past 2**13 s, t0 + k h and a sum of steps part by ulps
-f.setupExperiment(startTime=t0); f.enterInitializationMode(); f.exitInitializationMode()
-f.setReal([vr["u"]], [1.0])
-statuses = set()
-for k in range(200):
-    out["step"] = call(lambda k=k: f.doStep(t0 + k * h, h))
-    statuses.add(out["step"][0])
-out["statuses"] = sorted(statuses)
-out["gap"] = call(lambda: f.doStep(t0 + 201 * h, h))  # a whole step skipped is still refused
-""")
+    out = drive(probe_fmu, "long_run")
     assert out["statuses"] == [0]
     assert out["gap"][0] == 3

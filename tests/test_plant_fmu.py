@@ -16,7 +16,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from helpers import FMU_PRELUDE, PROJECT, fmpy_cli, run_json
+from helpers import DRIVERS, PROJECT, drive_scenario, fmpy_cli
 
 pytestmark = pytest.mark.fmu
 
@@ -31,16 +31,9 @@ def fmu(fmu_dir):
     return path
 
 
-DRIVER = FMU_PRELUDE + """
-f = new("plant")
-out = {{}}
-{body}
-print(json.dumps(out))
-"""
-
-
-def drive(fmu, body):
-    return run_json(DRIVER.format(fmu=fmu, body=body))
+def drive(fmu, scenario, **args):
+    """A scenario of tests/drivers/plant_scenarios.py, in a fresh interpreter."""
+    return drive_scenario("plant_scenarios", fmu, scenario, **args)
 
 
 def test_validates_and_declares_units(fmu):
@@ -75,80 +68,31 @@ def test_fmpy_cli_runs_the_example_reference(fmu, tmp_path):
 
 
 def test_holds_still_and_state_roll_back(fmu):
-    out = drive(fmu, """
-f.setupExperiment(startTime=0.0)
-f.enterInitializationMode()
-f.setReal([vr["q0"], vr["q_ref"]], [0.3, 0.3])
-f.exitInitializationMode()
-start = get(f, ["strain_crank", "strain_follower", "strain_coupler", "q"])
-worst = 0.0
-for k in range(500):
-    f.doStep(k * 1e-3, 1e-3)
-    now = get(f, ["strain_crank", "strain_follower", "strain_coupler", "q"])
-    worst = max(worst, max(abs(a - b) for a, b in zip(now, start)))
-out["drift"] = worst
-state = f.getFMUstate()
-f.setReal([vr["q_ref"]], [0.32])
-first = []
-for k in range(50):
-    f.doStep(0.5 + k * 1e-3, 1e-3); first.append(get(f, ["strain_crank"])[0])
-f.setFMUstate(state)
-f.setReal([vr["q_ref"]], [0.32])
-again = []
-for k in range(50):
-    f.doStep(0.5 + k * 1e-3, 1e-3); again.append(get(f, ["strain_crank"])[0])
-out["same"] = first == again
-out["moved"] = max(first) - min(first)
-""")
+    out = drive(fmu, "holds_still")
     assert out["drift"] < 1e-9
     assert out["same"] and out["moved"] > 1e-7
 
 
 def test_an_unset_reference_holds_the_initial_angle(fmu):
     """Setting only q0: the reference input starts at q0 (not at its declared start 0), so the crank stays."""
-    out = drive(fmu, """
-init(f, {"q0": 0.3})
-out["q_ref"] = get(f, ["q_ref"])[0]
-rows = run(f, 0.0, 300, 1e-3, ["q", "strain_crank"])
-out["q_span"] = [min(r[0] for r in rows), max(r[0] for r in rows)]
-""")
+    out = drive(fmu, "unset_reference")
     assert out["q_ref"] == 0.3
     assert out["q_span"][0] == pytest.approx(0.3, abs=1e-9) and out["q_span"][1] == pytest.approx(0.3, abs=1e-9)
 
 
-@pytest.mark.parametrize("setting, name", [
-    ('f.setReal([vr["coupler"]], [0.1])', "coupler"),
-    ('f.setReal([vr["mass_B"]], [-0.1])', "mass_B"),
-    ('f.setReal([vr["EI"]], [-20.0])', "EI"),
-    ('f.setReal([vr["integration_step"]], [0.0])', "integration_step"),
-])
-def test_bad_parameters_are_refused_with_a_message_naming_them(fmu, setting, name):
-    out = drive(fmu, f"""
-f.setupExperiment(startTime=0.0)
-f.enterInitializationMode()
-out["set"] = call(lambda: {setting})
-out["exit"] = call(lambda: f.exitInitializationMode())
-out["step"] = call(lambda: f.doStep(0.0, 1e-3))
-out["q"] = get(f, ["q"])[0]
-""")
+@pytest.mark.parametrize("name, value", [("coupler", 0.1), ("mass_B", -0.1), ("EI", -20.0),
+                                         ("integration_step", 0.0)])
+def test_bad_parameters_are_refused_with_a_message_naming_them(fmu, name, value):
+    out = drive(fmu, "bad_parameter", name=name, value=value)
     messages = out["set"][1] + out["exit"][1] + out["step"][1]
     assert any(name in m for m in messages), messages
     assert out["step"][0] == ERROR
     assert np.isfinite(out["q"])
 
 
-@pytest.mark.parametrize("value", ["float('nan')", "float('inf')"])
+@pytest.mark.parametrize("value", ["nan", "inf"])
 def test_non_finite_reference_is_refused(fmu, value):
-    out = drive(fmu, f"""
-f.setupExperiment(startTime=0.0)
-f.enterInitializationMode()
-f.exitInitializationMode()
-f.doStep(0.0, 1e-3)
-out["set"] = call(lambda: f.setReal([vr["q_ref"]], [{value}]))
-out["step"] = call(lambda: f.doStep(1e-3, 1e-3))
-out["zero_step"] = call(lambda: f.doStep(1e-3, 0.0))
-out["outputs"] = get(f, ["q", "strain_crank"])
-""")
+    out = drive(fmu, "non_finite_reference", value=value)
     assert any("q_ref" in m for m in out["set"][1]), out["set"]
     assert out["step"][0] == ERROR and out["zero_step"][0] == ERROR
     assert np.all(np.isfinite(out["outputs"]))
@@ -167,18 +111,10 @@ def test_user_style_pytest_file_passes_in_one_pytest_process(fmu):
     assert "5 passed" in proc.stdout, proc.stdout
 
 
-RELOADS = """
-import sys, fmpy
-for i in range(20):
-    r = fmpy.simulate_fmu(sys.argv[1], stop_time=0.05, output_interval=0.01)
-    assert len(r) == 6 and abs(r["q"][-1]) < 1.0, r
-    print("call", i + 1, "ok", flush=True)
-"""
-
-
 def test_twenty_simulate_fmu_calls_on_the_fmu_path_in_one_process(fmu):
     """Each call unzips into a new folder, loads the binary, frees it and deletes the folder."""
-    proc = subprocess.run([sys.executable, "-c", RELOADS, str(fmu)], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, str(DRIVERS / "plant_scenarios.py"), "reloads", str(fmu), "20"],
+                          capture_output=True, text=True, timeout=600)
     print(f"{proc.stdout.count(' ok')} of 20 calls, exit {proc.returncode}")
     assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
     assert proc.stdout.count(" ok") == 20

@@ -14,14 +14,14 @@ Policy for finite but absurd values (1e30):
   drive the linkage through its toggle positions at +-2.87 rad); the plant declares
   q_ref in [-pi, pi] (modelDescription min/max) and rejects anything outside it.
 
-Each scenario runs in a fresh interpreter (all pythonfmu FMUs in one process share one
-interpreter); the hypothesis test keeps one worker process alive for all its examples.
+Each scenario (tests/drivers/rough_scenarios.py) runs in a fresh interpreter (all pythonfmu FMUs
+in one process share one interpreter); the hypothesis test keeps one worker process alive for all
+its examples.
 """
 
 import json
 import subprocess
 import sys
-import textwrap
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -30,7 +30,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import FMU_PRELUDE, PROJECT, run_json
+from helpers import DRIVERS, PROJECT, drive_scenario
 
 pytestmark = pytest.mark.fmu
 
@@ -48,16 +48,16 @@ MODELS = {
 
 
 
-def drive(fmu, body, timeout=600):
-    return run_json(FMU_PRELUDE.format(fmu=fmu) + textwrap.dedent(body) + "\nprint(json.dumps(out))", timeout=timeout)
+def drive(fmu, scenario, m=None, **args):
+    """A scenario of tests/drivers/rough_scenarios.py; `m` (a MODELS entry) gives input, ok, watch."""
+    if m is not None:
+        args = dict(input=m["input"], ok=m["ok"], watch=m["watch"], **args)
+    return drive_scenario("rough_scenarios", fmu, scenario, **args)
 
 
 @pytest.fixture(params=list(MODELS))
 def model(request, fmu_dir):
-    path = fmu_dir / f"{request.param}.fmu"
-    if not path.exists():
-        pytest.skip(f"{request.param}.fmu is not built (its script is missing)")
-    return request.param, path, MODELS[request.param]
+    return request.param, fmu_dir / f"{request.param}.fmu", MODELS[request.param]
 
 
 def declared_range(fmu, name):
@@ -77,18 +77,7 @@ def declared_range(fmu, name):
 @pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
 def test_non_finite_input_mid_run_is_rejected_then_recovers(model, bad):
     name, fmu, m = model
-    out = drive(fmu, f"""
-    ramp = lambda t: {m['ok']!r} * min(t / 0.2, 1.0)
-    f = new("a"); init(f)
-    before = run(f, 0.0, 20, 1e-3, {m['watch']!r}, lambda t: {{{m['input']!r}: ramp(t)}})
-    out["set"] = call(lambda: put(f, {{{m['input']!r}: float({bad!r})}}))
-    out["step"] = call(lambda: f.doStep(0.02, 1e-3))
-    out["kept"] = [before[-1], get(f, {m['watch']!r})]
-    out["value"] = [get(f, [{m['input']!r}])[0], ramp(0.019)]
-    put(f, {{{m['input']!r}: ramp(0.02)}})
-    out["again"] = call(lambda: f.doStep(0.02, 1e-3))
-    out["finite"] = all(math.isfinite(x) for x in get(f, {m['watch']!r}))
-    """)
+    out = drive(fmu, "non_finite_input", m, bad=bad)
     status, messages = out["set"]
     assert status == ERROR and any(m["input"] in msg and "rejected" in msg for msg in messages), messages
     status, messages = out["step"]
@@ -101,24 +90,7 @@ def test_non_finite_input_mid_run_is_rejected_then_recovers(model, bad):
 def test_after_fmi2error_a_master_recovers_by_state_restore_or_reset(model):
     """FMI 2.0's ways out of fmi2Error: fmi2SetFMUstate to a state saved before, or fmi2Reset."""
     name, fmu, m = model
-    out = drive(fmu, f"""
-    inputs = lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}}
-    f = new("a"); init(f)
-    run(f, 0.0, 100, 1e-3, {m['watch']!r}, inputs)
-    saved = f.getFMUstate()
-    out["clean"] = run(f, 0.1, 100, 1e-3, {m['watch']!r}, inputs)
-    f.setFMUstate(saved)
-    out["bad"] = call(lambda: put(f, {{{m['input']!r}: float("nan")}}))
-    out["refused"] = call(lambda: f.doStep(0.1, 1e-3))[0]
-    out["restore"] = call(lambda: f.setFMUstate(saved))[0]
-    out["restored"] = run(f, 0.1, 100, 1e-3, {m['watch']!r}, inputs)
-    out["bad_again"] = call(lambda: put(f, {{{m['input']!r}: float("nan")}}))[0]
-    out["reset"] = call(lambda: f.reset())[0]
-    init(f)
-    out["after_reset"] = run(f, 0.0, 100, 1e-3, {m['watch']!r}, inputs)[-1]
-    f.reset(); init(f)
-    out["fresh"] = run(f, 0.0, 100, 1e-3, {m['watch']!r}, inputs)[-1]
-    """)
+    out = drive(fmu, "recovery", m)
     assert out["bad"][0] == ERROR and out["refused"] == ERROR and out["bad_again"] == ERROR
     assert out["restore"] == 0 and out["restored"] == out["clean"]   # bit-exact from the saved state
     assert out["reset"] == 0 and out["after_reset"] == out["fresh"]
@@ -127,22 +99,7 @@ def test_after_fmi2error_a_master_recovers_by_state_restore_or_reset(model):
 def test_huge_finite_input_follows_the_documented_policy(model):
     name, fmu, m = model
     lo, hi = declared_range(fmu, m["input"])
-    out = drive(fmu, f"""
-    f = new("a"); init(f)
-    out["before"] = run(f, 0.0, 600, 1e-3, {m['watch']!r},
-                        lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}})[-1]
-    out["set"] = call(lambda: put(f, {{{m['input']!r}: 1e30}}))
-    out["step"] = call(lambda: f.doStep(0.6, 1e-3))
-    out["after"] = get(f, {m['watch']!r})
-    out["rows"] = []
-    out["statuses"] = []
-    for k in range(400):
-        s = call(lambda: f.doStep(0.601 + k * 1e-3, 1e-3))
-        out["statuses"].append(s)
-        if s[0] != 0:
-            break
-        out["rows"].append(get(f, {m['watch']!r}))
-    """)
+    out = drive(fmu, "huge_input", m)
     # both FMUs declare a range for this input (the DRC |strain| <= 0.01, the plant q_ref in [-pi, pi])
     assert hi is not None and hi < 1e30, f"{name} declares no upper bound for {m['input']}"
     status, messages = out["set"]
@@ -153,13 +110,7 @@ def test_huge_finite_input_follows_the_documented_policy(model):
 def test_parameter_out_of_range_is_named_and_blocks_stepping(model):
     name, fmu, m = model
     param, value = m["bad_param"]
-    out = drive(fmu, f"""
-    f = new("a"); f.setupExperiment(startTime=0.0); f.enterInitializationMode()
-    out["set"] = call(lambda: put(f, {{{param!r}: {value!r}}}))
-    out["exit"] = call(lambda: f.exitInitializationMode())
-    out["step"] = call(lambda: f.doStep(0.0, 1e-3))
-    out["after_init"] = call(lambda: put(f, {{{param!r}: 1.0}}))
-    """)
+    out = drive(fmu, "bad_parameter", param=param, value=value)
     status, messages = out["set"]
     assert status == ERROR and any(param in msg and "rejected" in msg and "[" in msg for msg in messages), messages
     assert out["step"][0] == ERROR and any(param in msg for msg in out["step"][1])
@@ -171,22 +122,7 @@ def test_parameter_out_of_range_is_named_and_blocks_stepping(model):
 
 def test_step_out_of_order_is_refused_with_a_reason(model):
     name, fmu, m = model
-    out = drive(fmu, """
-    f = new("a"); f.setupExperiment(startTime=0.0)
-    out["before_init"] = call(lambda: f.doStep(0.0, 1e-3))
-    f.enterInitializationMode()
-    out["in_init"] = call(lambda: f.doStep(0.0, 1e-3))
-    f.exitInitializationMode()
-    out["negative"] = call(lambda: f.doStep(0.0, -1e-3))
-    out["zero"] = call(lambda: f.doStep(0.0, 0.0))
-    out["ok1"] = call(lambda: f.doStep(0.0, 1e-3))
-    out["ok2"] = call(lambda: f.doStep(1e-3, 1e-3))
-    out["backwards"] = call(lambda: f.doStep(0.0, 1e-3))
-    out["gap"] = call(lambda: f.doStep(0.5, 1e-3))
-    out["ok3"] = call(lambda: f.doStep(2e-3, 1e-3))
-    f.terminate()
-    out["after_terminate"] = call(lambda: f.doStep(3e-3, 1e-3))
-    """)
+    out = drive(fmu, "call_order")
     expect = {"before_init": "before initialization", "in_init": "initialization mode",
               "negative": "step size", "zero": "step size", "backwards": "backwards", "gap": "does not match",
               "after_terminate": "fmi2Terminate"}
@@ -203,25 +139,8 @@ def test_step_out_of_order_is_refused_with_a_reason(model):
 def test_two_instances_in_one_process_are_independent(model):
     name, fmu, m = model
     param, value = m["other"]
-    body = f"""
-    inputs = lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}}
-    a, b = new("a"), new("b")
-    init(a); init(b, {{{param!r}: {value!r}}})
-    ra, rb = [], []
-    for k in range(1500):
-        t = k * 1e-3
-        for f, r in ((a, ra), (b, rb)):
-            put(f, inputs(t)); f.doStep(t, 1e-3); r.append(get(f, {m['watch']!r}))
-    a.terminate(); a.freeInstance()
-    c = new("c"); init(c, {{{param!r}: {value!r}}})
-    rc = run(c, 0.0, 1500, 1e-3, {m['watch']!r}, inputs)
-    out.update(a=ra, b=rb, c=rc)
-    """
-    out = drive(fmu, body)
-    alone = drive(fmu, f"""
-    f = new("solo"); init(f)
-    out["a"] = run(f, 0.0, 1500, 1e-3, {m['watch']!r}, lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}})
-    """)
+    out = drive(fmu, "two_instances", m, param=param, value=value)
+    alone = drive(fmu, "alone", m)
     assert out["a"] == alone["a"]  # interleaving with a second instance changed nothing
     assert out["b"] == out["c"]  # nor did freeing the first one
     assert out["a"] != out["b"]  # and the parameter really is per instance
@@ -229,16 +148,7 @@ def test_two_instances_in_one_process_are_independent(model):
 
 def test_reset_and_second_run_repeat_the_first_bit_exactly(model):
     name, fmu, m = model
-    out = drive(fmu, f"""
-    inputs = lambda t: {{{m['input']!r}: {m['ok']!r} * min(t / 0.2, 1.0)}}
-    f = new("a"); init(f, {{{m['other'][0]!r}: {m['other'][1]!r}}})
-    out["first"] = run(f, 0.0, 1200, 1e-3, {m['watch']!r}, inputs)
-    f.terminate()
-    out["reset"] = call(lambda: f.reset())
-    out["param_after_reset"] = get(f, [{m['other'][0]!r}])[0]
-    init(f, {{{m['other'][0]!r}: {m['other'][1]!r}}})
-    out["second"] = run(f, 0.0, 1200, 1e-3, {m['watch']!r}, inputs)
-    """)
+    out = drive(fmu, "reset_repeats", m, param=m["other"][0], value=m["other"][1])
     assert out["reset"][0] == 0
     assert out["param_after_reset"] != m["other"][1]  # reset went back to the declared start value
     assert out["first"] == out["second"]
@@ -246,19 +156,7 @@ def test_reset_and_second_run_repeat_the_first_bit_exactly(model):
 
 def test_state_saved_at_one_second_replays_the_rest_identically(model):
     name, fmu, m = model
-    out = drive(fmu, f"""
-    inputs = lambda t: {{{m['input']!r}: {m['ok']!r} * math.sin(7.0 * t)}}
-    f = new("a"); init(f)
-    run(f, 0.0, 1000, 1e-3, {m['watch']!r}, inputs)
-    s = f.getFMUstate()
-    blob = bytes(f.serializeFMUstate(s))
-    out["rest"] = run(f, 1.0, 800, 1e-3, {m['watch']!r}, inputs)
-    f.setFMUstate(s)
-    out["replay"] = run(f, 1.0, 800, 1e-3, {m['watch']!r}, inputs)
-    f.terminate(); f.reset(); init(f)
-    f.setFMUstate(f.deSerializeFMUstate(blob))
-    out["from_bytes"] = run(f, 1.0, 800, 1e-3, {m['watch']!r}, inputs)
-    """)
+    out = drive(fmu, "replay", m)
     assert out["rest"] == out["replay"] == out["from_bytes"]
     assert np.ptp(np.array(out["rest"])[:, 0]) > 0  # the rest of the run is not trivially constant
 
@@ -266,30 +164,11 @@ def test_state_saved_at_one_second_replays_the_rest_identically(model):
 # ------------------------------------------------------------- DRC under random strains
 
 
-WORKER = """
-f = new("drc")
-for line in sys.stdin:
-    job = json.loads(line)
-    f.reset(); init(f)
-    h, hold = job["h"], job["hold"]
-    taus, worst, statuses = [], 0.0, set()
-    for k in range(job["n"]):
-        eps = job["eps"][min(k // hold, len(job["eps"]) - 1)]
-        put(f, {"strain_crank": eps[0], "strain_follower": eps[1]})
-        statuses.add(call(lambda: f.doStep(k * h, h))[0])
-        tau = get(f, ["tau"])[0]
-        worst = max(worst, abs(tau)) if math.isfinite(tau) else float("nan")
-    print(json.dumps({"worst": worst, "statuses": sorted(statuses)}), flush=True)
-"""
-
-
 @pytest.fixture(scope="module")
 def drc_worker(fmu_dir):
     fmu = fmu_dir / "DelayedReferenceControl.fmu"
-    if not fmu.exists():
-        pytest.skip("DelayedReferenceControl.fmu is not built")
-    proc = subprocess.Popen([sys.executable, "-c", FMU_PRELUDE.format(fmu=fmu) + WORKER], cwd=PROJECT, stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, str(DRIVERS / "rough_scenarios.py"), "drc-worker", str(fmu)], cwd=PROJECT,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     yield proc
     proc.stdin.close()
     proc.wait(timeout=60)

@@ -12,6 +12,9 @@ As a script, one run printed as JSON (``{"status": [...], "rows": [...], "errors
 
     python tests/drivers/fmu_session.py FMU --start q0=0.2 --steps 10 --step 1e-3 --watch q strain_crank \
         [--input q_ref=0.3]
+
+The scenario modules beside it (plant_scenarios, glue_scenarios, rough_scenarios) are run as
+``python tests/drivers/<module>.py FMU SCENARIO --args JSON`` (`scenario_main`).
 """
 
 from __future__ import annotations
@@ -91,6 +94,21 @@ def open_fmu(path: str) -> SimpleNamespace:
     # LOG, not log: the name the drivers have always used
     return SimpleNamespace(md=md, vr=vr, types=types, LOG=log, unzipped=unzipped, new=new, put=put, init=init,
                            call=call, get=get, run=run)
+
+
+def scenario_main(scenarios: dict, argv=None, description: str = "") -> int:
+    """Command line of a scenario module: ``FMU SCENARIO [--args JSON]``.
+
+    Opens the session on FMU, calls ``scenarios[SCENARIO](session, **args)`` and prints its
+    result as one JSON document (NaN and infinities as JSON's NaN/Infinity, which Python reads).
+    """
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("fmu")
+    parser.add_argument("scenario", choices=sorted(scenarios))
+    parser.add_argument("--args", default="{}", help="keyword arguments of the scenario, a JSON object")
+    args = parser.parse_args(argv)
+    print(json.dumps(scenarios[args.scenario](open_fmu(args.fmu), **json.loads(args.args))))
+    return 0
 
 
 def _assignment(text: str):
