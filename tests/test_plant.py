@@ -40,6 +40,7 @@ def test_energy_balance_of_the_free_undamped_four_bar():
     assert integ.x[-1] > 0.7  # it moved through the paper's working range
 
 
+@pytest.mark.slow   # ~0.5 s: three transients at halved steps; out of the 10 s quick maths subset
 def test_time_step_convergence_of_a_transient():
     """From static equilibrium, a smooth extra torque swings the linkage (servo off, so the crank root's
     own ~860 rad/s mode is free): the crank-angle error ratio is ~4 per halving of h once that mode is

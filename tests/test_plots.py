@@ -118,6 +118,7 @@ def test_strain_figures_without_static_tables_say_they_show_total_strain():
     assert "dynamic" in ax.get_title()
 
 
+@pytest.mark.slow   # ~0.8 s: renders four PNGs; out of the 10 s quick maths subset
 def test_paper_figures_writes_four_pngs_and_checks_the_static_list(tmp_path):
     paths = paper_figures(RUNS, SIGNALS, tmp_path, static=STATIC, move=MOVE)
     assert [p.name for p in paths] == ["fig4_crank_angle.png", "fig5_tau_l.png", "fig6_crank_strain.png",

@@ -102,6 +102,9 @@ def tables():
     return static_tables(PARAMS)
 
 
+# slow: four 2.5 s closed-loop runs of the nonlinear plant, ~0.4 s each, 1.6 s of the quick
+# maths subset's 10 s budget (-m "not fmu and not slow"); the full suite runs them
+@pytest.mark.slow
 @pytest.mark.parametrize("run", list(RUNS))
 def test_python_closed_loop_reproduces_the_v01_summary(run, tables):
     preset, enabled = RUNS[run]
