@@ -59,29 +59,57 @@ def md(drc_fmu):
     return read_model_description(str(drc_fmu))
 
 
+# FMPy's logger proxy (fmpy.logging.addLoggerProxy, which formats the varargs in C) keeps ONE
+# process-global pointer to the Python logger it wraps, and every FMU2Slave instantiated later
+# with FMPy's default callbacks logs through it. A logger handed to it must therefore live as long
+# as the process and behave like FMPy's default for instances that are not ours: a per-instance
+# logger, freed with its instance, crashes the next FMU in the process that logs (SIGSEGV).
+_LOGS: dict[str, list[tuple[int, str]]] = {}
+_CALLBACKS = None
+
+
+def _route(component, instance, status, category, message):
+    from fmpy.fmi1 import printLogMessage
+
+    log = _LOGS.get(instance.decode("utf-8", "replace"))
+    if log is None:
+        printLogMessage(component, instance, status, category, message)
+    else:
+        log.append((status, message.decode("utf-8", "replace")))
+
+
+def _callbacks():
+    """The module's one set of callbacks, created once and never freed (see above)."""
+    global _CALLBACKS
+    if _CALLBACKS is None:
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
+
+        _CALLBACKS = fmi2CallbackFunctions()
+        _CALLBACKS.logger = fmi2CallbackLoggerTYPE(_route)
+        _CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        _CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(_CALLBACKS))
+    return _CALLBACKS
+
+
 class Instance:
     """One FMU2Slave whose calls return the FMI status instead of raising, with the FMU's log."""
 
+    _count = 0
+
     def __init__(self, md, unzipped: str, name: str = "drc"):
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-        from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-        from fmpy import calloc, free
-        from fmpy.logging import addLoggerProxy
+        from fmpy.fmi2 import FMU2Slave
 
-        self.log: list[tuple[int, str]] = []
-
-        def logger(component, instance, status, category, message):
-            self.log.append((status, message.decode("utf-8", "replace")))
-
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(self._callbacks))
+        Instance._count += 1
+        self.name = f"{name}-{Instance._count}"          # unique: the log is routed by instance name
+        self.log: list[tuple[int, str]] = _LOGS.setdefault(self.name, [])
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self._callbacks)
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
+        self.fmu.instantiate(callbacks=_callbacks())
 
     def call(self, method: str, *args):
         """(status, result) of ``FMU2Slave.<method>(*args)``; FMPy raises on status > Warning."""
@@ -110,6 +138,7 @@ class Instance:
 
     def free(self) -> None:
         self.fmu.freeInstance()
+        _LOGS.pop(self.name, None)
 
 
 # ------------------------------------------------------------------------------ checkers
