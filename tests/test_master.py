@@ -133,12 +133,15 @@ def test_fmu_error_status_keeps_rows_and_says_where(tmp_path, integrator):
     assert "[B] ERROR" in proc.stderr and "refusing the step" in proc.stderr
 
 
-def test_fatal_status_from_a_python_exception_in_the_fmu(tmp_path, integrator):
+def test_error_status_from_a_python_exception_in_the_fmu(tmp_path, integrator):
+    """The project's bridge answers an unexpected exception with fmi2Error (the instance can be
+    reset), its message and traceback in the log; pythonfmu's own binary said fmi2Fatal."""
     proc, res, status = run_loop(tmp_path, integrator, "fatal", "gauss-seidel",
                                  b_start=", fail_time = 0.25, fail_raise = 1.0")
     assert proc.returncode == 1, proc.stderr  # reported, not a crash
     fail = status["failure"]
-    assert (fail["component"], fail["status"], fail["step"]) == ("B", "fatal", 3)
+    assert (fail["component"], fail["status"], fail["step"]) == ("B", "error", 3)
+    assert "RuntimeError: integrator exploded at t = 0.3 s" in fail["last_log"], fail
     assert len(res) == 4 and res.time[-1] == pytest.approx(0.3)
 
 

@@ -12,12 +12,13 @@ pythonfmu FMU embeds the `drc_fmu` package (its model code) under a name of its 
 those packages, with no trace of this project installed.
 
 The binary in ``binaries/linux64`` is NOT pythonfmu's prebuilt ``libpythonfmu-export.so``: it is
-the project's build of pythonfmu 0.7.0's export sources, patched (`drc_fmu.fmi.export`), because
+the project's own FMI 2.0 bridge to the model class (``drc_fmu/fmi/export/bridge.c``, C99), because
 the prebuilt one aborts processes at exit (a static ``shared_ptr`` used after its destruction),
 segfaults in fmi2Instantiate when an FMU is loaded again from a new unzip folder, cannot be
 loaded by a host without Python, and never forwards an error message unless logging is on.
-Building therefore needs a C++17 compiler (``g++``, or ``$CXX``) and the running Python's
-headers; the compiled library is cached in ``<out>/.build`` (one file per source and flag set).
+Building therefore needs a C compiler (``cc``, or ``$CC``), the running Python's headers and
+FMPy (its FMI 2.0 headers); the compiled library is cached in ``<out>/.build`` (one file per
+source, header and flag set).
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def embed(model: str, script: Path, into: Path) -> tuple[Path, Path]:
     """Copy `drc_fmu` and the FMU script into `into`, imports renamed; return (package, script)."""
     alias = embedded_package_name(model)
     package = into / alias
-    # the export library's C++ sources (drc_fmu/fmi/export) are built into the binary, not shipped
+    # the bridge's C source (drc_fmu/fmi/export) is built into the binary, not shipped
     shutil.copytree(PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "export"))
     for path in [*package.rglob("*.py")]:
         path.write_text(_IMPORT.sub(rf"\1\2\3{alias}", path.read_text(encoding="utf-8")), encoding="utf-8")
@@ -139,7 +140,7 @@ def is_stale(fmu: Path, script: Path) -> bool:
         return True
     built = fmu.stat().st_mtime
     sources = [script, *PACKAGE_DIR.rglob("*.py"), *PACKAGE_DIR.rglob("*.json"),
-               *(p for p in export.SOURCES.rglob("*") if p.is_file())]
+               *export.SOURCES]
     return any(p.stat().st_mtime > built for p in sources)
 
 
@@ -147,7 +148,7 @@ def build_pythonfmu(script: Path | str, dest: Path | str, cache: Path | str | No
     """Build the pythonfmu FMU of `script` into the file `dest`, with the project's export library.
 
     ``pythonfmu.builder.FmuBuilder.build_FMU(script, dest=dest, **options)``, then its Linux binary
-    replaced by `drc_fmu.fmi.export`'s build (cached in `cache`, default ``<dest folder>/.build``).
+    replaced by the project's bridge, `drc_fmu.fmi.export` (cached in `cache`, default ``<dest folder>/.build``).
     Every pythonfmu FMU a test or a user builds should go through here: an FMU with pythonfmu's
     prebuilt binary brings its abort at exit into any process that loads it.
     """

@@ -3,7 +3,8 @@
 ``y = x`` is the output, so there is no direct feed-through. With ``fail_time >= 0`` the
 FMU logs an error and returns fmi2Discard from the first doStep starting at or after
 ``fail_time``, which lets the tests interrupt a run at a known time; with ``fail_raise = 1``
-it raises a Python exception instead, which pythonfmu turns into fmi2Fatal.
+it raises a Python exception instead, which the project's bridge turns into fmi2Error
+(pythonfmu's own binary: fmi2Fatal).
 """
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real

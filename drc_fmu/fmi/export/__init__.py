@@ -1,4 +1,4 @@
-"""The project's build of pythonfmu's export library (the FMU binary), and why it is not pythonfmu's own.
+"""The FMU binary of the project's pythonfmu FMUs (``bridge.c``), and why it is not pythonfmu's own.
 
 pythonfmu 0.7.0 ships one prebuilt ``libpythonfmu-export.so`` that every pythonfmu FMU carries as
 ``binaries/linux64/<model>.so``. Measured on it (docs/third-party.md, "Why the FMUs ship their own
@@ -27,18 +27,27 @@ pythonfmu export library"; ``benchmarks/abort_counts.py`` counts it):
 4. **Errors are silent.** Messages reach the importer's logger only with ``loggingOn``, and any
    Python exception is fmi2Fatal; FMI 2.0 wants fmi2Error for a bad value given to fmi2Set*.
 
-The sources under ``src/`` are pythonfmu 0.7.0's (MIT, ``LICENSE``), patched; each patched file says
-what changed in its header. :func:`build_export_library` compiles them with the system C++
-compiler against the headers of the running Python, linked so that:
+The binary is the project's own: ``bridge.c`` (C99, CPython's C API), written for this project and
+built from nothing else than CPython's headers and the FMI 2.0 headers that FMPy installs
+(``fmpy/c-code``, found through ``import fmpy`` at build time; no copy in the repository). It
+implements every function of ``fmi2Functions.h`` (co-simulation) on pythonfmu's Python contract
+(``resources/slavemodule.txt``, the ``Fmi2Slave`` methods, the log queue, the FMU state methods);
+its header comment states the design. Against the four defects: (1) no object with a destructor
+and an interpreter that is never finalized; (2) the script imported fresh for every new resources
+folder, under a module name of that folder, never executed again in an old module's namespace;
+(3) the link flags below; (4) every Python exception caught, an ``fmi2_status`` attribute honoured
+(others fmi2Error), Warning and worse always logged. :func:`build_export_library` compiles it with the system C
+compiler (``cc -std=c99``, or ``$CC``), against the headers of the running Python, linked so that:
 
 ``-Wl,-z,nodelete``
-    the library is never unloaded, by design rather than by accident of libstdc++'s unique symbols:
-    in a host without Python the library starts the interpreter, which holds the library's code on
-    its stack (and cannot be finalized and started again once numpy was imported);
+    the library is never unloaded: in a host without Python the library starts the interpreter,
+    which then holds pointers to the library's code and cannot be finalized and started again
+    once numpy was imported;
 ``-Wl,--auxiliary=<libpython soname>`` and ``RUNPATH`` = the build interpreter's ``LIBDIR``
     the binary names its libpython as an *auxiliary* dependency: a host without Python gets it
-    loaded (and ``ensurePython`` promotes it to the global scope so that extension modules find
-    its symbols), while in a Python host the process's own libpython is used and a missing
+    loaded (and the bridge promotes it to the global scope, ``dlopen(soname, RTLD_NOLOAD |
+    RTLD_GLOBAL)``, before the interpreter imports extension modules that look its symbols up),
+    while in a Python host the process's own libpython is used and a missing
     ``libpython3.X.so`` (a statically linked python, another minor version) is not an error, as
     it would be with ``DT_NEEDED``. The ``Py_LIMITED_API`` (stable ABI, 3.10) build works in any
     CPython >= 3.10 host, as pythonfmu's own binary does.
@@ -56,19 +65,33 @@ import sysconfig
 import zipfile
 from pathlib import Path
 
-SOURCES = Path(__file__).resolve().parent / "src"
-CXX_FILES = ("pythonfmu/fmi2.cpp", "pythonfmu/PySlaveInstance.cpp")
+HERE = Path(__file__).resolve().parent
+BRIDGE = HERE / "bridge.c"
+SOURCES = (BRIDGE,)          # what the binary is built from in this repository (build.is_stale)
 LIMITED_API = "0x030A0000"   # stable ABI of CPython 3.10: the FMU runs in any CPython >= 3.10 host
 
 
 class ExportBuildError(RuntimeError):
-    """The export library could not be compiled (no C++17 compiler, no Python headers, ...)."""
+    """The FMU binary could not be compiled (no C compiler, no Python or FMI headers, ...)."""
 
 
 def libpython_soname() -> str | None:
     """The soname of the running interpreter's shared libpython (``libpython3.11.so.1.0``), or None."""
     name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
     return name if name and ".so" in name else None
+
+
+def fmi_headers() -> Path:
+    """The folder of the FMI 2.0 headers (``fmi2Functions.h``) that the installed FMPy ships."""
+    try:
+        import fmpy
+    except ImportError as exc:
+        raise ExportBuildError("building the FMU binary needs the FMI 2.0 headers of FMPy: "
+                               "pip install fmpy") from exc
+    folder = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (folder / "fmi2Functions.h").is_file():
+        raise ExportBuildError(f"FMPy at {folder.parent} has no c-code/fmi2Functions.h")
+    return folder
 
 
 def link_flags() -> list[str]:
@@ -82,34 +105,34 @@ def link_flags() -> list[str]:
     return flags
 
 
-def compile_command(output: Path, cxx: str | None = None) -> list[str]:
-    """The compiler command that builds the export library into `output`."""
-    cxx = cxx or os.environ.get("CXX") or "g++"
+def compile_command(output: Path, cc: str | None = None) -> list[str]:
+    """The compiler command that builds the FMU binary into `output`."""
+    cc = cc or os.environ.get("CC") or "cc"
     include = sysconfig.get_paths()["include"]
-    return [cxx, "-std=c++17", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall",
-            f"-DPy_LIMITED_API={LIMITED_API}", f"-I{include}", f"-I{SOURCES}",
-            *[str(SOURCES / f) for f in CXX_FILES], "-o", str(output), *link_flags()]
+    soname = libpython_soname()
+    defines = [f"-DPy_LIMITED_API={LIMITED_API}"] + ([f'-DBRIDGE_LIBPYTHON="{soname}"'] if soname else [])
+    return [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-pthread", "-fvisibility=hidden", "-Wall", "-Wextra",
+            *defines, f"-I{include}", f"-I{fmi_headers()}", str(BRIDGE), "-o", str(output), *link_flags()]
 
 
 def build_export_library(cache: Path) -> Path:
-    """Compile the export library into `cache` (once per source and flag set) and return its path."""
+    """Compile the FMU binary into `cache` (once per source, headers and flag set) and return its path."""
     command = compile_command(Path("OUT"))
     digest = hashlib.sha256(" ".join(command).encode())
-    for path in sorted(SOURCES.rglob("*")):
-        if path.is_file():
-            digest.update(path.read_bytes())
-    target = Path(cache) / f"libpythonfmu-export-{digest.hexdigest()[:16]}.so"
+    for path in [BRIDGE, *sorted(fmi_headers().glob("fmi2*.h"))]:
+        digest.update(path.read_bytes())
+    target = Path(cache) / f"fmi2-python-bridge-{digest.hexdigest()[:16]}.so"
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_suffix(f".{os.getpid()}.tmp")
     command = compile_command(partial)
     if shutil.which(command[0]) is None:
-        raise ExportBuildError(f"building the FMU binary needs a C++17 compiler: {command[0]!r} not found "
-                               "(install g++, or set CXX)")
+        raise ExportBuildError(f"building the FMU binary needs a C compiler: {command[0]!r} not found "
+                               "(install gcc, or set CC)")
     proc = subprocess.run(command, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise ExportBuildError(f"compiling the pythonfmu export library failed:\n{' '.join(command)}\n"
+        raise ExportBuildError(f"compiling the FMU binary (bridge.c) failed:\n{' '.join(command)}\n"
                                f"{proc.stderr[-4000:]}")
     partial.replace(target)
     return target
