@@ -12,7 +12,7 @@ pythonfmu FMU embeds the `drc_fmu` package (its model code) under a name of its 
 those packages, with no trace of this project installed.
 
 The binary in ``binaries/linux64`` is NOT pythonfmu's prebuilt ``libpythonfmu-export.so``: it is
-the project's own FMI 2.0 bridge to the model class (``drc_fmu/fmi/export/bridge.c``, C99), because
+the project's own FMI 2.0 bridge to the model class (``drc_fmu/fmi/export/bridge*.c``, C99), because
 the prebuilt one aborts processes at exit (a static ``shared_ptr`` used after its destruction),
 segfaults in fmi2Instantiate when an FMU is loaded again from a new unzip folder, cannot be
 loaded by a host without Python, and never forwards an error message unless logging is on.
@@ -118,7 +118,7 @@ def embed(model: str, script: Path, into: Path) -> tuple[Path, Path]:
     """Copy `drc_fmu` and the FMU script into `into`, imports renamed; return (package, script)."""
     alias = embedded_package_name(model)
     package = into / alias
-    # the bridge's C source (drc_fmu/fmi/export) is built into the binary, not shipped
+    # the bridge's C sources (drc_fmu/fmi/export) are built into the binary, not shipped
     shutil.copytree(PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "export"))
     for path in [*package.rglob("*.py")]:
         path.write_text(_IMPORT.sub(rf"\1\2\3{alias}", path.read_text(encoding="utf-8")), encoding="utf-8")

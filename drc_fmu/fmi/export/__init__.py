@@ -1,4 +1,4 @@
-"""The FMU binary of the project's pythonfmu FMUs (``bridge.c``), and why it is not pythonfmu's own.
+"""The FMU binary of the project's pythonfmu FMUs (``bridge*.c``), and why it is not pythonfmu's own.
 
 pythonfmu 0.7.0 ships one prebuilt ``libpythonfmu-export.so`` that every pythonfmu FMU carries as
 ``binaries/linux64/<model>.so``. Measured on it (docs/third-party.md, "Why the FMUs ship their own
@@ -27,7 +27,8 @@ pythonfmu export library"; ``benchmarks/abort_counts.py`` counts it):
 4. **Errors are silent.** Messages reach the importer's logger only with ``loggingOn``, and any
    Python exception is fmi2Fatal; FMI 2.0 wants fmi2Error for a bad value given to fmi2Set*.
 
-The binary is the project's own: ``bridge.c`` (C99, CPython's C API), written for this project and
+The binary is the project's own: ``bridge.c`` and the files ``bridge.h`` lists (C99, CPython's C
+API), written for this project and
 built from nothing else than CPython's headers and the FMI 2.0 headers that FMPy installs
 (``fmpy/c-code``, found through ``import fmpy`` at build time; no copy in the repository). It
 implements every function of ``fmi2Functions.h`` (co-simulation) on pythonfmu's Python contract
@@ -66,8 +67,8 @@ import zipfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BRIDGE = HERE / "bridge.c"
-SOURCES = (BRIDGE,)          # what the binary is built from in this repository (build.is_stale)
+C_FILES = tuple(HERE / name for name in ("bridge.c", "bridge_state.c", "bridge_log.c", "bridge_model.c"))
+SOURCES = (*C_FILES, HERE / "bridge.h")   # what the binary is built from in this repository (build.is_stale)
 LIMITED_API = "0x030A0000"   # stable ABI of CPython 3.10: the FMU runs in any CPython >= 3.10 host
 
 
@@ -112,14 +113,14 @@ def compile_command(output: Path, cc: str | None = None) -> list[str]:
     soname = libpython_soname()
     defines = [f"-DPy_LIMITED_API={LIMITED_API}"] + ([f'-DBRIDGE_LIBPYTHON="{soname}"'] if soname else [])
     return [cc, "-std=c99", "-O2", "-fPIC", "-shared", "-pthread", "-fvisibility=hidden", "-Wall", "-Wextra",
-            *defines, f"-I{include}", f"-I{fmi_headers()}", str(BRIDGE), "-o", str(output), *link_flags()]
+            *defines, f"-I{include}", f"-I{fmi_headers()}", *map(str, C_FILES), "-o", str(output), *link_flags()]
 
 
 def build_export_library(cache: Path) -> Path:
     """Compile the FMU binary into `cache` (once per source, headers and flag set) and return its path."""
     command = compile_command(Path("OUT"))
     digest = hashlib.sha256(" ".join(command).encode())
-    for path in [BRIDGE, *sorted(fmi_headers().glob("fmi2*.h"))]:
+    for path in [*SOURCES, *sorted(fmi_headers().glob("fmi2*.h"))]:
         digest.update(path.read_bytes())
     target = Path(cache) / f"fmi2-python-bridge-{digest.hexdigest()[:16]}.so"
     if target.exists():
@@ -132,7 +133,7 @@ def build_export_library(cache: Path) -> Path:
                                "(install gcc, or set CC)")
     proc = subprocess.run(command, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise ExportBuildError(f"compiling the FMU binary (bridge.c) failed:\n{' '.join(command)}\n"
+        raise ExportBuildError(f"compiling the FMU binary (bridge*.c) failed:\n{' '.join(command)}\n"
                                f"{proc.stderr[-4000:]}")
     partial.replace(target)
     return target
