@@ -188,6 +188,30 @@ def test_a_c_host_without_python_runs_the_plant_as_fmpy_does(fmu, tmp_path):
     assert np.ptp(run.outputs["q"]) > 0.04                  # the ramp moved the crank
 
 
+def test_threads_of_a_c_host_run_their_own_instances_at_once(fmu, tmp_path):
+    """tests/hosts/fmi2_threads.c: four threads instantiate (concurrently, one unzip folder) and step.
+
+    The binary starts the interpreter in the first thread that instantiates and releases its GIL,
+    so the other threads get in; each instance's result equals the others' bit for bit.
+    """
+    import fmpy
+    from hosts import HERE, read_model, unzip
+
+    exe = tmp_path / "fmi2_threads"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", f"-I{os.path.dirname(fmpy.__file__)}/c-code",
+                    str(HERE / "fmi2_threads.c"), "-o", str(exe), "-ldl", "-lpthread"], check=True, capture_output=True)
+    model = read_model(unzip(fmu, tmp_path / "unzipped"))
+    library = model.directory / "binaries" / "linux64" / f"{model.model_identifier}.so"
+    proc = subprocess.run([str(exe), str(library), (model.directory / "resources").as_uri(), model.guid, "4", "300",
+                           "0.001", str(model.vr("q_ref")), str(model.vr("q"))],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    finals = dict(line.split() for line in proc.stdout.splitlines())
+    assert sorted(finals) == ["T0", "T1", "T2", "T3"]
+    assert len(set(finals.values())) == 1, finals            # same inputs, same answer in every thread
+    assert float(finals["T0"]) > 0.005                       # the ramp moved the crank
+
+
 def test_the_binary_is_the_projects_build_of_the_export_library(fmu, tmp_path):
     """-z nodelete and libpython named as an auxiliary dependency (drc_fmu.fmi.export: why)."""
     from drc_fmu.fmi.export import libpython_soname

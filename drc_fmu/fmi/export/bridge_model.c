@@ -12,11 +12,14 @@ const char *const METHOD_NAMES[N_METHODS] = {
 
 /* Name under which the helper below lives in sys.modules (shared by every FMU built with this
  * bridge in one process; change the version when the helper's functions change). */
-#define HELPER_NAME "_fmi2_bridge_helper_v1"
+#define HELPER_NAME "_fmi2_bridge_helper_v2"
 
 /* Finding the model class and describing an exception are clearer in Python than in C. */
 static const char HELPER_SOURCE[] =
-    "import os, sys, traceback\n"
+    "import _thread, os, sys, traceback\n"
+    "\n"
+    "# host threads may instantiate at once: one of them imports, the others wait for the whole module\n"
+    "_lock = _thread.RLock()\n"
     "\n"
     "def _is_slave(c):\n"
     "    # by name, not identity: the FMU's resources and the host may each bring a copy of pythonfmu\n"
@@ -24,6 +27,10 @@ static const char HELPER_SOURCE[] =
     "                                       for b in c.__mro__[1:])\n"
     "\n"
     "def model_class(resources, identifier):\n"
+    "    with _lock:\n"
+    "        return _model_class(resources, identifier)\n"
+    "\n"
+    "def _model_class(resources, identifier):\n"
     "    with open(os.path.join(resources, 'slavemodule.txt'), encoding='utf-8') as f:\n"
     "        module_name = f.readline().strip()\n"
     "    script = os.path.join(resources, module_name + '.py')\n"
@@ -96,6 +103,15 @@ static PyObject *helper_module(void)
     if (module && PyDict_SetItemString(PyModule_GetDict(module), "__builtins__", PyEval_GetBuiltins()) == 0 &&
         (result = PyEval_EvalCode(code, PyModule_GetDict(module), PyModule_GetDict(module))) != NULL) {
         Py_DECREF(result);
+        /* another thread may have made one while this one ran Python code: the first registered
+         * wins (no Python code runs between the look-up and the store, so no thread switch) */
+        result = PyDict_GetItemString(modules, HELPER_NAME);
+        if (result) {
+            Py_INCREF(result);
+            Py_DECREF(module);
+            Py_DECREF(code);
+            return result;
+        }
         if (PyDict_SetItemString(modules, HELPER_NAME, module) == 0) {
             Py_DECREF(code);
             return module;
