@@ -381,7 +381,7 @@ def test_random_call_sequences_get_the_right_statuses(md, unzipped):
 
 # ------------------------------------------------------------------------------ fuzz findings
 # Found by benchmarks/fuzz (libFuzzer + UBSan/ASan, docs/conformance.md), reported to H9 as strict
-# xfail tests, fixed in 566f3b9; kept as regression tests.
+# xfail tests, fixed in 566f3b9 (1, 2) and bc7cacb (3); kept as regression tests.
 # 1. drc_step converted the number of sample instants (t + h - t0) / sample_period to int64
 #    without a bound; beyond 2^63 that is undefined behaviour (UBSan: "outside the range of
 #    representable values of type 'long'"); on x86-64 it gave INT64_MIN, no sample was processed
@@ -429,13 +429,14 @@ def test_a_string_value_is_logged_verbatim_not_as_a_format(drc_fmu, tmp_path):
     assert value in proc.stdout, proc.stdout
 
 
-# 3. (fixed: a checksum over the saved state, and every field checked before a restored state is
-#    used, fmi2_glue.c state_problem) fmi2DeSerializeFMUstate checked only the magic number and the size, then
-#    fmi2SetFMUstate copies the bytes over the instance's whole state: a corrupted state (a file
-#    damaged on disk, or a state of another build of the same size) is accepted and the next calls
-#    use its fields as they are. Found by benchmarks/fuzz after the fixes above (UBSan in
-#    fmi2GetString, fmi2_glue.c: "nan is outside the range of representable values of type 'int'":
-#    PROFILE_NAMES[(int)value] with the profile slot NaN); natively the importer dies with SIGSEGV.
+# 3. fmi2DeSerializeFMUstate checked only the magic number and the size, then fmi2SetFMUstate
+#    copied the bytes over the instance's whole state: a corrupted state (a file damaged on disk,
+#    or a state of another build of the same size) was accepted and the next calls used its fields
+#    as they were. Found by benchmarks/fuzz after the fixes above (UBSan in fmi2GetString,
+#    fmi2_glue.c: "nan is outside the range of representable values of type 'int'":
+#    PROFILE_NAMES[(int)value] with the profile slot NaN); natively the importer died with SIGSEGV.
+#    Fixed: a checksum over the saved state, and every field checked before a restored state is
+#    used (fmi2_glue.c state_problem).
 #    tests/hosts/corrupt_state.py overwrites each 8-byte slot with NaN, 1e9 and -1 in turn.
 
 @pytest.mark.parametrize("rehash", [False, True], ids=["corrupted", "crafted"])
