@@ -30,6 +30,6 @@ def export_cache(fmu_dir) -> Path:
     """Folder of the compiled export library (drc_fmu.fmi.export) that building `fmu_dir` filled.
 
     Tests that build their own pythonfmu FMUs (`drc_fmu.fmi.build.build_pythonfmu`) pass it as
-    ``cache``, so the library (about 6 s of g++) is compiled once per session.
+    ``cache``, so the library (about 1 s of cc) is compiled once per session.
     """
     return fmu_dir / ".build"

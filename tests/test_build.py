@@ -24,7 +24,7 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
             requirements = z.read("resources/requirements.txt").decode()
         model = fmu.stem
         assert f"resources/{embedded_package_name(model)}/plant/model.py" in names
-        assert not any("/fmi/export/" in n for n in names)        # C++ sources are built, not shipped
+        assert not any("/fmi/export/" in n for n in names)        # the bridge's C sources are built, not shipped
         assert "binaries/linux64/FlexibleFourBar.so" in names
         assert "numpy" in requirements and "scipy" in requirements
         assert "Caracciolo" in index and "<td>" in index
