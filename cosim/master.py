@@ -66,8 +66,8 @@ def _timed(function, totals, key=None):
 
 
 def _catch_sigint(flag: list):
-    """Make Ctrl-C set `flag` instead of raising inside whatever runs (an FMU's Python doStep
-    would turn the KeyboardInterrupt into fmi2Fatal); a second Ctrl-C raises as usual.
+    """Make Ctrl-C set `flag` instead of raising inside whatever runs (inside an FMU's Python doStep
+    it would become an FMU error, or be handed back mid-step); a second Ctrl-C raises as usual.
     Returns the previous handler, or None off the main thread (where nothing is changed)."""
     if threading.current_thread() is not threading.main_thread():
         return None

@@ -25,6 +25,10 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
         model = fmu.stem
         assert f"resources/{embedded_package_name(model)}/plant/model.py" in names
         assert not any("/fmi/export/" in n for n in names)        # the bridge's C sources are built, not shipped
+        # only what the plant needs: no controller, native FMU build or study code
+        package = f"resources/{embedded_package_name(model)}/"
+        assert not any(n.startswith(package + d) for n in names for d in ("control/", "fmi/native", "fmi/build"))
+        assert f"{package}mechanics/fourbar.py" in names and f"{package}fmi/glue.py" in names
         assert "binaries/linux64/FlexibleFourBar.so" in names
         assert "numpy" in requirements and "scipy" in requirements
         assert "Caracciolo" in index and "<td>" in index

@@ -114,12 +114,27 @@ def embedded_package_name(model: str) -> str:
     return f"drc_fmu_{model.lower()}"
 
 
+# What a pythonfmu FMU embeds of `drc_fmu`, relative to the package: the model's own layers and the
+# FMI glue, nothing of the controller, the native FMU's build or the comparison study.
+EMBEDDED = {
+    "FlexibleFourBar": ("__init__.py", "params.py", "mechanics", "plant",
+                        "fmi/__init__.py", "fmi/glue.py", "fmi/variables.py"),
+}
+
+
 def embed(model: str, script: Path, into: Path) -> tuple[Path, Path]:
-    """Copy `drc_fmu` and the FMU script into `into`, imports renamed; return (package, script)."""
+    """Copy the parts of `drc_fmu` that `model` needs (`EMBEDDED`) and its script into `into`, imports
+    renamed; return (package, script)."""
     alias = embedded_package_name(model)
     package = into / alias
-    # the bridge's C sources (drc_fmu/fmi/export) are built into the binary, not shipped
-    shutil.copytree(PACKAGE_DIR, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "export"))
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for part in EMBEDDED[model]:
+        source, target = PACKAGE_DIR / part, package / part
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if source.is_dir():
+            shutil.copytree(source, target, ignore=ignore)
+        else:
+            shutil.copy2(source, target)
     for path in [*package.rglob("*.py")]:
         path.write_text(_IMPORT.sub(rf"\1\2\3{alias}", path.read_text(encoding="utf-8")), encoding="utf-8")
     embedded_script = into / script.name
