@@ -149,4 +149,8 @@ def test_tune_is_deterministic_and_its_preset_reproduces_the_run(tmp_path):
     from cosim.study.methods import drc_parameters
 
     from_preset = design.fmu_start_values(design.parameter_set("b", **args))
-    assert from_preset == pytest.approx(design.fmu_start_values(drc_parameters(record["method"])), rel=1e-9)
+    tuned = design.fmu_start_values(drc_parameters(record["method"]))
+    assert from_preset.keys() == tuned.keys()
+    numbers = [k for k, v in tuned.items() if isinstance(v, float)]
+    assert numbers and {k: from_preset[k] for k in numbers} == pytest.approx({k: tuned[k] for k in numbers}, rel=1e-9)
+    assert {k: from_preset[k] for k in tuned if k not in numbers} == {k: v for k, v in tuned.items() if k not in numbers}
