@@ -149,13 +149,24 @@ def _forget(folder: Path, *modules: str) -> None:
     sys.path[:] = [p for p in sys.path if not p.startswith(str(folder))]
 
 
+def embedded_files(model: str) -> list[Path]:
+    """The files of `drc_fmu` that the FMU `model` embeds (`EMBEDDED`)."""
+    files = []
+    for part in EMBEDDED[model]:
+        source = PACKAGE_DIR / part
+        files += [p for p in source.rglob("*") if p.suffix in (".py", ".json")] if source.is_dir() else [source]
+    return files
+
+
 def is_stale(fmu: Path, script: Path) -> bool:
-    """True when `fmu` is missing or older than its script or any file of `drc_fmu`."""
+    """True when `fmu` is missing or older than its script, a file it embeds or the bridge's sources.
+
+    Only what goes into the FMU counts: a change to the controller or the study rebuilds nothing.
+    """
     if not fmu.exists():
         return True
     built = fmu.stat().st_mtime
-    sources = [script, *PACKAGE_DIR.rglob("*.py"), *PACKAGE_DIR.rglob("*.json"),
-               *export.SOURCES]
+    sources = [script, *embedded_files(fmu.stem), *export.SOURCES]
     return any(p.stat().st_mtime > built for p in sources)
 
 
