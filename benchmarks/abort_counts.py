@@ -8,7 +8,7 @@ Each run is a fresh process started the way a user starts it, with no workaround
 project (no ``os._exit``, no unzip-once, no preload):
 
 ``fmpy``      ``python -m fmpy simulate FlexibleFourBar.fmu --stop-time 0.2``
-``libcosim``  ``python -m cosim.libcosim_run paper_b --out X.csv`` (both FMUs of the paper scenario)
+``libcosim``  ``python -m drc_cosim.libcosim_run paper_b --out X.csv`` (both FMUs of the paper scenario)
 ``c-host``    the generic C host of ``tests/hosts`` (no Python in the program; the FMU's binary
               brings libpython in itself): 0.1 s of the plant, twice (``--cycles 2``: instantiate,
               run, free, instantiate again, the second run bit-identical to the first);
@@ -65,7 +65,7 @@ def fmpy_run(fmu: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
 
 
 def libcosim_run(fmu: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
-    return _run([sys.executable, "-m", "cosim.libcosim_run", "paper_b", "--fmu-dir", str(fmu.parent),
+    return _run([sys.executable, "-m", "drc_cosim.libcosim_run", "paper_b", "--fmu-dir", str(fmu.parent),
                  "--out", str(tmp / f"libcosim_{k}.csv")], PROJECT)
 
 

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.study.sweep import run_sweep
+from drc_fmu.study.sweep import run_sweep
 
 
 def points(n):

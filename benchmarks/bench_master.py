@@ -54,7 +54,7 @@ def minimal_loop(master, steps: int, h: float) -> float:
 
 
 def bench(name: str, experiment, steps: int) -> None:
-    from cosim.master import Master
+    from drc_cosim.master import Master
 
     m = Master(experiment, log_sink=None)
     plain = m.run()
@@ -96,8 +96,8 @@ def main(argv=None) -> int:
 
     from build_test_fmus import build
 
-    from cosim.master import ComponentSpec, Experiment
-    from cosim.scenario import load_scenario
+    from drc_cosim.master import ComponentSpec, Experiment
+    from drc_cosim.scenario import load_scenario
 
     with tempfile.TemporaryDirectory() as tmp:
         fmu = build(tmp)["CosimTestIntegrator"]
@@ -106,7 +106,7 @@ def main(argv=None) -> int:
                          [("A.y", "B.u"), ("B.y", "A.u")], h, args.steps * h, output=Path(tmp) / "loop.csv")
         bench("two test integrators", exp, args.steps)
         if args.real:
-            exp = load_scenario(ROOT / "cosim" / "scenarios" / "paper_b.toml", output_dir=tmp,
+            exp = load_scenario(ROOT / "drc_fmu" / "paper" / "scenarios" / "paper_b.toml", output_dir=tmp,
                                 fmu_dir=args.fmu_dir)
             exp.stop_time = args.steps * exp.step
             bench(f"paper wiring, DRC b ({args.fmu_dir or 'fmus/'})", exp, args.steps)

@@ -16,8 +16,8 @@ import argparse
 import sys
 import time
 
-from cosim.metrics import run_metrics
-from cosim.paper import static_strain_tables
+from drc_cosim.metrics import run_metrics
+from drc_fmu.paper.job import static_strain_tables
 from drc_fmu.closed_loop import simulate
 from drc_fmu.control.design import parameter_set
 from drc_fmu.control.motion import PAPER_MOVE

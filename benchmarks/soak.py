@@ -7,7 +7,7 @@ The paper's move is repeated back and forth (0 -> 0.7 rad, then 0.7 -> 0 rad, ..
 move every `period` seconds: the master restarts the DRC FMU for each move with fmi2Reset,
 fmi2SetupExperiment(start = now) and new q_start, q_end, t_start (= now + 0.5 s) start
 values, while the plant FMU runs on, uninterrupted, for the whole soak. Exchange is Jacobi
-at a fixed step, as in the paper scenario (cosim/scenarios/paper_b.toml supplies the FMUs'
+at a fixed step, as in the paper scenario (drc_fmu/paper/scenarios/paper_b.toml supplies the FMUs'
 start values and wiring).
 
 Printed: resident memory (VmRSS from /proc/self/status; the pythonfmu FMUs run inside
@@ -27,10 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.component import Component, print_log  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from drc_cosim.component import Component, print_log  # noqa: E402
+from drc_cosim.scenario import load_scenario  # noqa: E402
 
-SCENARIO = ROOT / "cosim" / "scenarios" / "paper_b.toml"
+SCENARIO = ROOT / "drc_fmu" / "paper" / "scenarios" / "paper_b.toml"
 
 
 def rss_mib() -> float:

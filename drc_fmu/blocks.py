@@ -19,7 +19,7 @@ python-control's ``NonlinearIOSystem`` for a co-simulation step:
 
 :func:`interconnect` couples blocks with the same connection table as a
 scenario file (``{"DRC.q_ref": "plant.q_ref", ...}``) and the same stepping
-rule as the co-simulation master (`cosim.master`), so the plain-Python closed
+rule as the co-simulation master (`drc_cosim.master`), so the plain-Python closed
 loop, the tests, the tuning and the comparison study all run one loop.
 """
 

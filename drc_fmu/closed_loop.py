@@ -4,7 +4,7 @@ A `drc_fmu.control.drc.DelayedReferenceControl` block and a
 `drc_fmu.plant.model.Plant` block coupled by the one coupling function,
 `drc_fmu.blocks.interconnect`, with the connection table of the paper's
 scenario (`CONNECTIONS`, the ``[connections]`` of
-``cosim/scenarios/paper_base.toml``; a test keeps the two equal) and the
+``drc_fmu/paper/scenarios/paper_base.toml``; a test keeps the two equal) and the
 master's Jacobi rule at a fixed step: at every communication point t_k both
 blocks read the other's outputs at t_k, then both advance to t_k + h. So a run
 here is the co-simulation of the two FMUs, number for number (tested), and is

@@ -1,4 +1,4 @@
-"""The public API as a user calls it: ``cosim.run`` on a scenario file, a bundled name or a
+"""The public API as a user calls it: ``drc_cosim.run`` on a scenario file, a bundled name or a
 table, with overrides, results in memory (and streamed to a folder), with either master.
 
 Every run here is ``isolate=True`` (a fresh child process), so the pythonfmu FMUs never load
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import cosim
-from cosim.results import read_csv
+import drc_cosim
+from drc_cosim.results import read_csv
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fmus"))
 from build_test_fmus import build as build_test_fmus  # noqa: E402
@@ -37,7 +37,7 @@ def loop(fmu: Path, **b_start) -> dict:
 
 
 def test_a_table_runs_and_returns_signals_by_name(integrator, tmp_path):
-    run = cosim.run(loop(integrator), {"stop_time": 0.5}, output=tmp_path, isolate=True)
+    run = drc_cosim.run(loop(integrator), {"stop_time": 0.5}, output=tmp_path, isolate=True)
     assert run.completed and run.master == "fmpy" and run.steps == 5
     np.testing.assert_array_equal(run.time, np.arange(6) * H)
     # Jacobi exchange of explicit Euler integrators: x_k+1 = [[1, -h], [h, 1]] x_k
@@ -54,22 +54,22 @@ def test_a_table_runs_and_returns_signals_by_name(integrator, tmp_path):
 
 
 def test_a_failed_run_says_where_and_keeps_its_rows(integrator):
-    run = cosim.run(loop(integrator, fail_time=0.45), isolate=True)
+    run = drc_cosim.run(loop(integrator, fail_time=0.45), isolate=True)
     assert not run.completed and len(run) == 6 and run.time[-1] == pytest.approx(0.5)
     assert (run.failure.component, run.failure.function, run.failure.status) == ("B", "fmi2DoStep", "discard")
-    with pytest.raises(cosim.CosimError, match=r"loop \(fmpy\) stopped at t = 0.5 s \(step 5\) in component 'B'"):
+    with pytest.raises(drc_cosim.CosimError, match=r"loop \(fmpy\) stopped at t = 0.5 s \(step 5\) in component 'B'"):
         run.raise_for_failure()
 
 
 def test_bad_input_raises_before_running(integrator):
-    with pytest.raises(cosim.CosimError, match="unknown key 'stoptime'; did you mean 'stop_time'"):
-        cosim.run(loop(integrator), {"stoptime": 2.0})
-    with pytest.raises(cosim.CosimError, match="no variable 'gian'.*Did you mean 'gain'"):
-        cosim.run(loop(integrator), assignments=["components.A.start.gian=2"])
+    with pytest.raises(drc_cosim.CosimError, match="unknown key 'stoptime'; did you mean 'stop_time'"):
+        drc_cosim.run(loop(integrator), {"stoptime": 2.0})
+    with pytest.raises(drc_cosim.CosimError, match="no variable 'gian'.*Did you mean 'gain'"):
+        drc_cosim.run(loop(integrator), assignments=["components.A.start.gian=2"])
 
 
 def test_the_paper_run_is_the_same_on_both_masters(fmu_dir):
-    runs = {m: cosim.run("paper_b", {"stop_time": 1.5}, fmu_dir=fmu_dir, master=m, isolate=True)
+    runs = {m: drc_cosim.run("paper_b", {"stop_time": 1.5}, fmu_dir=fmu_dir, master=m, isolate=True)
             for m in ("fmpy", "libcosim")}
     f, lc = runs["fmpy"], runs["libcosim"]
     assert f.completed and lc.completed and f.columns == lc.columns and len(f) == len(lc) == 1501
@@ -77,7 +77,7 @@ def test_the_paper_run_is_the_same_on_both_masters(fmu_dir):
     for name, tol in (("plant.q", 1e-7), ("DRC.tau", 1e-7), ("plant.strain_follower", 1e-8)):
         assert np.max(np.abs(f[name])) > 100 * tol
         assert np.max(np.abs(f[name] - lc[name])) <= tol, name
-    # the metrics of cosim.metrics on the results: the crank moved 10-90 % of the paper move
+    # the metrics of drc_cosim.metrics on the results: the crank moved 10-90 % of the paper move
     move = f.scenario["components"]["DRC"]["start"]
-    rise = cosim.metrics.rise_time(f.time, f["plant.q"], move["q_start"], move["q_end"])
+    rise = drc_cosim.metrics.rise_time(f.time, f["plant.q"], move["q_start"], move["q_end"])
     assert 0.2 < rise < move["t_motion"]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.results import CsvWriter, read_csv
+from drc_cosim.results import CsvWriter, read_csv
 
 pytestmark = pytest.mark.fmu  # subprocesses running FMUs
 
@@ -32,7 +32,7 @@ def pytest_examples(fmu_dir, references, artifacts, *extra) -> subprocess.Comple
 @pytest.fixture(scope="module")
 def references(fmu_dir, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("references")
-    args = ["-m", "cosim.cli", "reference", "record", EXAMPLES / "scenario.toml", "--fmu-dir", fmu_dir,
+    args = ["-m", "drc_fmu.cli", "reference", "record", EXAMPLES / "scenario.toml", "--fmu-dir", fmu_dir,
             "-o", root / "reference"]
     for signal in SIGNALS:
         args += ["--signal", signal]

@@ -8,7 +8,7 @@ import types
 
 import pytest
 
-from cosim import cli
+from drc_fmu import cli
 
 
 @pytest.mark.parametrize("assignment, message", [
@@ -40,16 +40,16 @@ def test_owner_commands_are_added_and_a_missing_module_is_skipped(monkeypatch):
     assert {"reference", "ssp", "build-drc", "tune", "compare"} <= set(sub.choices)
 
     def fake_import(name):
-        if name == "cosim.not_landed":
+        if name == "drc_cosim.not_landed":
             raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-        if name == "cosim.broken":  # exists, but imports something missing: that must surface
+        if name == "drc_cosim.broken":  # exists, but imports something missing: that must surface
             raise ModuleNotFoundError("No module named 'nonexistent_dependency'", name="nonexistent_dependency")
         return types.SimpleNamespace(add_command=lambda s: s.add_parser("fake").set_defaults(func=lambda a: 0))
 
     monkeypatch.setattr(cli.importlib, "import_module", fake_import)
-    monkeypatch.setattr(cli, "OWNER_COMMANDS", ("cosim.not_landed", "cosim.fake"))
+    monkeypatch.setattr(cli, "OWNER_COMMANDS", ("drc_cosim.not_landed", "drc_cosim.fake"))
     assert "fake" in cli.parser()._subparsers._group_actions[0].choices
-    monkeypatch.setattr(cli, "OWNER_COMMANDS", ("cosim.broken",))
+    monkeypatch.setattr(cli, "OWNER_COMMANDS", ("drc_cosim.broken",))
     with pytest.raises(ModuleNotFoundError, match="nonexistent_dependency"):
         cli.parser()
 
@@ -73,9 +73,9 @@ def test_scenario_arguments_are_shared():
 def test_a_crashed_child_process_fails_the_run_and_keeps_its_rows(tmp_path, monkeypatch):
     import subprocess
 
-    from cosim.api import _run_isolated
-    from cosim.experiment import ComponentSpec, Experiment
-    from cosim.results import CsvWriter
+    from drc_cosim.api import _run_isolated
+    from drc_cosim.experiment import ComponentSpec, Experiment
+    from drc_cosim.results import CsvWriter
 
     exp = Experiment([ComponentSpec("A", tmp_path / "A.fmu")], [], 0.1, 1.0, output=tmp_path / "run.csv", name="crash")
 

@@ -22,7 +22,7 @@ from helpers import PROJECT, driver_json
 pytestmark = pytest.mark.fmu  # builds FMUs and runs them in subprocesses
 
 PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
-SCENARIO = PROJECT / "cosim" / "scenarios" / "paper_b.toml"
+SCENARIO = PROJECT / "drc_fmu" / "paper" / "scenarios" / "paper_b.toml"
 COMPARED = ("plant.q", "DRC.tau", "plant.strain_crank", "plant.strain_follower")
 TOLERANCE = {"plant.q": 1e-7, "DRC.tau": 1e-7, "plant.strain_crank": 1e-8, "plant.strain_follower": 1e-8}
 
@@ -50,7 +50,7 @@ def test_libcosim_applies_start_values_and_rejects_bad_names(probe_fmu):
     out = driver_json("probe_runs", "start-values", str(probe_fmu))
     assert out["y"] == pytest.approx([0.0, 1.5, 3.0, 4.5, 6.0]) and out["completed"]
     assert "gian" in out["errors"][0] and "gain" in out["errors"][0]  # suggests the close match
-    assert "w has 2 elements (w[1]..w[2]), got a list of 3 values" in out["errors"][2]  # cosim.naming's check
+    assert "w has 2 elements (w[1]..w[2]), got a list of 3 values" in out["errors"][2]  # drc_cosim.naming's check
     assert len(out["errors"]) == 4 and "output to an input" in out["errors"][3]
 
 

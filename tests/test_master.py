@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.errors import CosimError, UnknownNameError
-from cosim.experiment import ComponentSpec, Experiment
-from cosim.master import Master
-from cosim.results import read_csv
+from drc_cosim.errors import CosimError, UnknownNameError
+from drc_cosim.experiment import ComponentSpec, Experiment
+from drc_cosim.master import Master
+from drc_cosim.results import read_csv
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fmus"))
 from build_test_fmus import build as build_test_fmus  # noqa: E402
@@ -56,7 +56,7 @@ def write_loop(folder: Path, fmu: Path, name: str, algorithm: str, order=("A", "
 
 
 def cli(*args, timeout=120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "drc_fmu.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -148,7 +148,7 @@ def test_error_status_from_a_python_exception_in_the_fmu(tmp_path, integrator):
 def test_ctrl_c_keeps_complete_rows(tmp_path, integrator):
     scenario = write_loop(tmp_path, integrator, "long", "jacobi", step=1e-4, stop=1e4)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(scenario), "-o", str(out), "-q"],
+    proc = subprocess.Popen([sys.executable, "-m", "drc_fmu.cli", "run", str(scenario), "-o", str(out), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     csv = out / "long.csv"
     deadline = time.time() + 60

@@ -1,4 +1,4 @@
-"""cosim.metrics on synthetic signals whose answers are known in closed form."""
+"""drc_cosim.metrics on synthetic signals whose answers are known in closed form."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim import metrics as m
+from drc_cosim import metrics as m
 
 
 def trapezoid_law(t, q0, q1, t0, T, f):

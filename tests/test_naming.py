@@ -1,10 +1,10 @@
-"""cosim.naming and cosim.errors: the one implementation of scalar names, record lists and suggestions."""
+"""drc_cosim.naming and drc_cosim.errors: the one implementation of scalar names, record lists and suggestions."""
 
 import numpy as np
 import pytest
 
-from cosim.errors import CosimError, UnknownNameError, close_matches
-from cosim.naming import expand_start, record_names, scalar_values, split_name
+from drc_cosim.errors import CosimError, UnknownNameError, close_matches
+from drc_cosim.naming import expand_start, record_names, scalar_values, split_name
 
 VARIABLES = {"gain": 1, "w[1]": 2, "w[2]": 3, "w[3]": 4, "x0": 5, "u": 6, "y": 7}
 

@@ -4,14 +4,14 @@ Each of the paper's four runs goes through the FMPy master with the built FMUs (
 the plant FMU, `fmu_dir`), and through the one coupling function (`drc_fmu.blocks.interconnect`)
 with the Python DRC (`drc_fmu.control.drc`, parameters read back from the run's resolved DRC start
 values) and the Python plant with the scenario's plant parameters. Both records go through the
-paper job's own metrics (`cosim.paper.run_metrics_of`).
+paper job's own metrics (`drc_fmu.paper.job.run_metrics_of`).
 """
 
 import numpy as np
 import pytest
 
-import cosim
-from cosim.paper import load_paper, plant_parameters, run_metrics_of, static_strain_tables
+import drc_cosim
+from drc_fmu.paper.job import load_paper, plant_parameters, run_metrics_of, static_strain_tables
 from drc_fmu.blocks import interconnect
 from drc_fmu.control.design import parameter_set
 from drc_fmu.control.drc import DelayedReferenceControl
@@ -42,7 +42,7 @@ def test_paper_summary_with_the_c_drc_fmu_equals_the_python_drc(fmu_dir):
     tables = None
     compared = 0
     for spec in job["runs"]:
-        run = cosim.run(spec["scenario"], fmu_dir=fmu_dir, isolate=True).raise_for_failure()
+        run = drc_cosim.run(spec["scenario"], fmu_dir=fmu_dir, isolate=True).raise_for_failure()
         ref = python_run(run, spec)
         np.testing.assert_allclose(run["DRC.tau"], ref["DRC.tau"], rtol=1e-9, atol=1e-12)
         tables = tables or static_strain_tables(params=plant_parameters(spec["scenario"]))

@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.metrics import dynamic_strain
-from cosim.paper import static_strain_tables
-from cosim.results import read_csv
+from drc_cosim.metrics import dynamic_strain
+from drc_fmu.paper.job import static_strain_tables
+from drc_cosim.results import read_csv
 from drc_fmu.control.motion import PAPER_MOVE
 
-SCENARIOS = Path(__file__).resolve().parents[1] / "cosim" / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[1] / "drc_fmu" / "paper" / "scenarios"
 H = 1e-3
 
 
@@ -29,7 +29,7 @@ def fmus(fmu_dir) -> Path:
 
 
 def cosim(fmus: Path, out: Path, run: str, stop: float, *extra: str) -> tuple:
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(SCENARIOS / f"paper_{run}.toml"),
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu.cli", "run", str(SCENARIOS / f"paper_{run}.toml"),
                            "-o", str(out), "--fmu-dir", str(fmus), "-q", "--set", f"stop_time={stop}", *extra],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -98,10 +98,10 @@ def test_master_equals_the_python_closed_loop(fmus, tmp_path):
 def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
     import csv
 
-    from cosim.paper import load_paper, run_metrics_of
+    from drc_fmu.paper.job import load_paper, run_metrics_of
 
     out = tmp_path / "paper"
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "paper", "-o", str(out), "--fmu-dir", str(fmus),
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu.cli", "paper", "-o", str(out), "--fmu-dir", str(fmus),
                            "--stop-time", "2.0"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     job, tables = load_paper(), static_strain_tables()
@@ -165,7 +165,7 @@ def test_tare_is_an_input_transform_of_the_drc():
 @pytest.mark.fmu
 def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
     """pythonfmu FMUs segfault when instantiated again from a fresh unzip folder in the same process;
-    the master unzips each FMU once per process (cosim.component.unzipped)."""
+    the master unzips each FMU once per process (drc_cosim.component.unzipped)."""
     from helpers import run_driver
 
     proc = run_driver("repeat_scenario", "paper_b", "--fmu-dir", str(fmus), "--out", str(tmp_path), "--times", "3",
@@ -175,8 +175,8 @@ def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
 
 
 def test_static_strain_of_the_metrics_comes_from_the_runs_plant(tmp_path):
-    from cosim.paper import plant_parameters
-    from cosim.scenario import SCENARIO_DIR
+    from drc_fmu.paper.job import plant_parameters
+    from drc_cosim.scenario import SCENARIO_DIR
 
     scenario = tmp_path / "heavier.toml"
     scenario.write_text(f'extends = "{(SCENARIO_DIR / "paper_b.toml").as_posix()}"\n'

@@ -128,8 +128,8 @@ def test_fmpy_cli_exits_0_every_time(fmu, tmp_path):
 
 
 def test_libcosim_runner_exits_0_every_time(fmu_dir, tmp_path):
-    """`python -m cosim.libcosim_run paper_b` (both FMUs) as a user runs it; 50 runs in the benchmark."""
-    codes = [subprocess.run([sys.executable, "-m", "cosim.libcosim_run", "paper_b", "--fmu-dir", str(fmu_dir),
+    """`python -m drc_cosim.libcosim_run paper_b` (both FMUs) as a user runs it; 50 runs in the benchmark."""
+    codes = [subprocess.run([sys.executable, "-m", "drc_cosim.libcosim_run", "paper_b", "--fmu-dir", str(fmu_dir),
                              "--out", str(tmp_path / f"{k}.csv")], cwd=PROJECT, capture_output=True,
                             timeout=600).returncode for k in range(2)]
     assert codes == [0, 0]

@@ -1,4 +1,4 @@
-"""cosim.plots: what the figures show (line order, legends, zoom from the move, dynamic strain)."""
+"""drc_fmu.paper.plots: what the figures show (line order, legends, zoom from the move, dynamic strain)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from matplotlib.legend import Legend
 
-from cosim.metrics import dynamic_strain, peak_abs
-from cosim.plots import fig4_crank_angle, fig5_tau_l, fig_strain, paper_figures, resolve_move, zoom_window
-from cosim.report import STRAIN_UNIT
-from cosim.results import Results
+from drc_cosim.metrics import dynamic_strain, peak_abs
+from drc_fmu.paper.plots import fig4_crank_angle, fig5_tau_l, fig_strain, paper_figures, resolve_move, zoom_window
+from drc_fmu.paper.report import STRAIN_UNIT
+from drc_cosim.results import Results
 
 SIGNALS = {"time": "time", "q": "plant.q", "q_ref": "DRC.q_ref", "tau": "DRC.tau", "l": "DRC.l",
            "gauges": {"crank": "plant.strain_crank", "follower": "plant.strain_follower"}}

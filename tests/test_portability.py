@@ -153,7 +153,7 @@ def test_drc_in_a_venv_with_only_fmpy_matches_the_python_controller(fmpy_python,
     from drc_fmu.control.drc import DelayedReferenceControl, simulate
     from drc_fmu.control.parameters import from_start_values
 
-    assert_not_importable(fmpy_python, ("drc_fmu", "cosim", "pythonfmu", "scipy"), tmp_path)
+    assert_not_importable(fmpy_python, ("drc_fmu", "drc_cosim", "pythonfmu", "scipy"), tmp_path)
     h, stop = 1e-3, 2.5
     changed = {"I_cut": 0.3, "psi": 2e-4}                  # start values away from the defaults
     write_csv(tmp_path / "strains.csv", {"time": BREAKS, "strain_crank": CRANK,
@@ -188,7 +188,7 @@ Q_REF = [0.0, 0.0, 0.1, 0.1]
 def test_plant_in_a_venv_with_its_requirements_matches_the_python_plant(plant_python, fmu_dir, tmp_path):
     from drc_fmu.plant.model import Plant
 
-    assert_not_importable(plant_python, ("drc_fmu", "cosim", "pythonfmu"), tmp_path)
+    assert_not_importable(plant_python, ("drc_fmu", "drc_cosim", "pythonfmu"), tmp_path)
     h, stop = 1e-3, 1.5
     write_csv(tmp_path / "q_ref.csv", {"time": Q_BREAKS, "q_ref": Q_REF})
     proc = run_clean(*fmpy_cli_command(plant_python, "simulate", str(fmu_dir / f"{PLANT}.fmu"), "--input-file",

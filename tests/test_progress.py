@@ -1,4 +1,4 @@
-"""cosim.progress: one redrawn line on a terminal, a few plain lines elsewhere, queues from workers."""
+"""drc_cosim.progress: one redrawn line on a terminal, a few plain lines elsewhere, queues from workers."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import re
 
 import pytest
 
-from cosim.progress import Progress, reporter
+from drc_cosim.progress import Progress, reporter
 
 
 def _run(progress: Progress, name: str, n: int = 4000, every: int = 100, stop: int | None = None) -> None:
-    """Report like cosim.master.Master.run: every `every` steps and once at the end."""
+    """Report like drc_cosim.master.Master.run: every `every` steps and once at the end."""
     last = n if stop is None else stop
     for k in range(every, last + 1, every):
         progress.update(name, k, n)

@@ -1,5 +1,5 @@
-"""Reference bands (cosim.reference, FMPy's cross-check band) and the assertion helpers of
-cosim.testing, on synthetic signals whose violations are known by construction."""
+"""Reference bands (drc_cosim.reference, FMPy's cross-check band) and the assertion helpers of
+drc_cosim.testing, on synthetic signals whose violations are known by construction."""
 
 import json
 import re
@@ -7,9 +7,9 @@ import re
 import numpy as np
 import pytest
 
-from cosim.reference import BAND, SCENARIO_JSON, compare, load_reference
-from cosim.results import CsvWriter, Results
-from cosim.testing import assert_peak_below, assert_settles, assert_within_reference, set_artifact_dir
+from drc_cosim.reference import BAND, SCENARIO_JSON, compare, load_reference
+from drc_cosim.results import CsvWriter, Results
+from drc_cosim.testing import assert_peak_below, assert_settles, assert_within_reference, set_artifact_dir
 
 T = np.linspace(0.0, 2.0, 2001)                       # 1 ms grid [s]
 STRAIN = 10e-6 * np.sin(2 * np.pi * 2.0 * T)          # +-10 ue, range 20 ue -> band +-2 ue (dy = 0.1)
@@ -18,7 +18,7 @@ Q = 0.7 * np.clip((T - 0.5) / 0.6, 0.0, 1.0)          # ramp 0 -> 0.7 rad over 0
 
 def results(strain=STRAIN, q=Q, t=T, name="synthetic"):
     res = Results(["time", "plant.strain_follower", "plant.q"], np.column_stack([t, strain, q]))
-    res.name, res.units = name, {"plant.strain_follower": "1", "plant.q": "rad"}  # as a cosim.api.Run has them
+    res.name, res.units = name, {"plant.strain_follower": "1", "plant.q": "rad"}  # as a drc_cosim.api.Run has them
     return res
 
 

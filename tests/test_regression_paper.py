@@ -7,7 +7,7 @@ architecture refactor: the four runs of the paper (inner loop alone = DRC "b" wi
 vibration measured from each run's *own* arrival of the delayed reference). This test
 recomputes it from today's code -- the plain-Python closed loop (`drc_fmu.closed_loop`), and
 the FMU path through the master -- with those definitions written out here from the
-low-level metrics (`cosim.metrics`: static_strain, dynamic_strain, peak_abs, rms,
+low-level metrics (`drc_cosim.metrics`: static_strain, dynamic_strain, peak_abs, rms,
 residual_peak, rise_time, settling_time, settle_instant), so that later changes of the
 default mesh or of the summary's metrics do not move the reference.
 """
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import metrics as m
+from drc_cosim import metrics as m
 from drc_fmu.closed_loop import simulate
 from drc_fmu.control.design import parameter_set
 from drc_fmu.control.motion import PAPER_MOVE
@@ -32,7 +32,7 @@ from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS
 from drc_fmu.plant.model import Plant
 
 DATA = Path(__file__).resolve().parent / "data" / "paper_summary_v0.1.csv"
-SCENARIOS = Path(__file__).resolve().parents[1] / "cosim" / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[1] / "drc_fmu" / "paper" / "scenarios"
 
 RUNS = {"inner": ("b", False), "drc_a": ("a", True), "drc_b": ("b", True), "drc_c": ("c", True)}
 STOP_TIME, STEP = 4.0, 1e-3     # the paper scenario of v0.1 (paper_base.toml)
@@ -61,7 +61,7 @@ def static_tables(params: FourBarParams) -> dict[str, tuple[np.ndarray, np.ndarr
 
 
 def v01_metrics(t, q, q_ref, tau, torque, strains: dict, tables: dict) -> dict[str, float]:
-    """The summary columns of v0.1 (cosim.metrics.run_metrics of that time, per run's own arrival)."""
+    """The summary columns of v0.1 (drc_cosim.metrics.run_metrics of that time, per run's own arrival)."""
     q_start, q_end, t_start = PAPER_MOVE.q_start, PAPER_MOVE.q_end, PAPER_MOVE.t_start
     arrival = m.settle_instant(t, q_ref, q_end, REACH_TOL)
     out = {"rise_time": m.rise_time(t, q, q_start, q_end),
@@ -138,7 +138,7 @@ def test_fmu_path_reproduces_the_v01_summary(fmu_dir, tmp_path, tables):
     want = baseline()
     for run in RUNS:
         scenario = SCENARIOS / f"paper_{run.removeprefix('drc_')}.toml"
-        proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario), "-o", str(tmp_path),
+        proc = subprocess.run([sys.executable, "-m", "drc_fmu.cli", "run", str(scenario), "-o", str(tmp_path),
                                "--fmu-dir", str(fmu_dir), "-q", *mesh], capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         res = read_record(tmp_path / f"{run}.csv")

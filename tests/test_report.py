@@ -1,4 +1,4 @@
-"""cosim.report: summary.csv keeps every digit in SI, summary.md prints each column to what it means."""
+"""drc_fmu.paper.report: summary.csv keeps every digit in SI, summary.md prints each column to what it means."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import csv
 
 import pytest
 
-from cosim.report import (STRAIN_UNIT, SUMMARY_COLUMNS, Column, column, format_cell, format_change,
+from drc_fmu.paper.report import (STRAIN_UNIT, SUMMARY_COLUMNS, Column, column, format_cell, format_change,
                           format_value, markdown_table, read_summary, write_summary)
 
 # The paper summary before the refactor (tests/data/paper_summary_v0.1.csv), two rows of it.
@@ -83,7 +83,7 @@ def test_write_summary_keeps_full_precision_si_in_the_csv(tmp_path):
 
 def test_a_column_added_by_another_owner_appears_in_both_tables(tmp_path, monkeypatch):
     added = Column("added_time", "added time", "s", 1.0, 3)
-    monkeypatch.setattr("cosim.report.SUMMARY_COLUMNS", [*SUMMARY_COLUMNS, added])
+    monkeypatch.setattr("drc_fmu.paper.report.SUMMARY_COLUMNS", [*SUMMARY_COLUMNS, added])
     rows = [dict(ROWS[0], added_time=0.0), dict(ROWS[1], added_time=0.15149)]
     table = write_summary(rows, tmp_path)
     assert table.splitlines()[0].endswith("| added time [s] |")

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from cosim.errors import CosimError, UnknownNameError
-from cosim.scenario import (SCENARIO_DIR, deep_merge, experiment_from_table, load_raw, load_scenario, load_table,
+from drc_cosim.errors import CosimError, UnknownNameError
+from drc_cosim.scenario import (SCENARIO_DIR, deep_merge, experiment_from_table, load_raw, load_scenario, load_table,
                             parse_assignment)
 
-from cosim.scenario import resolve_presets
+from drc_cosim.scenario import resolve_presets
 from drc_fmu.control.motion import PAPER_MOVE
 
 SCENARIOS = SCENARIO_DIR
@@ -200,7 +200,7 @@ def test_paper_presets_come_from_the_design_module():
 
 
 def test_the_paper_job_measures_the_move_its_runs_plan(tmp_path):
-    from cosim.paper import load_paper, maneuver
+    from drc_fmu.paper.job import load_paper, maneuver
 
     job = load_paper()
     assert job["maneuver"] == {k: getattr(PAPER_MOVE, k) for k in ("q_start", "q_end", "t_start", "t_motion")}

@@ -15,13 +15,13 @@ from helpers import PROJECT, driver_json
 pytestmark = pytest.mark.fmu  # builds FMUs and runs them in subprocesses
 
 PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
-SCENARIO = PROJECT / "cosim" / "scenarios" / "paper_b.toml"
+SCENARIO = PROJECT / "drc_fmu" / "paper" / "scenarios" / "paper_b.toml"
 SSV = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
 
 
 @pytest.fixture(scope="module")
 def probe_ssp(tmp_path_factory, export_cache):
-    from cosim.ssp import export
+    from drc_cosim.ssp import export
     from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR, build_pythonfmu
 
     folder = tmp_path_factory.mktemp("probe_ssp")
@@ -34,7 +34,7 @@ def probe_ssp(tmp_path_factory, export_cache):
 
 
 def test_export_is_schema_valid_and_self_contained(probe_ssp):
-    from cosim.ssp import validate
+    from drc_cosim.ssp import validate
 
     assert validate(probe_ssp) == []
     with zipfile.ZipFile(probe_ssp) as z:
@@ -47,7 +47,7 @@ def test_export_is_schema_valid_and_self_contained(probe_ssp):
 
 
 def test_validation_reports_a_broken_ssd(probe_ssp, tmp_path):
-    from cosim.ssp import validate
+    from drc_cosim.ssp import validate
 
     bad = tmp_path / "bad.ssp"
     with zipfile.ZipFile(probe_ssp) as zin, zipfile.ZipFile(bad, "w") as zout:

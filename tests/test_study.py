@@ -14,9 +14,9 @@ import json
 import numpy as np
 import pytest
 
-from cosim.study import design
-from cosim.study.runner import point_id, run_point
-from cosim.study.sweep import read_records, run_sweep
+from drc_fmu.study import design
+from drc_fmu.study.runner import point_id, run_point
+from drc_fmu.study.sweep import read_records, run_sweep
 
 pytestmark = pytest.mark.fmu   # Dask worker processes, and an FMU in the last test
 
@@ -69,7 +69,7 @@ def test_interrupted_sweep_resumes_only_the_missing_runs(tiny, tmp_path):
 
 
 def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys):
-    from cosim.study import compare
+    from drc_fmu.study import compare
 
     out, _, _ = tiny
     args = argparse.Namespace(out=str(out), study="tiny", conditions=None, scheduler=None, workers=1,
@@ -99,8 +99,8 @@ def test_study_plant_is_the_plant_fmu(fmu_dir):
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from cosim.study.loop import plant_block, run_loop
-    from cosim.study.methods import reference_block
+    from drc_fmu.study.loop import plant_block, run_loop
+    from drc_fmu.study.methods import reference_block
 
     ref, _, _ = reference_block({"family": "zv", "t_motion": 0.6})
     py = run_loop(ref, plant_block(), False, 1.5)
@@ -130,7 +130,7 @@ def test_study_plant_is_the_plant_fmu(fmu_dir):
 def test_tune_is_deterministic_and_its_preset_reproduces_the_run(tmp_path):
     from drc_fmu.control import design
 
-    from cosim.study import tune
+    from drc_fmu.study import tune
 
     grid = {"gain_scale": (0.48, 0.96), "psi": (1e-3,), "I_cut": (0.15,), "gauge_ratio": (1.0,)}
     first = tune.tune(results=tmp_path / "a.jsonl", grid=grid, rounds=1, plain=True, quiet=True)
@@ -146,7 +146,7 @@ def test_tune_is_deterministic_and_its_preset_reproduces_the_run(tmp_path):
     # the preset's arguments give the parameters of the tuned run, so `run`, `paper` and the FMU builds
     # that read a preset get exactly this controller
     args = {k: v for k, v in preset.items() if not k.startswith("_") and k != "base"}
-    from cosim.study.methods import drc_parameters
+    from drc_fmu.study.methods import drc_parameters
 
     from_preset = design.fmu_start_values(design.parameter_set("b", **args))
     tuned = design.fmu_start_values(drc_parameters(record["method"]))

@@ -9,7 +9,7 @@ from the DRC parameter declaration (`drc_fmu.control.parameters`) for the
 controller's r, n and names: ``sources/drc_config.h`` (the table the C glue
 validates against) and ``modelDescription.xml`` come from one table
 (:func:`variables`), never from a second hand-written list. The C sources
-(``drc_fmu/fmi/native/``: the law in ``drc_law.c``, its plan in ``drc_plan.c``,
+(``drc_fmu/control/native/``: the law in ``drc_law.c``, its plan in ``drc_plan.c``; ``drc_fmu/fmi/native/``:
 the FMI functions in ``fmi2_glue.c``) are compiled with the system C compiler (``cc``, C99, no
 Python at run time) into ``binaries/linux64/<modelIdentifier>.so``; any other
 tool can compile ``sources/`` for its platform (``<SourceFiles>`` in the model
@@ -32,7 +32,8 @@ from pathlib import Path
 from ..control.parameters import DRCParameters
 from . import native_description as describe
 
-NATIVE_DIR = Path(__file__).resolve().parent / "native"
+NATIVE_DIR = Path(__file__).resolve().parent / "native"          # the FMI glue
+LAW_DIR = Path(__file__).resolve().parents[1] / "control" / "native"   # the law (the controller's C twin)
 SOURCES = ("drc_law.c", "drc_plan.c", "fmi2_glue.c")
 HEADERS = ("drc_law.h", "drc_plan.h")
 DEFAULT_MODEL = "DelayedReferenceControl"
@@ -82,7 +83,7 @@ def generate(params: DRCParameters, model: str, folder: Path, description: str |
     table = describe.variables(params)
     digest = hashlib.sha256()
     for name in SOURCES + HEADERS:
-        text = (NATIVE_DIR / name).read_bytes()
+        text = ((NATIVE_DIR if name == "fmi2_glue.c" else LAW_DIR) / name).read_bytes()
         (sources / name).write_bytes(text)
         digest.update(text)
     # the GUID names this exact build (table + sources), so rebuilding the same model gives the same FMU

@@ -5,7 +5,7 @@ Run with ``pytest examples/ci`` (the drc-cosim pytest plugin comes with the pack
 the FMUs from DIR.
 """
 
-from cosim.testing import assert_peak_below, assert_settles
+from drc_cosim.testing import assert_peak_below, assert_settles
 
 SCENARIO = "scenario.toml"  # next to this file
 

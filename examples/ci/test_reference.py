@@ -6,7 +6,7 @@ Record the reference once and commit the folder (re-record when a change is inte
     drc-cosim reference record examples/ci/scenario.toml -o examples/ci/reference
 """
 
-from cosim.testing import assert_within_reference
+from drc_cosim.testing import assert_within_reference
 
 SIGNALS = ["plant.q", "plant.strain_follower", "controller.tau"]
 

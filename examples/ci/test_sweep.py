@@ -2,7 +2,7 @@
 
 import pytest
 
-from cosim.testing import assert_peak_below, assert_settles
+from drc_cosim.testing import assert_peak_below, assert_settles
 
 PAYLOADS = [0.0, 0.1, 0.2]  # payload mass at the follower tip [kg]
 

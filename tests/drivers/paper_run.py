@@ -1,12 +1,12 @@
 """Run a scenario file through one master in this (fresh) interpreter; print its record as JSON.
 
-Masters: ``fmpy`` (the project's FMPy master, `cosim.master`), ``libcosim`` (`cosim.libcosim_run`),
-``libcosim-ssp`` (export the scenario as SSP with `cosim.ssp.export`, validate it, run it in
+Masters: ``fmpy`` (the project's FMPy master, `drc_cosim.master`), ``libcosim`` (`drc_cosim.libcosim_run`),
+``libcosim-ssp`` (export the scenario as SSP with `drc_cosim.ssp.export`, validate it, run it in
 libcosim), ``fmpy-ssp`` (FMPy's own SSP runner on that exported file, with the bindings passed
-by `cosim.ssp.run_fmpy`; it records connectors only: time, DRC.q_ref, plant.strain_crank).
+by `drc_cosim.ssp.run_fmpy`; it records connectors only: time, DRC.q_ref, plant.strain_crank).
 Prints ``{"columns": [...], "data": [[t, ...], ...], "errors": [...]}`` (errors: SSP validation).
 
-    python tests/drivers/paper_run.py cosim/scenarios/paper_b.toml --fmu-dir fmus --stop 2.0 \
+    python tests/drivers/paper_run.py drc_fmu/paper/scenarios/paper_b.toml --fmu-dir fmus --stop 2.0 \
         --master libcosim --record plant.q DRC.tau
 """
 
@@ -23,12 +23,12 @@ MASTERS = ("fmpy", "libcosim", "libcosim-ssp", "fmpy-ssp")
 
 def run(scenario, fmu_dir, stop, master, record, ssp_path=None) -> dict:
     """The record of `scenario` run by `master` up to `stop` [s] (see the module docstring)."""
-    from cosim.scenario import load_scenario
+    from drc_cosim.scenario import load_scenario
 
     exp = load_scenario(scenario, fmu_dir=fmu_dir, overrides={"stop_time": stop})
     errors = []
     if master == "fmpy":
-        from cosim.master import run as run_fmpy
+        from drc_cosim.master import run as run_fmpy
 
         exp.record = list(record)
         res = run_fmpy(exp, log_sink=None)
@@ -36,20 +36,20 @@ def run(scenario, fmu_dir, stop, master, record, ssp_path=None) -> dict:
             raise RuntimeError(f"the FMPy master stopped: {res.failure}")
         columns, data = list(res.columns), np.asarray(res.data)
     elif master == "libcosim":
-        from cosim.libcosim_run import run as run_libcosim
+        from drc_cosim.libcosim_run import run as run_libcosim
 
         exp.record = list(record)
         res = run_libcosim(exp)
         columns, data = list(res.columns), np.asarray(res.data)
     elif master == "libcosim-ssp":
-        from cosim import ssp
+        from drc_cosim import ssp
 
         path = ssp.export(exp, ssp_path)
         errors = ssp.validate(path)
         res = ssp.run_libcosim(path, exp.step, record=list(record))
         columns, data = list(res.columns), np.asarray(res.data)
     else:
-        from cosim import ssp
+        from drc_cosim import ssp
 
         res = ssp.run_fmpy(ssp_path, exp.step, exp.stop_time)
         columns = ["time", "DRC.q_ref", "plant.strain_crank"]

@@ -3,7 +3,7 @@
 Commands:
 
 ``chain FMU``
-    libcosim (`cosim.libcosim_run.run`) on two probes, ``a.y -> b.u``, a with gain 2 and u 1,
+    libcosim (`drc_cosim.libcosim_run.run`) on two probes, ``a.y -> b.u``, a with gain 2 and u 1,
     h = 0.1 s, 1 s. Prints ``{"columns", "data"}``.
 ``start-values FMU``
     libcosim with start values (gain 3, u 2, w [5, 6], h = 0.25 s), then the errors that four
@@ -24,7 +24,7 @@ import sys
 
 
 def chain(fmu) -> dict:
-    from cosim.libcosim_run import run
+    from drc_cosim.libcosim_run import run
 
     res = run({"components": {"a": {"fmu": fmu, "start": {"gain": 2.0, "u": 1.0}}, "b": {"fmu": fmu}},
                "connections": {"a.y": "b.u"}, "step": 0.1, "stop_time": 1.0})
@@ -32,8 +32,8 @@ def chain(fmu) -> dict:
 
 
 def start_values(fmu) -> dict:
-    from cosim.errors import CosimError
-    from cosim.libcosim_run import LibcosimRun
+    from drc_cosim.errors import CosimError
+    from drc_cosim.libcosim_run import LibcosimRun
 
     base = {"components": {"a": {"fmu": fmu, "start": {"gain": 3.0, "u": 2.0, "w": [5.0, 6.0]}}},
             "step": 0.25, "stop_time": 1.0, "record": ["a.y"]}
@@ -52,14 +52,14 @@ def start_values(fmu) -> dict:
 
 
 def ssp_libcosim(path) -> dict:
-    from cosim import ssp
+    from drc_cosim import ssp
 
     lc = ssp.run_libcosim(path, 0.1)
     return {"lc_time": lc.time.tolist(), "lc_a": lc["a.y"].tolist()}
 
 
 def ssp_fmpy(path) -> dict:
-    from cosim import ssp
+    from drc_cosim import ssp
 
     ignored = ssp.run_fmpy(path, 0.1, 1.0, apply_bindings=False)
     bound = ssp.run_fmpy(path, 0.1, 1.0)

@@ -23,9 +23,9 @@ def main(argv=None) -> int:
     parser.add_argument("--signal", default="DRC.tau")
     args = parser.parse_args(argv)
 
-    from cosim.master import run
-    from cosim.results import read_csv
-    from cosim.scenario import load_scenario
+    from drc_cosim.master import run
+    from drc_cosim.results import read_csv
+    from drc_cosim.scenario import load_scenario
 
     finals = []
     for k in range(args.times):

@@ -1,7 +1,7 @@
 """What a co-simulation run is, independent of the master that runs it.
 
-:class:`Experiment` is built from a scenario by :mod:`cosim.scenario` and run by either
-master (:mod:`cosim.master` on FMPy, :mod:`cosim.libcosim_run` on libcosim); its checks
+:class:`Experiment` is built from a scenario by :mod:`drc_cosim.scenario` and run by either
+master (:mod:`drc_cosim.master` on FMPy, :mod:`drc_cosim.libcosim_run` on libcosim); its checks
 (step, time span, exchange order) are made here, once.
 """
 
@@ -42,7 +42,7 @@ class Experiment:
     algorithm : {"jacobi", "gauss-seidel"}
         Exchange order (``drc_fmu.blocks.ALGORITHMS``).
     record : "*" or sequence of str
-        See :func:`cosim.naming.record_names`.
+        See :func:`drc_cosim.naming.record_names`.
     output : path or None
         CSV file; None keeps the rows in memory only.
     flush_every : int

@@ -2,8 +2,8 @@
 job, the public API and the pytest plugin all call.
 
 A run writes, into its output folder, ``<output>.csv`` (streamed row by row, see
-:mod:`cosim.results`) and ``<output>.status.json``: completed or where it stopped
-(:class:`cosim.experiment.Failure`), the master, the time grid, the components' FMU files
+:mod:`drc_cosim.results`) and ``<output>.status.json``: completed or where it stopped
+(:class:`drc_cosim.experiment.Failure`), the master, the time grid, the components' FMU files
 and the wiring. A run without an output folder only keeps its rows in memory.
 """
 
@@ -18,7 +18,7 @@ from .experiment import Experiment, RunResult
 from .results import write_status
 
 MASTERS = ("fmpy", "libcosim")
-"""The two masters: the project's FMPy master (:mod:`cosim.master`) and libcosim (:mod:`cosim.libcosim_run`)."""
+"""The two masters: the project's FMPy master (:mod:`drc_cosim.master`) and libcosim (:mod:`drc_cosim.libcosim_run`)."""
 
 
 def quiet_log(component: str, status: str, category: str, message: str) -> None:
@@ -32,7 +32,7 @@ def run_experiment(exp: Experiment, master: str = "fmpy", log_sink: LogSink | No
                    debug_logging: bool = False) -> RunResult:
     """Run `exp` with `master` ("fmpy" or "libcosim"); the CSV (if ``exp.output``) streams as it goes.
 
-    Name and wiring errors raise :class:`cosim.errors.CosimError` before anything runs; a run
+    Name and wiring errors raise :class:`drc_cosim.errors.CosimError` before anything runs; a run
     stopped by an FMU or by Ctrl-C returns with ``completed = False`` and its ``failure``.
     libcosim runs Jacobi exchange only and has no per-phase timing or FMU log routing.
     """

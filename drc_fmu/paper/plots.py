@@ -8,7 +8,7 @@
   *dynamic* strain (their difference), which is what every strain metric of the summary table
   measures; the peak |dynamic strain| of each run is marked and is the table's "peak" value.
 
-Strain is plotted in :data:`cosim.report.STRAIN_UNIT` (microstrain), the unit of the tables.
+Strain is plotted in :data:`drc_fmu.paper.report.STRAIN_UNIT` (microstrain), the unit of the tables.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
-from .metrics import DEFAULT_BAND, dynamic_strain  # noqa: E402
+from drc_cosim.metrics import DEFAULT_BAND, dynamic_strain  # noqa: E402
 from .report import STRAIN_SCALE, STRAIN_UNIT  # noqa: E402
 
 COLORS = ("0.15", "tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
@@ -217,7 +217,7 @@ def paper_figures(runs: Sequence[tuple[str, object]], signals: Mapping, out: Pat
         with at least "crank" and "follower".
     static : mapping or sequence of mappings, optional
         Static gravity strain tables ``{gauge: (q_grid [rad], eps_grid [1])}`` (what
-        ``cosim.paper.static_strain_tables`` returns), one for all runs or one per run (each
+        ``drc_fmu.paper.job.static_strain_tables`` returns), one for all runs or one per run (each
         run's own plant). Without them Figs. 6-7 show total strain only, labelled so.
     move : mapping or object, optional
         The planned move (``q_start``, ``q_end`` [rad], ``t_start``, ``t_motion`` [s]), e.g. the

@@ -1,7 +1,7 @@
 """Assertions for co-simulation tests, with messages an engineer can act on.
 
 Each helper raises ``AssertionError`` whose message names the signal, the value and the
-limit in the signal's display unit (strains in µε, :mod:`cosim.display`), the time it
+limit in the signal's display unit (strains in µε, :mod:`drc_cosim.display`), the time it
 happened, and the path of a plot of the signal against the limit or the reference band::
 
     plant.strain_follower peak 12.3 µε > limit 10 µε at t = 1.07 s; plot: .../plant.strain_follower-peak.png
@@ -12,7 +12,7 @@ set by :func:`set_artifact_dir` (the pytest plugin sets it to ``--cosim-artifact
 to a fresh temporary folder.
 
 The helpers take any results with ``time``, ``[name]`` and optionally ``units`` (a
-:class:`cosim.api.Run`, or :class:`cosim.results.Results` read from a CSV).
+:class:`drc_cosim.api.Run`, or :class:`drc_cosim.results.Results` read from a CSV).
 """
 
 from __future__ import annotations
@@ -181,7 +181,7 @@ def assert_within_reference(res, folder: Path | str, signals: Iterable[str] | No
                             **band) -> None:
     """Every signal of the reference in `folder` (or `signals`) stays in its tolerance band.
 
-    The band is FMPy's cross-check band (:mod:`cosim.reference`); ``num``, ``dx``, ``dy``
+    The band is FMPy's cross-check band (:mod:`drc_cosim.reference`); ``num``, ``dx``, ``dy``
     override the reference's settings. The message lists each signal that left the band
     with where and how far, and the plot of each.
     """

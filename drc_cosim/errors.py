@@ -1,4 +1,4 @@
-"""The errors of ``cosim``, and the one "did you mean" helper every name check uses."""
+"""The errors of ``drc_cosim``, and the one "did you mean" helper every name check uses."""
 
 from __future__ import annotations
 

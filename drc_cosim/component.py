@@ -146,7 +146,7 @@ class Component:
         return [v.name for v in self.md.modelVariables if v.causality in causalities]
 
     def scalar_start(self, start: Mapping[str, object]) -> dict[str, object]:
-        """`start` with vectors expanded to scalars (see :mod:`cosim.naming`), each value type-checked."""
+        """`start` with vectors expanded to scalars (see :mod:`drc_cosim.naming`), each value type-checked."""
         scalars = expand_start(start, self.variables, self.name)
         return {name: self._coerce(self.variable(name), value) for name, value in scalars.items()}
 

@@ -14,7 +14,7 @@ bad input (unknown file, key, component, variable, a value of the wrong type), 1
 Ctrl-C stopped a run (its rows up to the last communication point are kept).
 
 This module only parses arguments and calls: runs go through the public API
-(:func:`cosim.api.run`), tables through :mod:`cosim.scenario`.
+(:func:`drc_cosim.api.run`), tables through :mod:`drc_cosim.scenario`.
 """
 
 from __future__ import annotations
@@ -25,15 +25,15 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import CosimError
+from drc_cosim.errors import CosimError
 
 EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 1, 2, 130  # 130 = 128 + SIGINT, the shell's convention
 
 # Commands defined by their owners' modules (contract: ``add_command(subparsers) -> None``).
 # A module that has not landed yet is skipped -- only when that module itself is missing, so an
 # import error inside an existing module still surfaces.
-OWNER_COMMANDS = ("cosim.reference", "cosim.ssp", "drc_fmu.fmi.native_build", "cosim.study.tune",
-                  "cosim.study.compare")
+OWNER_COMMANDS = ("drc_cosim.reference", "drc_cosim.ssp", "drc_fmu.fmi.native_build", "drc_fmu.study.tune",
+                  "drc_fmu.study.compare")
 
 
 def cmd_build(args) -> int:
@@ -56,7 +56,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _algorithms() -> tuple[str, ...]:
-    from .experiment import ALGORITHMS
+    from drc_cosim.experiment import ALGORITHMS
 
     return ALGORITHMS
 
@@ -67,7 +67,7 @@ def scenario_overrides(args) -> dict | None:
 
 
 def cmd_run(args) -> int:
-    from .api import run
+    from drc_cosim.api import run
 
     res = run(args.scenario, scenario_overrides(args), assignments=args.set,
               output=args.output or Path("out") / _default_folder(args), fmu_dir=args.fmu_dir, master=args.master,
@@ -84,13 +84,13 @@ def cmd_run(args) -> int:
 
 
 def _default_folder(args) -> str:
-    from .scenario import load_table
+    from drc_cosim.scenario import load_table
 
     return load_table(args.scenario, None, args.set).get("name") or Path(args.scenario).stem
 
 
 def cmd_show(args) -> int:
-    from .scenario import describe, experiment_from_table, load_table
+    from drc_cosim.scenario import describe, experiment_from_table, load_table
 
     exp = experiment_from_table(load_table(args.scenario, scenario_overrides(args), args.set),
                                 args.output or "out", args.fmu_dir)
@@ -99,14 +99,14 @@ def cmd_show(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .paper import run_paper
+    from drc_fmu.paper.job import run_paper
 
     return run_paper(out=Path(args.output), jobs=args.jobs, fmu_dir=args.fmu_dir, stop_time=args.stop_time,
                      build=not args.no_build)
 
 
 def cmd_eigen(args) -> int:
-    from .eigen import eigen_report
+    from drc_fmu.paper.eigen import eigen_report
 
     print(eigen_report())
     return 0
@@ -124,7 +124,7 @@ def _owner_commands(sub) -> None:
 
 
 def parser() -> argparse.ArgumentParser:
-    from .runner import MASTERS
+    from drc_cosim.runner import MASTERS
 
     p = argparse.ArgumentParser(prog="drc-cosim", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)

@@ -51,7 +51,8 @@ from pathlib import Path
 from .errors import CosimError, UnknownNameError, close_matches, suggest
 from .experiment import ComponentSpec, Experiment
 
-SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+# bundled scenarios: the paper application's (to become a provider hook, so this library names no application)
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "drc_fmu" / "paper" / "scenarios"
 """The bundled scenarios (``drc-cosim run paper_b`` finds ``paper_b.toml`` here)."""
 
 
@@ -108,7 +109,7 @@ def deep_merge(base: Mapping, override: Mapping) -> dict:
 
 
 def scenario_path(text: str | Path) -> Path:
-    """A scenario file given as a path, or as a bundled name (with or without .toml) in cosim/scenarios."""
+    """A scenario file given as a path, or as a bundled name (with or without .toml) in drc_fmu/paper/scenarios."""
     path = Path(text)
     if path.exists():
         return path
@@ -143,7 +144,7 @@ def check_table(table: Mapping, where: str = "scenario") -> None:
     """Raise CosimError for an unknown key (with a suggestion) or a value of the wrong type (naming its key).
 
     Checks the scenario keys and the component keys; start values are the FMU's to check
-    (by :class:`cosim.master.Master`, against its modelDescription).
+    (by :class:`drc_cosim.master.Master`, against its modelDescription).
     """
     prefix = f"{where}: "
     for key, value in table.items():

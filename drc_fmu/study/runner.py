@@ -1,7 +1,7 @@
 """One point of the study: a method under a condition -> its metrics.
 
 Every run: the paper's move (0 -> 0.7 rad from t = 0.5 s), 1 ms Jacobi coupling, nonlinear
-plant, `STOP_TIME` s. Metrics (`cosim.metrics.comparison_metrics`), the same for every run:
+plant, `STOP_TIME` s. Metrics (`drc_cosim.metrics.comparison_metrics`), the same for every run:
 
 - peak |dynamic strain| per gauge from the planned start t_start on;
 - residual: peak and RMS |dynamic strain| over ONE fixed window [`WINDOW_START`, `STOP_TIME`]
@@ -53,7 +53,7 @@ def point_id(method: dict, condition: str) -> str:
 
 @lru_cache(maxsize=None)
 def _static_tables(condition_name: str):
-    from cosim.paper import static_strain_tables
+    from drc_fmu.paper.job import static_strain_tables
 
     return static_strain_tables(params=CONDITIONS[condition_name].four_bar_params())
 
@@ -64,7 +64,7 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
     A run that fails (the plant's Newton iterations diverge, a DRC stall) is a record with
     ``"error"`` set and NaN metrics, never an exception: a sweep goes on.
     """
-    from cosim.metrics import comparison_metrics
+    from drc_cosim.metrics import comparison_metrics
 
     cond = CONDITIONS[condition] if isinstance(condition, str) else condition
     record = {"id": point_id(method, cond.name), "condition": cond.name, "method": method,
@@ -77,7 +77,7 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
                        gauge_transform=cond.gauge_transform(), planner=planner)
         tables = _static_tables(cond.name) if isinstance(condition, str) else None
         if tables is None:
-            from cosim.paper import static_strain_tables
+            from drc_fmu.paper.job import static_strain_tables
 
             tables = static_strain_tables(params=cond.four_bar_params())
         move = paper_move()
@@ -89,7 +89,7 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
         # peak from the planned start: a pre-move kick (condition initial_vibration) is the same for
         # every method and is not what the methods are judged on (elsewhere the rest before the
         # start is static equilibrium, dynamic strain 0, so this changes nothing)
-        from cosim.metrics import dynamic_strain
+        from drc_cosim.metrics import dynamic_strain
 
         moving = res["time"] >= move.t_start
         for g in GAUGES:

@@ -1,6 +1,6 @@
 """drc-cosim's co-simulation package: run FMU scenarios, measure them, test them in CI.
 
-The public API (everything else in ``cosim`` is internal and may change):
+The public API (everything else in ``drc_cosim`` is internal and may change):
 
 ``run(scenario, overrides=None, *, assignments=(), output=None, fmu_dir=None, master="fmpy", ...)``
     Run a scenario -- a TOML file, the name of a bundled one (``"paper_b"``) or a table
@@ -13,30 +13,30 @@ The public API (everything else in ``cosim`` is internal and may change):
 ``read_results(path)``
     A results CSV written by a run (or a reference) as :class:`Results` (same access).
 ``metrics``
-    The metrics of :mod:`cosim.metrics` (``peak_abs``, ``rms``, ``rise_time``,
+    The metrics of :mod:`drc_cosim.metrics` (``peak_abs``, ``rms``, ``rise_time``,
     ``settling_time``, ``settle_instant``, ``residual_peak``, ``dynamic_strain``, ...),
     functions of numpy arrays: ``metrics.rise_time(run.time, run["plant.q"], q_start, q_end)``.
 ``record_reference(scenario, folder, ...)``, ``compare_reference(run, folder, ...)``
     Keep a run as a reference; compare a run with it in FMPy's cross-check tolerance band
-    (:mod:`cosim.reference`).
-:mod:`cosim.testing`
+    (:mod:`drc_cosim.reference`).
+:mod:`drc_cosim.testing`
     Assertion helpers (``assert_peak_below``, ``assert_settles``, ``assert_within_reference``);
-    the pytest plugin (:mod:`cosim.pytest_plugin`) provides fixtures and options.
+    the pytest plugin (:mod:`drc_cosim.pytest_plugin`) provides fixtures and options.
 
 Example::
 
-    import cosim
+    import drc_cosim
 
-    run = cosim.run("paper_b", {"stop_time": 2.0})
-    peak = cosim.metrics.peak_abs(run["plant.strain_follower"])      # [1]
+    run = drc_cosim.run("paper_b", {"stop_time": 2.0})
+    peak = drc_cosim.metrics.peak_abs(run["plant.strain_follower"])      # [1]
     t_peak = run.time[abs(run["plant.strain_follower"]).argmax()]     # [s]
     move = run.scenario["components"]["DRC"]["start"]                 # the resolved preset
-    rise = cosim.metrics.rise_time(run.time, run["plant.q"], move["q_start"], move["q_end"])  # [s]
+    rise = drc_cosim.metrics.rise_time(run.time, run["plant.q"], move["q_start"], move["q_end"])  # [s]
 """
 
 import importlib
 
-# name -> (module, attribute); imported on first use (PEP 562), so that ``import cosim`` -- and
+# name -> (module, attribute); imported on first use (PEP 562), so that ``import drc_cosim`` -- and
 # the pytest plugin, which every pytest session of an environment with drc-cosim loads -- stays cheap
 _EXPORTS = {
     "run": ("api", "run"), "Run": ("api", "Run"), "Failure": ("experiment", "Failure"),

@@ -1,13 +1,16 @@
 """How a signal's value is written in a message an engineer reads (test failures, reference reports).
 
-One rule, the tables' and figures' (:mod:`cosim.report`): a strain (an FMU variable of unit
-"1" whose name says strain) is shown in microstrain, :data:`cosim.report.STRAIN_UNIT`; an
+One rule, also the paper tables' and figures': a strain (an FMU variable of unit
+"1" whose name says strain) is shown in microstrain, :data:`STRAIN_UNIT`; an
 angle of unit "rad" in rad; everything else in its FMU unit. Four significant digits.
 """
 
 from __future__ import annotations
 
-from .report import STRAIN_SCALE, STRAIN_UNIT
+STRAIN_UNIT = "µε"
+"""How strain is written in every message, table and figure: microstrain."""
+STRAIN_SCALE = 1e6
+"""Strain [1] -> :data:`STRAIN_UNIT`."""
 
 __all__ = ["display_unit", "quantity", "parse_unit"]
 

@@ -1,12 +1,12 @@
 """Many independent runs on Dask, written as they arrive, resumable.
 
-Every point ``(method, condition)`` is one task (`cosim.study.runner.run_point`), scheduled on a
+Every point ``(method, condition)`` is one task (`drc_fmu.study.runner.run_point`), scheduled on a
 `dask.distributed` cluster: a ``LocalCluster`` with one single-threaded worker process per
 local core by default (the plant is pure Python: threads would share one GIL), or an existing
 cluster with ``scheduler="tcp://host:8786"``. Each finished record is appended to a JSON-lines
 file and flushed at once, so an interrupted sweep loses only the runs in flight; run the same
 sweep again with the same file and only the missing points run (matched by
-`cosim.study.runner.point_id`).
+`drc_fmu.study.runner.point_id`).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: i
     Parameters
     ----------
     points : iterable of (dict, str)
-        Methods (`cosim.study.methods`) and condition names.
+        Methods (`drc_fmu.study.methods`) and condition names.
     results : Path
         JSON-lines file, appended to (created if missing).
     scheduler : str, optional
@@ -55,7 +55,7 @@ def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: i
     workers : int, optional
         LocalCluster worker processes (default: the number of cores).
     stop_time : float, optional
-        Run length [s] (default `cosim.study.runner.STOP_TIME`).
+        Run length [s] (default `drc_fmu.study.runner.STOP_TIME`).
     plain : bool
         Run in this process, without Dask (the baseline of benchmarks/bench_dask.py).
     client : dask.distributed.Client, optional
@@ -74,7 +74,7 @@ def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: i
     say(f"sweep: {len(wanted)} runs, {len(done)} already in {results}, {len(todo)} to run")
     if not todo:
         return [done[i] for i in wanted]
-    from cosim.progress import Progress
+    from drc_cosim.progress import Progress
 
     progress = Progress(["sweep"], **({"tty": False, "plain_every": None} if quiet else {}))
     t0 = time.perf_counter()

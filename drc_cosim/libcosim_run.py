@@ -5,14 +5,14 @@ and calls them in-process, so pythonfmu FMUs run exactly as they ship. Its fixed
 algorithm steps every FMU from t_k to t_k+1 and only then transfers outputs to inputs:
 that is Jacobi exchange, the same as the FMPy master's default (``algorithm = "jacobi"``).
 
-What comes in is the same :class:`cosim.experiment.Experiment` the FMPy master runs (or a
-scenario file, bundled name or table, through :func:`cosim.scenario.as_experiment`); what
-comes out is the same :class:`cosim.experiment.RunResult`, with the same column names
-("time", "comp.var", in the same order: :func:`cosim.naming.record_names` on the
+What comes in is the same :class:`drc_cosim.experiment.Experiment` the FMPy master runs (or a
+scenario file, bundled name or table, through :func:`drc_cosim.scenario.as_experiment`); what
+comes out is the same :class:`drc_cosim.experiment.RunResult`, with the same column names
+("time", "comp.var", in the same order: :func:`drc_cosim.naming.record_names` on the
 modelDescription) and row k at t_k = start_time + k * step, so the two masters' results
 can be compared column by column.
 
-    python -m cosim.libcosim_run scenario.toml --out run.csv
+    python -m drc_cosim.libcosim_run scenario.toml --out run.csv
 
 Time in libcosim is an integer number of nanoseconds: the step must be a whole number of ns.
 """
@@ -42,7 +42,7 @@ class NotSupportedError(CosimError):
 
 
 def _libcosim():
-    """The libcosimpy classes, imported late so that `cosim` imports without libcosim installed."""
+    """The libcosimpy classes, imported late so that `drc_cosim` imports without libcosim installed."""
     from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -70,7 +70,7 @@ class LibcosimRun:
     Parameters
     ----------
     experiment : Experiment, path, bundled scenario name or scenario table
-        See :func:`cosim.scenario.as_experiment`. Only Jacobi exchange exists in libcosim's
+        See :func:`drc_cosim.scenario.as_experiment`. Only Jacobi exchange exists in libcosim's
         fixed-step algorithm.
     log_level : str
         libcosim's own log threshold ("warning" keeps FMU and library chatter off stderr).
@@ -133,7 +133,7 @@ class LibcosimRun:
 
     # -- set-up --------------------------------------------------------------------------------
     def set_initial(self, comp: str, name: str, value) -> None:
-        """Start value of scalar parameter or input `name` (vectors: :func:`cosim.naming.expand_start`)."""
+        """Start value of scalar parameter or input `name` (vectors: :func:`drc_cosim.naming.expand_start`)."""
         index, var = self.variable(f"{comp}.{name}")
         C = self.lc.Causality
         if var.causality not in (C.PARAMETER.value, C.INPUT.value):
@@ -236,7 +236,7 @@ class LibcosimRun:
 
 def run(experiment, output: Path | str | None = None, log_level: str = "warning",
         fmu_dir: Path | str | None = None) -> Results:
-    """Set up `experiment` in libcosim, run it, return its rows as :class:`cosim.results.Results`.
+    """Set up `experiment` in libcosim, run it, return its rows as :class:`drc_cosim.results.Results`.
 
     A run that stops early raises CosimError (use :class:`LibcosimRun` for the partial rows).
     """
@@ -247,8 +247,8 @@ def run(experiment, output: Path | str | None = None, log_level: str = "warning"
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m cosim.libcosim_run", description=__doc__.splitlines()[0])
-    parser.add_argument("scenario", help="scenario .toml (a path, or a file name in cosim/scenarios)")
+    parser = argparse.ArgumentParser(prog="python -m drc_cosim.libcosim_run", description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", help="scenario .toml (a path, or a file name in drc_fmu/paper/scenarios)")
     parser.add_argument("--out", default=None, help="results CSV")
     parser.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
     args = parser.parse_args(argv)

@@ -166,7 +166,7 @@ def add_command(subparsers) -> None:
 if __name__ == "__main__":
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m cosim.study.tune")
+    parser = argparse.ArgumentParser(prog="python -m drc_fmu.study.tune")
     sub = parser.add_subparsers(required=True)
     add_command(sub)
     ns = parser.parse_args(["tune", *sys.argv[1:]])

@@ -2,7 +2,7 @@
 
 A reference is a folder::
 
-    reference.csv     the recorded signals, "time" first (cosim.results format, exact round trip)
+    reference.csv     the recorded signals, "time" first (drc_cosim.results format, exact round trip)
     scenario.json     the fully resolved scenario it ran (presets expanded, FMU paths), the master,
                       the signals' FMU units and the band settings
     fmus.json         per component: the FMU's GUID, model name, version, generation tool and
@@ -15,7 +15,7 @@ sample of the new run outside it. The defaults are FMPy's (num 1000, dx 21, dy 0
 reference may record other settings, and a comparison may override them.
 
 For each signal that leaves its band the report says where it first left, where it was
-farthest out and by how much (in the signal's display unit, :mod:`cosim.display`), and a
+farthest out and by how much (in the signal's display unit, :mod:`drc_cosim.display`), and a
 PNG shows the reference, the band, the new signal and the samples outside.
 
     drc-cosim reference record SCENARIO -o DIR [--set ...] [--master libcosim]
@@ -74,7 +74,7 @@ def record(scenario, folder: Path | str, overrides: Mapping | None = None, *, as
     Parameters
     ----------
     scenario, overrides, assignments, fmu_dir, master
-        As for :func:`cosim.api.run`.
+        As for :func:`drc_cosim.api.run`.
     signals : iterable of str, optional
         The signals to keep (default: every recorded one).
     band : mapping, optional
@@ -200,7 +200,7 @@ def _fmu_changes(res, fmus: Mapping) -> list[str]:
 
 def compare(res, folder: Path | str, signals: Iterable[str] | None = None, *, plot_dir: Path | str | None = None,
             **band) -> Comparison:
-    """Compare results `res` (a :class:`cosim.api.Run` or :class:`cosim.results.Results`) with the reference in `folder`.
+    """Compare results `res` (a :class:`drc_cosim.api.Run` or :class:`drc_cosim.results.Results`) with the reference in `folder`.
 
     Parameters
     ----------
@@ -283,8 +283,8 @@ def plot_band(v: Violation, t, y, t_ref, y_ref, t_band, y_min, y_max, i_out, fol
 # -- command line: drc-cosim reference {record,compare} -----------------------------------------
 
 def add_command(subparsers) -> None:
-    """Add ``drc-cosim reference {record,compare}`` (contract of :mod:`cosim.cli`)."""
-    from .cli import add_scenario_arguments
+    """Add ``drc-cosim reference {record,compare}`` (contract of :mod:`drc_fmu.cli`)."""
+    from drc_fmu.cli import add_scenario_arguments
     from .runner import MASTERS
 
     ref = subparsers.add_parser("reference", help="record a run as a reference; compare a run against one")
@@ -308,7 +308,7 @@ def add_command(subparsers) -> None:
 
 
 def _cli_record(args) -> int:
-    from .cli import scenario_overrides
+    from drc_fmu.cli import scenario_overrides
 
     folder = record(args.scenario, args.output, scenario_overrides(args), assignments=args.set,
                     fmu_dir=args.fmu_dir, master=args.master, signals=args.signal)
@@ -318,7 +318,7 @@ def _cli_record(args) -> int:
 
 def _cli_compare(args) -> int:
     from .api import run
-    from .cli import EXIT_FAILED, EXIT_INTERRUPTED, scenario_overrides
+    from drc_fmu.cli import EXIT_FAILED, EXIT_INTERRUPTED, scenario_overrides
 
     res = run(args.scenario, scenario_overrides(args), assignments=args.set, fmu_dir=args.fmu_dir,
               master=args.master)

@@ -3,7 +3,7 @@
 Fixtures
 --------
 ``cosim_run``
-    ``cosim_run(scenario, overrides=None, **run_options) -> cosim.api.Run``: runs a scenario
+    ``cosim_run(scenario, overrides=None, **run_options) -> drc_cosim.api.Run``: runs a scenario
     (a file -- relative paths are tried next to the test file first --, a bundled name, or a
     table) once per test session and caches it, keyed by the scenario, the overrides and
     the options; later calls with the same arguments get the same results. A run that
@@ -23,16 +23,16 @@ Options
     Take every component's FMU (by file name) from DIR (e.g. freshly built ones in CI).
 ``--cosim-artifacts=DIR``
     Where runs stream their CSV and status, and failing assertions write their plots
-    (default: ``cosim`` under pytest's temporary folder); upload it from CI.
+    (default: ``drc_cosim`` under pytest's temporary folder); upload it from CI.
 ``--cosim-reference-root=DIR``
     Look up reference folders by name under DIR instead of next to the test files.
 ``--cosim-isolate``
-    Run each scenario in a fresh child process (``cosim.api.run(isolate=True)``, about a
+    Run each scenario in a fresh child process (``drc_cosim.api.run(isolate=True)``, about a
     second more per run): an FMU that crashes its process then fails its tests, not the
     whole session. Off by default: the project's FMUs run any number of times, with either
     master, in one process.
 
-The assertion helpers are :mod:`cosim.testing`.
+The assertion helpers are :mod:`drc_cosim.testing`.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def _resolve(scenario, test_dir: Path):
 def cosim_run(request, pytestconfig, cosim_master, cosim_artifacts):
     """``cosim_run(scenario, overrides=None, **options) -> Run``, each distinct run once per session.
 
-    Options are those of :func:`cosim.api.run` (``fmu_dir`` and ``master`` default to the
+    Options are those of :func:`drc_cosim.api.run` (``fmu_dir`` and ``master`` default to the
     command-line options). A run that does not complete fails the test.
     """
     cache = pytestconfig.stash[_CACHE_KEY]

@@ -1,4 +1,4 @@
-"""The public Python API of ``cosim`` (re-exported by the package; see its docstring).
+"""The public Python API of ``drc_cosim`` (re-exported by the package; see its docstring).
 
 :func:`run` runs a scenario (a file, a bundled name or a table) with overrides and returns
 a :class:`Run`: every recorded signal by name as a numpy array, with time, plus where the
@@ -73,7 +73,7 @@ class Run(Results):
         return self._units
 
     def raise_for_failure(self) -> Run:
-        """Raise :class:`cosim.errors.CosimError` with the failure text if the run stopped early; else return self."""
+        """Raise :class:`drc_cosim.errors.CosimError` with the failure text if the run stopped early; else return self."""
         if not self.completed:
             raise CosimError(f"{self.name} ({self.master}) {self.failure}")
         return self
@@ -118,7 +118,7 @@ def run(scenario, overrides: Mapping | None = None, *, assignments: Iterable[str
         The project's FMPy master (both exchange orders, per-phase timing) or libcosim
         (Jacobi only).
     progress : bool or callable
-        True: a progress line on standard error (:mod:`cosim.progress`); or ``f(k, n)``.
+        True: a progress line on standard error (:mod:`drc_cosim.progress`); or ``f(k, n)``.
     log : {"warnings", "all", "none"}
         Which FMU log messages reach standard error (FMPy master).
     timing, debug_logging : bool
@@ -205,7 +205,7 @@ def _run_isolated(exp: Experiment, master: str, log: str) -> RunResult:
     with tempfile.TemporaryDirectory(prefix="cosim_run_") as tmp:
         job, answer = Path(tmp) / "job.pickle", Path(tmp) / "result.pickle"
         job.write_bytes(pickle.dumps((exp, master, log)))
-        code = f"from cosim.api import _child_main; _child_main({str(job)!r}, {str(answer)!r})"
+        code = f"from drc_cosim.api import _child_main; _child_main({str(job)!r}, {str(answer)!r})"
         proc = subprocess.run([sys.executable, "-c", code])
         if proc.returncode == 0 and answer.is_file():
             return pickle.loads(answer.read_bytes())

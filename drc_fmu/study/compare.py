@@ -1,6 +1,6 @@
 """``drc-cosim compare``: DRC against the time-matched open-loop alternatives, under model error.
 
-Runs the study's sweep (`cosim.study.design`: every point a Dask task, resumable from
+Runs the study's sweep (`drc_fmu.study.design`: every point a Dask task, resumable from
 ``<out>/runs.jsonl``), then writes into ``<out>``:
 
 - ``pareto_<condition>.png``: peak and residual dynamic strain vs added time, one front per
@@ -173,7 +173,7 @@ def add_command(subparsers) -> None:
 if __name__ == "__main__":
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m cosim.study.compare")
+    parser = argparse.ArgumentParser(prog="python -m drc_fmu.study.compare")
     sub = parser.add_subparsers(required=True)
     add_command(sub)
     ns = parser.parse_args(["compare", *sys.argv[1:]])

@@ -23,10 +23,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-STRAIN_UNIT = "µε"
-"""Microstrain (1e-6 m/m), the one spelling of the strain unit in tables, figures and README."""
-STRAIN_SCALE = 1e6
-"""Strain [1] -> :data:`STRAIN_UNIT`."""
+from drc_cosim.display import STRAIN_SCALE, STRAIN_UNIT  # noqa: F401 - one home: the library's display rule
 
 
 @dataclass(frozen=True)
@@ -55,7 +52,7 @@ def _strain(key: str, title: str) -> Column:
 SUMMARY_COLUMNS: list[Column] = [
     _strain("peak_crank", "peak dyn. crank"),
     _strain("peak_follower", "peak dyn. follower"),
-    # residual vibration over ONE window for all runs (cosim.metrics.comparison_metrics); the per-run
+    # residual vibration over ONE window for all runs (drc_cosim.metrics.comparison_metrics); the per-run
     # residual from each run's own arrival (residual_crank, ...) flatters the slower run: summary.csv only
     _strain("residual_common_crank", "residual crank, common window"),
     _strain("residual_common_follower", "residual follower, common window"),

@@ -19,9 +19,9 @@ Runners, and a caveat found by reading and running FMPy 0.3.32:
   every connection at 0.0 instead of the source's initial output. :func:`run_fmpy` passes the
   bindings as that ``parameter_set``, so the exported parameters do reach the FMUs there too.
 
-    drc-cosim ssp export paper_b paper_b.ssp           # or python -m cosim.ssp export ...
-    python -m cosim.ssp validate paper_b.ssp
-    python -m cosim.ssp run paper_b.ssp --step 0.001 --out run.csv
+    drc-cosim ssp export paper_b paper_b.ssp           # or python -m drc_cosim.ssp export ...
+    python -m drc_cosim.ssp validate paper_b.ssp
+    python -m drc_cosim.ssp run paper_b.ssp --step 0.001 --out run.csv
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ def export(experiment, path: Path | str, name: str | None = None, fmu_dir: Path 
     """Write `experiment` (an Experiment, a scenario file, bundled name or table) as the .ssp archive `path`.
 
     `name` names the system (default: the experiment's name); `fmu_dir` as in
-    :func:`cosim.scenario.as_experiment`.
+    :func:`drc_cosim.scenario.as_experiment`.
     """
     experiment = as_experiment(experiment, fmu_dir)
     name = name or experiment.name or "system"
@@ -185,7 +185,7 @@ def validate(path: Path | str) -> list[str]:
 
 def run_libcosim(path: Path | str, step: float, stop_time: float | None = None,
                  record: list[str] | None = None):
-    """Run the .ssp in libcosim with a fixed `step` [s]; returns a :class:`cosim.results.Results`.
+    """Run the .ssp in libcosim with a fixed `step` [s]; returns a :class:`drc_cosim.results.Results`.
 
     libcosim reads the .ssd (components, connections, parameter bindings) itself. `record`
     lists "comp.var" names; default: every connector of every component that is an output.
@@ -279,7 +279,7 @@ def add_command(subparsers) -> None:
     ssp = subparsers.add_parser("ssp", help="SSP 1.0: export a scenario, validate an .ssp, run it in libcosim")
     sub = ssp.add_subparsers(dest="ssp_command", required=True)
     p = sub.add_parser("export", help="write a scenario (with its FMUs) as an .ssp archive")
-    p.add_argument("scenario", help="scenario .toml (a path, or a file name in cosim/scenarios)")
+    p.add_argument("scenario", help="scenario .toml (a path, or a file name in drc_fmu/paper/scenarios)")
     p.add_argument("out", help="output .ssp file")
     p.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
     p.set_defaults(func=_cli_export)
@@ -295,7 +295,7 @@ def add_command(subparsers) -> None:
 
 
 def main(argv=None) -> int:
-    """``python -m cosim.ssp {export,validate,run} ...``"""
+    """``python -m drc_cosim.ssp {export,validate,run} ...``"""
     parser = argparse.ArgumentParser(prog="python -m cosim", description=__doc__.splitlines()[0])
     add_command(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["ssp", *(sys.argv[1:] if argv is None else argv)])

@@ -1,12 +1,12 @@
 """The paper job: section 4 of Caracciolo, Richiedei, Trevisani (2018) end to end.
 
 ``drc-cosim paper -o out/paper`` builds missing or stale FMUs, runs the four scenarios of
-``cosim/scenarios/paper.toml`` (inner loop alone, DRC "a", "b", "c") in parallel
+``drc_fmu/paper/scenarios/paper.toml`` (inner loop alone, DRC "a", "b", "c") in parallel
 processes (spawned fresh, which also keeps the pythonfmu interpreters apart), and writes
 into one folder: a CSV and status JSON per run, Figs. 4-7 as PNG, ``summary.csv`` and
-``summary.md`` with the metrics of :mod:`cosim.metrics`, and ``eigenvalues.md`` (Table 2).
+``summary.md`` with the metrics of :mod:`drc_cosim.metrics`, and ``eigenvalues.md`` (Table 2).
 
-This is the one module of ``cosim`` that knows the four-bar: it reads the static strain
+This is the one module of ``drc_cosim`` that knows the four-bar: it reads the static strain
 curve from ``drc_fmu.mechanics.fourbar``. The maneuver the metrics measure (q_start, q_end,
 t_start) is read from each run's resolved DRC start values (its preset, then the DRC FMU's
 own defaults, which are ``drc_fmu.control.motion.PAPER_MOVE``), never written here.
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .progress import Progress, reporter
+from drc_cosim.progress import Progress, reporter
 from .report import write_summary
-from .runner import run_table
-from .scenario import SCENARIO_DIR, load_raw, resolve_presets
+from drc_cosim.runner import run_table
+from drc_cosim.scenario import SCENARIO_DIR, load_raw, resolve_presets
 
 PAPER_FILE = SCENARIO_DIR / "paper.toml"
 GAUGE_INDEX = {"crank": 0, "follower": 1, "coupler": 2}  # order of FourBar.strains
@@ -136,8 +136,8 @@ def _run_one(name: str, scenario: str, out: str, fmu_dir, stop_time) -> dict:
 
 def preflight(job: dict, out: Path, fmu_dir=None) -> None:
     """Resolve every run here (files, components, variables) so a bad name fails before any process starts."""
-    from .master import Master
-    from .scenario import experiment_from_table
+    from drc_cosim.master import Master
+    from drc_cosim.scenario import experiment_from_table
 
     for run in job["runs"]:
         Master(experiment_from_table(load_raw(run["scenario"]), out, fmu_dir), log_sink=None)
@@ -171,7 +171,7 @@ def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -
 
 
 def run_signals(res, job: dict, tables: dict) -> dict:
-    """One run's signals as :func:`cosim.metrics.comparison_metrics` takes them (the job's column names)."""
+    """One run's signals as :func:`drc_cosim.metrics.comparison_metrics` takes them (the job's column names)."""
     sig = job["signals"]
     return {"t": res[sig.get("time", "time")], "q": res[sig["q"]], "q_ref": res[sig["q_ref"]],
             "tau": res[sig["tau"]], "torque": res[sig["torque"]] if "torque" in sig else None,
@@ -179,8 +179,8 @@ def run_signals(res, job: dict, tables: dict) -> dict:
 
 
 def run_metrics_of(res, job: dict, tables: dict, move: dict | None = None) -> dict:
-    """Per-run metrics of one results table (:func:`cosim.metrics.run_metrics`; residual from its own arrival)."""
-    from .metrics import run_metrics
+    """Per-run metrics of one results table (:func:`drc_cosim.metrics.run_metrics`; residual from its own arrival)."""
+    from drc_cosim.metrics import run_metrics
 
     move = job["maneuver"] if move is None else move
     sig = run_signals(res, job, tables)
@@ -193,12 +193,12 @@ def comparison_rows(measured: list[dict], job: dict) -> list[dict]:
     """Metrics of all runs of the job, the residual over ONE window for all of them.
 
     The window starts at the latest arrival in the settling band among the runs compared
-    (`cosim.metrics.common_window_start`): measured from each run's own arrival, a run that
+    (`drc_cosim.metrics.common_window_start`): measured from each run's own arrival, a run that
     arrives late is measured after more of its vibration has decayed, which flatters the
     slower method (the inner loop's residual is 61 µε from its own arrival, 34 µε from DRC
     "a"'s). Added time = arrival minus the planned end, so a delay is paid for in the table.
     """
-    from .metrics import comparison_metrics
+    from drc_cosim.metrics import comparison_metrics
 
     move = job["maneuver"]
     return comparison_metrics(measured, q_start=move["q_start"], q_end=move["q_end"], t_start=move["t_start"],
@@ -209,7 +209,7 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
               job_file: Path | str = PAPER_FILE) -> int:
     """Build, run the four runs, write metrics, figures and eigenvalues; print the summary; return exit code."""
     from .plots import paper_figures
-    from .results import read_csv
+    from drc_cosim.results import read_csv
 
     t_begin = time.perf_counter()
     out = Path(out)
