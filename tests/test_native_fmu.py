@@ -148,11 +148,12 @@ def test_model_description_a_tool_chain_reads(fmu, unzipped):
     assert {names[int(i) - 1] for i in initial["q_ref"]} == {"q_start", "q_end", "t_start", "t_motion",
                                                                "profile", "accel_fraction"}
     # a source FMU: the C files listed, no Python anywhere
-    assert [f.get("name") for f in root.find("CoSimulation/SourceFiles")] == ["drc_law.c", "drc_plan.c", "fmi2_glue.c"]
+    assert [f.get("name") for f in root.find("CoSimulation/SourceFiles")] == ["fmi2_core.c", "model.c", "drc_law.c",
+                                                                               "drc_plan.c"]
     with zipfile.ZipFile(fmu) as z:
         files = z.namelist()
-    assert {"sources/drc_law.c", "sources/drc_plan.c", "sources/fmi2_glue.c", "sources/drc_config.h",
-            "sources/drc_law.h", "sources/drc_plan.h",
+    assert {"sources/drc_law.c", "sources/drc_plan.c", "sources/fmi2_core.c", "sources/model.c",
+            "sources/model.h", "sources/fmu_config.h", "sources/drc_config.h", "sources/drc_law.h", "sources/drc_plan.h",
             "binaries/linux64/DelayedReferenceControl.so", "documentation/index.html"} <= set(files)
     assert not any(f.endswith(".py") for f in files)
     ldd = subprocess.run(["ldd", f"{unzipped}/binaries/linux64/DelayedReferenceControl.so"],

@@ -107,9 +107,9 @@ def test_drc_fmu_carries_c_sources_and_a_binary_without_python(fmu_dir, tmp_path
         names = set(z.namelist())
         md = ET.fromstring(z.read("modelDescription.xml"))
         z.extractall(tmp_path)
-    assert {f"binaries/linux64/{DRC}.so", "documentation/index.html", "sources/fmi2_glue.c"} <= names
+    assert {f"binaries/linux64/{DRC}.so", "documentation/index.html", "sources/fmi2_core.c"} <= names
     sources = {Path(n).name for n in names if n.startswith("sources/")}
-    assert {s for s in sources if s.endswith(".c")} >= {"fmi2_glue.c", "drc_law.c"}
+    assert {s for s in sources if s.endswith(".c")} >= {"fmi2_core.c", "model.c", "drc_law.c"}
     # no Python anywhere, no resources to unpack, nothing to install
     assert not any(n.endswith((".py", ".pyc")) or n.startswith("resources/") for n in names), sorted(names)
     assert md.find("CoSimulation").get("needsExecutionTool") == "false"

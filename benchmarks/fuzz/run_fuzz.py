@@ -56,11 +56,11 @@ def model_facts(fmu_dir: Path) -> dict:
     """GUID, model identifier, source files and value-reference count of an unzipped FMU."""
     root = ET.parse(fmu_dir / "modelDescription.xml").getroot()
     cosim = root.find("CoSimulation")
-    sources = [f.get("name") for f in drc_cosim.iter("File")] if cosim is not None else []
+    sources = [f.get("name") for f in cosim.iter("File")] if cosim is not None else []
     if not sources:
         raise SystemExit(f"{fmu_dir}: no <SourceFiles> in <CoSimulation>: not a source FMU")
     vrs = [int(v.get("valueReference")) for v in root.iter("ScalarVariable")]
-    return {"guid": root.get("guid"), "model_identifier": drc_cosim.get("modelIdentifier"),
+    return {"guid": root.get("guid"), "model_identifier": cosim.get("modelIdentifier"),
             "sources": sources, "n_vr": max(vrs) + 1 if vrs else 1}
 
 

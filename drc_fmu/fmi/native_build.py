@@ -6,14 +6,17 @@
 
 The FMU's variables, value references, start values and ranges are generated
 from the DRC parameter declaration (`drc_fmu.control.parameters`) for the
-controller's r, n and names: ``sources/drc_config.h`` (the table the C glue
-validates against) and ``modelDescription.xml`` come from one table
-(:func:`variables`), never from a second hand-written list. The C sources
-(``drc_fmu/control/native/``: the law in ``drc_law.c``, its plan in ``drc_plan.c``; ``drc_fmu/fmi/native/``:
-the FMI functions in ``fmi2_glue.c``) are compiled with the system C compiler (``cc``, C99, no
-Python at run time) into ``binaries/linux64/<modelIdentifier>.so``; any other
-tool can compile ``sources/`` for its platform (``<SourceFiles>`` in the model
-description, the FMI headers from the tool).
+controller's r, n and names: ``sources/fmu_config.h`` (the table the C core
+validates against and the binding of each variable to the law's struct field of
+the same name), ``sources/drc_config.h`` (r, n, plan mode) and
+``modelDescription.xml`` come from one table (`drc_fmu.fmi.description`), never
+from a second hand-written list. The C sources (``drc_fmu/fmi/core/``: the FMI
+functions in ``fmi2_core.c``; ``drc_fmu/fmi/drc/model.c``: the DRC backend;
+``drc_fmu/control/native/``: the law in ``drc_law.c``, its plan in ``drc_plan.c``)
+are compiled with the system C compiler (``cc``, C99, no Python at run time) into
+``binaries/linux64/<modelIdentifier>.so``; any other tool can compile ``sources/``
+for its platform (``<SourceFiles>`` in the model description, the FMI headers from
+the tool).
 """
 
 from __future__ import annotations
@@ -30,12 +33,21 @@ import zipfile
 from pathlib import Path
 
 from ..control.parameters import DRCParameters
-from . import native_description as describe
+from . import description as describe
 
-NATIVE_DIR = Path(__file__).resolve().parent / "native"          # the FMI glue
-LAW_DIR = Path(__file__).resolve().parents[1] / "control" / "native"   # the law (the controller's C twin)
-SOURCES = ("drc_law.c", "drc_plan.c", "fmi2_glue.c")
-HEADERS = ("drc_law.h", "drc_plan.h")
+FMI_DIR = Path(__file__).resolve().parent
+LAW_DIR = FMI_DIR.parent / "control" / "native"   # the law (the controller's C twin)
+SOURCE_PATHS = {                                   # name in sources/ -> file in the package
+    "fmi2_core.c": FMI_DIR / "core" / "fmi2_core.c",
+    "model.c": FMI_DIR / "drc" / "model.c",
+    "drc_law.c": LAW_DIR / "drc_law.c",
+    "drc_plan.c": LAW_DIR / "drc_plan.c",
+    "model.h": FMI_DIR / "core" / "model.h",
+    "drc_law.h": LAW_DIR / "drc_law.h",
+    "drc_plan.h": LAW_DIR / "drc_plan.h",
+}
+SOURCES = tuple(name for name in SOURCE_PATHS if name.endswith(".c"))
+HEADERS = tuple(name for name in SOURCE_PATHS if name.endswith(".h"))
 DEFAULT_MODEL = "DelayedReferenceControl"
 PROJECT_FMUS = Path(__file__).resolve().parents[2] / "fmus"
 
@@ -80,21 +92,23 @@ def generate(params: DRCParameters, model: str, folder: Path, description: str |
     """Write the unzipped FMU except its binary into `folder`; return its GUID."""
     sources = folder / "sources"
     sources.mkdir(parents=True, exist_ok=True)
-    table = describe.variables(params)
     digest = hashlib.sha256()
-    for name in SOURCES + HEADERS:
-        text = ((NATIVE_DIR if name == "fmi2_glue.c" else LAW_DIR) / name).read_bytes()
+    for name, path in SOURCE_PATHS.items():
+        text = path.read_bytes()
         (sources / name).write_bytes(text)
         digest.update(text)
     # the GUID names this exact build (table + sources), so rebuilding the same model gives the same FMU
-    digest.update(describe.config_header(params, model, "", table).encode())
+    law_config = describe.drc_config_header(params, model)
+    digest.update(law_config.encode())
+    digest.update(describe.config_header(describe.drc_spec(params, model, "", description, SOURCES)).encode())
     guid = "{" + str(describe.uuid_of(digest.digest())) + "}"
-    (sources / "drc_config.h").write_text(describe.config_header(params, model, guid, table))
-    (folder / "modelDescription.xml").write_bytes(
-        describe.model_description(params, model, guid, table, description, SOURCES))
+    spec = describe.drc_spec(params, model, guid, description, SOURCES)
+    (sources / "drc_config.h").write_text(law_config)
+    (sources / "fmu_config.h").write_text(describe.config_header(spec))
+    (folder / "modelDescription.xml").write_bytes(describe.model_description(spec))
     docs = folder / "documentation"
     docs.mkdir(exist_ok=True)
-    (docs / "index.html").write_text(describe.documentation_html(params, model, table, description))
+    (docs / "index.html").write_text(describe.documentation_html(spec, describe.DRC_REQUIREMENTS_HTML))
     return guid
 
 

@@ -93,7 +93,7 @@ def read_model(fmu_dir: Path) -> Model:
         typed = next(iter(sv))
         variables[sv.get("name")] = Variable(sv.get("name"), int(sv.get("valueReference")),
                                              typed.tag, sv.get("causality", "local"))
-    return Model(fmu_dir, drc_cosim.get("modelIdentifier"), root.get("guid"), variables)
+    return Model(fmu_dir, cosim.get("modelIdentifier"), root.get("guid"), variables)
 
 
 def compile_host(tmp_path: Path, cc: str = "gcc", flags: Sequence[str] = ()) -> Path:

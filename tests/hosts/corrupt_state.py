@@ -20,7 +20,7 @@ import sys
 
 
 def fnv1a(data: bytes) -> int:
-    """The FMU's state checksum (FNV-1a, 64 bit; drc_fmu/fmi/native/fmi2_glue.c)."""
+    """The FMU's state checksum (FNV-1a, 64 bit; drc_fmu/fmi/core/fmi2_core.c)."""
     h = 14695981039346656037
     for b in data:
         h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF

@@ -164,9 +164,9 @@ void drc_init(DrcLaw *law, const DrcParams *p, double t0)
 #endif
 }
 
-int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q_plan,
-             const double *qd_plan, DrcOutputs *out, char *msg, size_t len)
+int drc_step(DrcLaw *law, double t, double h, const DrcInputs *in, DrcOutputs *out, char *msg, size_t len)
 {
+    const double *eps = in->strain;
     double w[DRC_R], latched[DRC_R], held[DRC_R], tau, x_end;
     double saved_tau = law->tau, saved_latched[DRC_R], saved_held[DRC_R];
     int64_t n, m, saved_n = law->n;
@@ -178,10 +178,7 @@ int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q
                  "must not go backwards", t, drc_history_latest(law));
         return 1;
     }
-    drc_history_append(law, t, q_plan, qd_plan, &undo);
-#else
-    (void)q_plan;
-    (void)qd_plan;
+    drc_history_append(law, t, in->q_plan, in->qd_plan, &undo);
 #endif
     memcpy(saved_latched, law->latched, sizeof saved_latched);
     memcpy(saved_held, law->held, sizeof saved_held);

@@ -36,6 +36,15 @@ typedef struct {
     double sample_period;          /* s */
 } DrcParams;
 
+/* The controller's inputs over one communication step (FMU inputs, held over the step). */
+typedef struct {
+    double strain[DRC_N];          /* gauge strains [1] */
+#if DRC_PLAN_INPUT
+    double q_plan[DRC_R];          /* rad: the planner's position at the step's start */
+    double qd_plan[DRC_R];         /* rad/s: its velocity */
+#endif
+} DrcInputs;
+
 /* One joint of the built-in plan: constants of its motion law. */
 typedef struct {
     double q_start, q_end, dq, a, vmax, amax;   /* the law's shape constants */
@@ -68,7 +77,12 @@ typedef struct {
 #endif
 } DrcLaw;
 
-/* Cross-parameter checks (each scalar's range is checked by the FMI glue from the
+/* The FMU's variables bind to the fields of DrcParams, DrcInputs and DrcOutputs of the same
+ * name (FMU names: k_<gauge> -> k[j], A_dir[i,j] -> A_dir[i-1][j-1], q_start_<actuator> ->
+ * q_start[i], strain_<gauge> -> strain[j], ...; drc_fmu/fmi/description.py generates the table),
+ * so a declared parameter, input or output needs a field here and nothing else.
+ *
+ * Cross-parameter checks (each scalar's range is checked by the FMI core from the
  * generated table): C symmetric positive semi-definite; a built-in plan that moves.
  * Returns 0, or 1 with a message in msg. */
 int drc_check(const DrcParams *p, char *msg, size_t len);
@@ -82,11 +96,9 @@ typedef struct {
     double tau, l;
 } DrcOutputs;
 
-/* Advance from t by h [s] with the inputs of this step: eps[n] strains; planner mode
- * q_plan[r], qd_plan[r] (else NULL); the outputs at the end into *out. Returns 0, or 1
- * with a message and the state unchanged. */
-int drc_step(DrcLaw *law, double t, double h, const double *eps, const double *q_plan,
-             const double *qd_plan, DrcOutputs *out, char *msg, size_t len);
+/* Advance from t by h [s] with the inputs of this step; the outputs at the end into *out.
+ * Returns 0, or 1 with a message and the state unchanged. */
+int drc_step(DrcLaw *law, double t, double h, const DrcInputs *in, DrcOutputs *out, char *msg, size_t len);
 
 /* Outputs at the latest sample instant. Returns 0, or 1 with a message. */
 int drc_outputs(const DrcLaw *law, DrcOutputs *out, char *msg, size_t len);
