@@ -241,3 +241,32 @@ def test_the_readme_replay_of_the_arm_strains(example_fmu, tmp_path):
     for i, name in enumerate(c.outputs):
         np.testing.assert_allclose(got[name], ref[:, i], rtol=1e-12, atol=1e-300, err_msg=name)
     assert np.max(np.abs(got["tau"])) > 1e-3
+
+
+def test_every_declared_scalar_is_bound_to_the_law_field_of_its_name():
+    """The generated binding: each FMU variable -> the same-named field of DrcParams/DrcInputs/DrcOutputs,
+    so a new declared parameter needs only its field in drc_law.h (the C compiler then checks the name)."""
+    import dataclasses
+
+    from drc_fmu.control.parameters import DRCParameters
+    from drc_fmu.fmi import description
+    from drc_fmu.params import spec
+
+    @dataclasses.dataclass
+    class WithExtra(DRCParameters):
+        strain_bias_gain: float = spec(0.5, low=0.0, description="a parameter a new law could declare")
+
+    params = WithExtra(gauges=("root", "mid", "tip"), actuators=("shoulder", "elbow"), gains=(1.0, 2.0, 3.0),
+                       A_dir=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], C=[[1.0, 0.0], [0.0, 1.0]],
+                       q_start=(0.0, 0.0), q_end=(1.0, 1.0))
+    header = description.config_header(description.drc_spec(params, "X", "{g}"))
+    bindings = header.split("#define FMU_BINDINGS(B)")[1]
+    table = description.drc_variables(params)
+    assert f"B({len(table) - 1}, DrcParams, strain_bias_gain)" in bindings
+    by_name = {v.param.name: v for v in table}
+    for name, line in (("strain_mid", "DrcInputs, strain[1]"), ("q_ref_elbow", "DrcOutputs, q_ref[1]"),
+                       ("tau", "DrcOutputs, tau)"), ("k_tip", "DrcParams, k[2]"),
+                       ("A_dir[2,3]", "DrcParams, A_dir[1][2]"), ("C[1,2]", "DrcParams, C[0][1]"),
+                       ("q_start_elbow", "DrcParams, q_start[1]"), ("profile", "DrcParams, profile)")):
+        assert f"B({by_name[name].vr}, {line}" in bindings, name
+    assert bindings.count("B(") == len(table)
