@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import CosimError, UnknownNameError, suggest
 
-__all__ = ["split_name", "scalar_values", "expand_start", "record_names"]
+__all__ = ["split_name", "connection_pairs", "wire", "scalar_values", "expand_start", "record_names"]
 
 
 def split_name(ref: str) -> tuple[str, str]:
@@ -30,6 +30,78 @@ def split_name(ref: str) -> tuple[str, str]:
     if not dot or not comp or not var:
         raise CosimError(f"{ref!r} is not of the form 'component.variable'")
     return comp, var
+
+
+def connection_pairs(connections) -> list[tuple[str, str]]:
+    """``[(source, target), ...]`` from a connection table.
+
+    `connections` is a scenario's ``[connections]`` mapping ``"comp.output" -> "comp.input"``
+    (or a list of inputs: one output may drive several), or already a sequence of pairs.
+    """
+    if isinstance(connections, Mapping):
+        pairs = []
+        for src, dsts in connections.items():
+            for dst in [dsts] if isinstance(dsts, str) else dsts:
+                pairs.append((src, dst))
+        return pairs
+    return [(src, dst) for src, dst in connections]
+
+
+def wire(connections, outputs: Mapping[str, Sequence[str]], inputs: Mapping[str, Sequence[str]],
+         extra: Sequence[tuple[str, str]] = ()) -> dict[tuple[str, str], tuple[str, str] | str]:
+    """Check a connection table against the components' signals; map each driven input to its source.
+
+    The one wiring check of the package: Python blocks, FMUs and linear blocks all go through
+    it, so a misspelt name gets the same message everywhere.
+
+    Parameters
+    ----------
+    connections : mapping or sequence of pairs
+        See :func:`connection_pairs`.
+    outputs, inputs : mapping
+        Component name -> its output (input) signal names.
+    extra : sequence of (target, what)
+        Inputs driven by something else than a connection (an exogenous signal), checked
+        the same way; their source is the string `what`.
+
+    Returns
+    -------
+    dict
+        ``(comp, input) -> (comp, output)`` for every connected input, ``-> what`` for `extra`.
+
+    Raises
+    ------
+    UnknownNameError
+        A component or signal that does not exist (with suggestions).
+    CosimError
+        An input driven twice.
+    """
+    sources: dict[tuple[str, str], tuple[str, str] | str] = {}
+
+    def check(ref: str, table: Mapping[str, Sequence[str]], kind: str, what: str) -> tuple[str, str]:
+        comp, var = split_name(ref)
+        if comp not in table:
+            raise UnknownNameError(f"{what} {ref!r}: no component {comp!r}." + suggest(comp, table, "components"))
+        if var not in table[comp]:
+            raise UnknownNameError(f"{what} {ref!r}: {comp} has no {kind} {var!r}."
+                                   + suggest(var, table[comp], f"{kind}s of {comp}"))
+        return comp, var
+
+    def drive(target: tuple[str, str], source, what: str) -> None:
+        if target in sources:
+            first = sources[target]
+            first = ".".join(first) if isinstance(first, tuple) else first
+            raise CosimError(f"{what}: input {'.'.join(target)} is driven twice ({first} and "
+                             f"{'.'.join(source) if isinstance(source, tuple) else source})")
+        sources[target] = source
+
+    for src, dst in connection_pairs(connections):
+        what = f"connection {src} -> {dst}"
+        source = check(src, outputs, "output", what)
+        drive(check(dst, inputs, "input", what), source, what)
+    for dst, what in extra:
+        drive(check(dst, inputs, "input", what), what, what)
+    return sources
 
 
 def _is_vector(value) -> bool:
