@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drc_fmu.blocks import ALGORITHMS  # the one list of exchange orders (the Python coupling uses it too)
+from .blocks import ALGORITHMS  # the one list of exchange orders (the Python coupling uses it too)
 
 __all__ = ["ALGORITHMS", "ComponentSpec", "Experiment", "Failure", "RunResult"]
 
@@ -40,7 +40,7 @@ class Experiment:
     step, stop_time, start_time : float
         Communication step and time span [s]; the span is a whole number of steps.
     algorithm : {"jacobi", "gauss-seidel"}
-        Exchange order (``drc_fmu.blocks.ALGORITHMS``).
+        Exchange order (``drc_cosim.blocks.ALGORITHMS``).
     record : "*" or sequence of str
         See :func:`drc_cosim.naming.record_names`.
     output : path or None

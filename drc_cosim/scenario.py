@@ -74,7 +74,7 @@ TOP_KEYS = {
     "extends": (_record, "a file name or a list of file names"),
     "step": (lambda v: _number(v) and v > 0, "a number > 0 [s]"),
     "start_time": (_number, "a number [s]"), "stop_time": (_number, "a number [s]"),
-    "algorithm": (_text, "a string"),  # its values are checked by Experiment (drc_fmu.blocks.ALGORITHMS)
+    "algorithm": (_text, "a string"),  # its values are checked by Experiment (drc_cosim.blocks.ALGORITHMS)
     "record": (_record, "\"*\" or a list of \"component.variable\" names"),
     "output": (_text, "a file name"),
     "flush_every": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1, "an integer >= 1"),

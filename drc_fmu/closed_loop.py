@@ -2,7 +2,7 @@
 
 A `drc_fmu.control.drc.DelayedReferenceControl` block and a
 `drc_fmu.plant.model.Plant` block coupled by the one coupling function,
-`drc_fmu.blocks.interconnect`, with the connection table of the paper's
+`drc_cosim.blocks.interconnect`, with the connection table of the paper's
 scenario (`CONNECTIONS`, the ``[connections]`` of
 ``drc_fmu/paper/scenarios/paper_base.toml``; a test keeps the two equal) and the
 master's Jacobi rule at a fixed step: at every communication point t_k both
@@ -20,7 +20,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .blocks import interconnect
+from drc_cosim.blocks import interconnect
 from .control.drc import DelayedReferenceControl
 from .plant.model import Plant
 
@@ -66,7 +66,7 @@ def simulate(drc_params, plant: Plant | None = None, stop_time: float = 4.0, h: 
         Feed the DRC the strains minus their values at rest (`tare_transforms`) instead
         of the raw strains, which carry the static gravity strain.
     algorithm, exogenous, record
-        As `drc_fmu.blocks.interconnect` (e.g. ``exogenous=
+        As `drc_cosim.blocks.interconnect` (e.g. ``exogenous=
         {"plant.torque_disturbance": f}``).
     transform : mapping, optional
         More input transforms (a gauge bias, noise); with `tare` the

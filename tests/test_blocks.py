@@ -1,4 +1,4 @@
-"""The block interface and the one coupling function (drc_fmu.blocks), and the plant as a block."""
+"""The block interface and the one coupling function (drc_cosim.blocks), and the plant as a block."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from drc_fmu.blocks import Block, interconnect
+from drc_cosim.blocks import Block, interconnect
 from drc_fmu.plant.model import INPUTS, OUTPUTS, Plant, simulate
 
 

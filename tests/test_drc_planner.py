@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from drc_fmu.blocks import interconnect
+from drc_cosim.blocks import interconnect
 from drc_fmu.control.design import parameter_set
 from drc_fmu.control.drc import DelayedReferenceControl, PlanHistoryError
 from drc_fmu.control.motion import PAPER_MOVE, MotionLaw, MoveSequence

@@ -17,7 +17,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from drc_fmu.blocks import interconnect
+from drc_cosim.blocks import interconnect
 from drc_fmu.control.drc import DelayedReferenceControl
 from drc_fmu.control.model_file import load_model
 from drc_fmu.control.parameters import start_values
@@ -124,7 +124,7 @@ def test_npz_model_files_give_the_same_controller(tmp_path):
 
 # ------------------------------------------------------------ closed loop
 class FmuBlock:
-    """An FMU in the `drc_fmu.blocks` interface, through FMPy's FMU2Slave (what a master does)."""
+    """An FMU in the `drc_cosim.blocks` interface, through FMPy's FMU2Slave (what a master does)."""
 
     def __init__(self, fmu, unzipped, start=None):
         self.md = read_model_description(str(fmu))

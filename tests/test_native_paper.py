@@ -1,7 +1,7 @@
 """The paper's summary table with the C DRC FMU equals the one with the Python DRC on the same plant, to 1e-9.
 
 Each of the paper's four runs goes through the FMPy master with the built FMUs (the C DRC FMU and
-the plant FMU, `fmu_dir`), and through the one coupling function (`drc_fmu.blocks.interconnect`)
+the plant FMU, `fmu_dir`), and through the one coupling function (`drc_cosim.blocks.interconnect`)
 with the Python DRC (`drc_fmu.control.drc`, parameters read back from the run's resolved DRC start
 values) and the Python plant with the scenario's plant parameters. Both records go through the
 paper job's own metrics (`drc_fmu.paper.job.run_metrics_of`).
@@ -12,7 +12,7 @@ import pytest
 
 import drc_cosim
 from drc_fmu.paper.job import load_paper, plant_parameters, run_metrics_of, static_strain_tables
-from drc_fmu.blocks import interconnect
+from drc_cosim.blocks import interconnect
 from drc_fmu.control.design import parameter_set
 from drc_fmu.control.drc import DelayedReferenceControl
 from drc_fmu.control.parameters import from_start_values

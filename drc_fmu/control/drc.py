@@ -97,7 +97,7 @@ def tau_bound(a, m2, psi, I_cut, strain_max, beta_max=math.inf):
 
 
 class DelayedReferenceControl:
-    """The DRC outer loop as a digital controller and a `drc_fmu.blocks.Block`.
+    """The DRC outer loop as a digital controller and a `drc_cosim.blocks.Block`.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Open-loop reference planners as Blocks (`drc_fmu.blocks.Block`): the DRC's alternatives.
+"""Open-loop reference planners as Blocks (`drc_cosim.blocks.Block`): the DRC's alternatives.
 
 Every planner here is a digital reference generator with the DRC's own
 outputs and timing, so that it drops into the same `interconnect` loop in the

@@ -1,8 +1,8 @@
 """The whole plant as a Python object: four-bar model + digital servo + integrator.
 
 `Plant` is what the FMU wraps and what tests and analyses drive directly; it
-is a block of `drc_fmu.blocks` (inputs ``q_ref``, ``torque_disturbance``;
-outputs by name, as the plant FMU), so `drc_fmu.blocks.interconnect` couples
+is a block of `drc_cosim.blocks` (inputs ``q_ref``, ``torque_disturbance``;
+outputs by name, as the plant FMU), so `drc_cosim.blocks.interconnect` couples
 it with the controller. Its own options (model, q0, q_e, integration_step)
 are declared once in `PlantOptions`. Two fidelity levels share the servo and
 the outputs:
@@ -101,7 +101,7 @@ def _finite(name: str, value) -> float:
 
 
 class Plant:
-    """Flexible four-bar driven by the P-PI servo, stepped in time: a `drc_fmu.blocks.Block`.
+    """Flexible four-bar driven by the P-PI servo, stepped in time: a `drc_cosim.blocks.Block`.
 
     Block inputs `INPUTS` (``q_ref`` [rad], ``torque_disturbance`` [N.m]),
     outputs `OUTPUTS` by name, as the plant FMU. An input left out of a

@@ -1,4 +1,4 @@
-"""One closed-loop run of the study: reference Block + plant Block on `drc_fmu.blocks.interconnect`.
+"""One closed-loop run of the study: reference Block + plant Block on `drc_cosim.blocks.interconnect`.
 
 The coupling is the co-simulation master's (Jacobi, 1 ms communication step), so a study run
 is the paper job's run with another reference generator. The plant is the nonlinear ERLS
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from drc_fmu.blocks import interconnect
+from drc_cosim.blocks import interconnect
 
 PLANT_SIGNALS = ("q", "strain_crank", "strain_follower", "motor_torque")
 REFERENCE_SIGNALS = ("q_ref", "tau")

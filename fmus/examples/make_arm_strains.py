@@ -1,7 +1,7 @@
 """The toy plant of fmus/examples/two_axis_arm.json, and a strain record to replay through its DRC FMU.
 
 `ToyArm` is the made-up two-axis arm that the model file describes under `_plant` (a
-`drc_fmu.blocks.Block`): two servoed joints, three lightly damped modes, three gauges.
+`drc_cosim.blocks.Block`): two servoed joints, three lightly damped modes, three gauges.
 Running this file writes fmus/examples/two_axis_arm_strains.csv: the three gauges while the arm
 makes the file's move with no DRC, starting with a modal deflection (columns time, strain_root,
 strain_mid, strain_tip), for
@@ -71,7 +71,7 @@ class ToyArm:
 def main(path=Path(__file__).with_name("two_axis_arm_strains.csv")):
     import dataclasses
 
-    from drc_fmu.blocks import interconnect
+    from drc_cosim.blocks import interconnect
     from drc_fmu.control.drc import DelayedReferenceControl
     from drc_fmu.control.model_file import load_model
 
