@@ -19,10 +19,10 @@ PROBE = PROJECT / "tests" / "glue" / "glue_probe.py"
 
 @pytest.fixture(scope="module")
 def probe_fmu(tmp_path_factory, export_cache):
-    from drc_fmu.fmi.build import BUILD_OPTIONS, PACKAGE_DIR, build_pythonfmu
+    from drc_fmu.fmi.build import build_python_fmu
 
     out = tmp_path_factory.mktemp("probe") / "GlueProbe.fmu"
-    return build_pythonfmu(PROBE, out, cache=export_cache, project_files=[PACKAGE_DIR], **BUILD_OPTIONS)
+    return build_python_fmu(PROBE, out, cache=export_cache)
 
 
 def drive(fmu, scenario):
@@ -45,23 +45,24 @@ def test_probe_validates_and_declares_units(probe_fmu):
 def test_bad_values_are_rejected_logged_and_refuse_the_next_step(probe_fmu):
     out = drive(probe_fmu, "bad_values")
     status, messages = out["step_before_init"]
-    assert status == 3 and "before initialization" in messages[0]
+    assert status == 3 and "fmi2DoStep: not allowed in phase instantiated" in messages[0]
     status, messages = out["bad_gain"]
-    assert status == 3 and "gain = -1.0" in messages[0] and "(0, inf)" in messages[0]
-    assert "'a', 'b'" in out["bad_mode"][1][0]
+    assert status == 3 and "gain = -1 rejected: must be in (0, inf)" in messages[0]
     status, messages = out["refused_by_gain"]
-    assert status == 3 and "gain" in messages[0]
+    assert status == 3 and "not allowed in phase error" in messages[0]
+    assert out["bad_mode"][0] == 3 and "mode = 'c' rejected: must be one of 'a', 'b'" in out["bad_mode"][1][0]
+    assert out["good_mode"][0] == 0
 
 
 def test_nan_input_refuses_step_keeps_outputs_and_recovers(probe_fmu):
     out = drive(probe_fmu, "nan_input")
-    assert "u = nan" in out["nan"][1][0]
+    assert "u = nan rejected" in out["nan"][1][0]
     assert out["refused"][0] == 3
     assert out["y_after_refusal"] == pytest.approx(0.1)
     assert out["recovered"][0] == 0 and out["y_after_recovery"] == pytest.approx(0.2)
-    assert out["zero_step"][0] == 3 and "step size" in out["zero_step"][1][0]
+    assert out["zero_step"][0] == 3 and "communicationStepSize = 0 s rejected" in out["zero_step"][1][0]
     assert out["backwards"][0] == 3 and "backwards" in out["backwards"][1][0]
-    assert out["after_terminate"][0] == 3 and "fmi2Terminate" in out["after_terminate"][1][0]
+    assert out["after_terminate"][0] == 3 and "not allowed in phase terminated" in out["after_terminate"][1][0]
 
 
 def test_state_rollback_serialization_and_reset(probe_fmu):
@@ -75,7 +76,7 @@ def test_state_rollback_serialization_and_reset(probe_fmu):
 def test_setup_errors_are_logged_and_block_stepping(probe_fmu):
     out = drive(probe_fmu, "setup_error")
     assert out["exit"][0] == 3 and "w[1] too big" in out["exit"][1][0]
-    assert out["step"][0] == 3 and "initialization failed" in out["step"][1][0]
+    assert out["step"][0] == 3 and "not allowed in phase error" in out["step"][1][0]
 
 
 def test_state_restores_into_a_reset_instance_with_its_own_parameters(probe_fmu):

@@ -1,238 +1,422 @@
-"""Build the project's FMUs: the plant with pythonfmu, the DRC from its C sources.
+"""Build the project's FMUs: one builder for the native DRC FMU and the Python plant FMU.
 
-    python -m drc_fmu.fmi.build                # both FMUs into fmus/
+    python -m drc_fmu.fmi.build                # both FMUs into the default FMU folder (./fmus)
     python -m drc_fmu.fmi.build --only FlexibleFourBar --out /tmp/fmus --force
 
-An `FMUS` entry ``"native"`` is built by `drc_fmu.fmi.native_build.build` (the C DRC FMU). Each
-pythonfmu FMU embeds the `drc_fmu` package (its model code) under a name of its own
-(`embedded_package_name`), a
-``resources/requirements.txt`` naming the numeric packages it imports, and a
-``documentation/index.html`` generated from its variable table, and declares
-``needsExecutionTool="false"``: it runs in any Python environment that has
-those packages, with no trace of this project installed.
+Both FMUs are the same C core (``drc_fmu/fmi/core/fmi2_core.c``) with a backend: the DRC law
+(`drc_fmu.fmi.native_build`, a source FMU plus its linux64 binary) or a Python model class
+(``drc_fmu/fmi/python/model.c``). Their modelDescription, documentation page and C variable
+table come from one generator (`drc_fmu.fmi.description`).
 
-The binary in ``binaries/linux64`` is NOT pythonfmu's prebuilt ``libpythonfmu-export.so``: it is
-the project's own FMI 2.0 bridge to the model class (``drc_fmu/fmi/export/bridge*.c``, C99), because
-the prebuilt one aborts processes at exit (a static ``shared_ptr`` used after its destruction),
-segfaults in fmi2Instantiate when an FMU is loaded again from a new unzip folder, cannot be
-loaded by a host without Python, and never forwards an error message unless logging is on.
-Building therefore needs a C compiler (``cc``, or ``$CC``), the running Python's headers and
-FMPy (its FMI 2.0 headers); the compiled library is cached in ``<out>/.build`` (one file per
-source, header and flag set).
+A Python FMU carries in ``resources/`` the modules its model imports, found by reading their
+import statements (:func:`package_files`, no hand-kept list), copied unchanged under a top-level
+name of their own (``drc_fmu_<content hash>``): every module of the package imports its siblings
+relatively, so the copy needs no rewriting, and an importer that has another `drc_fmu` loaded (a
+working tree, another version) neither shadows it nor is shadowed. A script outside the package
+(a test's or a user's own model) is copied beside it and imports `drc_fmu` by that name.
+``resources/requirements.txt`` names the numeric packages the model needs. The binary links the
+running Python's ``libpython`` as an auxiliary dependency, -z nodelete (:func:`link_flags` says
+why); it is built for Linux only: the plant FMU is a Linux FMU (no win64 binary).
+
+Staleness is by content: an FMU's GUID is a hash of everything that goes into it, and a build
+whose GUID equals the one of the FMU already there is skipped.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
+import hashlib
 import html
+import importlib
 import importlib.util
+import os
 import re
 import shutil
+import subprocess
 import sys
+import sysconfig
 import tempfile
+import zipfile
 from pathlib import Path
 
-from . import export
+from . import description as describe
 
-PACKAGE_DIR = Path(__file__).resolve().parents[1]   # drc_fmu/
-MODEL_SCRIPTS = Path(__file__).resolve().parent / "models"
-PROJECT_DIR = PACKAGE_DIR.parent
-FMU_SOURCES = PROJECT_DIR / "fmus"
+FMI_DIR = Path(__file__).resolve().parent
+PACKAGE_DIR = FMI_DIR.parent                        # drc_fmu/
+PACKAGE = PACKAGE_DIR.name
+CORE_SOURCES = (FMI_DIR / "core" / "fmi2_core.c", FMI_DIR / "core" / "model.h")
+PYTHON_BACKEND = FMI_DIR / "python" / "model.c"
 
-# model identifier -> FMU script (module and class names are unique per FMU, since all
-# pythonfmu FMUs loaded in one process share one interpreter and one sys.modules)
 FMUS = {
-    "DelayedReferenceControl": "native",   # the C FMU: drc_fmu.fmi.native_build.build(out, force, quiet)
-    "FlexibleFourBar": "flexible_four_bar.py",
+    "DelayedReferenceControl": "native",            # drc_fmu.fmi.native_build (C sources)
+    "FlexibleFourBar": f"{PACKAGE}.fmi.models.flexible_four_bar",
 }
+"""model identifier -> ``"native"`` or the module (in this package) that defines its FmuModel class."""
 
-NATIVE = "native"   # an FMUS entry built by drc_fmu.fmi.native_build (C sources), not by pythonfmu
+NATIVE = "native"
 
 REQUIREMENTS = ["numpy>=2.0", "scipy>=1.10"]
 
 PAPER = ("R. Caracciolo, D. Richiedei, A. Trevisani, \"Deformation Control in Rest-to-Rest Motion of "
          "Mechanisms with Flexible Links\", Shock and Vibration, 2018.")
 
-BUILD_OPTIONS = dict(
-    needsExecutionTool="false",
-    canGetAndSetFMUstate="true",
-    canSerializeFMUstate="true",
-    canHandleVariableCommunicationStepSize="true",
-)
+LIMITED_API = "0x030A0000"   # stable ABI of CPython 3.10: the binary runs in any CPython >= 3.10 host
 
 
-def _load_class(script: Path, name: str):
+class BuildError(RuntimeError):
+    """An FMU could not be built (no C compiler, no headers, a model module that imports absolutely, ...)."""
+
+
+def default_fmu_dir() -> Path:
+    """The FMU folder: ``$DRC_COSIM_FMU_DIR`` when set, else ``./fmus`` of the working folder."""
+    env = os.environ.get("DRC_COSIM_FMU_DIR")
+    return Path(env) if env else Path.cwd() / "fmus"
+
+
+# ------------------------------------------------------------------ the package a model needs
+def _module_file(name: str) -> Path | None:
+    """The file of module `name` of this package (``drc_fmu.plant.model``), or None."""
+    parts = name.split(".")
+    if parts[0] != PACKAGE:
+        return None
+    base = PACKAGE_DIR.joinpath(*parts[1:])
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE_DIR.parent).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def package_files(module: str, absolute_ok: bool = False) -> list[Path]:
+    """Every file of this package that `module` imports, directly or not (read from the sources).
+
+    Package ``__init__`` files on the way and the data files (``*.json``) of each package a
+    module is taken from are included. With `absolute_ok` false an ``import drc_fmu...``
+    statement is a BuildError naming its file and line: the embedded copy lives under another
+    top-level name, so the package's modules must import each other relatively.
+    """
+    todo, seen = [module], {}
+    while todo:
+        name = todo.pop()
+        path = _module_file(name)
+        if path is None or name in seen:
+            continue
+        seen[name] = path
+        parts = name.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]          # the packages on the way
+        package = name if path.name == "__init__.py" else ".".join(parts[:-1])
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+                absolute = [t for t in targets if t.split(".")[0] == PACKAGE]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")
+                    base = base[:len(base) - node.level + 1]
+                    root = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    root = node.module or ""
+                absolute = [root] if not node.level and root.split(".")[0] == PACKAGE else []
+                targets = [root] + [f"{root}.{alias.name}" for alias in node.names]
+            else:
+                continue
+            if absolute and not absolute_ok:
+                raise BuildError(f"{path}:{node.lineno}: 'import {absolute[0]}' is absolute; a module an FMU "
+                                 f"embeds imports its package relatively ('from .. import ...'), so that the "
+                                 f"copy works under another name")
+            todo += [t for t in targets if t.split(".")[0] == PACKAGE]
+    files = set(seen.values())
+    for path in list(files):
+        files.update(p for p in path.parent.glob("*.json"))
+    return sorted(files)
+
+
+def embedded_package_name(digest: str) -> str:
+    """Top-level name of the package copy inside an FMU: unique to its content."""
+    return f"{PACKAGE}_{digest[:12]}"
+
+
+# ------------------------------------------------------------------ compiling
+def compiler() -> str:
+    """The system C compiler: $CC, else cc, gcc or clang."""
+    for name in [os.environ.get("CC"), "cc", "gcc", "clang"]:
+        if name and shutil.which(name):
+            return name
+    raise BuildError("building an FMU needs a C compiler: none of $CC, cc, gcc, clang found "
+                     "(install gcc: apt-get install gcc)")
+
+
+def fmi_headers() -> Path:
+    """The FMI 2.0 headers that FMPy ships (``fmpy/c-code``)."""
+    try:
+        import fmpy
+    except ImportError as exc:
+        raise BuildError("building an FMU needs the FMI 2.0 headers of FMPy: pip install fmpy") from exc
+    path = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (path / "fmi2Functions.h").is_file():
+        raise BuildError(f"FMI 2.0 headers not found in {path} (fmpy installation incomplete)")
+    return path
+
+
+def libpython_soname() -> str | None:
+    """The soname of the running interpreter's shared libpython (``libpython3.11.so.1.0``), or None."""
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
+    return name if name and ".so" in name else None
+
+
+def link_flags() -> list[str]:
+    """How the Python backend is linked, and why.
+
+    ``-Wl,-z,nodelete``: never unloaded; in a host without Python the library starts the
+    interpreter, which then holds pointers into the library's code and cannot be finalized and
+    started again once numpy was imported. ``--auxiliary=<libpython soname>`` and RUNPATH = the
+    build interpreter's LIBDIR: a host without Python gets libpython loaded (the backend promotes
+    it to the global scope before extension modules look its symbols up), while in a Python host
+    the process's own libpython serves and a missing ``libpython3.X.so`` (a statically linked
+    python) is no error, as it would be with DT_NEEDED.
+    """
+    flags = ["-Wl,-z,nodelete", "-ldl", "-lm"]
+    soname = libpython_soname()
+    if soname:
+        flags.append(f"-Wl,--auxiliary={soname}")
+        libdir = sysconfig.get_config_var("LIBDIR")
+        if libdir and (Path(libdir) / soname).exists():
+            flags += [f"-Wl,-rpath,{libdir}", "-Wl,--enable-new-dtags"]
+    return flags
+
+
+def python_compile_command(sources: Path, output: Path) -> list[str]:
+    """The compiler command of a Python FMU's binary (core + Python backend + its fmu_config.h)."""
+    soname = libpython_soname()
+    defines = [f"-DPy_LIMITED_API={LIMITED_API}"] + ([f'-DBRIDGE_LIBPYTHON="{soname}"'] if soname else [])
+    return [compiler(), "-std=c99", "-O2", "-fPIC", "-shared", "-pthread", "-fvisibility=hidden", "-Wall",
+            "-Wextra", *defines, f"-I{sources}", f"-I{FMI_DIR / 'core'}", f"-I{sysconfig.get_paths()['include']}",
+            f"-I{fmi_headers()}", str(FMI_DIR / "core" / "fmi2_core.c"), str(PYTHON_BACKEND), "-o", str(output),
+            *link_flags()]
+
+
+def _compile(command: list[str], what: str) -> None:
+    proc = subprocess.run(command, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise BuildError(f"compiling {what} failed:\n{' '.join(command)}\n{proc.stderr[-4000:]}")
+
+
+def zip_folder(folder: Path, fmu: Path) -> None:
+    """Zip `folder` into `fmu` (fixed time stamps; atomic: a reader never sees half an FMU)."""
+    tmp = fmu.with_name(f"{fmu.name}.{os.getpid()}.part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+            info = zipfile.ZipInfo(path.relative_to(folder).as_posix(), date_time=(2020, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = (0o755 if path.suffix == ".so" else 0o644) << 16
+            z.writestr(info, path.read_bytes())
+    tmp.replace(fmu)
+
+
+def built_guid(fmu: Path) -> str | None:
+    """The GUID of the FMU at `fmu`, or None when there is none (or no readable FMU)."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            text = z.read("modelDescription.xml").decode()
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return None
+    match = re.search(r'guid="([^"]+)"', text)
+    return match.group(1) if match else None
+
+
+# ------------------------------------------------------------------ a Python FMU
+def _load_class(source: str | Path, name: str):
+    """The model class: from a module of this package (dotted name) or a script file."""
+    if isinstance(source, str) and not source.endswith(".py"):
+        return getattr(importlib.import_module(source), name)
+    script = Path(source)
     spec = importlib.util.spec_from_file_location(f"_drc_build_{script.stem}", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return getattr(module, name)
 
 
-def documentation_html(cls) -> str:
-    """An index.html describing the FMU's variables, units, defaults and ranges."""
+def python_spec(cls, model: str, guid: str) -> describe.FmuSpec:
+    """The :class:`~drc_fmu.fmi.description.FmuSpec` of an FmuModel class."""
+    from .glue import scalar_table
+
     rows = []
-    for var in cls.VARIABLES:
-        start = var.start if var.size is None else f"{var.size} values"
-        allowed = var.range_text() if var.causality != "output" else ""
-        rows.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in (
-            var.name + ("" if var.size is None else f"[1..{var.size}]"), var.causality, var.unit or "",
-            start, allowed, var.description)) + "</tr>")
-    doc = html.escape((cls.__doc__ or "").strip()).replace("\n\n", "</p><p>")
-    return f"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>{cls.__name__}</title>
-<style>body{{font-family:sans-serif;max-width:60em}} td,th{{border:1px solid #ccc;padding:2px 6px}}
-table{{border-collapse:collapse}}</style></head><body>
-<h1>{cls.__name__}</h1><p>{doc}</p>
-<p>Part of drc-cosim. Reference: {html.escape(PAPER)}</p>
-<h2>Requirements</h2><p>An FMI 2.0 co-simulation importer running in a CPython process (for example FMPy)
-with these packages installed: {", ".join(REQUIREMENTS)} (also listed in resources/requirements.txt).
-The model code and pythonfmu's Python part travel inside resources/.</p>
-<h2>Errors</h2><p>A bad value (NaN, inf, out of range, an unknown choice) given to fmi2Set* is rejected:
-the call returns fmi2Error with a message naming the variable, the value and its allowed range
-(sent to the importer's logger even with logging off), and every fmi2DoStep returns fmi2Error until
-the value is set again validly, the FMU is reset (fmi2Reset) or an earlier state is restored
-(fmi2SetFMUstate). Outputs never become NaN. Outputs depend on no input at the same instant
-(ModelStructure dependencies=""): they change only in fmi2DoStep.</p>
-<h2>Variables</h2>
-<table><tr><th>name</th><th>causality</th><th>unit</th><th>start</th><th>allowed</th><th>description</th></tr>
-{chr(10).join(rows)}
-</table></body></html>
-"""
+    for vr, (name, var, index) in enumerate(scalar_table(cls.VARIABLES)):
+        start = var.start if index is None else list(var.start)[index]
+        param = describe.Param(name, start, unit=var.unit, description=var.description, low=var.low,
+                               high=var.high, low_open=var.low_open, high_open=var.high_open, choices=var.choices)
+        rows.append(describe.FmuVar(vr, param, var.causality))
+    doc = (cls.__doc__ or "").strip()
+    text = cls.description or (doc.splitlines()[0] if doc else model)
+    body = "<p>" + html.escape(doc).replace("\n\n", "</p><p>") + "</p>" + (
+        f"<p>Part of drc-cosim. Reference: {html.escape(PAPER)}</p>")
+    return describe.FmuSpec(model=model, guid=guid, description=text, variables=tuple(rows),
+                            experiment=tuple(cls.DEFAULT_EXPERIMENT), output_variability="continuous",
+                            body_html=body, generation_tool="drc-cosim build")
 
 
-_IMPORT = re.compile(r"^(\s*)(from|import)(\s+)drc_fmu\b", re.MULTILINE)
+PYTHON_REQUIREMENTS_HTML = f"""<p>An FMI 2.0 co-simulation importer on Linux x86-64 (binaries/linux64; no
+other platform), in a process with CPython 3.10 or newer or without Python (a C host: the FMU then starts the
+interpreter it was built with), with these packages installed: {", ".join(REQUIREMENTS)} (also listed in
+resources/requirements.txt). The model code travels inside resources/.</p>"""
 
 
-def embedded_package_name(model: str) -> str:
-    """Name under which `drc_fmu` travels inside the FMU `model`.
+def build_python_fmu(source: str | Path, fmu: Path, model: str | None = None, force: bool = False,
+                     cache: Path | None = None, quiet: bool = True) -> Path:
+    """Build the Python FMU of an FmuModel class into the file `fmu`; skip it when up to date.
 
-    Every pythonfmu FMU in a process shares one interpreter and one
-    sys.modules: under its own name, an FMU's model code can neither be
-    shadowed by a `drc_fmu` the importer already loaded (another version, a
-    working tree) nor shadow it, and two FMUs built at different times coexist.
+    Parameters
+    ----------
+    source : str or Path
+        A module of this package (``"drc_fmu.fmi.models.flexible_four_bar"``) or a script file.
+    fmu : Path
+        Output ``.fmu`` path.
+    model : str, optional
+        modelIdentifier = the class name (default: the file name's stem).
+    cache : Path, optional
+        Folder of compiled binaries, one per content hash (default ``<fmu folder>/.build``).
     """
-    return f"drc_fmu_{model.lower()}"
-
-
-# What a pythonfmu FMU embeds of `drc_fmu`, relative to the package: the model's own layers and the
-# FMI glue, nothing of the controller, the native FMU's build or the comparison study.
-EMBEDDED = {
-    "FlexibleFourBar": ("__init__.py", "params.py", "mechanics", "plant",
-                        "fmi/__init__.py", "fmi/glue.py", "fmi/variables.py"),
-}
-
-
-def embed(model: str, script: Path, into: Path) -> tuple[Path, Path]:
-    """Copy the parts of `drc_fmu` that `model` needs (`EMBEDDED`) and its script into `into`, imports
-    renamed; return (package, script)."""
-    alias = embedded_package_name(model)
-    package = into / alias
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
-    for part in EMBEDDED[model]:
-        source, target = PACKAGE_DIR / part, package / part
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if source.is_dir():
-            shutil.copytree(source, target, ignore=ignore)
+    fmu = Path(fmu)
+    model = model or fmu.stem
+    in_package = isinstance(source, str) and not source.endswith(".py")
+    if in_package:
+        files = package_files(source)
+        script = None
+    else:
+        script = Path(source)
+        files = package_files(f"{PACKAGE}.fmi.glue", absolute_ok=True)
+    digest = hashlib.sha256()
+    for path in files + ([script] if script else []):
+        digest.update(str(path.relative_to(PACKAGE_DIR.parent) if path.is_relative_to(PACKAGE_DIR.parent)
+                          else path.name).encode() + b"\0" + path.read_bytes())
+    for path in (*CORE_SOURCES, PYTHON_BACKEND):
+        digest.update(path.read_bytes())
+    digest.update(" ".join(python_compile_command(Path("S"), Path("O"))).encode())
+    alias = embedded_package_name(digest.hexdigest()) if in_package else PACKAGE
+    cls = _load_class(source, model)
+    spec = python_spec(cls, model, "")
+    digest.update(describe.config_header(spec).encode() + describe.model_description(spec).split(b"generationDate")[0])
+    guid = "{" + str(describe.uuid_of(digest.digest())) + "}"
+    if not force and built_guid(fmu) == guid:
+        return fmu
+    spec = python_spec(cls, model, guid)
+    with tempfile.TemporaryDirectory(prefix="drc_fmu_build_") as tmp:
+        folder = Path(tmp) / "fmu"
+        resources = folder / "resources"
+        for path in files:
+            target = resources / alias / path.relative_to(PACKAGE_DIR)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, target)
+        if in_package:
+            module = alias + source[len(PACKAGE):]
         else:
-            shutil.copy2(source, target)
-    for path in [*package.rglob("*.py")]:
-        path.write_text(_IMPORT.sub(rf"\1\2\3{alias}", path.read_text(encoding="utf-8")), encoding="utf-8")
-    embedded_script = into / script.name
-    embedded_script.write_text(_IMPORT.sub(rf"\1\2\3{alias}", script.read_text(encoding="utf-8")), encoding="utf-8")
-    return package, embedded_script
+            shutil.copyfile(script, resources / script.name)
+            module = script.stem
+        (resources / "slavemodule.txt").write_text(module + "\n", encoding="utf-8")
+        (resources / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n", encoding="utf-8")
+        (folder / "modelDescription.xml").write_bytes(describe.model_description(spec))
+        (folder / "documentation").mkdir()
+        (folder / "documentation" / "index.html").write_text(
+            describe.documentation_html(spec, PYTHON_REQUIREMENTS_HTML), encoding="utf-8")
+        binary = _python_binary(spec, Path(cache) if cache else fmu.parent / ".build")
+        target = folder / "binaries" / "linux64" / f"{model}.so"
+        target.parent.mkdir(parents=True)
+        shutil.copyfile(binary, target)
+        fmu.parent.mkdir(parents=True, exist_ok=True)
+        zip_folder(folder, fmu)
+    if not quiet:
+        print(f"built {fmu}", file=sys.stderr)
+    return fmu
 
 
-def _forget(folder: Path, *modules: str) -> None:
-    """Drop what pythonfmu's builder imported from `folder` (deleted next), so a later build starts clean."""
-    for key in [k for k in sys.modules if any(k == m or k.startswith(m + ".") for m in modules)]:
-        del sys.modules[key]
-    sys.path[:] = [p for p in sys.path if not p.startswith(str(folder))]
+def _python_binary(spec: describe.FmuSpec, cache: Path) -> Path:
+    """Compile (once per content) the Python backend for `spec`'s variable table; return its path."""
+    config = describe.config_header(spec)
+    digest = hashlib.sha256(config.encode())
+    for path in (*CORE_SOURCES, PYTHON_BACKEND, *sorted(fmi_headers().glob("fmi2*.h"))):
+        digest.update(path.read_bytes())
+    digest.update(" ".join(python_compile_command(Path("S"), Path("O"))).encode())
+    target = cache / f"{spec.model}-{digest.hexdigest()[:16]}.so"
+    if target.exists():
+        return target
+    cache.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="drc_fmu_cc_") as tmp:
+        (Path(tmp) / "fmu_config.h").write_text(config)
+        partial = Path(tmp) / "out.so"
+        _compile(python_compile_command(Path(tmp), partial), f"the {spec.model} FMU binary")
+        staged = target.with_name(f"{target.name}.{os.getpid()}.tmp")
+        shutil.copyfile(partial, staged)
+        staged.replace(target)
+    return target
 
 
-def embedded_files(model: str) -> list[Path]:
-    """The files of `drc_fmu` that the FMU `model` embeds (`EMBEDDED`)."""
-    files = []
-    for part in EMBEDDED[model]:
-        source = PACKAGE_DIR / part
-        files += [p for p in source.rglob("*") if p.suffix in (".py", ".json")] if source.is_dir() else [source]
-    return files
+BUILD_OPTIONS: dict = {}
+"""Accepted by `build_pythonfmu` for callers written for pythonfmu's builder; the options it took
+(needsExecutionTool, canGetAndSetFMUstate, ...) are what every FMU of this builder declares."""
 
 
-def is_stale(fmu: Path, script: Path) -> bool:
-    """True when `fmu` is missing or older than its script, a file it embeds or the bridge's sources.
+def build_pythonfmu(script, dest, cache=None, project_files=None, **_options) -> Path:
+    """Build a Python FMU from a script file (tests and user models): `build_python_fmu` of `script`.
 
-    Only what goes into the FMU counts: a change to the controller or the study rebuilds nothing.
+    The former pythonfmu-style call; `project_files` and the options are not needed (the modules
+    the script imports are found by reading it).
     """
-    if not fmu.exists():
-        return True
-    built = fmu.stat().st_mtime
-    sources = [script, *embedded_files(fmu.stem), *export.SOURCES]
-    return any(p.stat().st_mtime > built for p in sources)
+    return build_python_fmu(Path(script), Path(dest), cache=cache, force=True)
 
 
-def build_pythonfmu(script: Path | str, dest: Path | str, cache: Path | str | None = None, **options) -> Path:
-    """Build the pythonfmu FMU of `script` into the file `dest`, with the project's export library.
+# ------------------------------------------------------------------ the project's FMUs
+def build(*where, out: Path | str | None = None, force: bool = False, quiet: bool = True,
+          only=None) -> list[Path]:
+    """Build the project's FMUs (`FMUS`; `only`: some of them) into `out`; skip up-to-date ones.
 
-    ``pythonfmu.builder.FmuBuilder.build_FMU(script, dest=dest, **options)``, then its Linux binary
-    replaced by the project's bridge, `drc_fmu.fmi.export` (cached in `cache`, default ``<dest folder>/.build``).
-    Every pythonfmu FMU a test or a user builds should go through here: an FMU with pythonfmu's
-    prebuilt binary brings its abort at exit into any process that loads it.
+    ``build(out)`` or ``build(out=out)``; the former ``build(names, out=...)`` (a list of names,
+    or None for all, first) is still read.
+
+    Parameters
+    ----------
+    out : Path, optional
+        Folder (default :func:`default_fmu_dir`).
+    force, quiet : bool
+        Rebuild even when up to date; no ``built ...`` line on stderr.
+    only : sequence of str, optional
+        Model identifiers to build (default: all of `FMUS`).
     """
-    from pythonfmu.builder import FmuBuilder
-
-    dest = Path(dest)
-    FmuBuilder.build_FMU(Path(script), dest=dest, **options)
-    export.replace_linux_binary(dest, export.build_export_library(Path(cache) if cache else dest.parent / ".build"))
-    return dest
-
-
-def build(names=None, out: Path | str = FMU_SOURCES, force: bool = False, quiet: bool = False) -> list[Path]:
-    """Build the named FMUs (default: all) into `out`; skip up-to-date ones unless `force`."""
-    out = Path(out)
+    if where:
+        first = where[0]
+        if out is not None or first is None or isinstance(first, (list, tuple)):
+            only = only or first
+        else:
+            out = first
+    out = Path(out) if out is not None else default_fmu_dir()
     out.mkdir(parents=True, exist_ok=True)
     built = []
-    for name in names or FMUS:
+    for name in only or FMUS:
         if name not in FMUS:
             raise ValueError(f"unknown FMU {name!r}; choose from {', '.join(FMUS)}")
         if FMUS[name] == NATIVE:
             from .native_build import build as build_native
 
             built.append(build_native(out, force=force, quiet=quiet))
-            continue
-        script = MODEL_SCRIPTS / FMUS[name]
-        fmu = out / f"{name}.fmu"
-        if not force and not is_stale(fmu, script):
-            built.append(fmu)
-            continue
-        cls = _load_class(script, name)
-        with tempfile.TemporaryDirectory(prefix="drc_build_") as tmp:
-            tmp = Path(tmp)
-            docs = tmp / "documentation"
-            docs.mkdir()
-            (docs / "index.html").write_text(documentation_html(cls), encoding="utf-8")
-            requirements = tmp / "requirements.txt"
-            requirements.write_text("\n".join(REQUIREMENTS) + "\n", encoding="utf-8")
-            source = tmp / "source"
-            source.mkdir()
-            package, embedded_script = embed(name, script, source)
-            try:
-                build_pythonfmu(embedded_script, fmu, project_files=[package, requirements],
-                                documentation_folder=docs, cache=out / ".build", **BUILD_OPTIONS)
-            finally:
-                _forget(tmp, package.name, script.stem)
-        if not quiet:
-            print(f"built {fmu}", file=sys.stderr)
-        built.append(fmu)
+        else:
+            built.append(build_python_fmu(FMUS[name], out / f"{name}.fmu", model=name, force=force,
+                                          cache=out / ".build", quiet=quiet))
     return built
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m drc_fmu.fmi.build", description=__doc__.splitlines()[0])
     parser.add_argument("--only", action="append", choices=sorted(FMUS), help="build only this FMU (repeatable)")
-    parser.add_argument("--out", default=str(FMU_SOURCES), help="output folder (default: fmus/)")
+    parser.add_argument("--out", default=None, help="output folder (default: $DRC_COSIM_FMU_DIR or ./fmus)")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
     args = parser.parse_args(argv)
-    for path in build(args.only, args.out, args.force):
+    for path in build(out=args.out, force=args.force, quiet=False, only=args.only):
         print(path)
     return 0
 

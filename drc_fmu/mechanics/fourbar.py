@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from drc_fmu.mechanics import fem
-from drc_fmu.mechanics import fourbar_assembly as asm
-from drc_fmu.mechanics.fourbar_params import PAPER_Q_E, FourBarParams
-from drc_fmu.mechanics.kinematics import AssemblyError, Kinematics, link_trig, solve
+from . import fem
+from . import fourbar_assembly as asm
+from .fourbar_params import PAPER_Q_E, FourBarParams
+from .kinematics import AssemblyError, Kinematics, link_trig, solve
 
 __all__ = ["AssemblyError", "FourBar", "FourBarParams", "Kinematics", "Linearization"]
 

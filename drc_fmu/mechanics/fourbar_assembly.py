@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drc_fmu.mechanics import fem
+from . import fem
 
 N_COEF = 13          # 1 + 4 trig terms per link
 # list -> float64 buffer is ~3x faster through struct than through np.array

@@ -27,35 +27,43 @@ def y(s, f):
 
 
 def bad_values(s) -> dict:
-    """A step before initialization; gain -1 and mode "c" refused, mode "b" taken; the step after."""
+    """A step before initialization; gain -1 refused (the instance then in error: the next step
+    refused); after fmi2Reset mode "c" refused and, after another reset, mode "b" taken."""
     f = s.new("probe")
     f.setupExperiment(startTime=0.0)
     out = {"step_before_init": s.call(lambda: f.doStep(0.0, 0.1))}
+    f.reset()
+    f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     out["bad_gain"] = s.call(lambda: f.setReal([s.vr["gain"]], [-1.0]))
-    out["bad_mode"] = s.call(lambda: f.setString([s.vr["mode"]], ["c"]))
-    out["good_mode"] = s.call(lambda: f.setString([s.vr["mode"]], ["b"]))
-    f.exitInitializationMode()
     out["refused_by_gain"] = s.call(lambda: f.doStep(0.0, 0.1))
+    f.reset()
+    out["bad_mode"] = s.call(lambda: f.setString([s.vr["mode"]], ["c"]))
+    f.reset()
+    out["good_mode"] = s.call(lambda: f.setString([s.vr["mode"]], ["b"]))
     return out
 
 
 def nan_input(s) -> dict:
-    """u = nan after one step with u = 1: refused step, kept output, recovery with u = 1, then a
-    zero step, a backwards step and a step after fmi2Terminate."""
+    """u = nan after one step with u = 1: refused value and step, kept output, recovery by restoring
+    the state saved before; then a zero step, a backwards step and a step after fmi2Terminate."""
     f = _initialized(s)
     f.setReal([s.vr["u"]], [1.0])
     f.doStep(0.0, 0.1)
+    saved = f.getFMUstate()
     out = {"nan": s.call(lambda: f.setReal([s.vr["u"]], [float("nan")])),
            "refused": s.call(lambda: f.doStep(0.1, 0.1))}
     out["y_after_refusal"] = y(s, f)
-    f.setReal([s.vr["u"]], [1.0])
+    f.setFMUstate(saved)
     out["recovered"] = s.call(lambda: f.doStep(0.1, 0.1))
     out["y_after_recovery"] = y(s, f)
     out["zero_step"] = s.call(lambda: f.doStep(0.2, 0.0))
+    f.setFMUstate(saved)
+    f.doStep(0.1, 0.1)
     out["backwards"] = s.call(lambda: f.doStep(0.1, 0.1))
+    f.setFMUstate(saved)
     f.terminate()
-    out["after_terminate"] = s.call(lambda: f.doStep(0.2, 0.1))
+    out["after_terminate"] = s.call(lambda: f.doStep(0.1, 0.1))
     return out
 
 
@@ -82,9 +90,9 @@ def rollback(s) -> dict:
     out["y_deserialized"] = y(s, f)
     f.terminate()
     f.reset()
-    out["gain_after_reset"] = f.getReal([s.vr["gain"]])[0]
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
+    out["gain_after_reset"] = f.getReal([s.vr["gain"]])[0]    # getters: from initialization mode on
     f.exitInitializationMode()
     f.setReal([s.vr["u"]], [1.0])
     f.doStep(0.0, 0.1)
@@ -111,7 +119,7 @@ def restore_into_reset(s) -> dict:
     f.doStep(0.1, 0.1)
     out = {"y_first": y(s, f)}
     f.terminate()
-    f.reset()                                     # pythonfmu: a fresh instance
+    f.reset()                                     # start values, no model
     out["restore_fresh"] = s.call(lambda: f.setFMUstate(state))
     out["gain_restored"] = f.getReal([s.vr["gain"]])[0]
     f.setReal([s.vr["u"]], [1.0])

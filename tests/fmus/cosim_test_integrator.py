@@ -1,43 +1,44 @@
 """Test FMU for the co-simulation master: x' = gain * u by explicit Euler over each doStep.
 
 ``y = x`` is the output, so there is no direct feed-through. With ``fail_time >= 0`` the
-FMU logs an error and returns fmi2Discard from the first doStep starting at or after
+FMU returns fmi2Discard (and asks to terminate) from the first doStep starting at or after
 ``fail_time``, which lets the tests interrupt a run at a known time; with ``fail_raise = 1``
-it raises a Python exception instead, which the project's bridge turns into fmi2Error
-(pythonfmu's own binary: fmi2Fatal).
+it raises a Python exception instead, which the FMU answers with fmi2Error.
 """
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
-from pythonfmu.enums import Fmi2Status
+from drc_fmu.fmi.glue import Discard, FmuModel, Var
 
 
-class CosimTestIntegrator(Fmi2Slave):
-    author = "drc-cosim tests"
+class CosimTestIntegrator(FmuModel):
     description = "x' = gain * u (explicit Euler per communication step), y = x"
+    VARIABLES = (
+        Var("u", "input", 0.0),
+        Var("y", "output", 0.0),
+        Var("x0", "parameter", 0.0),
+        Var("gain", "parameter", 1.0),
+        Var("fail_time", "parameter", -1.0),
+        Var("fail_raise", "parameter", 0.0),
+    )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.u = 0.0
-        self.y = 0.0
-        self.x0 = 0.0
-        self.gain = 1.0
-        self.fail_time = -1.0
-        self.fail_raise = 0.0
-        self.register_variable(Real("u", causality=Fmi2Causality.input))
-        self.register_variable(Real("y", causality=Fmi2Causality.output))
-        for name in ("x0", "gain", "fail_time", "fail_raise"):
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                        variability=Fmi2Variability.tunable))
+    def setup(self):
+        self.y = self.v["x0"]
+        self.fail_time = self.v["fail_time"]
+        self.fail_raise = self.v["fail_raise"]
+        self.gain = self.v["gain"]
+        self.write_outputs((self.y,))
+        self.log(f"initialized with x0 = {self.y}")
+        return []
 
-    def exit_initialization_mode(self):
-        self.y = self.x0
-        self.log(f"initialized with x0 = {self.x0}", Fmi2Status.ok)
-
-    def do_step(self, current_time, step_size):
-        if self.fail_time >= 0 and current_time >= self.fail_time - 1e-9:
+    def step(self, t, h):
+        if self.fail_time >= 0 and t >= self.fail_time - 1e-9:
             if self.fail_raise:
-                raise RuntimeError(f"integrator exploded at t = {current_time:.6g} s")
-            self.log(f"refusing the step at t = {current_time:.6g} s (fail_time reached)", Fmi2Status.error)
-            return False
-        self.y += step_size * self.gain * self.u
-        return True
+                raise RuntimeError(f"integrator exploded at t = {t:.6g} s")
+            raise Discard(f"refusing the step at t = {t:.6g} s (fail_time reached)")
+        self.y += h * self.gain * float(self.inputs[0])
+        return (self.y,)
+
+    def internal_state(self):
+        return {"y": self.y}
+
+    def restore_internal_state(self, state):
+        self.y = float(state["y"])

@@ -87,11 +87,22 @@ static const char *phase_name(int phase)
 
 void fmu_log(const FmuInstance *fmu, fmi2Status status, const char *category, const char *text)
 {
+    char format[2400];
+    const char *p;
+    size_t n = 0;
     if (!fmu->cb.logger || (status == fmi2OK && !fmu->logging_on))
         return;
-    /* the logger's message is a printf format: the text (which may quote a user's string) is its
-     * argument, never the format itself */
-    fmu->cb.logger(fmu->cb.componentEnvironment, fmu->name, status, category, "%s", text);
+    /* FMI 2.0 makes the message a printf format, and hosts differ: some format it (FMPy's logger
+     * proxy, libcosim), some print it as it is (FMPy's default logger). With every '%' doubled and
+     * no argument passed, both show the text, and neither reads an argument that is not there
+     * (the text may quote a user's string). */
+    for (p = text; *p && n + 2 < sizeof format; p++) {
+        format[n++] = *p;
+        if (*p == '%')
+            format[n++] = '%';
+    }
+    format[n] = '\0';
+    fmu->cb.logger(fmu->cb.componentEnvironment, fmu->name, status, category, format);
 }
 
 static void log_status(const FmuInstance *fmu, fmi2Status status, const char *category, const char *fmt, ...)
@@ -302,6 +313,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     BEGIN(c, PH_ANY, "fmi2Reset")
     set_defaults(&fmu->s);
+    fmu->discarded = 0;
     if (model_reset(fmu))
         return fail(fmu, "fmi2Reset", "%s", fmu->msg);
     return fmi2OK;
@@ -471,10 +483,17 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                     fmu_num(a, t), fmu_num(b, fmu->s.time),
                     t < fmu->s.time ? "time must not go backwards" : "steps must be contiguous");
     /* a step that fails changes nothing (the backend restores its model) */
-    if (model_step(fmu, t, h))
+    switch (model_step(fmu, t, h)) {
+    case 0:
+        fmu->s.time = t + h;
+        return fmi2OK;
+    case MODEL_DISCARD:
+        fmu->discarded = 1;
+        log_status(fmu, fmi2Discard, "logStatusDiscard", "fmi2DoStep: %s", fmu->msg);
+        return fmi2Discard;
+    default:
         return fail(fmu, "fmi2DoStep", "%s", fmu->msg);
-    fmu->s.time = t + h;
-    return fmi2OK;
+    }
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
@@ -498,10 +517,15 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
     return no_status(c, "fmi2GetStatus");
 }
 
+/* After an fmi2Discard (a model that asked to end the run): the time of the last step taken, and
+ * fmi2Terminated true, as FMI 2.0 has a master ask. */
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
-    (void)s;
-    (void)value;
+    FmuInstance *fmu = (FmuInstance *)c;
+    if (fmu && fmu->discarded && s == fmi2LastSuccessfulTime && value) {
+        *value = fmu->s.time;
+        return fmi2OK;
+    }
     return no_status(c, "fmi2GetRealStatus");
 }
 
@@ -514,8 +538,11 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    (void)s;
-    (void)value;
+    FmuInstance *fmu = (FmuInstance *)c;
+    if (fmu && fmu->discarded && s == fmi2Terminated && value) {
+        *value = fmi2True;
+        return fmi2OK;
+    }
     return no_status(c, "fmi2GetBooleanStatus");
 }
 
@@ -646,11 +673,16 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 
 static fmi2Status restore(FmuInstance *fmu, const StateHeader *saved, const char *function)
 {
+    FmuCore before;
     if (check_state(fmu, saved, saved->size, function) != fmi2OK)
         return fmi2Error;
-    if (model_state_restore(fmu, CORE_AT(saved), PAYLOAD_AT(saved), saved->size - FIXED_SIZE))
-        return fail(fmu, function, "state rejected: %s", fmu->msg);
+    /* the values first: a backend rebuilds its model from the saved parameters */
+    before = fmu->s;
     fmu->s = *CORE_AT(saved);
+    if (model_state_restore(fmu, CORE_AT(saved), PAYLOAD_AT(saved), saved->size - FIXED_SIZE)) {
+        fmu->s = before;
+        return fail(fmu, function, "state rejected: %s", fmu->msg);
+    }
     return fmi2OK;
 }
 

@@ -55,6 +55,7 @@ typedef struct {
     char *name;
     int logging_on;
     void *model;            /* the backend's data (model_new) */
+    int discarded;          /* the last fmi2DoStep returned fmi2Discard (the model asked to stop) */
     char msg[1024];         /* a backend writes its refusal here and returns nonzero */
 } FmuInstance;
 
@@ -83,7 +84,9 @@ int model_initialize(FmuInstance *fmu);
 /* fmi2GetReal in initialization mode: the outputs the parameters set so far give (may do nothing). */
 void model_preview(FmuInstance *fmu);
 /* fmi2DoStep from t by h (both checked by the core): inputs from the values, outputs into them.
- * 0, or 1 with fmu->msg and the model unchanged. */
+ * 0; 1 with fmu->msg and the model unchanged (fmi2Error); or MODEL_DISCARD with fmu->msg: the
+ * step was not taken and the model asks to end the run (fmi2Discard, fmi2Terminated true). */
+#define MODEL_DISCARD 2
 int model_step(FmuInstance *fmu, double t, double h);
 
 /* FMU state: the backend's part (the payload) after the core's. model_state_size prepares the

@@ -1,13 +1,11 @@
 """FMI 2.0 co-simulation FMU of the flexible four-bar plant (thin adapter over `drc_fmu.plant.model`)."""
 
-from pythonfmu import DefaultExperiment
-
-from drc_fmu.fmi.glue import FmuModel, Var
-from drc_fmu.fmi.variables import parameter_vars
-from drc_fmu.mechanics.fourbar import AssemblyError, FourBarParams
-from drc_fmu.params import declared, from_scalars
-from drc_fmu.plant.model import INPUT_SIGNALS, OUTPUT_SIGNALS, Plant, PlantOptions
-from drc_fmu.plant.servo import ServoGains
+from ...mechanics.fourbar import AssemblyError, FourBarParams
+from ...params import declared, from_scalars
+from ...plant.model import INPUT_SIGNALS, OUTPUT_SIGNALS, Plant, PlantOptions
+from ...plant.servo import ServoGains
+from ..glue import WARNING, FmuModel, Var
+from ..variables import parameter_vars
 
 # the link lengths, named in the message of a linkage that does not assemble
 _GEOMETRY = tuple(p.name for p in declared(FourBarParams) if p.unit == "m")
@@ -22,7 +20,8 @@ class FlexibleFourBar(FmuModel):
     crank, follower and coupler. model = "nonlinear" (default) integrates the nonlinear ERLS
     equations by generalized-alpha with Newton iterations; model = "linear" uses the model
     linearized at q_e, discretized exactly. The plant starts at rest in static equilibrium at q0
-    with the servo holding the gravity torque, so q_ref = q0 keeps it still. Any doStep length
+    with the servo holding the gravity torque, so q_ref = q0 keeps it still (q_ref is an input
+    like any other: its value, start 0 rad, is what the servo follows). Any doStep length
     works: it is split into ceil(h / integration_step) equal internal steps, inputs held.
     encoder_lines = 0 (default) is an ideal encoder; the paper's has 20000 lines (80000 counts/rev).
     """
@@ -38,17 +37,16 @@ class FlexibleFourBar(FmuModel):
         *parameter_vars(FourBarParams, ServoGains, PlantOptions),
     )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        # The paper's maneuver with its settling, at the paper's 1 kHz communication step. FMPy reads
-        # stepSize as its output interval and doubles it while a run would exceed 1000 rows, so
-        # `fmpy simulate` over these 2.5 s writes a row every 4 ms unless --output-interval 0.001 is given.
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.5, step_size=1e-3)
+    # The paper's maneuver with its settling, at the paper's 1 kHz communication step. FMPy reads
+    # stepSize as its output interval and doubles it while a run would exceed 1000 rows, so
+    # `fmpy simulate` over these 2.5 s writes a row every 4 ms unless --output-interval 0.001 is given.
+    DEFAULT_EXPERIMENT = (0.0, 2.5, 1e-3)
 
     def setup(self):
         v = self.v
-        if "q_ref" not in self.assigned:
-            v["q_ref"] = v["q0"]  # an importer that only moved q0 means "hold there", not "go to 0"
+        if v["q_ref"] != v["q0"]:
+            self.log(f"q_ref = {v['q_ref']:g} rad differs from q0 = {v['q0']:g} rad: the servo starts moving "
+                     "the crank towards q_ref at once (set q_ref = q0 to start at rest)", WARNING)
         params = from_scalars(FourBarParams, v)
         gains = from_scalars(ServoGains, v)
         options = from_scalars(PlantOptions, v)
@@ -62,12 +60,15 @@ class FlexibleFourBar(FmuModel):
         return []
 
     def step(self, t, h):
-        v = self.v
-        return self.plant.step(t, h, {"q_ref": v["q_ref"], "torque_disturbance": v["torque_disturbance"]})
+        u = self.inputs                     # q_ref, torque_disturbance: the core's values, in place
+        step_vector = getattr(self.plant, "step_vector", None)
+        if step_vector is not None:
+            return step_vector(t, h, float(u[0]), float(u[1]))
+        values = self.plant.step(t, h, {"q_ref": float(u[0]), "torque_disturbance": float(u[1])})
+        return [values[name] for name in self._outputs]
 
     def internal_state(self):
-        plant = getattr(self, "plant", None)
-        return None if plant is None else plant.get_state()
+        return self.plant.get_state()
 
     def restore_internal_state(self, state):
         self.plant.set_state(state)
