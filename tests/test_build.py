@@ -1,43 +1,73 @@
-"""The build command: repeatable in one process, FMUs carry documentation and requirements."""
+"""The one builder: repeatable in one process, content-hash staleness, the plant's embedded package."""
 
+import os
 import sys
 import zipfile
 
 import pytest
 
-from drc_fmu.fmi.build import FMUS, NATIVE, build, embedded_package_name, is_stale
+from drc_fmu.fmi.build import FMUS, BuildError, build, built_guid, default_fmu_dir, package_files
 
 pytestmark = pytest.mark.fmu
 
-PYTHONFMU = [m for m, script in FMUS.items() if script != NATIVE]
+PYTHON_FMUS = [m for m, source in FMUS.items() if source != "native"]
 
 
 def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
-    first = build(PYTHONFMU, out=tmp_path / "one", force=True, quiet=True)
-    second = build(PYTHONFMU, out=tmp_path / "two", force=True, quiet=True)   # the first build's temp copies are gone
-    assert [p.name for p in first] == [p.name for p in second] == [f"{m}.fmu" for m in PYTHONFMU]
-    assert not any(embedded_package_name(m) in sys.modules for m in PYTHONFMU)
-    for fmu in second:
-        with zipfile.ZipFile(fmu) as z:
-            names = set(z.namelist())
-            index = z.read("documentation/index.html").decode()
-            requirements = z.read("resources/requirements.txt").decode()
-        model = fmu.stem
-        assert f"resources/{embedded_package_name(model)}/plant/model.py" in names
-        assert not any("/fmi/export/" in n for n in names)        # the bridge's C sources are built, not shipped
-        # only what the plant needs: no controller, native FMU build or study code
-        package = f"resources/{embedded_package_name(model)}/"
-        assert not any(n.startswith(package + d) for n in names for d in ("control/", "fmi/native", "fmi/build"))
-        assert f"{package}mechanics/fourbar.py" in names and f"{package}fmi/glue.py" in names
-        assert "binaries/linux64/FlexibleFourBar.so" in names
-        assert "numpy" in requirements and "scipy" in requirements
-        assert "Caracciolo" in index and "<td>" in index
+    first = build(tmp_path / "one", force=True, only=PYTHON_FMUS)
+    second = build(tmp_path / "two", force=True, only=PYTHON_FMUS)
+    assert [p.name for p in first] == [p.name for p in second] == [f"{m}.fmu" for m in PYTHON_FMUS]
+    assert built_guid(first[0]) == built_guid(second[0])          # same content, same GUID
+    assert not any(k.startswith("drc_fmu_") for k in sys.modules)  # the build imports no embedded copy
+    with zipfile.ZipFile(second[0]) as z:
+        names = set(z.namelist())
+        index = z.read("documentation/index.html").decode()
+        requirements = z.read("resources/requirements.txt").decode()
+        module = z.read("resources/slavemodule.txt").decode().strip()
+        copy = {n: z.read(n) for n in names if n.endswith(".py")}
+    package = module.split(".")[0]
+    assert package.startswith("drc_fmu_") and module.endswith(".fmi.models.flexible_four_bar")
+    assert f"resources/{package}/plant/model.py" in names and f"resources/{package}/fmi/glue.py" in names
+    # only what the plant imports: no controller, DRC build, study or CLI code
+    assert not any(n.startswith(f"resources/{package}/" + d) for n in names
+                   for d in ("control/", "study/", "paper/", "cli.py", "fmi/build.py", "fmi/native_build.py"))
+    # copied unchanged: the package's own bytes, no import rewriting
+    from drc_fmu.fmi import build as builder
+    assert copy[f"resources/{package}/plant/model.py"] == (builder.PACKAGE_DIR / "plant" / "model.py").read_bytes()
+    assert "binaries/linux64/FlexibleFourBar.so" in names and not any(n.startswith("binaries/win64") for n in names)
+    assert not any(n.endswith(".c") for n in names)
+    assert "numpy" in requirements and "scipy" in requirements
+    assert "Caracciolo" in index and "<td>" in index and "Linux" in index
 
 
-def test_up_to_date_fmus_are_not_rebuilt(tmp_path):
-    (fmu,) = build(["FlexibleFourBar"], out=tmp_path, force=True, quiet=True)
-    stamp = fmu.stat().st_mtime_ns
-    from drc_fmu.fmi.build import MODEL_SCRIPTS
-    assert not is_stale(fmu, MODEL_SCRIPTS / FMUS["FlexibleFourBar"])
-    build(["FlexibleFourBar"], out=tmp_path, quiet=True)
-    assert fmu.stat().st_mtime_ns == stamp
+def test_up_to_date_fmus_are_not_rebuilt_and_a_content_change_is_seen(tmp_path, monkeypatch):
+    (fmu,) = build(tmp_path, force=True, only=["FlexibleFourBar"])
+    stamp, guid = fmu.stat().st_mtime_ns, built_guid(fmu)
+    os.utime(fmu, (1, 1))                      # an old file time: content, not time, decides
+    build(tmp_path, only=["FlexibleFourBar"])
+    assert fmu.stat().st_mtime_ns != stamp and fmu.stat().st_mtime == 1
+    from drc_fmu.fmi import build as builder
+    # a different embedded file content -> another GUID -> rebuilt
+    monkeypatch.setattr(builder, "package_files", lambda *a, **k: package_files(*a, **k)[:-1])
+    build(tmp_path, only=["FlexibleFourBar"])
+    assert built_guid(fmu) != guid and fmu.stat().st_mtime != 1
+
+
+def test_a_module_that_imports_the_package_absolutely_is_refused(tmp_path, monkeypatch):
+    from drc_fmu.fmi import build as builder
+    pkg = tmp_path / "drc_fmu"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "sub" / "m.py").write_text("import os\nfrom drc_fmu.sub import other\n")
+    monkeypatch.setattr(builder, "PACKAGE_DIR", pkg)
+    with pytest.raises(BuildError, match=r"m.py:2: 'import drc_fmu.sub' is absolute"):
+        package_files("drc_fmu.sub.m")
+
+
+def test_default_fmu_dir_is_the_working_folders_fmus_or_the_environment(tmp_path, monkeypatch):
+    monkeypatch.delenv("DRC_COSIM_FMU_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert default_fmu_dir() == tmp_path / "fmus"
+    monkeypatch.setenv("DRC_COSIM_FMU_DIR", str(tmp_path / "elsewhere"))
+    assert default_fmu_dir() == tmp_path / "elsewhere"

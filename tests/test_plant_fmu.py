@@ -73,11 +73,13 @@ def test_holds_still_and_state_roll_back(fmu):
     assert out["same"] and out["moved"] > 1e-7
 
 
-def test_an_unset_reference_holds_the_initial_angle(fmu):
-    """Setting only q0: the reference input starts at q0 (not at its declared start 0), so the crank stays."""
+def test_an_unset_reference_is_its_declared_start_and_the_servo_follows_it(fmu):
+    """Setting only q0 = 0.3: q_ref is an input like any other, its value the declared start (0 rad),
+    reported by fmi2GetReal and followed by the servo from the first step (the FMU warns at initialization)."""
     out = drive(fmu, "unset_reference")
-    assert out["q_ref"] == 0.3
-    assert out["q_span"][0] == pytest.approx(0.3, abs=1e-9) and out["q_span"][1] == pytest.approx(0.3, abs=1e-9)
+    assert out["q_ref"] == out["start"] == 0.0
+    assert out["q_span"][1] <= 0.3 and out["q_span"][0] < 0.29
+    assert any("q_ref = 0 rad differs from q0 = 0.3 rad" in m for m in out["warnings"]), out["warnings"]
 
 
 @pytest.mark.parametrize("name, value", [("coupler", 0.1), ("mass_B", -0.1), ("EI", -20.0),
@@ -155,7 +157,7 @@ def test_fmpy_cli_on_bad_input_exits_1_with_the_reason_on_the_terminal(fmu, tmp_
         args = ("--input-file", str(bad))
     proc = fmpy_cli("simulate", str(fmu), "--stop-time", "0.2", *args)
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert f"[ERROR] [FlexibleFourBar] {reason}" in proc.stdout, proc.stdout
+    assert f"[ERROR] {call}: {reason}" in proc.stdout, proc.stdout
     assert f"{call} failed with status 3 (error)" in proc.stderr, proc.stderr[-1000:]
 
 
@@ -213,8 +215,8 @@ def test_threads_of_a_c_host_run_their_own_instances_at_once(fmu, tmp_path):
 
 
 def test_the_binary_is_the_projects_build_of_the_export_library(fmu, tmp_path):
-    """-z nodelete and libpython named as an auxiliary dependency (drc_fmu.fmi.export: why)."""
-    from drc_fmu.fmi.export import libpython_soname
+    """-z nodelete and libpython named as an auxiliary dependency (drc_fmu.fmi.build.link_flags: why)."""
+    from drc_fmu.fmi.build import libpython_soname
 
     with zipfile.ZipFile(fmu) as z:
         binary = tmp_path / "plant.so"
@@ -223,3 +225,18 @@ def test_the_binary_is_the_projects_build_of_the_export_library(fmu, tmp_path):
     assert "NODELETE" in dynamic
     assert f"Auxiliary library: [{libpython_soname()}]" in dynamic
     assert "NEEDED" in dynamic and "Shared library: [libpython" not in dynamic  # not a hard dependency
+
+
+def test_a_crafted_state_is_refused_and_runs_nothing(fmu, tmp_path):
+    """A pickle payload whose __reduce__ calls os.system (checksum fixed), garbage, a NaN and a
+    truncated payload: fmi2DeSerializeFMUstate refuses each with fmi2Error, no command runs, and
+    the instance still restores a genuine state."""
+    marker = tmp_path / "pwned"
+    out = drive(fmu, "crafted_states", marker=str(marker))
+    for case in ("pickle", "garbage", "nan", "truncated"):
+        status, messages = out[case]
+        assert status == ERROR, (case, out[case])
+        assert any("fmi2DeSerializeFMUstate: state rejected: the model's part is not a state of this FMU" in m
+                   for m in messages), (case, messages)
+    assert out["marker_exists"] is False and not marker.exists()
+    assert out["good_again"][0] == 0

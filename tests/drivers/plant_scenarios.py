@@ -46,12 +46,14 @@ def holds_still(s) -> dict:
 
 
 def unset_reference(s) -> dict:
-    """Only q0 = 0.3 rad set; the q_ref the FMU reports and the span of q over 0.3 s."""
+    """Only q0 = 0.3 rad set; the q_ref the FMU reports, its declared start and the span of q over 0.3 s."""
     f = s.new("plant")
     s.init(f, {"q0": 0.3})
     q_ref = s.get(f, ["q_ref"])[0]
+    start = next(float(v.start) for v in s.md.modelVariables if v.name == "q_ref")
     rows = s.run(f, 0.0, 300, 1e-3, ["q", "strain_crank"])
-    return {"q_ref": q_ref, "q_span": [min(r[0] for r in rows), max(r[0] for r in rows)]}
+    return {"q_ref": q_ref, "start": start, "q_span": [min(r[0] for r in rows), max(r[0] for r in rows)],
+            "warnings": [m for _, status, m in s.LOG if status == 1]}
 
 
 def bad_parameter(s, name: str, value: float) -> dict:
@@ -81,7 +83,51 @@ def non_finite_reference(s, value: str) -> dict:
             "outputs": s.get(f, ["q", "strain_crank"])}
 
 
-SCENARIOS = {"holds_still": holds_still, "unset_reference": unset_reference, "bad_parameter": bad_parameter,
+def crafted_states(s, marker: str) -> dict:
+    """A real state after 0.1 s, then copies whose model part is replaced (header size and
+    FNV-1a checksum fixed, as an attacker would): a pickle whose __reduce__ runs os.system to
+    create `marker`, random garbage, and a well-formed payload with a NaN. Each goes through
+    fmi2DeSerializeFMUstate (and fmi2SetFMUstate when accepted); the statuses and messages."""
+    import math
+    import os
+    import pickle
+    import struct
+
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    def fnv1a(data: bytes) -> int:
+        h = 14695981039346656037
+        for b in data:
+            h = ((h ^ b) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+        return h
+
+    f = s.new("plant")
+    s.init(f, {})
+    s.run(f, 0.0, 100, 1e-3, ["q"])
+    good = f.serializeFMUstate(f.getFMUstate())
+    core_end = 16 + 24 + 8 * len(s.vr)
+
+    def crafted(payload: bytes) -> bytes:
+        body = good[16:core_end] + payload
+        return struct.pack("<IIQ", struct.unpack_from("<I", good)[0], 16 + len(body), fnv1a(body)) + body
+
+    from drc_fmu.fmi import plain
+    nan_payload = plain.encode({"time": math.nan})
+    out = {"good_size": len(good)}
+    for name, payload in (("pickle", pickle.dumps(Exploit())), ("garbage", os.urandom(200)),
+                          ("nan", nan_payload), ("truncated", good[core_end:-5])):
+        out[name] = s.call(lambda p=payload: f.deSerializeFMUstate(crafted(p)))
+        f.reset()
+        s.init(f, {})
+    out["marker_exists"] = os.path.exists(marker)
+    out["good_again"] = s.call(lambda: f.setFMUstate(f.deSerializeFMUstate(good)))
+    return out
+
+
+SCENARIOS = {"crafted_states": crafted_states, "holds_still": holds_still, "unset_reference": unset_reference,
+             "bad_parameter": bad_parameter,
              "non_finite_reference": non_finite_reference}
 
 
