@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .blocks import ALGORITHMS  # the one list of exchange orders (the Python coupling uses it too)
+from .loop import ALGORITHMS  # the one list of exchange orders, for Python blocks and FMUs
 
 __all__ = ["ALGORITHMS", "ComponentSpec", "Experiment", "Failure", "RunResult"]
 
@@ -40,9 +40,13 @@ class Experiment:
     step, stop_time, start_time : float
         Communication step and time span [s]; the span is a whole number of steps.
     algorithm : {"jacobi", "gauss-seidel"}
-        Exchange order (``drc_cosim.blocks.ALGORITHMS``).
+        Exchange order (``drc_cosim.loop.ALGORITHMS``).
     record : "*" or sequence of str
         See :func:`drc_cosim.naming.record_names`.
+    inputs : mapping "comp.input" -> list of signal tables
+        Exogenous inputs (:mod:`drc_cosim.signals`, checked; csv files absolute).
+    transforms : mapping "comp.input" -> list of signal tables
+        Transforms of connected values (:mod:`drc_cosim.signals`).
     output : path or None
         CSV file; None keeps the rows in memory only.
     flush_every : int
@@ -66,6 +70,8 @@ class Experiment:
     output: Path | None = None
     flush_every: int = 200
     name: str = "run"
+    inputs: dict = field(default_factory=dict)
+    transforms: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.algorithm not in ALGORITHMS:

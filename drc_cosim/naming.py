@@ -81,9 +81,9 @@ def wire(connections, outputs: Mapping[str, Sequence[str]], inputs: Mapping[str,
     def check(ref: str, table: Mapping[str, Sequence[str]], kind: str, what: str) -> tuple[str, str]:
         comp, var = split_name(ref)
         if comp not in table:
-            raise UnknownNameError(f"{what} {ref!r}: no component {comp!r}." + suggest(comp, table, "components"))
+            raise UnknownNameError(f"{what}: no component {comp!r}." + suggest(comp, table, "components"))
         if var not in table[comp]:
-            raise UnknownNameError(f"{what} {ref!r}: {comp} has no {kind} {var!r}."
+            raise UnknownNameError(f"{what}: {comp} has no {kind} {var!r}."
                                    + suggest(var, table[comp], f"{kind}s of {comp}"))
         return comp, var
 

@@ -47,6 +47,14 @@ class CsvWriter:
             self._file.flush()
             self._pending = 0
 
+    def write_rows(self, rows) -> None:
+        """Append a block of rows (a 2-D array or sequence of rows) and flush it."""
+        if len(rows):
+            self._file.write("".join(",".join(map(repr, row)) + "\n" for row in np.asarray(rows, float).tolist()))
+            self.rows += len(rows)
+        self._file.flush()
+        self._pending = 0
+
     def close(self) -> None:
         if not self._file.closed:
             self._file.flush()

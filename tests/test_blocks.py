@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from drc_cosim.blocks import Block, interconnect
+from drc_cosim.errors import CosimError, UnknownNameError
 from drc_fmu.plant.model import INPUTS, OUTPUTS, Plant, simulate
 
 
@@ -72,13 +73,19 @@ def test_exogenous_transform_and_record():
 
 
 @pytest.mark.parametrize("kwargs, error, match", [
-    (dict(connections={"c.x": "a.u"}), KeyError, "connection source 'c.x' is not a block output"),
-    (dict(connections={"a.x": "a.v"}), KeyError, "a has no input 'v'; its inputs are u"),
-    (dict(connections={"a.x": "a.u"}, exogenous={"a.u": math.sin}), ValueError, "a.u is driven twice"),
+    (dict(connections={"c.x": "a.u"}), UnknownNameError, r"connection c.x -> a.u: no component 'c'"),
+    (dict(connections={"a.x": "a.v"}), UnknownNameError, r"a has no input 'v'. Available inputs of a: u"),
+    (dict(connections={"a.x": "a.u"}, exogenous={"a.u": math.sin}), CosimError,
+     r"input a.u is driven twice \(a.x and input signal a.u\)"),
     (dict(algorithm="newton"), ValueError, "algorithm = 'newton'"),
     (dict(step=0.0), ValueError, "step = 0.0 s must be > 0"),
-    (dict(record=["a.u"]), KeyError, "cannot record a.u"),
-    (dict(connections={"ax": "a.u"}), ValueError, "must be written 'block.signal'"),
+    (dict(stop_time=1.05), ValueError, "whole number of steps"),
+    (dict(record=["a.u"]), UnknownNameError, "cannot record a.u: not a block output"),
+    (dict(exogenous={"a.u": math.sin}, record=["a.u"]), CosimError, "cannot record a.u: it is driven through a Python"),
+    (dict(transform={"a.u": math.sin}), UnknownNameError, "transform of 'a.u': nothing drives that input"),
+    (dict(connections={"ax": "a.u"}), CosimError, "'ax' is not of the form 'component.variable'"),
+    (dict(exogenous={"a.u": {"kind": "pulse", "start": 0.1}}), CosimError,
+     r"inputs.a.u: a pulse signal needs 'duration'"),
 ])
 def test_wiring_mistakes_are_named(kwargs, error, match):
     args = dict(connections={}, step=0.1, stop_time=1.0) | kwargs
