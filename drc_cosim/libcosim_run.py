@@ -15,6 +15,13 @@ can be compared column by column.
     python -m drc_cosim.libcosim_run scenario.toml --out run.csv
 
 Time in libcosim is an integer number of nanoseconds: the step must be a whole number of ns.
+
+Exogenous inputs (a scenario's ``[inputs]``, :mod:`drc_cosim.signals`) are set through
+libcosim's override manipulator before each step, the value of t_k for the step from t_k:
+the FMPy master's rule, so both masters give the same numbers. Transforms of connected values
+(``[transforms]``) are refused (:class:`NotSupportedError`): libcosim moves a connected value
+inside its step, and libcosimpy offers no call between its initialization and the first step
+where the master could read the source at the start time and set the transformed value.
 """
 
 from __future__ import annotations
@@ -33,12 +40,13 @@ from .experiment import Experiment, Failure, RunResult
 from .naming import expand_start, record_names, split_name
 from .results import CsvWriter, Results
 from .scenario import as_experiment
+from .signals import Chain, check_chain
 
 NS = 1_000_000_000  # libcosim time unit per second
 
 
 class NotSupportedError(CosimError):
-    """An experiment libcosim cannot run as asked (Gauss-Seidel exchange); the FMPy master can."""
+    """An experiment libcosim cannot run as asked (Gauss-Seidel exchange, transforms); the FMPy master can."""
 
 
 def _libcosim():
@@ -81,6 +89,10 @@ class LibcosimRun:
         if self.exp.algorithm != "jacobi":
             raise NotSupportedError(f"libcosim's fixed-step algorithm exchanges values Jacobi-style; the experiment "
                                     f"asks for {self.exp.algorithm!r}")
+        if self.exp.transforms:
+            raise NotSupportedError(f"libcosim cannot apply transforms of connected values (transforms of "
+                                    f"{', '.join(self.exp.transforms)}): it moves connected values inside its step, "
+                                    f"with no hook before the first one; run this scenario with the FMPy master")
         self.lc = _libcosim()
         self.lc.log_output_level(getattr(self.lc.LogLevel, log_level.upper()))
         self.step_ns = to_ns(self.exp.step, "step")
@@ -105,6 +117,16 @@ class LibcosimRun:
         for src, dst in self.exp.connections:
             self.connect(src, dst)
             self.source_of[dst] = src
+        self.signals: list[tuple[int, int, Chain]] = []  # (slave index, value reference, chain)
+        for ref, chain in self.exp.inputs.items():
+            index, var = self.variable(ref)
+            if var.causality != self.lc.Causality.INPUT.value or var.type != self.lc.Type.REAL.value:
+                raise CosimError(f"inputs.{ref}: signals drive Real inputs only")
+            if ref in self.source_of:
+                raise CosimError(f"input {ref} is driven twice ({self.source_of[ref]} and input signal {ref})")
+            self.signals.append((index, var.reference, Chain(check_chain(chain, f"inputs.{ref}"), False,
+                                                             self.exp.start_time, self.exp.step, self.n_steps + 1)))
+        self._signal_of = {ref: i for i, ref in enumerate(self.exp.inputs)}
         self.columns = record_names(self.exp.record, self.io_names, self.variable)
         self.observer = self.lc.Observer.create_last_value()
         self.execution.add_observer(self.observer)
@@ -203,9 +225,21 @@ class LibcosimRun:
         data = np.empty((n + 1, len(self.columns) + 1))
         data[:, 0] = [(self.start_ns + k * self.step_ns) / NS for k in range(n + 1)]
         writer = CsvWriter(output, ["time", *self.columns], exp.flush_every) if output else None
+        # exogenous inputs: all their values up front (a few per step), grouped per slave for one call
+        signal_values = [chain.values(0, n + 1) for _, _, chain in self.signals]
+        by_slave: dict[int, list[int]] = {}
+        for i, (index, _, _) in enumerate(self.signals):
+            by_slave.setdefault(index, []).append(i)
+        overrides = [(index, [self.signals[i][1] for i in items], items) for index, items in by_slave.items()]
+        recorded = [(1 + col, self._signal_of[ref]) for col, ref in enumerate(self.columns) if ref in self._signal_of]
+        for col, i in recorded:
+            data[:, col] = signal_values[i]
         done, failure = 0, None
         try:
             for k in range(n):
+                for index, refs, items in overrides:
+                    if not self.manipulator.slave_real_values(index, refs, [signal_values[i][k] for i in items]):
+                        raise CosimError(f"libcosim refused the input signal values of slave {index} at step {k}")
                 if not self.execution.step(1):
                     status = self.execution.status()
                     failure = Failure(data[k, 0], k, None, "cosim_execution_step", "error", None,
@@ -213,9 +247,13 @@ class LibcosimRun:
                     break
                 if k == 0:
                     self._read_initial(data[0, 1:])
+                    for col, i in recorded:
+                        data[0, col] = signal_values[i][0]
                     if writer is not None:
                         writer.write(data[0])
                 read(data[k + 1, 1:])
+                for col, i in recorded:
+                    data[k + 1, col] = signal_values[i][k + 1]
                 if writer is not None:
                     writer.write(data[k + 1])
                 done = k + 1

@@ -20,6 +20,12 @@ A scenario file::
     [connections]
     "DRC.q_ref" = "plant.q_ref"         # source = destination (or a list of destinations)
 
+    [inputs]                            # exogenous signals on unconnected inputs (drc_cosim.signals)
+    "plant.torque_disturbance" = {kind = "pulse", start = 1.8, duration = 0.02, amplitude = 0.5}
+
+    [transforms]                        # chains applied to a driven value on its way to the input
+    "DRC.strain_crank" = [{kind = "constant", value = 1e-5}, {kind = "noise", std = 2e-6, seed = 7}]
+
 Composition: the files named by ``extends`` are loaded first (recursively), merged in
 order, then this file is deep-merged over them: tables merge key by key, everything
 else (numbers, strings, lists) is replaced. Paths are resolved relative to the file that
@@ -48,8 +54,10 @@ import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
+from . import signals
 from .errors import CosimError, UnknownNameError, close_matches, suggest
 from .experiment import ComponentSpec, Experiment
+from .naming import split_name
 
 # bundled scenarios: the paper application's (to become a provider hook, so this library names no application)
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "drc_fmu" / "paper" / "scenarios"
@@ -80,6 +88,8 @@ TOP_KEYS = {
     "flush_every": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1, "an integer >= 1"),
     "components": (lambda v: isinstance(v, Mapping), "a table of components"),
     "connections": (lambda v: isinstance(v, Mapping), "a table \"source\" = \"destination\""),
+    "inputs": (lambda v: isinstance(v, Mapping), "a table \"component.input\" = signal or list of signals"),
+    "transforms": (lambda v: isinstance(v, Mapping), "a table \"component.input\" = signal or list of signals"),
 }
 COMPONENT_KEYS = {
     "fmu": (lambda v: isinstance(v, (str, os.PathLike)), "a path to an .fmu file"),
@@ -167,6 +177,10 @@ def check_table(table: Mapping, where: str = "scenario") -> None:
     for src, dst in table.get("connections", {}).items():
         if not _record(dst):
             raise CosimError(f"{prefix}connections.{src!r} = {dst!r}: must be a \"component.input\" name or a list")
+    for key in ("inputs", "transforms"):
+        for ref, chain in table.get(key, {}).items():
+            split_name(ref)
+            signals.check_chain(chain, f"{prefix}{key}.{ref}", key == "transforms")
 
 
 def compose(table: Mapping, folder: Path, where: str, _seen: tuple = ()) -> dict:
@@ -176,6 +190,9 @@ def compose(table: Mapping, folder: Path, where: str, _seen: tuple = ()) -> dict
     for name, comp in table.get("components", {}).items():
         if "fmu" in comp:
             comp["fmu"] = str(_resolve_path(comp["fmu"], folder, f"components.{name}.fmu"))
+    for key in ("inputs", "transforms"):  # a csv signal's file is relative to the file that names it
+        for ref, chain in table.get(key, {}).items():
+            table[key][ref] = signals.check_chain(chain, f"{where}: {key}.{ref}", key == "transforms", folder)
     parents = table.pop("extends", [])
     parents = [parents] if isinstance(parents, str) else parents
     merged: dict = {}
@@ -303,10 +320,13 @@ def experiment_from_table(table: Mapping, output_dir: Path | str | None = None,
     if output_dir is not None:
         output = Path(output_dir) / table.get("output", f"{name}.csv")
     try:
+        inputs = {ref: signals.check_chain(c, f"{where}: inputs.{ref}") for ref, c in table.get("inputs", {}).items()}
+        transforms = {ref: signals.check_chain(c, f"{where}: transforms.{ref}", True)
+                      for ref, c in table.get("transforms", {}).items()}
         return Experiment(specs, connections, float(table["step"]), float(table["stop_time"]),
                           float(table.get("start_time", 0.0)), table.get("algorithm", "jacobi"),
                           table.get("record", "*"), output,
-                          int(table.get("flush_every", 200)), name)
+                          int(table.get("flush_every", 200)), name, inputs, transforms)
     except (TypeError, ValueError) as e:
         raise CosimError(f"{where}: {e}") from None
 
@@ -354,4 +374,6 @@ def describe(exp: Experiment) -> dict:
             "output": None if exp.output is None else str(exp.output),
             "components": {c.name: {"fmu": str(c.fmu), "start": {k: _plain(v) for k, v in c.start.items()}}
                            for c in exp.components},
-            "connections": [f"{s} -> {d}" for s, d in exp.connections]}
+            "connections": [f"{s} -> {d}" for s, d in exp.connections],
+            "inputs": {ref: list(chain) for ref, chain in exp.inputs.items()},
+            "transforms": {ref: list(chain) for ref, chain in exp.transforms.items()}}

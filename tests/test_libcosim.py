@@ -54,6 +54,20 @@ def test_libcosim_applies_start_values_and_rejects_bad_names(probe_fmu):
     assert len(out["errors"]) == 4 and "output to an input" in out["errors"][3]
 
 
+def test_both_masters_drive_an_input_with_the_same_signal_data(probe_fmu):
+    """u = step(0.3 s) + 3 pulse(0.5 s, 0.2 s), held from t_k over each step; y_k+1 = y_k + 2 u_k h."""
+    out = driver_json("probe_runs", "signals", str(probe_fmu))
+    u = [0.0, 0.0, 0.0, 1.0, 1.0, 4.0, 4.0, 1.0, 1.0, 1.0, 1.0]
+    y = [0.0]
+    for value in u[:-1]:
+        y.append(y[-1] + 2.0 * value * 0.1)
+    for master in ("fmpy", "libcosim"):
+        assert out[master]["u"] == u, master
+        assert out[master]["y"] == pytest.approx(y, abs=1e-12), master
+    assert "libcosim cannot apply transforms of connected values (transforms of b.u)" in out["refused"]
+    assert "FMPy master" in out["refused"]
+
+
 @pytest.fixture(scope="module")
 def paper_runs(fmu_dir):
     return {master: driver_json("paper_run", str(SCENARIO), "--fmu-dir", str(fmu_dir), "--stop", "2.0",

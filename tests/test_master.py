@@ -166,6 +166,71 @@ def test_ctrl_c_keeps_complete_rows(tmp_path, integrator):
     assert res.time[-1] == pytest.approx(status["t_end"])
 
 
+def test_scenario_inputs_and_transforms_as_data(tmp_path, integrator):
+    """[inputs] from a CSV next to the scenario (held samples), [transforms] a gain, a bias and seeded
+    noise on a connected value: the recorded inputs and the integrators follow them exactly."""
+    h, n = 0.1, 10
+    (tmp_path / "signals").mkdir()
+    (tmp_path / "signals" / "drive.csv").write_text("time,force\n0.0,1.0\n0.25,-2.0\n0.6,0.5\n2.0,0.5\n")
+    (tmp_path / "sig.toml").write_text(f"""name = "sig"
+step = {h}
+stop_time = {n * h}
+record = ["A.u", "A.y", "B.u", "B.y"]
+[components.A]
+fmu = "{integrator.as_posix()}"
+[components.B]
+fmu = "{integrator.as_posix()}"
+[connections]
+"A.y" = "B.u"
+[inputs]
+"A.u" = {{kind = "csv", file = "signals/drive.csv", column = "force", interpolation = "hold"}}
+[transforms]
+"B.u" = [{{kind = "gain", value = 2.0}}, {{kind = "constant", value = 0.5}}, {{kind = "noise", std = 0.1, seed = 3}}]
+""")
+    proc = cli("run", tmp_path / "sig.toml", "-o", tmp_path / "out", "-q")
+    assert proc.returncode == 0, proc.stderr
+    res = read_csv(tmp_path / "out" / "sig.csv")
+    t = np.arange(n + 1) * h
+    u_a = np.where(t < 0.25, 1.0, np.where(t < 0.6 - 1e-9, -2.0, 0.5))
+    noise = 0.1 * np.random.default_rng(3).standard_normal(n + 1)
+    a, b = [0.0], [0.0]
+    u_b = []
+    for k in range(n + 1):
+        u_b.append(2.0 * a[k] + (0.5 + noise[k]))
+        a.append(a[k] + h * u_a[k])
+        b.append(b[k] + h * u_b[k])
+    np.testing.assert_array_equal(res["A.u"], u_a)
+    np.testing.assert_allclose(res["A.y"], a[:-1], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(res["B.u"], u_b, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(res["B.y"], b[:-1], rtol=0, atol=1e-14)
+    status = json.loads((tmp_path / "out" / "sig.status.json").read_text())
+    assert status["completed"]
+
+
+def test_signal_mistakes_are_named_before_anything_runs(tmp_path, integrator):
+    base = {"components": {"A": {"fmu": str(integrator)}, "B": {"fmu": str(integrator)}},
+            "connections": {"A.y": "B.u"}, "step": 0.1, "stop_time": 1.0}
+    from drc_cosim.scenario import load_scenario
+
+    def build(**extra):
+        return Master(load_scenario(dict(base, **extra)))
+    with pytest.raises(UnknownNameError, match=r"unknown signal kind 'puls'. Did you mean 'pulse'"):
+        build(inputs={"A.u": {"kind": "puls", "start": 0.0, "duration": 1.0, "amplitude": 1.0}})
+    with pytest.raises(CosimError, match=r"kind 'gain' acts on a connected value; it belongs in \[transforms\]"):
+        build(inputs={"A.u": {"kind": "gain", "value": 2.0}})
+    with pytest.raises(CosimError, match=r"input B.u is driven twice \(A.y and input signal B.u\)"):
+        build(inputs={"B.u": {"kind": "constant", "value": 1.0}})
+    with pytest.raises(CosimError, match=r"inputs.A.y: A.y is a Real output; signals and transforms drive Real inputs"):
+        build(inputs={"A.y": {"kind": "constant", "value": 1.0}})
+    with pytest.raises(UnknownNameError, match=r"transform of 'A.u': nothing drives that input"):
+        build(transforms={"A.u": {"kind": "tare"}})
+    with pytest.raises(CosimError, match=r"a noise signal needs 'seed'"):
+        build(transforms={"B.u": [{"kind": "noise", "std": 1e-6}]})
+    (tmp_path / "short.csv").write_text("time,x\n0,1\n0.5,2\n")
+    with pytest.raises(CosimError, match=r"covers 0 .. 0.5 s, the run needs 0 .. 1 s"):
+        build(inputs={"A.u": {"kind": "csv", "file": str(tmp_path / "short.csv"), "column": "x"}})
+
+
 def experiment(fmu, connections=(("A.y", "B.u"),), record="*", start_b=None, **kw):
     return Experiment([ComponentSpec("A", fmu, {"gain": 1.0}), ComponentSpec("B", fmu, start_b or {})],
                       list(connections), 0.1, 1.0, record=record, **kw)

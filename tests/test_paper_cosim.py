@@ -138,6 +138,47 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
     assert "| DRC b | yes |" in (out / "eigenvalues.md").read_text()
 
 
+# Two conditions of the comparison study (drc_fmu.study.conditions: "disturbance", torque pulses at the
+# crank, and "gauge_bias_noise", a 10 microstrain bias plus 2 microstrain seeded noise on what the DRC reads),
+# as the scenario data a user writes in [inputs] and [transforms].
+STUDY_CONDITIONS = {
+    "disturbance": {"inputs": {"plant.torque_disturbance": [
+        {"kind": "pulse", "start": t, "duration": 0.02, "amplitude": 0.5} for t in (0.8, 1.8)]}},
+    "gauge_bias_noise": {"transforms": {f"DRC.strain_{gauge}": [
+        {"kind": "constant", "value": 10e-6}, {"kind": "noise", "std": 2e-6, "seed": [0, i]}]
+        for i, gauge in enumerate(("crank", "follower"))}},
+}
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("condition", STUDY_CONDITIONS)
+def test_study_conditions_give_the_same_numbers_on_the_fmus_and_on_python_blocks(fmus, condition):
+    """The shipped FMUs under the FMPy master and the Python blocks under `interconnect` meet the same
+    condition from the same data: the same numbers (to the C law's agreement with the Python law, as in
+    test_master_equals_the_python_closed_loop), and the condition did act."""
+    import drc_cosim
+    from drc_fmu.closed_loop import simulate
+    from drc_fmu.control.design import parameter_set
+
+    data, stop = STUDY_CONDITIONS[condition], 2.5
+    run = drc_cosim.run(SCENARIOS / "paper_b.toml", {"stop_time": stop, **data}, fmu_dir=fmus,
+                        isolate=True).raise_for_failure()
+    key = next(iter(data))
+    assert set(run.scenario[key]) == set(data[key])   # the resolved scenario says what drove the run
+    ref = simulate(parameter_set("b"), stop_time=stop, exogenous=data.get("inputs"),
+                   transform=data.get("transforms"), record=run.columns[1:])
+    np.testing.assert_array_equal(run.time, ref["time"])
+    for name in ("DRC.q_ref", "DRC.tau", "plant.q", "plant.motor_torque"):
+        np.testing.assert_allclose(run[name], ref[name], rtol=0, atol=1e-12, err_msg=name)
+    for name in ("plant.strain_crank", "plant.strain_follower"):
+        np.testing.assert_allclose(run[name], ref[name], rtol=0, atol=1e-15, err_msg=name)
+    nominal = python_run("b", True, int(round(stop / H)))
+    if condition == "disturbance":   # 0.5 N.m for 20 ms moves the crank by more than 1e-4 rad
+        assert np.abs(run["plant.q"] - nominal["plant.q"]).max() > 1e-4
+    else:                            # the bias and noise reach the DRC's delay
+        assert np.abs(run["DRC.tau"] - nominal["DRC.tau"]).max() > 1e-4
+
+
 def test_python_closed_loop_is_wired_as_the_paper_scenario():
     import tomllib
 

@@ -9,6 +9,10 @@ Commands:
     libcosim with start values (gain 3, u 2, w [5, 6], h = 0.25 s), then the errors that four
     bad experiments raise (a misspelt name, an output given a start value, a vector of the wrong
     length, an output connected to an output). Prints ``{"y", "completed", "errors"}``.
+``signals FMU``
+    One probe (gain 2) with ``[inputs] a.u`` = a step to 1 at 0.3 s plus a pulse of 3 from 0.5 s
+    for 0.2 s (h = 0.1 s, 1 s) through both masters; then the error libcosim raises for a
+    ``[transforms]`` entry. Prints ``{"fmpy": {"y", "u"}, "libcosim": {"y", "u"}, "refused"}``.
 ``ssp-libcosim SSP`` / ``ssp-fmpy SSP``
     The exported SSP run in libcosim (``{"lc_time", "lc_a"}``), or in FMPy's SSP runner with and
     without the bindings (``{"ignored", "bound", "bound_b_u"}``), h = 0.1 s, 1 s.
@@ -51,6 +55,28 @@ def start_values(fmu) -> dict:
     return {"y": res.data[:, 1].tolist(), "completed": bool(res.completed), "errors": errors}
 
 
+def signals(fmu) -> dict:
+    import drc_cosim
+    from drc_cosim.libcosim_run import NotSupportedError
+
+    table = {"components": {"a": {"fmu": fmu, "start": {"gain": 2.0}}}, "step": 0.1, "stop_time": 1.0,
+             "record": ["a.y", "a.u"],
+             "inputs": {"a.u": [{"kind": "step", "time": 0.3, "value": 1.0},
+                                {"kind": "pulse", "start": 0.5, "duration": 0.2, "amplitude": 3.0}]}}
+    out = {}
+    for master in ("fmpy", "libcosim"):
+        run = drc_cosim.run(table, master=master).raise_for_failure()
+        out[master] = {"y": run["a.y"].tolist(), "u": run["a.u"].tolist()}
+    two = dict(table, components={"a": {"fmu": fmu}, "b": {"fmu": fmu}}, connections={"a.y": "b.u"},
+               transforms={"b.u": {"kind": "gain", "value": 2.0}})
+    try:
+        drc_cosim.run(two, master="libcosim")
+        out["refused"] = None
+    except NotSupportedError as e:
+        out["refused"] = str(e)
+    return out
+
+
 def ssp_libcosim(path) -> dict:
     from drc_cosim import ssp
 
@@ -66,7 +92,7 @@ def ssp_fmpy(path) -> dict:
     return {"ignored": ignored["a.y"].tolist(), "bound": bound["a.y"].tolist(), "bound_b_u": bound["b.u"].tolist()}
 
 
-COMMANDS = {"chain": chain, "start-values": start_values, "ssp-libcosim": ssp_libcosim, "ssp-fmpy": ssp_fmpy}
+COMMANDS = {"chain": chain, "start-values": start_values, "signals": signals, "ssp-libcosim": ssp_libcosim, "ssp-fmpy": ssp_fmpy}
 
 
 def main(argv=None) -> int:
