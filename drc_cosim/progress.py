@@ -1,22 +1,23 @@
-"""Progress of one or several co-simulation runs on a terminal or in a log.
+"""Progress of one or several co-simulation runs: ``rich.progress`` on a terminal, a few plain lines in a log.
 
-A run reports ``(k, n)``: k of n communication steps done. :class:`Progress` shows the
-state of every named run and picks its form from the stream:
+A run reports ``(k, n)``: k of n communication steps done. :class:`Progress` shows every named run:
 
-- **terminal** (``stream.isatty()``): one status line, redrawn in place (carriage return,
-  padded over the previous text), at most every `min_interval` seconds, ended by a newline
-  at :meth:`Progress.close`;
-- **anything else** (a CI log, ``| tee``, a file): plain lines, one when the runs start, one
-  each time the overall progress crosses a multiple of `plain_every` percent, and one at
-  the end, so a log gets about six lines, never a carriage return; ``plain_every=None``
-  prints nothing at all.
+- **terminal** (``stream.isatty()``): a :class:`rich.progress.Progress` display, one bar per run, redrawn
+  in place and left on screen at :meth:`Progress.close`;
+- **anything else** (a CI log, ``| tee``, a file): plain lines, one when the runs start, one each time
+  the overall progress crosses a multiple of `plain_every` percent, one at the end (about six lines,
+  no carriage return, no escape sequence); ``plain_every=None`` prints nothing.
+
+Why not rich (or tqdm) for the log too: both redraw a line (tqdm writes carriage returns into a file,
+rich's live display writes nothing until it stops), so a long study in CI would show no sign of life
+for minutes; the milestone lines are the few lines of this module that neither library does.
 
 Worker processes report through a queue (``multiprocessing`` queues pickle tuples)::
 
     progress = Progress(["inner", "drc_a"])
     progress.listen(queue)                      # parent: a thread drains the queue
     ...  in each worker: master.run(progress=reporter(queue, "drc_a"))
-    progress.close()                            # parent: drain, final line
+    progress.close()                            # parent: drain, final state
 
 One run in this process: ``master.run(progress=progress.callback(name))``.
 """
@@ -30,7 +31,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import TextIO
 
-__all__ = ["Progress", "reporter"]
+__all__ = ["Progress", "Reporter", "reporter"]
 
 
 def reporter(queue, name: str) -> Callable[[int, int], None]:
@@ -58,66 +59,80 @@ class Progress:
     names : iterable of str
         The runs, in display order. An update for another name adds it.
     stream : text stream, optional
-        Where to write; ``sys.stderr`` (looked up at each write) when omitted.
+        Where to write; ``sys.stderr`` when omitted.
     tty : bool, optional
         Force the terminal (True) or the plain-line (False) form; default ``stream.isatty()``.
     plain_every : int or None
         Plain form: a line each time the overall progress (mean over the runs) crosses a
-        multiple of this many percent [%]; None: no output in the plain form.
+        multiple of this many percent [%]; None: no output in either form.
     min_interval : float
-        Terminal form: least time between redraws [s]; the last update of a run always draws.
+        Terminal form: least time between redraws [s].
     """
 
     def __init__(self, names: Iterable[str], stream: TextIO | None = None, tty: bool | None = None,
                  plain_every: int | None = 25, min_interval: float = 0.1):
-        self._stream = stream
+        self.stream = stream if stream is not None else sys.stderr
         self._state: dict[str, tuple[int, int] | None] = {str(n): None for n in names}
         self._failed: set[str] = set()
         isatty = getattr(self.stream, "isatty", None)
-        self.tty = bool(isatty()) if tty is None and callable(isatty) else bool(tty)
+        self.tty = (bool(isatty()) if callable(isatty) else False) if tty is None else bool(tty)
         if plain_every is not None and not 0 < plain_every <= 100:
-            raise ValueError(f"plain_every must be in (0, 100] percent or None, got {plain_every!r}")
+            raise ValueError(f"plain_every = {plain_every!r}: must be in (0, 100] percent, or None")
         self.plain_every = plain_every
-        self.min_interval = float(min_interval)
         self._lock = threading.Lock()
         self._t0 = time.monotonic()
-        self._last_draw = -float("inf")
-        self._width = 0          # characters of the line on the terminal, to pad over
         self._milestone = -1     # last plain milestone printed (index of plain_every steps)
         self._dirty = False
         self._closed = False
         self._listener: threading.Thread | None = None
         self._stop = threading.Event()
+        self._rich = None
+        self._tasks: dict[str, int] = {}
+        if self.tty and plain_every is not None:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress as RichProgress, TaskProgressColumn, TextColumn, \
+                TimeElapsedColumn
 
-    @property
-    def stream(self) -> TextIO:
-        return self._stream if self._stream is not None else sys.stderr
+            console = Console(file=self.stream, force_terminal=True)
+            self._rich = RichProgress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
+                                      TextColumn("{task.fields[status]}"), TimeElapsedColumn(), console=console,
+                                      refresh_per_second=max(1.0, 1.0 / max(min_interval, 1e-3)), transient=False)
+            for name in self._state:
+                self._task(name)
+            self._rich.start()
+
+    def _task(self, name: str) -> int:
+        if name not in self._tasks:
+            self._tasks[name] = self._rich.add_task(name, total=None, status="queued")
+        return self._tasks[name]
 
     # -- reporting --------------------------------------------------------------------------
 
     def update(self, name: str, k: int, n: int) -> None:
         """Run `name` has done `k` of `n` steps."""
+        name = str(name)
         with self._lock:
             if self._closed:
                 return
             state = (int(k), int(n))
-            if self._state.get(str(name)) == state:  # a repeated report (the master's final one) adds nothing
+            if self._state.get(name) == state:  # a repeated report (the master's final one) adds nothing
                 return
-            self._state[str(name)] = state
+            self._state[name] = state
             self._dirty = True
-            if self.tty:
-                now = time.monotonic()
-                if now - self._last_draw >= self.min_interval or k >= n:
-                    self._draw(now)
-            else:
+            if self._rich is not None:
+                self._rich.update(self._task(name), completed=state[0], total=max(state[1], 1), status="")
+            elif not self.tty:
                 self._plain_milestone()
 
     def fail(self, name: str) -> None:
         """Mark run `name` as stopped early: it shows "failed" and counts as finished."""
+        name = str(name)
         with self._lock:
-            self._failed.add(str(name))
-            self._state.setdefault(str(name), None)
+            self._failed.add(name)
+            self._state.setdefault(name, None)
             self._dirty = True
+            if self._rich is not None:
+                self._rich.update(self._task(name), status="failed")
 
     def callback(self, name: str) -> Callable[[int, int], None]:
         """``progress(k, n)`` for a run in this process, as ``Master.run`` takes it."""
@@ -144,7 +159,7 @@ class Progress:
         self._listener.start()
 
     def close(self) -> None:
-        """Drain the queue (if listening), write the final state and end the line. Idempotent."""
+        """Drain the queue (if listening), write the final state. Idempotent."""
         if self._listener is not None:
             self._stop.set()
             self._listener.join(timeout=5)
@@ -153,12 +168,10 @@ class Progress:
             if self._closed:
                 return
             self._closed = True
-            if self.tty:
-                if self._width:  # something was drawn: redraw the final state and end the line
-                    self._draw(time.monotonic())
-                    self._write("\n")
-            elif self.plain_every is not None and self._dirty:
-                self._write(self._line(plain=True) + "\n")
+            if self._rich is not None:
+                self._rich.stop()
+            elif not self.tty and self.plain_every is not None and self._dirty:
+                self._write(self.line(plain=True) + "\n")
 
     def __enter__(self) -> Progress:
         return self
@@ -183,25 +196,18 @@ class Progress:
         if s is None:
             return "queued"
         k, n = s
-        return f"{100.0 * k / n:3.0f} %" if n > 0 else "done"
+        return f"{100.0 * k / n:.0f} %" if n > 0 else "done"
 
-    def _line(self, plain: bool = False) -> str:
+    def line(self, plain: bool = False) -> str:
+        """The state of every run as one line (``plain``: with the elapsed time in front)."""
         names = list(self._state)
         if len(names) == 1:
             (name,) = names
             s = self._state[name]
-            text = f"{name}: {self._status(name)}" if s is None else f"{name}: step {s[0]}/{s[1]} ({self._status(name).strip()})"
+            text = f"{name}: {self._status(name)}" if s is None else f"{name}: step {s[0]}/{s[1]} ({self._status(name)})"
         else:
-            text = "  ".join(f"{n} {self._status(n).strip()}" for n in names)
-        if plain:
-            text = f"[{time.monotonic() - self._t0:6.1f} s] {text}"
-        return text
-
-    def _draw(self, now: float) -> None:
-        text = self._line()
-        self._write("\r" + text + " " * max(0, self._width - len(text)))
-        self._width = len(text)
-        self._last_draw = now
+            text = "  ".join(f"{n} {self._status(n)}" for n in names)
+        return f"[{time.monotonic() - self._t0:6.1f} s] {text}" if plain else text
 
     def _plain_milestone(self) -> None:
         if self.plain_every is None:
@@ -209,7 +215,7 @@ class Progress:
         milestone = int(100.0 * self.fraction() // self.plain_every)
         if milestone > self._milestone:
             self._milestone = milestone
-            self._write(self._line(plain=True) + "\n")
+            self._write(self.line(plain=True) + "\n")
             self._dirty = False
 
     def _write(self, text: str) -> None:
@@ -218,3 +224,39 @@ class Progress:
             self.stream.flush()
         except (OSError, ValueError):  # a closed pipe or stream must not stop a run
             pass
+
+
+class Reporter:
+    """What a library call reports through: lines for a person, and the progress of its runs.
+
+    The library functions the ``drc-cosim`` commands call (the paper job, the study, the FMU builds)
+    print nothing themselves; they take a reporter. ``Reporter(quiet=True)`` keeps warnings only.
+
+    Parameters
+    ----------
+    quiet : bool
+        No information lines and no progress; warnings still go out.
+    stream : text stream, optional
+        Where to write (default ``sys.stderr``: standard output stays for the command's result).
+    """
+
+    def __init__(self, quiet: bool = False, stream: TextIO | None = None):
+        self.quiet = bool(quiet)
+        self._stream = stream
+
+    @property
+    def stream(self) -> TextIO:
+        return self._stream if self._stream is not None else sys.stderr
+
+    def info(self, text: str) -> None:
+        """A line of information (``built fmus/X.fmu``); nothing when quiet."""
+        if not self.quiet:
+            print(text, file=self.stream, flush=True)
+
+    def warning(self, text: str) -> None:
+        """A line a person must see, quiet or not."""
+        print(f"warning: {text}", file=self.stream, flush=True)
+
+    def progress(self, names: Iterable[str]) -> Progress:
+        """A :class:`Progress` for the runs `names` (silent when quiet)."""
+        return Progress(names, stream=self.stream, **({"tty": False, "plain_every": None} if self.quiet else {}))

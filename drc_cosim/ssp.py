@@ -19,15 +19,13 @@ Runners, and a caveat found by reading and running FMPy 0.3.32:
   every connection at 0.0 instead of the source's initial output. :func:`run_fmpy` passes the
   bindings as that ``parameter_set``, so the exported parameters do reach the FMUs there too.
 
-    drc-cosim ssp export paper_b paper_b.ssp           # or python -m drc_cosim.ssp export ...
-    python -m drc_cosim.ssp validate paper_b.ssp
-    python -m drc_cosim.ssp run paper_b.ssp --step 0.001 --out run.csv
+    drc-cosim ssp export paper_b -o paper_b.ssp
+    drc-cosim ssp validate paper_b.ssp
+    drc-cosim ssp run paper_b.ssp --step 0.001 -o run.csv
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -268,68 +266,3 @@ def run_fmpy(path: Path | str, step: float, stop_time: float, apply_bindings: bo
 
     parameter_set = bound_parameter_set(path) if apply_bindings else None
     return simulate_ssp(str(path), stop_time=stop_time, step_size=step, parameter_set=parameter_set)
-
-
-def add_command(subparsers) -> None:
-    """Add ``drc-cosim ssp {export,validate,run}`` to an argparse subparsers object.
-
-    Each leaf sets ``func`` (called with the parsed args, returns the exit code), the
-    convention of ``drc-cosim``'s main.
-    """
-    ssp = subparsers.add_parser("ssp", help="SSP 1.0: export a scenario, validate an .ssp, run it in libcosim")
-    sub = ssp.add_subparsers(dest="ssp_command", required=True)
-    p = sub.add_parser("export", help="write a scenario (with its FMUs) as an .ssp archive")
-    p.add_argument("scenario", help="scenario .toml (a path, or a file name in drc_fmu/paper/scenarios)")
-    p.add_argument("out", help="output .ssp file")
-    p.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
-    p.set_defaults(func=_cli_export)
-    p = sub.add_parser("validate", help="check an .ssp against the SSP 1.0 schemas shipped with FMPy")
-    p.add_argument("ssp")
-    p.set_defaults(func=_cli_validate)
-    p = sub.add_parser("run", help="run an .ssp in libcosim (parameter bindings applied)")
-    p.add_argument("ssp")
-    p.add_argument("--step", type=float, required=True, help="communication step [s]")
-    p.add_argument("--stop-time", type=float, default=None, help="stop time [s] (default: the .ssd's)")
-    p.add_argument("--out", default=None, help="results CSV")
-    p.set_defaults(func=_cli_run)
-
-
-def main(argv=None) -> int:
-    """``python -m drc_cosim.ssp {export,validate,run} ...``"""
-    parser = argparse.ArgumentParser(prog="python -m cosim", description=__doc__.splitlines()[0])
-    add_command(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["ssp", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except (CosimError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-
-
-def _cli_export(args) -> int:
-    print(export(args.scenario, args.out, fmu_dir=args.fmu_dir))
-    return 0
-
-
-def _cli_validate(args) -> int:
-    errors = validate(args.ssp)
-    for error in errors:
-        print(error, file=sys.stderr)
-    print(f"{args.ssp}: {'valid' if not errors else f'{len(errors)} schema error(s)'}")
-    return 1 if errors else 0
-
-
-def _cli_run(args) -> int:
-    from .results import CsvWriter
-
-    res = run_libcosim(args.ssp, args.step, args.stop_time)
-    if args.out:
-        with CsvWriter(args.out, res.columns) as w:
-            for row in res.data:
-                w.write(row)
-    print(f"{len(res)} steps to t = {res.time[-1]:g} s" + (f", written to {args.out}" if args.out else ""))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,78 +1,166 @@
-"""drc-cosim: build the FMUs, run scenarios, reproduce the paper's section 4.
+"""drc-cosim: build the FMUs, run co-simulation scenarios, reproduce the paper, compare DRC with the alternatives.
 
-    drc-cosim build [--force] [--out DIR]
-    drc-cosim run SCENARIO [-o OUT] [--set key.path=value ...] [--fmu-dir DIR] [--master libcosim]
-    drc-cosim show SCENARIO [--set ...]       # the fully resolved scenario (presets expanded)
-    drc-cosim paper [-o OUT] [--jobs 2]       # four runs, metrics table, figures, eigenvalues
-    drc-cosim eigen                           # closed-loop eigenvalues (paper Table 2)
-    drc-cosim reference record SCENARIO -o DIR / reference compare SCENARIO DIR
-    drc-cosim ssp export|validate|run ...     # and the commands of other modules (see OWNER_COMMANDS)
+Every command is one library call; this module only parses arguments, calls, and prints the result.
+The parser is built in one place from shared option builders, so one thing has one option name
+everywhere: ``-o/--output`` (a folder for a command that writes several files, a file for one that
+writes one file: each help says which), ``--set KEY=VALUE``, ``--stop-time``, ``--fmu-dir``,
+``--quiet``. The FMU folder is ``--fmu-dir DIR``, else ``$DRC_COSIM_FMU_DIR``, else ``./fmus``.
 
-SCENARIO is a scenario file or the name of a bundled one (``paper_b``). Exit status: 0 on
-success, 1 when a run stopped early (the message says where) or a comparison failed, 2 on
-bad input (unknown file, key, component, variable, a value of the wrong type), 130 when
-Ctrl-C stopped a run (its rows up to the last communication point are kept).
+Exit status: 0 done, 1 a run stopped early or a comparison failed, 2 bad input (unknown file, key,
+component, variable, a value of the wrong type), 130 Ctrl-C (a run keeps its rows up to the last
+communication point).
 
-This module only parses arguments and calls: runs go through the public API
-(:func:`drc_cosim.api.run`), tables through :mod:`drc_cosim.scenario`.
+Command groups (``reference record``, ``ssp export``) are the one level of nesting: they name what
+the commands act on, as ``git remote add`` does; every other command is flat.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
+import os
 import sys
 from pathlib import Path
 
 from drc_cosim.errors import CosimError
 
 EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 1, 2, 130  # 130 = 128 + SIGINT, the shell's convention
+FMU_DIR_ENV = "DRC_COSIM_FMU_DIR"
 
-# Commands defined by their owners' modules (contract: ``add_command(subparsers) -> None``).
-# A module that has not landed yet is skipped -- only when that module itself is missing, so an
-# import error inside an existing module still surfaces.
-OWNER_COMMANDS = ("drc_cosim.reference", "drc_cosim.ssp", "drc_fmu.fmi.native_build", "drc_fmu.study.tune",
-                  "drc_fmu.study.compare")
 
+def version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("drc-cosim")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def fmu_folder(args) -> Path:
+    """The FMU folder: ``--fmu-dir``, else ``$DRC_COSIM_FMU_DIR``, else ``./fmus``."""
+    if getattr(args, "fmu_dir", None):
+        return Path(args.fmu_dir)
+    try:
+        from drc_fmu.fmi.build import default_fmu_dir
+    except ImportError:
+        return Path(os.environ.get(FMU_DIR_ENV) or "fmus")
+    return Path(default_fmu_dir())
+
+
+# -- shared option builders -------------------------------------------------------------------------
+
+def _output(p, what: str, default: str | None = None, required: bool = False) -> None:
+    p.add_argument("-o", "--output", default=default, required=required, metavar="PATH",
+                   help=what + (f" (default: {default})" if default else ""))
+
+
+def _set(p) -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. stop_time=2 or components.DRC.start.k_crank=-40 "
+                        "(repeatable; keys are checked as in a scenario file)")
+
+
+def _stop_time(p, default: str = "the scenario's") -> None:
+    p.add_argument("--stop-time", type=float, metavar="SECONDS", help=f"stop time [s] (default: {default})")
+
+
+def _fmu_dir(p, what: str) -> None:
+    p.add_argument("--fmu-dir", metavar="DIR", help=f"{what} (the FMU folder: ${FMU_DIR_ENV}, else ./fmus)")
+
+
+def _quiet(p, what: str = "no progress; FMU log lines only for warnings and errors") -> None:
+    p.add_argument("-q", "--quiet", action="store_true", help=what)
+
+
+def _master(p) -> None:
+    from drc_cosim.runner import MASTERS
+
+    p.add_argument("--master", choices=MASTERS, default="fmpy", help="co-simulation master (default: fmpy)")
+
+
+def _scenario(p) -> None:
+    """SCENARIO, --set, --stop-time, --fmu-dir, --algorithm: what every command running a scenario takes."""
+    p.add_argument("scenario", help="scenario .toml file, or the name of a bundled one (paper_b, paper_inner, ...)")
+    _set(p)
+    _stop_time(p)
+    _fmu_dir(p, "take every FMU (by file name) from this folder; default: the scenario's own FMU paths, and for "
+                "a bundled scenario the FMU folder")
+    from drc_cosim.experiment import ALGORITHMS
+
+    p.add_argument("--algorithm", choices=ALGORITHMS, help="exchange order (default: the scenario's)")
+
+
+def overrides(args) -> dict | None:
+    """The scenario overrides of the command line that are not --set assignments."""
+    out = {}
+    if getattr(args, "algorithm", None):
+        out["algorithm"] = args.algorithm
+    if getattr(args, "stop_time", None) is not None:
+        out["stop_time"] = args.stop_time
+    return out or None
+
+
+def _scenario_fmu_dir(args) -> Path | None:
+    """The FMU folder to pass for this command's scenario: --fmu-dir, or for a bundled scenario the FMU folder.
+
+    A bundled scenario names its FMUs by the project's file names; they are built into the FMU folder
+    first when missing or stale. A user's scenario file keeps its own FMU paths unless --fmu-dir is given.
+    """
+    if args.fmu_dir:
+        return Path(args.fmu_dir)
+    if Path(args.scenario).exists():
+        return None
+    from drc_fmu.fmi.build import build
+
+    folder = fmu_folder(args)
+    build(out=folder, quiet=True)
+    return folder
+
+
+# -- commands ----------------------------------------------------------------------------------------
 
 def cmd_build(args) -> int:
     from drc_fmu.fmi.build import build
 
-    kwargs = {"out": args.out} if args.out else {}
-    for path in build(None, force=args.force, **kwargs):
+    for path in build(out=fmu_folder(args), force=args.force, quiet=args.quiet):
         print(path)
     return 0
 
 
-def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
-    """SCENARIO, --set, --fmu-dir, --algorithm: the scenario arguments every running command shares."""
-    p.add_argument("scenario", help="scenario .toml (a path, or the name of a bundled scenario, e.g. paper_b)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override, e.g. components.DRC.start.k_crank=2.0 or stop_time=2 (repeatable; keys "
-                        "are checked as a scenario file's)")
-    p.add_argument("--fmu-dir", help="take every component's FMU (by file name) from this folder")
-    p.add_argument("--algorithm", choices=_algorithms(), help="override the exchange order")
+def cmd_build_drc(args) -> int:
+    import dataclasses
 
+    from drc_fmu.control.model_file import description_of, load_model
+    from drc_fmu.fmi.native_build import DEFAULT_MODEL, build_fmu, paper_parameters
 
-def _algorithms() -> tuple[str, ...]:
-    from drc_cosim.experiment import ALGORITHMS
-
-    return ALGORITHMS
-
-
-def scenario_overrides(args) -> dict | None:
-    """The overrides of the command line that are not --set assignments (--algorithm)."""
-    return {"algorithm": args.algorithm} if getattr(args, "algorithm", None) else None
+    extra = {k: v for k, v in (("plan", args.plan), ("history", args.history)) if v is not None}
+    try:
+        description = None
+        if args.model_file is None:
+            params, stem = dataclasses.replace(paper_parameters(), **extra), DEFAULT_MODEL
+        else:
+            params = load_model(args.model_file, **extra)
+            stem, description = Path(args.model_file).stem, description_of(Path(args.model_file))
+        fmu = Path(args.output) if args.output else fmu_folder(args) / f"{args.name or stem}.fmu"
+        build_fmu(params, fmu, model=args.name or (stem if args.output is None else None), force=args.force,
+                  quiet=args.quiet, description=description)
+    except (FileNotFoundError, RuntimeError) as exc:
+        raise CosimError(f"build-drc: {exc}") from exc
+    print(fmu)
+    return 0
 
 
 def cmd_run(args) -> int:
     from drc_cosim.api import run
+    from drc_cosim.scenario import load_table
 
-    res = run(args.scenario, scenario_overrides(args), assignments=args.set,
-              output=args.output or Path("out") / _default_folder(args), fmu_dir=args.fmu_dir, master=args.master,
-              progress=not args.quiet, log="warnings" if args.quiet else "all", timing=args.timing,
-              debug_logging=args.debug_log)
+    table = load_table(args.scenario, overrides(args), args.set)  # a bad --set fails here, before any build
+    output = args.output or Path("out") / (table.get("name") or Path(args.scenario).stem)
+    fmu_dir = _scenario_fmu_dir(args)
+    res = run(args.scenario, overrides(args), assignments=args.set, output=output, fmu_dir=fmu_dir,
+              master=args.master, progress=not args.quiet, log="warnings" if args.quiet else "all",
+              timing=args.timing, debug_logging=args.debug_log)
     print(f"{res.name}: {res.master}, {res.experiment.algorithm} order, {res.steps} steps to t = {res.t_end:.6g} s, "
           f"{len(res.columns) - 1} columns -> {res.csv}")
     if args.timing and res.timing:
@@ -83,17 +171,11 @@ def cmd_run(args) -> int:
     return EXIT_INTERRUPTED if res.failure.interrupted else EXIT_FAILED
 
 
-def _default_folder(args) -> str:
-    from drc_cosim.scenario import load_table
-
-    return load_table(args.scenario, None, args.set).get("name") or Path(args.scenario).stem
-
-
 def cmd_show(args) -> int:
     from drc_cosim.scenario import describe, experiment_from_table, load_table
 
-    exp = experiment_from_table(load_table(args.scenario, scenario_overrides(args), args.set),
-                                args.output or "out", args.fmu_dir)
+    exp = experiment_from_table(load_table(args.scenario, overrides(args), args.set), args.output or "out",
+                                args.fmu_dir)
     print(json.dumps(describe(exp), indent=2, default=str))
     return 0
 
@@ -101,65 +183,272 @@ def cmd_show(args) -> int:
 def cmd_paper(args) -> int:
     from drc_fmu.paper.job import run_paper
 
-    return run_paper(out=Path(args.output), jobs=args.jobs, fmu_dir=args.fmu_dir, stop_time=args.stop_time,
-                     build=not args.no_build)
+    return run_paper(out=Path(args.output), jobs=args.jobs, fmu_dir=fmu_folder(args), stop_time=args.stop_time,
+                     build=not args.no_build, quiet=args.quiet)
 
 
 def cmd_eigen(args) -> int:
     from drc_fmu.paper.eigen import eigen_report
 
-    print(eigen_report())
+    text = eigen_report()
+    if args.output:
+        Path(args.output).write_text(text + "\n", encoding="utf-8")
+        print(args.output)
+    else:
+        print(text)
     return 0
 
 
-def _owner_commands(sub) -> None:
-    for name in OWNER_COMMANDS:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as e:
-            if e.name is not None and (name == e.name or name.startswith(e.name + ".")):
-                continue  # not landed yet: its command appears once the module exists
-            raise
-        module.add_command(sub)
+def cmd_reference_record(args) -> int:
+    from drc_cosim.reference import record
+    from drc_cosim.scenario import load_table
+
+    load_table(args.scenario, overrides(args), args.set)  # a bad --set fails before any build
+    folder = record(args.scenario, args.output, overrides(args), assignments=args.set,
+                    fmu_dir=_scenario_fmu_dir(args), master=args.master, signals=args.signal)
+    print(f"reference recorded in {folder}")
+    return 0
+
+
+def cmd_reference_compare(args) -> int:
+    from drc_cosim.api import run
+    from drc_cosim.reference import BAND, compare
+    from drc_cosim.scenario import load_table
+
+    load_table(args.scenario, overrides(args), args.set)  # a bad --set fails before any build
+    res = run(args.scenario, overrides(args), assignments=args.set, fmu_dir=_scenario_fmu_dir(args),
+              master=args.master)
+    if not res.completed:
+        print(f"error: {res.name} {res.failure}", file=sys.stderr)
+        if res.failure.interrupted:
+            return EXIT_INTERRUPTED
+    band = {k: getattr(args, k) for k in BAND if getattr(args, k) is not None}
+    result = compare(res, args.reference, args.signal, plot_dir=args.plots or Path("out") / f"{res.name}-vs-reference",
+                     **band)
+    print(result)
+    return 0 if result.ok and res.completed else EXIT_FAILED
+
+
+def cmd_ssp_export(args) -> int:
+    from drc_cosim.scenario import load_table
+    from drc_cosim.ssp import export
+
+    table = load_table(args.scenario, overrides(args), args.set)
+    print(export(table, args.output, fmu_dir=_scenario_fmu_dir(args)))
+    return 0
+
+
+def cmd_ssp_validate(args) -> int:
+    from drc_cosim.ssp import validate
+
+    errors = validate(args.ssp)
+    for error in errors:
+        print(error, file=sys.stderr)
+    print(f"{args.ssp}: {'valid' if not errors else f'{len(errors)} schema error(s)'}")
+    return EXIT_FAILED if errors else 0
+
+
+def cmd_ssp_run(args) -> int:
+    from drc_cosim.results import CsvWriter
+    from drc_cosim.ssp import run_libcosim
+
+    res = run_libcosim(args.ssp, args.step, args.stop_time)
+    if args.output:
+        with CsvWriter(args.output, res.columns) as w:
+            for row in res.data:
+                w.write(row)
+    print(f"{len(res)} steps to t = {res.time[-1]:g} s" + (f", written to {args.output}" if args.output else ""))
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from drc_fmu.study import tune as tuning
+
+    search = {}
+    if args.quick:  # the middle of each grid range and one round: the command tried in seconds
+        search = {"grid": {k: (v[len(v) // 2],) for k, v in tuning.GRID.items()}, "rounds": 1}
+    params, record, baseline, j = tuning.tune(args.objective, args.budget, args.max_tau,
+                                              Path(args.output) / "runs.jsonl", args.scheduler, args.workers,
+                                              args.quiet, **search)
+    directory = Path(args.preset_dir) if args.preset_dir else _preset_dir()
+    path = tuning.write_preset(args.name, params, record, baseline, args.objective, args.budget, args.max_tau,
+                               directory)
+    print(f"tune: J = {j:.4f}; gain_scale = {params['gain_scale']:.4g}, psi = {params['psi']:.3g}, "
+          f"I_cut = {params['I_cut']:.4g} rad/s, gauge_ratio = {params['gauge_ratio']:.4g}")
+    for g in ("crank", "follower"):
+        print(f"  {g}: peak {record[f'peak_{g}'] * 1e6:.1f} µε (inner {baseline[f'peak_{g}'] * 1e6:.1f}), "
+              f"residual {record[f'residual_common_{g}'] * 1e6:.2f} µε (inner "
+              f"{baseline[f'residual_common_{g}'] * 1e6:.2f})")
+    print(f"  added time {record['added_time']:.3f} s, peak tau {record['peak_tau']:.3f} s -> {path}")
+    return 0
+
+
+def _preset_dir() -> Path:
+    """Where tune writes a preset by default: the user's preset folder, where scenarios find it by name."""
+    try:
+        from drc_fmu.control.presets import user_dir
+    except ImportError:
+        from drc_fmu.study.tune import PRESET_DIR
+
+        return Path(PRESET_DIR)
+    return Path(user_dir())
+
+
+def cmd_compare(args) -> int:
+    from drc_fmu.study import compare as study
+
+    if hasattr(study, "run_study"):
+        kwargs = dict(scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time, quiet=args.quiet)
+        if args.conditions:
+            kwargs["conditions"] = tuple(args.conditions.split(","))
+        result = study.run_study(args.study, args.output, **kwargs)
+        for line in result.get("lines", []) if isinstance(result, dict) else []:
+            print(line)
+        return 0
+    return study.main(argparse.Namespace(out=args.output, study=args.study, conditions=args.conditions,
+                                         scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time,
+                                         quiet=args.quiet))
+
+
+# -- the parser --------------------------------------------------------------------------------------
+
+def _command(sub, name: str, help: str, example: str, func):
+    p = sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
+                       epilog="example:\n  " + example, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.set_defaults(func=func)
+    return p
 
 
 def parser() -> argparse.ArgumentParser:
-    from drc_cosim.runner import MASTERS
+    p = argparse.ArgumentParser(prog="drc-cosim", description=__doc__.splitlines()[0],
+                                epilog="example:\n  drc-cosim paper -o results/paper\n\n"
+                                       "'drc-cosim COMMAND --help' tells more about each command.",
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"drc-cosim {version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = argparse.ArgumentParser(prog="drc-cosim", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
-
-    b = sub.add_parser("build", help="build every FMU (default into the checkout's fmus/)")
+    b = _command(sub, "build", "build both FMUs into the FMU folder (up-to-date ones are kept)",
+                 "drc-cosim build --fmu-dir my_fmus", cmd_build)
+    _fmu_dir(b, "build into this folder")
     b.add_argument("--force", action="store_true", help="rebuild even when up to date")
-    b.add_argument("--out", help="output folder (default: the project's fmus/)")
-    b.set_defaults(func=cmd_build)
+    _quiet(b, "print only the FMU paths")
 
-    r = sub.add_parser("run", help="run one scenario")
-    add_scenario_arguments(r)
-    r.add_argument("-o", "--output", help="output folder (default: out/<scenario name>)")
-    r.add_argument("--master", choices=MASTERS, default="fmpy", help="co-simulation master (default fmpy)")
-    r.add_argument("--timing", action="store_true", help="report time spent per FMU doStep and exchange")
-    r.add_argument("--debug-log", action="store_true", help="enable all FMU log categories")
-    r.add_argument("-q", "--quiet", action="store_true", help="no progress, FMU log lines only for warnings and errors")
-    r.set_defaults(func=cmd_run)
+    d = _command(sub, "build-drc", "build a native DRC FMU for a mechanism model file",
+                 "drc-cosim build-drc fmus/examples/two_axis_arm.json -o TwoAxisArm.fmu", cmd_build_drc)
+    d.add_argument("model_file", nargs="?", type=Path,
+                   help="mechanism model file (.json or .npz, format in docs/drc.md); default: the paper's "
+                        "four-bar with controller b")
+    _output(d, "the FMU file to write (default: <FMU folder>/<model file name>.fmu)")
+    _fmu_dir(d, "folder for the FMU when no -o is given")
+    d.add_argument("--name", help="the FMU's model identifier (default: the output file name)")
+    d.add_argument("--plan", choices=("builtin", "input"),
+                   help="where the planned motion comes from: the built-in law (default), or inputs q_plan and "
+                        "qd_plan that your planner writes")
+    d.add_argument("--history", type=int, help="with --plan input: plan samples kept (default 4096)")
+    d.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    _quiet(d, "no compiler output")
 
-    s = sub.add_parser("show", help="print a scenario fully resolved (presets expanded, paths absolute)")
-    add_scenario_arguments(s)
-    s.add_argument("-o", "--output", help="output folder the CSV path is shown in (default: out)")
-    s.set_defaults(func=cmd_show)
+    r = _command(sub, "run", "run one scenario and write its results",
+                 "drc-cosim run paper_b --set components.DRC.start.k_crank=-40 -o out/b", cmd_run)
+    _scenario(r)
+    _output(r, "folder for <name>.csv and <name>.status.json", "out/<scenario name>")
+    _master(r)
+    r.add_argument("--timing", action="store_true", help="report the time spent in each FMU's doStep and the exchange")
+    r.add_argument("--debug-log", action="store_true", help="switch on every FMU log category")
+    _quiet(r)
 
-    pp = sub.add_parser("paper", help="reproduce section 4: inner loop alone, DRC a, b, c")
-    pp.add_argument("-o", "--output", default="out/paper", help="output folder (default: out/paper)")
-    pp.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
-    pp.add_argument("--fmu-dir", help="use the FMUs in this folder (no build)")
-    pp.add_argument("--stop-time", type=float, help="override the stop time [s]")
+    s = _command(sub, "show", "print a scenario fully resolved (presets expanded, paths absolute)",
+                 "drc-cosim show paper_b --set stop_time=2", cmd_show)
+    _scenario(s)
+    _output(s, "folder the results CSV would be written to", "out")
+
+    pp = _command(sub, "paper", "reproduce the paper's section 4: five runs (inner loop alone, DRC a, b, c, the "
+                  "tuned preset), metrics, figures and eigenvalues", "drc-cosim paper -o results/paper", cmd_paper)
+    _output(pp, "folder for the CSVs, figures, summary tables and eigenvalues.md", "out/paper")
+    _fmu_dir(pp, "FMU folder (missing or stale FMUs are built there first)")
+    _stop_time(pp, "4 s")
+    pp.add_argument("--jobs", type=int, default=2, help="runs in parallel processes (default: 2)")
     pp.add_argument("--no-build", action="store_true", help="do not build missing or stale FMUs")
-    pp.set_defaults(func=cmd_paper)
+    _quiet(pp, "no progress and no build lines; the summary is still printed")
 
-    e = sub.add_parser("eigen", help="closed-loop eigenvalues of plant + servo + DRC (paper Table 2)")
-    e.set_defaults(func=cmd_eigen)
+    e = _command(sub, "eigen", "print the closed-loop eigenvalues of plant + servo + DRC (the paper's Table 2)",
+                 "drc-cosim eigen -o eigenvalues.md", cmd_eigen)
+    _output(e, "Markdown file to write instead of printing")
 
-    _owner_commands(sub)
+    ref = sub.add_parser("reference", help="record a run as a reference, or compare a run with one",
+                         description="Record a run as a reference, or compare a run with one.")
+    rsub = ref.add_subparsers(dest="reference_command", required=True, metavar="ACTION")
+    rr = _command(rsub, "record", "run a scenario and keep its results as a reference folder",
+                  "drc-cosim reference record examples/ci/scenario.toml -o examples/ci/reference "
+                  "--signal plant.q", cmd_reference_record)
+    _scenario(rr)
+    _output(rr, "reference folder to write", required=True)
+    rr.add_argument("--signal", action="append", help="signal to keep (repeatable; default: every recorded one)")
+    _master(rr)
+    rc = _command(rsub, "compare", "run a scenario and compare it with a reference (exit 1 when a signal leaves "
+                  "the band)", "drc-cosim reference compare examples/ci/scenario.toml examples/ci/reference",
+                  cmd_reference_compare)
+    _scenario(rc)
+    rc.add_argument("reference", help="reference folder written by 'reference record'")
+    rc.add_argument("--signal", action="append", help="signal to compare (repeatable; default: all of the reference)")
+    _master(rc)
+    rc.add_argument("--plots", metavar="DIR", help="folder for plots of the signals outside the band "
+                                                   "(default: out/<name>-vs-reference)")
+    from drc_cosim.reference import BAND
+
+    rc.add_argument("--dx", type=int, help=f"band widening in time [band samples] (default: the reference's, else "
+                                           f"{BAND['dx']})")
+    rc.add_argument("--dy", type=float, help=f"band widening in value [fraction of the range] (default: the "
+                                             f"reference's, else {BAND['dy']})")
+    rc.add_argument("--num", type=int, help=f"band samples (default: the reference's, else {BAND['num']})")
+
+    ssp = sub.add_parser("ssp", help="SSP 1.0: export a scenario with its FMUs, validate an .ssp, run one in libcosim",
+                         description="SSP 1.0: export a scenario with its FMUs, validate an .ssp, run one in libcosim.")
+    ssub = ssp.add_subparsers(dest="ssp_command", required=True, metavar="ACTION")
+    se = _command(ssub, "export", "write a scenario and its FMUs as an .ssp archive (start values as parameter "
+                  "bindings)", "drc-cosim ssp export paper_b -o paper_b.ssp --set components.plant.start."
+                  "payload_mass=0.1", cmd_ssp_export)
+    _scenario(se)
+    _output(se, "the .ssp file to write", required=True)
+    sv = _command(ssub, "validate", "check an .ssp against the SSP 1.0 schemas shipped with FMPy",
+                  "drc-cosim ssp validate paper_b.ssp", cmd_ssp_validate)
+    sv.add_argument("ssp", help="the .ssp file")
+    sr = _command(ssub, "run", "run an .ssp in libcosim, its parameter bindings applied",
+                  "drc-cosim ssp run paper_b.ssp --step 0.001 --stop-time 4 -o paper_b_ssp.csv", cmd_ssp_run)
+    sr.add_argument("ssp", help="the .ssp file")
+    sr.add_argument("--step", type=float, required=True, metavar="SECONDS", help="communication step [s]")
+    _stop_time(sr, "the .ssd's")
+    _output(sr, "results CSV file to write")
+
+    t = _command(sub, "tune", "tune the DRC parameters on the nominal model and write them as a named preset",
+                 "drc-cosim tune --name mine --budget 0.15 --max-tau 0.5", cmd_tune)
+    t.add_argument("--name", default="tuned", help="preset name: scenarios name it as preset = \"NAME\" "
+                                                  "(default: tuned)")
+    t.add_argument("--objective", choices=("peak", "residual"), default="peak",
+                   help="minimize the peak (default) or the common-window residual dynamic strain")
+    t.add_argument("--budget", type=float, default=0.15, metavar="SECONDS",
+                   help="largest added motion time [s] (default: 0.15)")
+    t.add_argument("--max-tau", type=float, default=0.5, metavar="SECONDS",
+                   help="largest peak delay tau [s] (default: 0.5)")
+    _output(t, "folder of the run records (an interrupted search resumes from them)", "out/tune")
+    t.add_argument("--preset-dir", metavar="DIR", help="write the preset here (default: the user's preset folder, "
+                                                      "$DRC_COSIM_PRESETS, else ~/.local/share/drc-cosim/presets)")
+    t.add_argument("--quick", action="store_true", help="search only from the middle of the grid, one round: "
+                                                       "tries the command in about a minute, it does not tune")
+    t.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler")
+    t.add_argument("--workers", type=int, help="local Dask workers (default: one per core)")
+    _quiet(t, "no progress output")
+
+    c = _command(sub, "compare", "compare DRC with time-matched open-loop alternatives under model error",
+                 "drc-cosim compare -o out/study --study tiny", cmd_compare)
+    _output(c, "output folder (its runs.jsonl is resumed)", "out/study")
+    c.add_argument("--study", default="default", help="which sweep: default, or tiny (8 runs) and the others "
+                                                      "of docs/comparison.md (default: default)")
+    c.add_argument("--conditions", help="comma-separated subset of the study's model-error conditions")
+    c.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler (tcp://host:8786)")
+    c.add_argument("--workers", type=int, help="local Dask worker processes (default: one per core)")
+    _stop_time(c, "3 s")
+    _quiet(c, "no progress output")
     return p
 
 
@@ -176,13 +465,7 @@ def main(argv=None) -> int:
 
 
 def entry() -> None:
-    """The `drc-cosim` program: exit with `main`'s code, after a normal interpreter finalization.
-
-    Until issue 10 this ended with ``os._exit``: pythonfmu 0.7's prebuilt binary aborted processes
-    at exit now and then ("corrupted double-linked list", exit 134). The project's FMUs now carry
-    the project's build of that library without the defect (`drc_fmu.fmi.export`; counted by
-    ``benchmarks/abort_counts.py``), so the workaround is gone.
-    """
+    """The `drc-cosim` program: exit with `main`'s code, after a normal interpreter finalization."""
     sys.exit(main())
 
 

@@ -1,10 +1,10 @@
-"""drc-cosim's argument handling: overrides checked like a scenario file, exit codes, the
-commands other modules add. In-process (nothing here loads an FMU); the Ctrl-C exit code
-130 is tested on a real run in test_master.py."""
+"""drc-cosim's argument handling: one parser, one option name per thing, plain help with an example
+each, overrides checked like a scenario file, exit codes. In-process (nothing here loads an FMU); the
+Ctrl-C exit code 130 is tested on a real run in test_master.py."""
 
 import argparse
 import json
-import types
+import shlex
 
 import pytest
 
@@ -35,23 +35,82 @@ def test_show_prints_the_resolved_scenario_with_overrides(capsys):
     assert shown["components"]["DRC"]["start"] == dict(preset_start_values("c"), drc_enabled=True)
 
 
-def test_owner_commands_are_added_and_a_missing_module_is_skipped(monkeypatch):
-    sub = cli.parser()._subparsers._group_actions[0]
-    assert {"reference", "ssp", "build-drc", "tune", "compare"} <= set(sub.choices)
+COMMANDS = {"build", "build-drc", "run", "show", "paper", "eigen", "reference record", "reference compare",
+            "ssp export", "ssp validate", "ssp run", "tune", "compare"}
 
-    def fake_import(name):
-        if name == "drc_cosim.not_landed":
-            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-        if name == "drc_cosim.broken":  # exists, but imports something missing: that must surface
-            raise ModuleNotFoundError("No module named 'nonexistent_dependency'", name="nonexistent_dependency")
-        return types.SimpleNamespace(add_command=lambda s: s.add_parser("fake").set_defaults(func=lambda a: 0))
 
-    monkeypatch.setattr(cli.importlib, "import_module", fake_import)
-    monkeypatch.setattr(cli, "OWNER_COMMANDS", ("drc_cosim.not_landed", "drc_cosim.fake"))
-    assert "fake" in cli.parser()._subparsers._group_actions[0].choices
-    monkeypatch.setattr(cli, "OWNER_COMMANDS", ("drc_cosim.broken",))
-    with pytest.raises(ModuleNotFoundError, match="nonexistent_dependency"):
-        cli.parser()
+def _commands(parser=None, prefix=""):
+    """{"ssp export": its parser, ...}: every leaf command of the one parser."""
+    parser = parser or cli.parser()
+    found = {}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                found.update(_commands(sub, f"{prefix}{name} ") or {f"{prefix}{name}": sub})
+    return found
+
+
+def test_one_parser_holds_every_command():
+    assert set(_commands()) == COMMANDS
+
+
+def test_the_same_thing_has_the_same_option_name_everywhere():
+    for name, p in _commands().items():
+        options = {o for a in p._actions for o in a.option_strings}
+        assert "--out" not in options, f"{name}: --out (the project's spelling is -o/--output)"
+        assert ("-o" in options) == ("--output" in options), name
+        assert ("-q" in options) == ("--quiet" in options), name
+        for a in p._actions:
+            if "--set" in a.option_strings:
+                assert a.metavar == "KEY=VALUE" and a.default == [], name
+            if "--stop-time" in a.option_strings:
+                assert a.type is float, name
+    with_stop = {n for n, p in _commands().items() if any("--stop-time" in a.option_strings for a in p._actions)}
+    assert {"run", "show", "paper", "ssp export", "ssp run", "compare", "reference record"} <= with_stop
+    with_fmu_dir = {n for n, p in _commands().items() if any("--fmu-dir" in a.option_strings for a in p._actions)}
+    assert {"build", "build-drc", "run", "show", "paper", "ssp export", "reference record",
+            "reference compare"} <= with_fmu_dir
+
+
+def test_every_command_has_plain_help_and_an_example_that_parses():
+    parser = cli.parser()
+    for name, p in _commands().items():
+        text = p.format_help()
+        assert "`" not in text, f"{name}: reST backquotes in the help"
+        example = p.epilog.partition("example:")[2].strip()
+        assert example.startswith(f"drc-cosim {name}"), f"{name}: example {example!r}"
+        args = parser.parse_args(shlex.split(example)[1:])
+        assert args.func is not None
+
+
+def test_paper_help_tells_its_five_runs():
+    assert "five runs" in _commands()["paper"].description
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--version"])
+    assert exit_info.value.code == 0
+    from importlib import metadata
+
+    assert capsys.readouterr().out.strip() == f"drc-cosim {metadata.version('drc-cosim')}"
+
+
+def test_no_library_module_imports_the_cli():
+    import ast
+    from pathlib import Path
+
+    root = Path(cli.__file__).resolve().parents[1]
+    offenders = []
+    for path in [*(root / "drc_cosim").rglob("*.py"), *(root / "drc_fmu").rglob("*.py")]:
+        if path.name in ("cli.py", "__main__.py"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            if any(n == "drc_fmu.cli" or n.startswith("drc_fmu.cli.") for n in names):
+                offenders.append(str(path.relative_to(root)))
+    assert not offenders, f"library modules importing the CLI: {offenders}"
 
 
 def test_ctrl_c_outside_a_run_exits_130(monkeypatch, capsys):
@@ -63,11 +122,11 @@ def test_ctrl_c_outside_a_run_exits_130(monkeypatch, capsys):
     assert "interrupted" in capsys.readouterr().err
 
 
-def test_scenario_arguments_are_shared():
+def test_scenario_arguments_are_shared_and_stop_time_is_an_override():
     p = argparse.ArgumentParser()
-    cli.add_scenario_arguments(p)
-    args = p.parse_args(["x.toml", "--set", "a=1", "--set", "b=2", "--algorithm", "jacobi"])
-    assert (args.set, cli.scenario_overrides(args)) == (["a=1", "b=2"], {"algorithm": "jacobi"})
+    cli._scenario(p)
+    args = p.parse_args(["x.toml", "--set", "a=1", "--set", "b=2", "--algorithm", "jacobi", "--stop-time", "2"])
+    assert (args.set, cli.overrides(args)) == (["a=1", "b=2"], {"algorithm": "jacobi", "stop_time": 2.0})
 
 
 def test_a_crashed_child_process_fails_the_run_and_keeps_its_rows(tmp_path, monkeypatch):

@@ -10,7 +10,7 @@ import re
 
 import pytest
 
-from drc_cosim.progress import Progress, reporter
+from drc_cosim.progress import Progress, Reporter, reporter
 
 
 def _run(progress: Progress, name: str, n: int = 4000, every: int = 100, stop: int | None = None) -> None:
@@ -62,7 +62,7 @@ def test_plain_every_none_writes_nothing():
 
 
 def test_bad_plain_every_is_refused_with_its_value():
-    with pytest.raises(ValueError, match="plain_every.*0"):
+    with pytest.raises(ValueError, match="plain_every = 0"):
         Progress(["a"], stream=io.StringIO(), plain_every=0)
 
 
@@ -80,42 +80,30 @@ def _read_all(fd: int) -> str:
     return b"".join(chunks).decode()
 
 
-def test_terminal_gets_one_line_redrawn_in_place_and_one_newline_at_close():
+def test_terminal_gets_a_rich_display_redrawn_in_place_and_left_on_screen():
     master, slave = os.openpty()
     try:
         with os.fdopen(slave, "w", closefd=False) as tty:
-            p = Progress(["drc_b"], stream=tty, min_interval=0.0)
+            p = Progress(["drc_b", "drc_c"], stream=tty, min_interval=0.01)
             assert p.tty
             _run(p, "drc_b", n=400, every=100)
+            p.fail("drc_c")
             p.close()
-        text = _read_all(master).replace("\r\n", "\n")  # the pty's output processing maps \n to \r\n
+        text = _read_all(master)
     finally:
         os.close(master)
         os.close(slave)
-    assert text.count("\n") == 1 and text.endswith("\n")
-    frames = text[:-1].split("\r")[1:]
-    assert len(frames) == 5  # 4 updates + the final redraw
-    assert frames[-1] == "drc_b: step 400/400 (100 %)"
+    assert "\x1b[" in text                            # redrawn in place with cursor controls
+    final = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", text).replace("\r", "\n").splitlines()
+    assert any("drc_b" in ln and "100%" in ln for ln in final), final
+    assert any("drc_c" in ln and "failed" in ln for ln in final), final
 
 
-def test_terminal_redraw_pads_over_a_longer_previous_line():
+def test_terminal_form_is_silent_when_quiet():
     out = io.StringIO()
-    p = Progress(["a", "b"], stream=out, tty=True, min_interval=0.0)
-    p.update("a", 1000, 1000)
-    p.update("b", 10, 10)           # "a 100 %  b 100 %" is as long as "a 100 %  b queued"
-    p.fail("a")                     # a shorter status must leave no stale characters
-    p.close()
-    frames = out.getvalue().rstrip("\n").split("\r")[1:]
-    assert len({len(f) for f in frames}) == 1
-    assert frames[-1].rstrip() == "a failed  b 100 %"
-
-
-def test_terminal_throttles_redraws_but_always_draws_the_last_step():
-    out = io.StringIO()
-    p = Progress(["a"], stream=out, tty=True, min_interval=3600.0)
-    _run(p, "a", n=4000)
-    frames = out.getvalue().split("\r")[1:]
-    assert len(frames) == 2 and frames[-1] == "a: step 4000/4000 (100 %)"
+    with Progress(["a"], stream=out, tty=True, plain_every=None) as p:
+        _run(p, "a")
+    assert out.getvalue() == ""
 
 
 def test_reporter_puts_one_tuple_per_whole_percent():
@@ -165,3 +153,16 @@ def test_progress_from_spawned_worker_processes_through_a_multiprocessing_queue(
         assert w.exitcode == 0
     p.close()
     assert out.getvalue().splitlines()[-1].endswith("w1 100 %  w2 100 %")
+
+
+def test_reporter_keeps_warnings_when_quiet_and_gives_a_silent_progress():
+    out = io.StringIO()
+    r = Reporter(quiet=True, stream=out)
+    r.info("built x")
+    r.warning("stale y")
+    with r.progress(["a"]) as p:
+        _run(p, "a")
+    assert out.getvalue() == "warning: stale y\n"
+    loud = io.StringIO()
+    Reporter(stream=loud).info("built x")
+    assert loud.getvalue() == "built x\n"

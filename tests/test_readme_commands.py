@@ -23,9 +23,11 @@ The test is driven by the README's content; the README follows these conventions
    repository must parse to the same table as that file.
 5. **Python**: a ```` ```python ```` block runs as a script (``python3 -``) in the working copy;
    ``python norun`` in the info string exempts it.
-6. **Tables**: a Markdown table right after the line ``<!-- check: PATH -->`` must match the
-   table in PATH (written by an earlier command, e.g. ``results/paper/summary.md``): each row by
-   its first cell, each column by its header text, numbers to the digits the README prints.
+6. **Numbers from runs**: the markers of ``tests/docs_markers.py`` (``<!-- check: PATH -->`` before a
+   table, ``<!-- value: PATH KEY -->`` before a number, ``<!-- include: PATH -->`` blocks), in README.md
+   and in every docs/*.md, are checked after all README commands ran, against the files they wrote
+   (e.g. ``results/paper/summary.md``). Markers on committed records (``docs/data/``) are checked by
+   ``tests/test_docs.py`` in the quick subset.
 
 The file is longer than the project's ~400 lines on purpose: the conventions, the checker that
 implements them and the checker's own tests (at the end, no commands run) belong in one place.
@@ -51,6 +53,9 @@ from importlib import metadata
 from pathlib import Path
 
 import pytest
+
+import docs_markers
+from docs_markers import half_unit, matches
 
 REPO = Path(__file__).resolve().parents[1]
 README = Path(os.environ.get("DRC_README", REPO / "README.md"))
@@ -100,8 +105,11 @@ SUBSTITUTIONS = [
     #  returning a list of problems, reason)
     (r"^python3? -m pip install (?P<args>.+)$", _check_install,
      "installing would change the environment under test; CI ran it; checked: what it installs is installed"),
-    (r"^python3? -m pytest\b(?P<args>.*)$", r"python3 -m pytest --collect-only -q -p no:cacheprovider\g<args>",
-     "the suite cannot run itself from inside itself; CI runs it; checked: it collects"),
+    (r"^python3? -m pytest(?!\s+examples/)(?P<args>.*)$", r"python3 -m pytest --collect-only -q -p no:cacheprovider\g<args>",
+     "the suite cannot run itself from inside itself; CI runs it; checked: it collects (a user's folder such as "
+     "examples/ci runs as written)"),
+    (r"^drc-cosim tune\b(?P<args>.*)$", r"drc-cosim tune\g<args> --quick",
+     "the full search takes minutes on 2 shared cores; --quick runs the same code from one grid point"),
     (r"^drc-cosim compare\b(?P<args>.*)$", r"drc-cosim compare\g<args> --study tiny --stop-time 2",
      "the default study takes up to 10 min on 2 cores; the tiny one runs the same code and writes the same files"),
 ]
@@ -128,19 +136,11 @@ class Block:
         return None
 
 
-@dataclass
-class TableCheck:
-    line: int
-    path: str
-    rows: list[list[str]]          # header first
-
-
 FENCE = re.compile(r"^(`{3,})(.*)$")
-CHECK = re.compile(r"^<!--\s*check:\s*(\S+)\s*-->\s*$")
 
 
 def parse_readme(text: str) -> list:
-    """The README's fenced blocks and checked tables, in order; output blocks attached to their bash block."""
+    """The README's fenced blocks in order; output blocks attached to their bash block."""
     lines = text.splitlines()
     steps, i, last_bash = [], 0, None
     while i < len(lines):
@@ -161,23 +161,8 @@ def parse_readme(text: str) -> list:
             else:
                 steps.append(block)
                 last_bash = None
-        elif CHECK.match(lines[i]):
-            path, start = CHECK.match(lines[i]).group(1), i
-            i += 1
-            while i < len(lines) and not lines[i].strip():
-                i += 1
-            rows = []
-            while i < len(lines) and lines[i].lstrip().startswith("|"):
-                rows.append(lines[i])
-                i += 1
-            steps.append(TableCheck(start + 1, path, [_cells(r) for r in rows if not re.match(r"^\|[-:| ]+\|$", r)]))
-            continue
         i += 1
     return steps
-
-
-def _cells(row: str) -> list[str]:
-    return [c.strip() for c in row.strip().strip("|").split("|")]
 
 
 def commands(bash: str) -> list[tuple[str, list[str]]]:
@@ -249,28 +234,6 @@ def written_paths(command: str) -> list[str]:
     return [words[k + 1] for k, w in enumerate(words[:-1]) if w in ("-o", "--out", "--output", "--output-file")]
 
 
-# -- comparing numbers to the digits printed ------------------------------------------------------
-
-NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
-
-
-def half_unit(shown: str) -> float:
-    """Half a unit of the last digit of `shown` ("0.345" -> 5e-4, "1.5e-3" -> 5e-5, "120" -> 0.5)."""
-    mantissa, _, exponent = shown.lower().lstrip("+-").partition("e")
-    decimals = len(mantissa.partition(".")[2]) if "." in mantissa else 0
-    return 0.5 * 10.0 ** (int(exponent or 0) - decimals)
-
-
-def matches(shown: str, actual: str) -> bool:
-    """Same text around the numbers, and each number of `actual` within half a unit of `shown`'s."""
-    shown_nums, actual_nums = NUMBER.findall(shown), NUMBER.findall(actual)
-    if " ".join(NUMBER.split(shown)).split() != " ".join(NUMBER.split(actual)).split():
-        return False
-    if len(shown_nums) != len(actual_nums):
-        return False
-    return all(abs(float(a) - float(s)) <= half_unit(s) * (1 + 1e-9) + 1e-300 for s, a in zip(shown_nums, actual_nums))
-
-
 # -- running --------------------------------------------------------------------------------------
 
 STEPS = parse_readme(README.read_text(encoding="utf-8")) if README.exists() else []
@@ -297,7 +260,7 @@ def work(tmp_path_factory):
     root = tmp_path_factory.mktemp("readme")
     _copy_tree(root)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
-               MPLBACKEND="Agg")
+               MPLBACKEND="Agg", DRC_COSIM_PRESETS=str(root / ".presets"))  # tune writes there, not into ~
     proc = subprocess.run("drc-cosim build", shell=True, cwd=root, env=env, capture_output=True, text=True,
                           timeout=TIMEOUT)
     assert proc.returncode == 0, f"drc-cosim build in the working copy failed:\n{proc.stdout}\n{proc.stderr}"
@@ -352,34 +315,30 @@ def _check_stdout(block: Block, stdout: str) -> None:
             f"README line {block.line}: {row!r} not in the output:\n{stdout[-3000:]}")
 
 
-def _check_table(step: TableCheck, root: Path) -> None:
-    path = root / step.path
-    assert path.is_file(), f"README line {step.line}: {step.path} was not written by an earlier command"
-    tables = [[_cells(ln) for ln in group.splitlines() if not re.match(r"^\|[-:| ]+\|$", ln)]
-              for group in re.findall(r"(?:^\|.*\|\s*$\n?)+", path.read_text(encoding="utf-8"), re.M)]
-    assert tables, f"{step.path} holds no Markdown table"
-    header, *rows = tables[0]
-    readme_header, *readme_rows = step.rows
-    missing = [h for h in readme_header[1:] if h not in header]
-    assert not missing, f"README line {step.line}: columns {missing} are not in {step.path} ({header})"
-    by_label = {r[0]: r for r in rows}
-    for row in readme_rows:
-        assert row[0] in by_label, f"README line {step.line}: row {row[0]!r} not in {step.path} ({list(by_label)})"
-        theirs = by_label[row[0]]
-        for h, cell in zip(readme_header[1:], row[1:]):
-            actual = theirs[header.index(h)]
-            assert matches(cell, actual), f"README line {step.line}, {row[0]} / {h}: README {cell!r}, {step.path} {actual!r}"
-
-
 def _step_id(step) -> str:
-    if isinstance(step, TableCheck):
-        return f"L{step.line}-table-{step.path}"
+    if not isinstance(step, Block):
+        return f"{step.doc}:{step.line}-{type(step).__name__}-{step.path}"
     first = step.text.strip().splitlines()[0][:40] if step.text.strip() else ""
     return f"L{step.line}-{step.lang}-{first}"
 
 
-CHECKED = [s for s in STEPS if isinstance(s, TableCheck) or s.lang in ("bash", "python")
-           or (s.lang == "toml" and s.text.lstrip().startswith("#"))]
+DOCS = [README, *sorted((REPO / "docs").glob("*.md"))]
+"""Every Markdown document whose markers are checked: the README and docs/*.md."""
+
+
+def doc_markers() -> list:
+    """The markers of every document that read a file a README command writes (after the commands, in order)."""
+    found = []
+    for doc in DOCS:
+        if doc.exists():
+            name = doc.relative_to(REPO).as_posix() if doc.is_relative_to(REPO) else doc.name
+            found += [m for m in docs_markers.markers(doc.read_text(encoding="utf-8"), name)
+                      if not docs_markers.committed(m)]
+    return found
+
+
+CHECKED = [s for s in STEPS if s.lang in ("bash", "python") or (s.lang == "toml" and s.text.lstrip().startswith("#"))]
+CHECKED += doc_markers()
 
 
 def test_readme_has_commands_to_check():
@@ -392,8 +351,9 @@ def test_readme_has_commands_to_check():
 @pytest.mark.parametrize("step", CHECKED, ids=[_step_id(s) for s in CHECKED])
 def test_readme_step(step, work):
     root, env = work
-    if isinstance(step, TableCheck):
-        _check_table(step, root)
+    if not isinstance(step, Block):
+        problems = docs_markers.check(step, root)
+        assert not problems, "\n".join(problems)
     elif step.lang == "toml":
         path = step.text.lstrip().splitlines()[0].lstrip("#").strip()
         assert (root / path).is_file(), f"README line {step.line}: the TOML block names {path}, which does not exist"
@@ -451,11 +411,10 @@ def test_every_repository_path_the_readme_names_exists():
 
 # -- the checker itself, on made-up README text (no commands run) ---------------------------------
 
-def test_parser_reads_commands_outputs_and_table_checks():
+def test_parser_reads_commands_and_outputs():
     text = ("intro\n```bash\nfmpy simulate a.fmu \\\n    --output-file x.csv  # writes: y.csv\n# a comment\n"
-            "drc-cosim paper -o out && echo done\n```\nSome prose.\n```csv file=x.csv\ntime,q\n0.5,0\n```\n"
-            "<!-- check: out/summary.md -->\n\n| run | a [s] |\n|---|---|\n| r1 | 0.345 |\n")
-    bash, table = parse_readme(text)
+            "drc-cosim paper -o out && echo done\n```\nSome prose.\n```csv file=x.csv\ntime,q\n0.5,0\n```\n")
+    (bash,) = parse_readme(text)
     assert [c for c, _ in commands(bash.text)] == ["fmpy simulate a.fmu --output-file x.csv  # writes: y.csv",
                                                    "drc-cosim paper -o out && echo done"]
     assert commands(bash.text)[0][1] == ["y.csv"]
@@ -465,29 +424,10 @@ def test_parser_reads_commands_outputs_and_table_checks():
     assert written_paths("fmpy simulate a.fmu --output-file x.csv  # writes: y.csv") == ["x.csv"]
     assert written_paths("python3 -m pytest -o addopts=") == []
     assert [b.attr("file") for b in bash.outputs] == ["x.csv"]
-    assert table.path == "out/summary.md" and table.rows == [["run", "a [s]"], ["r1", "0.345"]]
 
 
-def test_numbers_match_to_the_digits_printed_and_text_exactly():
-    assert matches("0.345", "0.34484") and not matches("0.345", "0.3456")
-    assert matches("98.0 (-35 %)", "98.02 (-34.8 %)") and not matches("98.0 (-35 %)", "98.0 (-36 %)")
-    assert matches("0.00785986", "0.007859857") and not matches("0.00785986", "0.0078599")
-    assert not matches("peak 1.0 s", "peak 1.0 ms")
-    assert half_unit("1.5e-3") == pytest.approx(5e-5) and half_unit("120") == 0.5
-
-
-def test_table_and_excerpt_checks_catch_a_drifted_number(tmp_path):
-    (tmp_path / "out").mkdir()
-    (tmp_path / "out" / "summary.md").write_text(
-        "# Metrics\n\n| run | peak [µε] | tau [s] |\n|---|---|---|\n| inner | 150.3 | 0.000 |\n"
-        "| DRC b | 98.1 (-35 %) | 0.148 |\n\nnotes\n", encoding="utf-8")
+def test_excerpt_and_stdout_checks_catch_a_drifted_number(tmp_path):
     (tmp_path / "x.csv").write_text('"time","q"\n0.5,0.0\n0.7,0.0078598612\n', encoding="utf-8")
-    good = TableCheck(1, "out/summary.md", [["run", "tau [s]", "peak [µε]"], ["DRC b", "0.148", "98.1 (-35 %)"]])
-    _check_table(good, tmp_path)
-    for bad in ([["run", "tau [s]"], ["DRC b", "0.149"]], [["run", "tau [ms]"], ["DRC b", "148"]],
-                [["run", "tau [s]"], ["DRC c", "0.148"]]):
-        with pytest.raises(AssertionError):
-            _check_table(TableCheck(1, "out/summary.md", bad), tmp_path)
     _check_file_excerpt(Block(1, "csv file=x.csv", "time,q\n0.7,0.00785986\n"), tmp_path)
     with pytest.raises(AssertionError, match="shown 0.7,0.0078598"):
         _check_file_excerpt(Block(1, "csv file=x.csv", "time,q\n0.7,0.0078598\n"), tmp_path)

@@ -1,8 +1,7 @@
 """Build the native C DRC FMU: a source FMU plus its linux64 binary (docs/drc.md).
 
-    drc-cosim build-drc MODEL_FILE --out X.fmu [--plan input] [--history N]
-    python -m drc_fmu.fmi.native_build MODEL_FILE --out X.fmu
-    python -m drc_fmu.fmi.native_build            # the paper's fmus/DelayedReferenceControl.fmu
+    drc-cosim build-drc MODEL_FILE -o X.fmu [--plan input] [--history N]
+    drc-cosim build-drc                            # the paper's DelayedReferenceControl.fmu
 
 The FMU's variables, value references, start values and ranges are generated
 from the DRC parameter declaration (`drc_fmu.control.parameters`) for the
@@ -18,7 +17,6 @@ description, the FMI headers from the tool).
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import os
 import re
@@ -194,60 +192,3 @@ def build(out: Path | str = PROJECT_FMUS, force: bool = False, quiet: bool = Fal
 
 
 # --------------------------------------------------------------------- CLI
-def _configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model_file", nargs="?", type=Path,
-                        help="mechanism model file (.json or .npz; format in docs/drc.md); "
-                             "default: the paper's four-bar, controller b")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="output .fmu path (default: fmus/<model file stem>.fmu in the current folder)")
-    parser.add_argument("--name", default=None, help="modelIdentifier (default: the output file stem)")
-    parser.add_argument("--plan", choices=("builtin", "input"), default=None,
-                        help="where q_plan comes from: the built-in law, or inputs q_plan/qd_plan "
-                             "written by your planner")
-    parser.add_argument("--history", type=int, default=None,
-                        help="planner-input mode: plan samples kept (default 4096)")
-    parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
-    parser.add_argument("--quiet", action="store_true")
-    parser.set_defaults(func=_run)
-
-
-def _run(args) -> int:
-    from ..control.model_file import description_of, load_model
-
-    overrides = {k: v for k, v in (("plan", args.plan), ("history", args.history)) if v is not None}
-    try:
-        description = None
-        if args.model_file is None:
-            import dataclasses
-
-            params = dataclasses.replace(paper_parameters(), **overrides)
-            name = DEFAULT_MODEL
-        else:
-            params = load_model(args.model_file, **overrides)
-            name, description = args.model_file.stem, description_of(args.model_file)
-        fmu = args.out or Path("fmus") / f"{args.name or name}.fmu"
-        build_fmu(params, fmu, model=args.name or (name if args.out is None else None),
-                  force=args.force, quiet=args.quiet, description=description)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
-        print(f"build-drc: {exc}", file=sys.stderr)
-        return 2
-    print(fmu)
-    return 0
-
-
-def add_command(subparsers) -> None:
-    """``drc-cosim build-drc``: a DRC FMU for the user's own mechanism."""
-    parser = subparsers.add_parser("build-drc", help="build a native DRC FMU for a mechanism model file",
-                                   description=__doc__.splitlines()[0])
-    _configure(parser)
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drc_fmu.fmi.native_build", description=__doc__.splitlines()[0])
-    _configure(parser)
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

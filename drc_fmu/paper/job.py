@@ -1,10 +1,11 @@
 """The paper job: section 4 of Caracciolo, Richiedei, Trevisani (2018) end to end.
 
-``drc-cosim paper -o out/paper`` builds missing or stale FMUs, runs the four scenarios of
-``drc_fmu/paper/scenarios/paper.toml`` (inner loop alone, DRC "a", "b", "c") in parallel
+``drc-cosim paper -o out/paper`` builds missing or stale FMUs, runs the five scenarios of
+``drc_fmu/paper/scenarios/paper.toml`` (inner loop alone, DRC "a", "b", "c", the tuned preset) in parallel
 processes (spawned fresh, which also keeps the pythonfmu interpreters apart), and writes
 into one folder: a CSV and status JSON per run, Figs. 4-7 as PNG, ``summary.csv`` and
-``summary.md`` with the metrics of :mod:`drc_cosim.metrics`, and ``eigenvalues.md`` (Table 2).
+``summary.md`` with the metrics of :mod:`drc_cosim.metrics`, ``static_strain.csv`` (the gravity
+strain the metrics subtract) and ``eigenvalues.md`` (Table 2).
 
 This is the one module of ``drc_cosim`` that knows the four-bar: it reads the static strain
 curve from ``drc_fmu.mechanics.fourbar``. The maneuver the metrics measure (q_start, q_end,
@@ -15,6 +16,7 @@ own defaults, which are ``drc_fmu.control.motion.PAPER_MOVE``), never written he
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import sys
 import time
 import tomllib
@@ -23,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drc_cosim.progress import Progress, reporter
+from drc_cosim.progress import Reporter, reporter
 from .report import write_summary
 from drc_cosim.runner import run_table
 from drc_cosim.scenario import SCENARIO_DIR, load_raw, resolve_presets
@@ -45,6 +47,20 @@ def static_strain_tables(q_grid=None, params=None) -> dict[str, tuple[np.ndarray
     model = FourBar(params=params)
     eps = np.array([model.strains(q, model.static_equilibrium(q)[0]) for q in q_grid])
     return {name: (q_grid, eps[:, i]) for name, i in GAUGE_INDEX.items()}
+
+
+def write_static_strain(tables: dict, path: Path) -> Path:
+    """Write the static gravity strain of each gauge against the crank angle: ``q [rad]`` (3 decimals), strains [1].
+
+    The curve the metrics subtract from the gauge strains ("dynamic strain"), so a reader can
+    check what the steady strain after a move is.
+    """
+    names = list(tables)
+    q = tables[names[0]][0]
+    lines = ["q," + ",".join(f"static_{n}" for n in names)]
+    lines += [f"{qk:.3f}," + ",".join(repr(float(tables[n][1][k])) for n in names) for k, qk in enumerate(q)]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
 
 
 def plant_parameters(scenario: Path | str, component: str = "plant"):
@@ -83,6 +99,14 @@ def maneuver(scenario: Path | str, component: str) -> dict[str, float]:
         defaults = {v.name: v.start for v in read_model_description(comp["fmu"], validate=False).modelVariables}
         start = {**defaults, **start}
     return {k: float(start[k]) for k in MANEUVER_KEYS}
+
+
+def _default_fmu_dir() -> Path:
+    from drc_fmu.fmi import build
+
+    if hasattr(build, "default_fmu_dir"):
+        return Path(build.default_fmu_dir())
+    return Path(os.environ.get("DRC_COSIM_FMU_DIR") or "fmus")
 
 
 def load_paper(path: Path | str = PAPER_FILE) -> dict:
@@ -143,11 +167,11 @@ def preflight(job: dict, out: Path, fmu_dir=None) -> None:
         Master(experiment_from_table(load_raw(run["scenario"]), out, fmu_dir), log_sink=None)
 
 
-def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None) -> list[dict]:
+def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None, quiet: bool = False) -> list[dict]:
     """Run every run of `job` into `out` with `jobs` processes; return their summaries."""
     ctx = mp.get_context("spawn")
     queue, stop = ctx.Queue(), ctx.Event()
-    progress = Progress([r["name"] for r in job["runs"]])
+    progress = Reporter(quiet=quiet).progress([r["name"] for r in job["runs"]])
     progress.listen(queue)
     pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker,
                                initargs=(queue, stop), max_tasks_per_child=1)
@@ -206,22 +230,38 @@ def comparison_rows(measured: list[dict], job: dict) -> list[dict]:
 
 
 def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_time=None, build: bool = True,
-              job_file: Path | str = PAPER_FILE) -> int:
-    """Build, run the four runs, write metrics, figures and eigenvalues; print the summary; return exit code."""
+              job_file: Path | str = PAPER_FILE, quiet: bool = False) -> int:
+    """Build, run the five runs, write metrics, figures and eigenvalues; print the summary; return exit code.
+
+    Parameters
+    ----------
+    out : path
+        Folder for every file the job writes.
+    jobs : int
+        Runs in parallel processes.
+    fmu_dir : path, optional
+        The FMU folder (default: ``drc_fmu.fmi.build.default_fmu_dir()``, i.e. ``$DRC_COSIM_FMU_DIR``
+        or ``./fmus``); missing or stale FMUs are built there first unless `build` is False.
+    stop_time : float, optional
+        Overrides every run's stop time [s].
+    quiet : bool
+        No progress and no build lines; the summary is still printed.
+    """
     from .plots import paper_figures
     from drc_cosim.results import read_csv
 
     t_begin = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if fmu_dir is None and build:
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else _default_fmu_dir()
+    if build:
         from drc_fmu.fmi.build import build as build_fmus
 
-        build_fmus(None, quiet=False)
+        build_fmus(out=fmu_dir, quiet=quiet)
     t_built = time.perf_counter()
     job = load_paper(job_file)
     preflight(job, out, fmu_dir)
-    results = run_all(job, out, jobs, fmu_dir, stop_time)
+    results = run_all(job, out, jobs, fmu_dir, stop_time, quiet=quiet)
     t_ran = time.perf_counter()
     failed = [r for r in results if not r["completed"]]
     for r in failed:
@@ -240,6 +280,8 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
         curves.append((run["label"], res))
         statics.append(tables[params])
     rows = [{**meta, **m} for meta, m in zip(metas, comparison_rows(measured, job))] if measured else []
+    if statics:
+        write_static_strain(statics[0], out / "static_strain.csv")
     band = job.get("metrics", {}).get("settle_band", 1e-3)
     figures = paper_figures(curves, job["signals"], out, move=job["maneuver"], static=statics,
                             band=band) if curves else []

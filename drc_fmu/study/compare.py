@@ -26,7 +26,7 @@ from pathlib import Path
 
 from . import analysis, design, figures
 from .analysis import METRICS, SHORT
-from .conditions import CONDITIONS, MODEL_ERROR
+from .conditions import MODEL_ERROR
 from .methods import label
 from .sweep import run_sweep
 
@@ -153,28 +153,3 @@ def main(args) -> int:
     for r in failed[:5]:
         print(f"  failed: {r['label']} under {r['condition']}: {r['error']}", file=sys.stderr)
     return 0
-
-
-def add_command(subparsers) -> None:
-    """``drc-cosim compare``: the comparison study (docs/comparison.md)."""
-    p = subparsers.add_parser("compare", help="DRC vs time-matched open-loop alternatives under model error",
-                              description=__doc__.splitlines()[0])
-    p.add_argument("-o", "--out", default="out/study", help="output folder (runs.jsonl there is resumed)")
-    p.add_argument("--study", choices=sorted(design.STUDIES), default="default", help="which sweep")
-    p.add_argument("--conditions", default=None,
-                   help=f"comma-separated subset of: {', '.join(CONDITIONS)}")
-    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://host:8786)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: cores)")
-    p.add_argument("--stop-time", type=float, default=None, help="run length [s] (default 3.0)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(func=main)
-
-
-if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m drc_fmu.study.compare")
-    sub = parser.add_subparsers(required=True)
-    add_command(sub)
-    ns = parser.parse_args(["compare", *sys.argv[1:]])
-    raise SystemExit(ns.func(ns))

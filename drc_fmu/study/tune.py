@@ -25,7 +25,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import sys
 from pathlib import Path
 
 from .methods import follower_gain, paper_move
@@ -129,45 +128,3 @@ def write_preset(name: str, params: dict, record: dict, baseline: dict, objectiv
     path = directory / f"{name}.json"
     path.write_text(json.dumps(preset, indent=2) + "\n", encoding="utf-8")
     return path
-
-
-def main(args) -> int:
-    params, record, baseline, j = tune(args.objective, args.budget, args.max_tau, Path(args.out) / "runs.jsonl",
-                                       args.scheduler, args.workers, args.quiet)
-    path = write_preset(args.name, params, record, baseline, args.objective, args.budget, args.max_tau,
-                        Path(args.preset_dir) if args.preset_dir else PRESET_DIR)
-    print(f"tune: J = {j:.4f}; gain_scale = {params['gain_scale']:.4g}, psi = {params['psi']:.3g}, "
-          f"I_cut = {params['I_cut']:.4g} rad/s, gauge_ratio = {params['gauge_ratio']:.4g}")
-    for g in ("crank", "follower"):
-        print(f"  {g}: peak {record[f'peak_{g}'] * 1e6:.1f} µε (inner {baseline[f'peak_{g}'] * 1e6:.1f}), "
-              f"residual {record[f'residual_common_{g}'] * 1e6:.2f} µε (inner "
-              f"{baseline[f'residual_common_{g}'] * 1e6:.2f})")
-    print(f"  added time {record['added_time']:.3f} s, peak tau {record['peak_tau']:.3f} s -> {path}")
-    return 0
-
-
-def add_command(subparsers) -> None:
-    """``drc-cosim tune``: DRC parameters for a stated objective, written as a preset file."""
-    p = subparsers.add_parser("tune", help="tune DRC parameters on the nominal model and write a preset",
-                              description=__doc__.splitlines()[0])
-    p.add_argument("--name", default="tuned", help="preset name (file drc_fmu/control/data/presets/<name>.json)")
-    p.add_argument("--objective", choices=("peak", "residual"), default="peak",
-                   help="minimize the peak (default) or the common-window residual dynamic strain")
-    p.add_argument("--budget", type=float, default=0.15, help="largest added motion time [s] (default 0.15)")
-    p.add_argument("--max-tau", type=float, default=0.5, help="largest peak delay tau [s] (default 0.5)")
-    p.add_argument("-o", "--out", default="out/tune", help="folder of the run records (resumable)")
-    p.add_argument("--preset-dir", default=None, help="write the preset here instead of the package data")
-    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
-    p.add_argument("--workers", type=int, default=None, help="local Dask workers (default: cores)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(func=main)
-
-
-if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m drc_fmu.study.tune")
-    sub = parser.add_subparsers(required=True)
-    add_command(sub)
-    ns = parser.parse_args(["tune", *sys.argv[1:]])
-    raise SystemExit(ns.func(ns))
