@@ -1,10 +1,10 @@
 """Rough handling of the plant FMU (and the DRC under random strains), the way a careless importer would treat them.
 
 Every answer must be a clear FMI status plus a log line naming what was wrong, never a
-crash and never a silent NaN. The glue's policy (drc_fmu/fmi/glue.py): the fmi2Set* call
+crash and never a silent NaN. The policy of both FMUs (docs/fmi.md): the fmi2Set* call
 given a bad value returns fmi2Error (status 3) with a message naming the variable, its value
-and the allowed range; every fmi2DoStep is refused the same way until the value is fixed, the
-FMU reset or an earlier state restored; outputs keep their last valid values.
+and the allowed range; the instance then refuses every call but getters until it is reset or an
+earlier state is restored; outputs keep their last valid values.
 
 Policy for finite but absurd values (1e30):
 - a DRC strain of 1e30 is rejected like any out-of-range value: the strain inputs are
@@ -14,7 +14,7 @@ Policy for finite but absurd values (1e30):
   drive the linkage through its toggle positions at +-2.87 rad); the plant declares
   q_ref in [-pi, pi] (modelDescription min/max) and rejects anything outside it.
 
-Each scenario (tests/drivers/rough_scenarios.py) runs in a fresh interpreter (all pythonfmu FMUs
+Each scenario (tests/drivers/rough_scenarios.py) runs in a fresh interpreter (all Python FMUs
 in one process share one interpreter); the hypothesis test keeps one worker process alive for all
 its examples.
 """
@@ -81,7 +81,7 @@ def test_non_finite_input_mid_run_is_rejected_then_recovers(model, bad):
     status, messages = out["set"]
     assert status == ERROR and any(m["input"] in msg and "rejected" in msg for msg in messages), messages
     status, messages = out["step"]
-    assert status == ERROR and any(m["input"] in msg for msg in messages), messages
+    assert status == ERROR and any("not allowed in phase error" in msg for msg in messages), messages
     assert out["kept"][0] == out["kept"][1]  # outputs untouched by the refused step
     assert out["value"][0] == out["value"][1]  # the rejected value never reached the FMU
     assert out["again"][0] == 0 and out["finite"]
@@ -113,8 +113,9 @@ def test_parameter_out_of_range_is_named_and_blocks_stepping(model):
     out = drive(fmu, "bad_parameter", param=param, value=value)
     status, messages = out["set"]
     assert status == ERROR and any(param in msg and "rejected" in msg and "[" in msg for msg in messages), messages
-    assert out["step"][0] == ERROR and any(param in msg for msg in out["step"][1])
-    assert any("fixed parameter" in msg for msg in out["after_init"][1])
+    assert out["exit"][0] == ERROR and out["step"][0] == ERROR
+    assert any("not allowed in phase error" in msg for msg in out["step"][1])
+    assert any(f"{param} is a fixed parameter" in msg for msg in out["after_init"][1])
 
 
 # ------------------------------------------------------------------------ call order
@@ -123,13 +124,14 @@ def test_parameter_out_of_range_is_named_and_blocks_stepping(model):
 def test_step_out_of_order_is_refused_with_a_reason(model):
     name, fmu, m = model
     out = drive(fmu, "call_order")
-    expect = {"before_init": "before initialization", "in_init": "initialization mode",
-              "negative": "step size", "zero": "step size", "backwards": "backwards", "gap": "does not match",
-              "after_terminate": "fmi2Terminate"}
+    expect = {"before_init": "not allowed in phase instantiated", "in_init": "not allowed in phase initialization",
+              "negative": "communicationStepSize = -0.001 s rejected", "zero": "communicationStepSize = 0 s rejected",
+              "backwards": "time must not go backwards", "gap": "steps must be contiguous",
+              "after_terminate": "not allowed in phase terminated"}
     for label, text in expect.items():
         status, messages = out[label]
         assert status == ERROR and any(text in msg for msg in messages), (label, out[label])
-    # a refused call leaves the FMU usable: the valid calls in between all succeeded
+    # after each refusal the state of the last good step restores the run: the valid calls succeed
     assert [out[k][0] for k in ("ok1", "ok2", "ok3")] == [0, 0, 0]
 
 

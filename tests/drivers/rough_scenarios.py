@@ -34,9 +34,11 @@ def non_finite_input(s, input, ok, watch, bad) -> dict:
     f = s.new("a")
     s.init(f)
     before = s.run(f, 0.0, 20, H, watch, ramp)
+    saved = f.getFMUstate()
     out = {"set": s.call(lambda: s.put(f, {input: float(bad)})), "step": s.call(lambda: f.doStep(0.02, H))}
     out["kept"] = [before[-1], s.get(f, watch)]
     out["value"] = [s.get(f, [input])[0], ramp(0.019)[input]]
+    f.setFMUstate(saved)                    # FMI 2.0's way out of fmi2Error
     s.put(f, ramp(0.02))
     out["again"] = s.call(lambda: f.doStep(0.02, H))
     out["finite"] = all(math.isfinite(x) for x in s.get(f, watch))
@@ -85,26 +87,40 @@ def huge_input(s, input, ok, watch) -> dict:
 
 
 def bad_parameter(s, param, value) -> dict:
-    """`param` = `value` in initialization mode; exit, first step, and a set after initialization."""
+    """`param` = `value` in initialization mode; exit and first step after it; on a fresh run, a
+    set of `param` after initialization."""
     f = s.new("a")
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
-    return {"set": s.call(lambda: s.put(f, {param: value})), "exit": s.call(lambda: f.exitInitializationMode()),
-            "step": s.call(lambda: f.doStep(0.0, H)), "after_init": s.call(lambda: s.put(f, {param: 1.0}))}
+    out = {"set": s.call(lambda: s.put(f, {param: value})), "exit": s.call(lambda: f.exitInitializationMode()),
+           "step": s.call(lambda: f.doStep(0.0, H))}
+    f.reset()
+    s.init(f)
+    out["after_init"] = s.call(lambda: s.put(f, {param: 1.0}))
+    return out
 
 
 def call_order(s) -> dict:
     """Steps before and in initialization, of negative and zero size, backwards, with a gap, after
-    fmi2Terminate; valid steps in between."""
+    fmi2Terminate; valid steps in between (each refusal recovered from by restoring the state of
+    the last good step, as FMI 2.0 has a master do)."""
     f = s.new("a")
     f.setupExperiment(startTime=0.0)
     out = {"before_init": s.call(lambda: f.doStep(0.0, H))}
+    f.reset()
+    f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     out["in_init"] = s.call(lambda: f.doStep(0.0, H))
-    f.exitInitializationMode()
+    f.reset()
+    s.init(f)
+    good = f.getFMUstate()
     for label, t, h in (("negative", 0.0, -H), ("zero", 0.0, 0.0), ("ok1", 0.0, H), ("ok2", H, H),
                         ("backwards", 0.0, H), ("gap", 0.5, H), ("ok3", 2 * H, H)):
         out[label] = s.call(lambda t=t, h=h: f.doStep(t, h))
+        if out[label][0] == 0:
+            good = f.getFMUstate()
+        else:
+            f.setFMUstate(good)
     f.terminate()
     out["after_terminate"] = s.call(lambda: f.doStep(3 * H, H))
     return out
@@ -145,8 +161,11 @@ def reset_repeats(s, input, ok, watch, param, value) -> dict:
     out = {"first": s.run(f, 0.0, 1200, H, watch, inputs)}
     f.terminate()
     out["reset"] = s.call(lambda: f.reset())
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()              # getters: from initialization mode on
     out["param_after_reset"] = s.get(f, [param])[0]
-    s.init(f, {param: value})
+    s.put(f, {param: value})
+    f.exitInitializationMode()
     out["second"] = s.run(f, 0.0, 1200, H, watch, inputs)
     return out
 

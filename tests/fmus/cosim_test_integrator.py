@@ -6,7 +6,7 @@ FMU returns fmi2Discard (and asks to terminate) from the first doStep starting a
 it raises a Python exception instead, which the FMU answers with fmi2Error.
 """
 
-from drc_fmu.fmi.glue import Discard, FmuModel, Var
+from drc_fmu.fmi.glue import ERROR, Discard, FmuModel, Var
 
 
 class CosimTestIntegrator(FmuModel):
@@ -33,7 +33,9 @@ class CosimTestIntegrator(FmuModel):
         if self.fail_time >= 0 and t >= self.fail_time - 1e-9:
             if self.fail_raise:
                 raise RuntimeError(f"integrator exploded at t = {t:.6g} s")
-            raise Discard(f"refusing the step at t = {t:.6g} s (fail_time reached)")
+            message = f"refusing the step at t = {t:.6g} s (fail_time reached)"
+            self.log(message, ERROR)
+            raise Discard(message)
         self.y += h * self.gain * float(self.inputs[0])
         return (self.y,)
 

@@ -90,10 +90,12 @@ static const char HELPER_SOURCE[] =
     "\n"
     "def describe(exc):\n"
     "    '''The message of an exception raised by the model: its own words, then where it came from.'''\n"
-    "    text = f'{type(exc).__name__}: {exc}' if not isinstance(exc, ValueError) else str(exc)\n"
+    "    # a ValueError or a Discard is the model's own refusal: its words; anything else a bug: where\n"
+    "    own = isinstance(exc, ValueError) or is_discard(exc)\n"
+    "    text = str(exc) if own else f'{type(exc).__name__}: {exc}'\n"
     "    frames = traceback.extract_tb(exc.__traceback__)[-2:]\n"
     "    where = ' <- '.join(f'{os.path.basename(f.filename)}:{f.lineno} {f.name}' for f in reversed(frames))\n"
-    "    return text + (f' ({where})' if where and not isinstance(exc, ValueError) else '')\n";
+    "    return text + (f' ({where})' if where and not own else '')\n";
 
 /* ---------------------------------------------------------------- the interpreter */
 
