@@ -7,12 +7,18 @@ An .ssp is a zip archive holding
   connections, a ``ParameterBinding`` per component pointing to its parameter file, and the
   ``DefaultExperiment`` (start and stop time);
 - ``resources/<component>.ssv``: the component's start values (parameters and unconnected
-  inputs), names as in the FMU, so the binding needs no prefix and no mapping;
+  inputs), names as in the FMU, so the binding needs no prefix and no mapping; every component's
+  ParameterSet carries the system's name (one configuration: ecos applies the sets of the one name
+  it is initialized with, libcosim applies every binding);
 - ``resources/<Model>.fmu``: each FMU once, however many instances use it.
 
 Runners, and a caveat found by reading and running FMPy 0.3.32:
 
 - libcosim (:func:`run_libcosim`) applies the .ssd's parameter bindings itself.
+- ecos (``ecospy``) applies the sets named at initialization: ``EcosSimulation(step, ssp_path=...)``,
+  then ``init(parameter_set="<system name>")``.
+- fmu-manipulation-toolbox's SSP import (``fmucontainer``) ignores parameter bindings: its container
+  runs every FMU on its own start values.
 - ``fmpy.ssp.simulation.simulate_ssp`` parses the bindings (``read_ssd`` fills
   ``Component.parameterBindings``) but never applies them: the only values it sets are those
   of an explicit ``parameter_set`` argument (names prefixed "component."). It also starts
@@ -72,9 +78,14 @@ def _type_element(parent: ET.Element, ns: str, var, value=None) -> None:
     ET.SubElement(parent, _q(ns, kind), attrs)
 
 
-def parameter_values(name: str, start: dict, variables: dict) -> bytes:
-    """The .ssv document of one component's start values."""
-    root = ET.Element(_q(SSV, "ParameterSet"), {"version": "1.0", "name": name})
+def parameter_values(name: str, start: dict, variables: dict, set_name: str | None = None) -> bytes:
+    """The .ssv document of component `name`'s start values, a ParameterSet called `set_name` (default `name`).
+
+    The export gives every component's set the system's name: SSP importers read a set name as the
+    name of one configuration of the whole system, and ecos applies one set per name (the one named
+    at initialization), so sets named after their components would leave all but one unapplied.
+    """
+    root = ET.Element(_q(SSV, "ParameterSet"), {"version": "1.0", "name": set_name or name})
     params = ET.SubElement(root, _q(SSV, "Parameters"))
     for scalar, item in expand_start(start, variables, name).items():
         if scalar not in variables:
@@ -152,7 +163,8 @@ def export(experiment, path: Path | str, name: str | None = None, fmu_dir: Path 
         z.writestr("SystemStructure.ssd", system_structure(experiment, variables, sources, name))
         for spec in experiment.components:
             if spec.start:
-                z.writestr(f"resources/{spec.name}.ssv", parameter_values(spec.name, spec.start, variables[spec.name]))
+                z.writestr(f"resources/{spec.name}.ssv",
+                           parameter_values(spec.name, spec.start, variables[spec.name], set_name=name))
         for arcname, fmu in files.items():
             z.write(fmu, arcname)
     return path

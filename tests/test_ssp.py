@@ -1,5 +1,5 @@
-"""SSP 1.0 export of a scenario: schema-valid, self-contained, and it runs in libcosim with
-the parameters bound in the .ssd. FMPy's own SSP runner ignores those bindings (checked
+"""SSP 1.0 export of a scenario: schema-valid, self-contained, and it runs in libcosim and in ecos with
+the parameters bound in the .ssd (one ParameterSet name for the system). FMPy's own SSP runner ignores those bindings (checked
 here, so the day FMPy starts honouring them the test says so), and the project's
 workaround passes them explicitly.
 """
@@ -103,3 +103,51 @@ def test_paper_scenario_ssp_runs_in_libcosim_like_the_fmpy_master(fmu_dir, tmp_p
     for i, tol in enumerate((1e-7, 1e-7, 1e-8, 1e-8), start=1):
         assert np.max(np.abs(ref[:, i])) > 100 * tol
         assert np.max(np.abs(lc[:, i] - ref[1:, i])) <= tol
+
+
+# -- bindings on both components: ecos, libcosim and the FMPy master agree ----------------------------
+
+def bindings(engine: str, *args: str) -> dict:
+    """A run of tests/drivers/ssp_bindings.py (its docstring), in its own interpreter."""
+    return {k: np.array(v) for k, v in driver_json("ssp_bindings", engine, *args, "--stop", "1.5").items()}
+
+
+def _renamed_sets(src, dst) -> None:
+    """`src` with every ParameterSet named after its component: the export's old naming."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename.endswith(".ssv"):
+                component = item.filename.rpartition("/")[2][:-len(".ssv")]
+                data = data.replace(b'name="drc_b"', f'name="{component}"'.encode(), 1)
+            zout.writestr(item, data)
+
+
+def test_bindings_on_both_components_reach_ecos_libcosim_and_the_master(fmu_dir, tmp_path):
+    import ctypes
+
+    try:
+        ctypes.CDLL("libtbb.so.12")
+    except OSError as exc:
+        pytest.fail(f"ecos needs the system library libtbb12 ({exc}): run 'bash .ci/setup' (the README's test "
+                    "command does)")
+    ssp = tmp_path / "bindings.ssp"
+    assert driver_json("ssp_bindings", "export", str(ssp), "--fmu-dir", str(fmu_dir), "--stop", "1.5") == {"errors": []}
+    with zipfile.ZipFile(ssp) as z:
+        names = {ET.fromstring(z.read(n)).get("name") for n in z.namelist() if n.endswith(".ssv")}
+    assert names == {"drc_b"}, "one ParameterSet name for the whole system"
+    ours = bindings("master", "--fmu-dir", str(fmu_dir))
+    plain = bindings("master", "--fmu-dir", str(fmu_dir), "--no-bindings")
+    assert np.max(np.abs(ours["DRC.q_ref"] - plain["DRC.q_ref"])) > 0.05  # the bindings change the run
+    ecos = bindings("ecos", str(ssp))
+    lc = bindings("libcosim", str(ssp))
+    np.testing.assert_allclose(ecos["time"], ours["time"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lc["time"], ours["time"], rtol=0, atol=1e-12)
+    for name in ("DRC.q_ref", "DRC.tau", "plant.q"):
+        np.testing.assert_array_equal(ecos[name], ours[name], err_msg=f"ecos vs the FMPy master: {name}")
+        # libcosim differs from the FMPy master at the plant solver's tolerance (see test_libcosim.py)
+        assert np.max(np.abs(lc[name] - ours[name])) <= 1e-7, name
+    # sets named after their components: ecos applies none of them and silently runs the defaults
+    old = tmp_path / "per_component.ssp"
+    _renamed_sets(ssp, old)
+    assert np.max(np.abs(bindings("ecos", str(old))["DRC.q_ref"] - ours["DRC.q_ref"])) > 0.05
