@@ -112,9 +112,9 @@ def test_var_is_a_param_with_a_causality():
 
 
 def test_plant_fmu_variables_come_from_the_declarations():
-    from drc_fmu.fmi.build import FMUS, MODEL_SCRIPTS, _load_class
+    from drc_fmu.fmi.build import FMUS, _load_class
 
-    cls = _load_class(MODEL_SCRIPTS / FMUS["FlexibleFourBar"], "FlexibleFourBar")
+    cls = _load_class(FMUS["FlexibleFourBar"], "FlexibleFourBar")
     by_name = {v.name: v for v in cls.VARIABLES}
     expected = [*(Var.from_param(p, "input") for p in INPUT_SIGNALS),
                 *(Var.from_param(p, "output") for p in OUTPUT_SIGNALS),

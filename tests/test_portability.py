@@ -124,16 +124,15 @@ def test_drc_fmu_carries_c_sources_and_a_binary_without_python(fmu_dir, tmp_path
 
 
 def test_plant_fmu_carries_its_package_and_requirements(fmu_dir):
-    from drc_fmu.fmi.build import embedded_package_name
-
     fmu = fmu_dir / f"{PLANT}.fmu"
     with zipfile.ZipFile(fmu) as z:
         names = set(z.namelist())
         md = ET.fromstring(z.read("modelDescription.xml"))
-    package = embedded_package_name(PLANT)
+        package = z.read("resources/slavemodule.txt").decode().split(".")[0]
+    assert package.startswith("drc_fmu_")
     assert {"documentation/index.html", f"resources/{package}/__init__.py",
-            f"resources/{package}/plant/model.py", "resources/pythonfmu/fmi2slave.py",
-            f"binaries/linux64/{PLANT}.so"} <= names
+            f"resources/{package}/plant/model.py", f"binaries/linux64/{PLANT}.so"} <= names
+    assert not any(n.startswith("resources/pythonfmu/") for n in names)   # no pythonfmu at run time
     assert not any(n.startswith("resources/drc_fmu/") for n in names)  # never shadows an importer's drc_fmu
     assert {r.split(">")[0].split("=")[0] for r in requirements(fmu)} >= {"numpy", "scipy"}
     assert md.find("CoSimulation").get("needsExecutionTool") == "false"
