@@ -47,14 +47,14 @@ def test_overrides_and_tuned_preset_files(tmp_path, monkeypatch):
     p = parameter_set("b", k_follower=2.5, psi=1e-3)
     assert p.gain_of("follower") == 2.5 and p.psi == 1e-3
     assert p.gain_of("crank") == parameter_set("b").gain_of("crank")
-    monkeypatch.setattr("drc_fmu.control.design.PRESET_DIR", tmp_path)
+    monkeypatch.setenv("DRC_COSIM_PRESETS", str(tmp_path))
     (tmp_path / "fast.json").write_text('{"base": "b", "gain_scale": 0.96, "psi": 1e-3, "I_cut": 0.2}')
     tuned = parameter_set("fast")
     assert tuned.psi == 1e-3 and tuned.I_cut == 0.2
     assert tuned.gain_of("crank") == pytest.approx(2.0 * parameter_set("b").gain_of("crank"))
     assert preset_start_values("fast")["psi"] == 1e-3
     assert parameter_set("fast", psi=2e-3).psi == 2e-3           # caller overrides the file
-    with pytest.raises(ValueError, match="'slow' must be one of a, b, c, fast"):
+    with pytest.raises(ValueError, match="'slow' must be one of a, b, c, fast, tuned"):
         parameter_set("slow")
     (tmp_path / "bad.json").write_text('{"base": "z"}')
     with pytest.raises(ValueError, match="base"):

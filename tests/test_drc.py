@@ -231,10 +231,12 @@ def test_a_joint_that_does_not_move_leaves_the_law_of_the_others():
     p1 = DRCParameters(gains=p2.array("gains"), A_dir=A[:1], C=C[:1, :1], gauges=p2.gauges, actuators=("x",),
                        q_start=0.0, q_end=0.7)
     c2, c1 = DelayedReferenceControl(p2), DelayedReferenceControl(p1)
-    assert c2.inputs == c1.inputs == ("strain_a", "strain_b", "strain_c")
-    assert c2.outputs == ("q_ref_x", "q_ref_y", "qd_ref_x", "qd_ref_y", "tau", "l", "beta_x", "beta_y")
+    assert c2.inputs[:3] == c1.inputs[:3] == ("strain_a", "strain_b", "strain_c")
+    assert c2.inputs[3:] == ("q_meas_x", "q_meas_y", "dq_gate") and c1.inputs[3:] == ("q_meas", "dq_gate")
+    assert c2.outputs == ("q_ref_x", "q_ref_y", "qd_ref_x", "qd_ref_y", "tau", "l", "beta_x", "beta_y",
+                          "dq_x", "dq_y", "strain_dyn_a", "strain_dyn_b", "strain_dyn_c")
     for k in range(1800):
-        eps = {n: 2e-4 * math.sin(40 * k * 1e-3 + i) for i, n in enumerate(c1.inputs)}
+        eps = {n: 2e-4 * math.sin(40 * k * 1e-3 + i) for i, n in enumerate(c1.inputs[:3])}
         o2, o1 = c2.step(k * 1e-3, 1e-3, eps), c1.step(k * 1e-3, 1e-3, eps)
         assert o2["tau"] == o1["tau"] and o2["q_ref_x"] == o1["q_ref"] and o2["q_ref_y"] == 0.1
     assert abs(o1["tau"]) > 1e-4
@@ -245,7 +247,7 @@ def test_two_joints_in_the_cruise_follow_the_closed_form():
     c = DelayedReferenceControl(p)
     eps = {"strain_a": 3e-4, "strain_b": -1e-4, "strain_c": 2e-4}
     beta = np.array([law.velocity_at(1.0) for law in c.laws])
-    w = np.array(c.A) @ [eps[n] for n in c.inputs]
+    w = np.array(c.A) @ [eps[n] for n in eps]
     rate = -(beta @ w) / (beta @ np.array(c.C) @ beta + c.psi)     # constant while beta is
     t0 = 0.4
     times = t0 + np.arange(301) * 1e-3

@@ -19,12 +19,20 @@ Names (one rule, used by the Python block, the FMU and the presets):
   ``q_start``, ``q_end`` and planner inputs ``q_plan``, ``qd_plan``, each with
   the suffix ``_<a>`` when r > 1 (no suffix for r = 1, the paper's names);
 - matrices: ``A_dir[i,j]``, ``C[i,j]`` (FMI array notation, 1-based);
-- scalars ``tau`` and ``l`` are shared by all actuators (one delay).
+- scalars ``tau`` and ``l`` are shared by all actuators (one delay);
+- the reference correction: gains ``dq_gain_<gauge>`` (``dq_gain_<actuator>_<gauge>`` when
+  r > 1), outputs ``dq`` (per actuator) and ``strain_dyn_<gauge>``, inputs ``q_meas`` (per
+  actuator) and ``dq_gate``.
+
+Why one file of ~500 lines: it is the controller's whole declaration (every parameter, signal
+and cross-parameter rule, once) and the naming rule built on it; split, each half would restate
+the other's field list.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from dataclasses import dataclass
 
@@ -32,6 +40,11 @@ import numpy as np
 
 from ..params import Param, declared, spec
 from .motion import PAPER_MOVE, MotionLaw
+from .strain_maps import StrainMaps
+
+PAPER_GAUGES = ("crank", "follower")
+"""The paper's two gauges (crank, follower) in the controller's order: the declaration's default
+``gauges`` and the one home of that list (the plant names its outputs ``strain_<gauge>``)."""
 
 MAX_SAMPLES_PER_STEP = 10 ** 8
 """Largest number of sample instants one communication step may span (1e5 s at 1 ms): a longer
@@ -55,14 +68,30 @@ PLAN_INPUTS = (Param("q_plan", 0.0, unit="rad", description="planned position wr
                Param("qd_plan", 0.0, unit="rad/s", description="planned velocity dq_plan/dt"))
 """Declarations of the planner inputs (planner-input mode only; finite values)."""
 
+Q_MEAS = Param("q_meas", 0.0, unit="rad", description="measured actuator angle: the posture of the strain "
+               "maps when map_angle = 'measured'")
+"""Declaration of the measured-angle input (one per actuator; finite)."""
+
+DQ_GATE = Param("dq_gate", 1.0, low=0.0, high=1.0, description="correction switch: 1 on, 0 off; its "
+                "authority follows at 1/dq_fade per second (fade in and out)")
+"""Declaration of the correction's gate input (unconnected: 1, on)."""
+
+STRAIN_DYN = Param("strain_dyn", 0.0, unit="1", description="dynamic strain used: gauge minus the static "
+                   "and quasi-static strain of the maps")
+"""Declaration of the dynamic-strain outputs (name completed per gauge)."""
+
 OUTPUT_SIGNALS = (
     Param("q_ref", 0.0, unit="rad", description="delayed position reference q_plan(l)"),
     Param("qd_ref", 0.0, unit="rad/s", description="its time derivative beta dl/dt"),
     Param("tau", 0.0, unit="s", description="time delay"),
     Param("l", 0.0, unit="s", description="action reference parameter t - tau"),
     Param("beta", 0.0, unit="rad/s", description="planned velocity dq_plan/dl at l"),
+    Param("dq", 0.0, unit="rad", description="additive reference correction (q_ref = q_plan(l) + dq)"),
 )
-"""Declarations of the outputs (q_ref, qd_ref, beta: one per actuator)."""
+"""Declarations of the outputs (q_ref, qd_ref, beta, dq: one per actuator; then strain_dyn per gauge)."""
+
+SHAPERS = ("none", "zv", "zvd", "ei")
+"""Input shapers of the built-in plan (`drc_fmu.control.shapers`); ``none``: the plain law."""
 
 _MOTION = {p.name: p for p in declared(MotionLaw)}
 
@@ -76,11 +105,20 @@ def _motion(name):
 
 _IDENT = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
-VECTOR_FIELDS = ("gains", "A_dir", "C", "q_start", "q_end")
+VECTOR_FIELDS = ("gains", "A_dir", "C", "q_start", "q_end", "dq_gain")
 """Fields whose size follows r and n (the declaration's `size` is resolved per controller)."""
 
-BUILTIN_ONLY = ("q_end", "t_start", "t_motion", "profile", "accel_fraction")
+BUILTIN_ONLY = ("q_end", "t_start", "t_motion", "profile", "accel_fraction", "shaper", "shaper_omega",
+                "shaper_zeta", "shaper_v_tol")
 """Parameters of the built-in plan (absent from a planner-input FMU)."""
+
+NOT_IN_FMU = ("drc_strain", "map_angle", "shaper", "shaper_omega", "shaper_zeta", "shaper_v_tol",
+              "dq_enabled", "dq_gain", "dq_wp", "dq_zp", "dq_wh", "dq_max", "dq_rate_max", "dq_fade")
+"""Parameters of the Python law that the native FMU does not expose yet (its C twin is being wired);
+they are left out of the FMU's scalars and start values, so a preset never names a missing variable."""
+
+NYQUIST_FACTOR = math.pi
+"""A filter frequency must be below pi / sample_period [rad/s] (the Nyquist frequency)."""
 
 
 @dataclass
@@ -101,10 +139,11 @@ class DRCParameters:
     The declared fields below carry unit, range and description (`drc_fmu.params`).
     """
 
-    gauges: tuple = ("crank", "follower")
+    gauges: tuple = PAPER_GAUGES
     actuators: tuple = ("crank",)
     plan: str = "builtin"
     history: int = DEFAULT_HISTORY
+    maps: StrainMaps | None = None
     gains: np.ndarray = spec((1.0, 1.0), description="gain k of each gauge, G0 = G_dir diag(k) "
                              "[s per unit strain per unit of A_dir]")
     A_dir: np.ndarray = spec((1.0, 1.0), description="M_ER^T Omega G_dir: coupling of each "
@@ -113,19 +152,55 @@ class DRCParameters:
                          "(symmetric, positive semi-definite)")
     I_cut: float = spec(0.15, unit="rad/s", low=0.0, description="high-pass cut-off of the strain "
                         "filter (leak of the delay integrator)")
-    psi: float = spec(1e-4, low=0.0, description="regularization of beta^T C beta (psi >= 0)")
+    # psi = 0 is refused: K(beta) = a / (beta C) is then unbounded where the plan starts and stops
+    # (beta -> 0), and the delay stalls the move (l stops advancing)
+    psi: float = spec(1e-4, low=0.0, low_open=True, description="regularization of beta^T C beta "
+                      "(psi > 0 bounds the gain where beta -> 0)")
     drc_enabled: bool = spec(True, description="false: tau = 0, the planned reference untouched")
+    drc_strain: str = spec("raw", choices=("raw", "dynamic"), description="strain the delay law reads: "
+                           "the raw gauges (the paper) or the dynamic strain (maps subtracted)")
     q_start: float = _motion("q_start")
     q_end: float = _motion("q_end")
     t_start: float = _motion("t_start")
     t_motion: float = _motion("t_motion")
     profile: str = _motion("profile")
     accel_fraction: float = _motion("accel_fraction")
+    shaper: str = spec("none", choices=SHAPERS, description="input shaper of the built-in plan (none, "
+                       "ZV, ZVD, EI) for the mode shaper_omega, shaper_zeta")
+    shaper_omega: float = spec(46.3, unit="rad/s", low=0.0, low_open=True, description="natural "
+                               "frequency of the shaped mode (default: the paper loop's first mode)")
+    shaper_zeta: float = spec(0.058, low=0.0, high=1.0, high_open=True, description="damping ratio of "
+                              "the shaped mode")
+    shaper_v_tol: float = spec(0.05, low=0.0, low_open=True, high=0.25, high_open=True,
+                               description="EI: residual vibration allowed at the design mode")
+    map_angle: str = spec("reference", choices=("reference", "measured"), description="posture at which "
+                          "the strain maps are evaluated: the reference q_ref or the input q_meas")
+    dq_enabled: bool = spec(False, description="the additive reference correction dq (strain feedback "
+                            "that keeps acting at rest)")
+    dq_gain: np.ndarray = spec((0.0, 0.0), unit="rad", description="correction gain of each gauge's "
+                               "dynamic strain, at the filter's peak [rad per unit strain]")
+    dq_wp: float = spec(35.0, unit="rad/s", low=0.0, low_open=True, description="corner of the "
+                        "correction's second-order filter (near the first mode)")
+    dq_zp: float = spec(0.7, low=0.0, low_open=True, description="damping ratio of the correction's "
+                        "second-order filter")
+    dq_wh: float = spec(10.0, unit="rad/s", low=0.0, low_open=True, description="corner of the "
+                        "correction's double high-pass (zero mean: no static dq)")
+    dq_max: float = spec(5e-4, unit="rad", low=0.0, low_open=True, high=0.1, description="cap on |dq|")
+    dq_rate_max: float = spec(0.05, unit="rad/s", low=0.0, low_open=True, description="cap on |d dq/dt|")
+    dq_fade: float = spec(0.05, unit="s", low=0.0, description="time the correction's authority takes to "
+                          "go from 0 to 1 (at the start and when dq_gate switches)")
     # [1 us, 1 s]: a digital controller's rates; the lower bound keeps every sample count of a
     # run exact in floating point (t / sample_period < 2^53 for 285 years of run time)
     sample_period: float = spec(1e-3, unit="s", low=1e-6, high=1.0,
                                 description="controller sample period (RK4 step); any "
                                             "communication step works")
+
+    def __post_init__(self):
+        # zero correction gains mean "no correction" whatever the shape: the declared default
+        # (r = 1, n = 2) becomes zeros of this controller's (r, n)
+        gains = np.asarray(self.dq_gain, dtype=float) if np.size(self.dq_gain) else np.zeros(0)
+        if not np.any(gains) and gains.size != len(self.actuators) * len(self.gauges):
+            self.dq_gain = np.zeros((len(self.actuators), len(self.gauges)))
 
     # ------------------------------------------------------------ structure
     @property
@@ -141,7 +216,7 @@ class DRCParameters:
     def shape(self, name: str) -> tuple[int, ...]:
         """Shape of a vector field for this controller's r and n."""
         return {"gains": (self.n,), "A_dir": (self.r, self.n), "C": (self.r, self.r),
-                "q_start": (self.r,), "q_end": (self.r,)}[name]
+                "q_start": (self.r,), "q_end": (self.r,), "dq_gain": (self.r, self.n)}[name]
 
     def array(self, name: str) -> np.ndarray:
         """A vector field as a float array of its shape (r = 1 joints accept plain floats)."""
@@ -202,6 +277,34 @@ class DRCParameters:
             problems.append(f"q_end = q_start = {self.array('q_end').tolist()!r} rad with drc_enabled: "
                             "the planned velocity beta is 0 everywhere, so the DRC cannot act; "
                             "choose q_end != q_start or drc_enabled = false")
+        nyquist = NYQUIST_FACTOR / self.sample_period
+        for name in ("dq_wp", "dq_wh"):
+            value = getattr(self, name)
+            if not value < nyquist:
+                problems.append(f"{name} = {value!r} rad/s rejected: must be below the Nyquist frequency "
+                                f"pi / sample_period = {nyquist:.6g} rad/s")
+        problems += self._map_errors()
+        return problems
+
+    def _map_errors(self) -> list[str]:
+        """The strain maps fit this controller, and the plan stays where they (the model) are valid."""
+        maps = self.maps
+        if maps is None:
+            return []
+        if not isinstance(maps, StrainMaps):
+            return [f"maps = {type(maps).__name__} must be a StrainMaps (drc_fmu.control.strain_maps)"]
+        if (maps.n, maps.r) != (self.n, self.r):
+            return [f"maps are for n = {maps.n} gauges and r = {maps.r} actuators; this controller has "
+                    f"n = {self.n}, r = {self.r}"]
+        problems = []
+        names = ("q_start", "q_end") if self.plan == "builtin" else ("q_start",)
+        for name in names:
+            value = float(self.array(name)[0])
+            if not maps.contains(value):
+                label = per_actuator(self, name)[0]
+                problems.append(f"{label} = {value!r} rad rejected: must be in [{maps.x_low:g}, "
+                                f"{maps.x_high:g}], the posture range of the mechanism model "
+                                f"({maps.source})")
         return problems
 
     # ------------------------------------------------------------ the plan
@@ -284,6 +387,8 @@ class DRCParameters:
         out = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, StrainMaps):
+                value = value.as_dict()
             out[f.name] = np.asarray(value, dtype=float).tolist() if isinstance(value, np.ndarray) else value
         return out
 
@@ -304,18 +409,31 @@ def per_actuator(params: DRCParameters, base: str) -> list[str]:
     return [base] if params.r == 1 else [f"{base}_{a}" for a in params.actuators]
 
 
+def correction_gain_names(params: DRCParameters) -> list[str]:
+    """``dq_gain_<gauge>`` (r = 1) or ``dq_gain_<actuator>_<gauge>``, row-major (actuator, gauge)."""
+    if params.r == 1:
+        return [f"dq_gain_{g}" for g in params.gauges]
+    return [f"dq_gain_{a}_{g}" for a in params.actuators for g in params.gauges]
+
+
 def input_names(params: DRCParameters) -> tuple[str, ...]:
-    """Block / FMU inputs: the strains, then (planner mode) q_plan and qd_plan."""
+    """Block / FMU inputs: the strains, (planner mode) q_plan and qd_plan, q_meas, dq_gate.
+
+    ``q_meas`` (per actuator) and ``dq_gate`` are optional: a Block step that leaves them out
+    means the reference angle (``q_meas`` is read only when ``map_angle = "measured"``) and
+    the gate on (1), as an unconnected FMU input keeps its start value.
+    """
     names = [f"strain_{g}" for g in params.gauges]
     if params.plan == "input":
         names += per_actuator(params, "q_plan") + per_actuator(params, "qd_plan")
-    return tuple(names)
+    return tuple(names + per_actuator(params, "q_meas") + ["dq_gate"])
 
 
 def output_names(params: DRCParameters) -> tuple[str, ...]:
-    """Block / FMU outputs: q_ref, qd_ref (per actuator), tau, l, beta (per actuator)."""
+    """Block / FMU outputs: q_ref, qd_ref, tau, l, beta, dq (per actuator), strain_dyn_<gauge>."""
     return tuple(per_actuator(params, "q_ref") + per_actuator(params, "qd_ref") + ["tau", "l"]
-                 + per_actuator(params, "beta"))
+                 + per_actuator(params, "beta") + per_actuator(params, "dq")
+                 + [f"strain_dyn_{g}" for g in params.gauges])
 
 
 def scalar_parameters(params: DRCParameters) -> list[tuple[str, Param, object]]:
@@ -325,7 +443,7 @@ def scalar_parameters(params: DRCParameters) -> list[tuple[str, Param, object]]:
     """
     out = []
     for p in params.declaration():
-        if params.plan == "input" and p.name in BUILTIN_ONLY:
+        if (params.plan == "input" and p.name in BUILTIN_ONLY) or p.name in NOT_IN_FMU:
             continue
         if p.name == "gains":
             names = [f"k_{g}" for g in params.gauges]
@@ -334,6 +452,8 @@ def scalar_parameters(params: DRCParameters) -> list[tuple[str, Param, object]]:
             names = [f"{p.name}[{i + 1},{j + 1}]" for i in range(rows) for j in range(cols)]
         elif p.name in ("q_start", "q_end"):
             names = per_actuator(params, p.name)
+        elif p.name == "dq_gain":
+            names = correction_gain_names(params)
         else:
             out.append((p.name, p, p.default))
             continue

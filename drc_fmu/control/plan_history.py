@@ -136,6 +136,20 @@ class PlanHistory:
             return list(self._qd[k])
         return self._hermite(k, l, False)[1]
 
+    def accel(self, l: float):
+        """d2q_plan/dl2 [r] at l [s]: the Hermite segment's second derivative (0 before and after)."""
+        k = self._segment(l)
+        if k < 0 or k == len(self._t) - 1:
+            return [0.0] * self.r
+        ta, tb = self._t[k], self._t[k + 1]
+        dt = tb - ta
+        s = (l - ta) / dt
+        qa, qb, va, vb = self._q[k], self._q[k + 1], self._qd[k], self._qd[k + 1]
+        e00 = (12.0 * s - 6.0) / (dt * dt)
+        e10 = (6.0 * s - 4.0) / dt
+        e11 = (6.0 * s - 2.0) / dt
+        return [e00 * (qa[i] - qb[i]) + e10 * va[i] + e11 * vb[i] for i in range(self.r)]
+
     def _hermite(self, k, l, with_position):
         ta, tb = self._t[k], self._t[k + 1]
         dt = tb - ta

@@ -121,6 +121,37 @@ def ei(omega: float, zeta: float, v_tol: float = DEFAULT_V_TOL) -> Shaper:
     return Shaper("ei", (float(a1), float(a2), float(1.0 - a1 - a2)), (0.0, float(t2), float(t3)))
 
 
+def ei_closed_form(omega: float, zeta: float, v_tol: float = DEFAULT_V_TOL) -> Shaper:
+    """EI in closed form: the undamped EI's amplitudes weighted by the damping, times 0, T_d/2, T_d.
+
+    A = [(1+V)/4, (1-V)/2 K, (1+V)/4 K^2] / sum, K = exp(-zeta pi / sqrt(1 - zeta^2)): exact for
+    zeta = 0 and the usual approximation for light damping (as motion firmware computes it on
+    the fly). The built-in plan of the DRC uses it because the C law computes it from the FMU's
+    parameters in a few operations, bit for bit as here; `ei` solves the damped conditions
+    exactly (for the paper loop's mode, zeta = 0.058, the amplitudes differ by < 0.006 and V at
+    the mode is 4.0 % instead of 5 %).
+    """
+    if not 0.0 < v_tol < 0.25:
+        raise ValueError(f"v_tol = {v_tol!r} is outside the allowed range (0, 0.25)")
+    k, period = _damped(omega, zeta)
+    a = (0.25 * (1.0 + v_tol), 0.5 * (1.0 - v_tol) * k, 0.25 * (1.0 + v_tol) * k * k)
+    total = a[0] + a[1] + a[2]
+    return Shaper("ei", (a[0] / total, a[1] / total, a[2] / total), (0.0, float(0.5 * period), float(period)))
+
+
+def plan_shaper(name: str, omega: float, zeta: float, v_tol: float = DEFAULT_V_TOL) -> Shaper | None:
+    """The shaper of the DRC's built-in plan (`DRCParameters.shaper`): None for "none".
+
+    ZV and ZVD as `zv`, `zvd`; EI in closed form (`ei_closed_form`). Every one is a few float
+    operations that the C law repeats exactly.
+    """
+    if name == "none":
+        return None
+    if name == "ei":
+        return ei_closed_form(omega, zeta, v_tol)
+    return design(name, omega, zeta)
+
+
 def design(name: str, omega: float, zeta: float) -> Shaper:
     """Shaper `name` ("zv", "zvd", "ei") for a mode omega [rad/s], zeta [1]."""
     makers = {"zv": zv, "zvd": zvd, "ei": ei}
