@@ -163,7 +163,7 @@ class BuiltinPlan:
 
 # ------------------------------------------------------------------ the controller
 class DelayedReferenceControl:
-    """Plan + delayed reference + reference correction as a digital controller and a Block.
+    """Plan + delayed reference + reference correction as a digital controller and a `drc_cosim.blocks.Block`.
 
     Parameters
     ----------
