@@ -116,3 +116,47 @@ def test_sign_rule_makes_the_drc_damp_the_first_mode():
     damped = _residual_vibration(1.0, data)
     anti = _residual_vibration(-1.0, data)
     assert damped < 0.8 * free < 0.8 * anti, (damped, free, anti)
+
+
+def test_presets_say_only_what_the_mechanism_and_the_paper_fix():
+    from drc_fmu.control.parameters import DRCParameters
+
+    declared = DRCParameters()
+    for name in PAPER_GAINS:
+        p = parameter_set(name)
+        for field in ("I_cut", "psi", "sample_period", "gauges", "actuators", "q_start", "q_end", "t_start",
+                      "t_motion", "profile", "accel_fraction", "drc_enabled", "dq_enabled"):
+            assert np.array_equal(np.asarray(getattr(p, field)), np.asarray(getattr(declared, field))), field
+
+
+@pytest.mark.fmu
+def test_a_changed_declared_default_reaches_the_api_the_fmu_and_its_documentation(tmp_path):
+    """Edit the declaration's psi default in a copy of the package: preset "b", the built FMU's start
+    value and its documentation page all follow, with nothing else edited."""
+    import re
+    import shutil
+    import subprocess
+    import sys
+    import zipfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for package in ("drc_fmu", "drc_cosim"):
+        shutil.copytree(root / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    source = tmp_path / "drc_fmu" / "control" / "parameters.py"
+    text, count = re.subn(r"psi: float = spec\(1e-4,", "psi: float = spec(3.5e-4,", source.read_text())
+    assert count == 1
+    source.write_text(text)
+    script = ("from drc_fmu.control.design import parameter_set\n"
+              "from drc_fmu.fmi.native_build import build\n"
+              "print(parameter_set('b').psi)\n"
+              f"print(build({str(tmp_path / 'fmus')!r}, quiet=True))\n")
+    out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path), "HOME": str(tmp_path)})
+    assert out.returncode == 0, out.stderr
+    psi, fmu = out.stdout.split()
+    assert float(psi) == 3.5e-4
+    with zipfile.ZipFile(fmu) as z:
+        md, page = z.read("modelDescription.xml").decode(), z.read("documentation/index.html").decode()
+    assert re.search(r'name="psi"[^>]*>\s*<Real start="0.00035"', md)
+    assert "<td>psi</td>" in page and "<td>0.00035</td>" in page

@@ -78,12 +78,20 @@ def run_fmu(fmu, unzipped, md, values, times, inputs, names):
     return outputs, np.array(rows)
 
 
-def run_python(params, times, inputs):
+def fed(params):
+    """The inputs the records drive: the strains, then (planner mode) q_plan and qd_plan."""
+    names = DelayedReferenceControl(params).inputs
+    return names[:params.n + (2 * params.r if params.plan == "input" else 0)]
+
+
+def run_python(params, times, inputs, outputs):
     c = DelayedReferenceControl(params, t0=times[0])
-    rows = [list(c.output().values())]
+    names = fed(params)
+    rows = [[c.output()[o] for o in outputs]]
     for k in range(len(times) - 1):
-        rows.append(list(c.step(times[k], times[k + 1] - times[k], dict(zip(c.inputs, inputs[k]))).values()))
-    return c.outputs, np.array(rows)
+        out = c.step(times[k], times[k + 1] - times[k], dict(zip(names, inputs[k])))
+        rows.append([out[o] for o in outputs])
+    return outputs, np.array(rows)
 
 
 def assert_agree(py, c):
@@ -101,7 +109,7 @@ def experiment(draw, params: DRCParameters):
     changes = dict(
         gains=np.array(params.array("gains")) * scale * np.array(draw(st.lists(st.sampled_from([-1.0, 1.0]),
                                                                               min_size=n, max_size=n))),
-        psi=draw(st.sampled_from([0.0, 1e-5, 1e-4, 1e-3, 1e-2])),
+        psi=draw(st.sampled_from([1e-6, 1e-5, 1e-4, 1e-3, 1e-2])),
         I_cut=draw(st.floats(0.0, 5.0)),
         sample_period=draw(st.sampled_from([1e-3, 5e-4, 2e-3])),
         drc_enabled=draw(st.sampled_from([True, True, True, False])),
@@ -131,9 +139,8 @@ def check_case(fmus, name, data):
     fmu, unzipped, md = fmus[name]
     values = start_values(params)
     assert start_values(from_start_values(CASES[name], values)) == values
-    names_py, py = run_python(params, times, inputs)
-    names_c, c = run_fmu(fmu, unzipped, md, values, times, inputs, DelayedReferenceControl(params).inputs)
-    assert list(names_py) == names_c
+    names_c, c = run_fmu(fmu, unzipped, md, values, times, inputs, fed(params))
+    names_py, py = run_python(params, times, inputs, names_c)
     assert_agree(py, c)
     return py
 

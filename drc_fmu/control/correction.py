@@ -24,9 +24,12 @@ Limits, in order, every sample:
 
 - **cap**: |dq| <= lambda dq_max, lambda in [0, 1] the authority;
 - **rate**: |dq_n - dq_n-1| <= dq_rate_max h;
-- **anti-windup**: the second-order section's output memory holds the dq actually applied (after
-  cap and rate limit), not the filter's wish, so a saturated filter does not store the excess
-  and leaves the cap as soon as the demand comes back inside it (external reset feedback);
+- **anti-windup**: nothing can wind up. The filter has no integrator (its gain is zero at DC and
+  every pole is stable), and the limits act on its output only: the filter's state never depends
+  on what the cap or the rate limit did, so dq leaves the cap on the first sample the filter's
+  demand is back inside it, and the rate limiter tracks the capped demand without overshooting
+  it. (Feeding the applied dq back into the filter's memory, the usual IIR anti-windup, was
+  tried: with no integrator to protect it only bends the filter's own decay.)
 - **fade in / out**: lambda moves toward the gate input (1 on, 0 off) by at most h / dq_fade per
   sample, from lambda = 0 at the start of the run: the correction fades in over dq_fade, and
   switching the gate fades it out or in without a jump (dq_fade = 0: at once);
@@ -81,7 +84,7 @@ class ReferenceCorrection:
         # per actuator: [u_1, v1_1, v1_2?] -> kept as flat lists for a plain copy in get_state
         self.hp1 = [[0.0, 0.0] for _ in range(r)]      # (u_n-1, v1_n-1)
         self.hp2 = [[0.0, 0.0] for _ in range(r)]      # (v1_n-1, v2_n-1)
-        self.lp = [[0.0, 0.0, 0.0, 0.0] for _ in range(r)]   # (v2_n-1, v2_n-2, dq_n-1, dq_n-2)
+        self.lp = [[0.0, 0.0, 0.0, 0.0] for _ in range(r)]   # (v2_n-1, v2_n-2, z_n-1, z_n-2)
         self.dq = [0.0] * r
         self.dq_prev = [0.0] * r
 
@@ -132,7 +135,7 @@ class ReferenceCorrection:
             hp1[0], hp1[1] = u, v1
             hp2[0], hp2[1] = v1, v2
             lp[1], lp[0] = lp[0], v2
-            lp[3], lp[2] = lp[2], applied       # anti-windup: the memory holds what was applied
+            lp[3], lp[2] = lp[2], z              # the filter's own output: the limits never feed back
             self.dq_prev[i] = prev
             self.dq[i] = applied
         self.fresh = False

@@ -261,7 +261,7 @@ class DRCParameters:
                                 f"n = {self.n}; got {np.shape(getattr(self, name))}")
         if problems:
             return problems
-        for name, p, value in scalar_parameters(self):
+        for name, p, value in scalar_parameters(self, fmu=False):
             # each scalar checked under its FMU name, so Python and the FMU log say the same
             why = dataclasses.replace(p, name=name, size=None, default=value).problem(value)
             if why:
@@ -436,14 +436,15 @@ def output_names(params: DRCParameters) -> tuple[str, ...]:
                  + [f"strain_dyn_{g}" for g in params.gauges])
 
 
-def scalar_parameters(params: DRCParameters) -> list[tuple[str, Param, object]]:
+def scalar_parameters(params: DRCParameters, fmu: bool = True) -> list[tuple[str, Param, object]]:
     """Every FMU parameter scalar: (FMI name, its declaration, value), in declaration order.
 
-    Planner-input controllers omit the built-in plan's parameters (`BUILTIN_ONLY`).
+    Planner-input controllers omit the built-in plan's parameters (`BUILTIN_ONLY`); ``fmu=False``
+    also lists those the FMU does not have yet (`NOT_IN_FMU`), for the range checks.
     """
     out = []
     for p in params.declaration():
-        if (params.plan == "input" and p.name in BUILTIN_ONLY) or p.name in NOT_IN_FMU:
+        if (params.plan == "input" and p.name in BUILTIN_ONLY) or (fmu and p.name in NOT_IN_FMU):
             continue
         if p.name == "gains":
             names = [f"k_{g}" for g in params.gauges]
