@@ -196,7 +196,7 @@ def test_the_source_fmu_compiles_with_fmpy_build(fmu, tmp_path):
 # ------------------------------------------------------------------ errors
 @pytest.mark.parametrize("name, value, text", [
     ("I_cut", -1.0, "I_cut = -1 rejected: must be in [0, inf)"),
-    ("psi", float("nan"), "psi = nan rejected: must be a finite number in [0, inf)"),
+    ("psi", float("nan"), "psi = nan rejected: must be a finite number in (0, inf)"),
     ("k_crank", float("inf"), "k_crank = inf rejected: must be a finite number"),
     ("t_motion", 0.0, "t_motion = 0 rejected: must be in (0, inf)"),
     ("accel_fraction", 0.6, "accel_fraction = 0.6 rejected: must be in (0, 0.5]"),
