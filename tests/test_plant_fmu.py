@@ -137,6 +137,23 @@ def test_libcosim_runner_exits_0_every_time(fmu_dir, tmp_path):
     assert codes == [0, 0]
 
 
+def test_a_libcosimpy_script_frees_the_plant_at_interpreter_shutdown_quietly(fmu_dir):
+    """tests/user_style/libcosim_user.py: both FMUs in a libcosimpy execution held by module globals,
+    freed by libcosimpy's __del__ while Python shuts down (libcosim's log at INFO). The plant must
+    free itself without a word (no "[FMI status=fatal] the Python interpreter has been finalized")
+    and the process exit 0."""
+    proc = subprocess.run([sys.executable, str(PROJECT / "tests" / "user_style" / "libcosim_user.py"),
+                           str(fmu_dir / "DelayedReferenceControl.fmu"), str(fmu_dir / "FlexibleFourBar.fmu"), "0.8"],
+                          cwd=PROJECT, capture_output=True, text=True, timeout=600)
+    output = proc.stdout + proc.stderr
+    assert proc.returncode == 0, output
+    # the witness: the execution (and with it every FMU instance) was destroyed during shutdown
+    assert "execution destroyed at interpreter shutdown: done" in proc.stderr, output
+    assert "fatal" not in output.lower() and "[error]" not in output.lower() and "finalized" not in output, output
+    q = float(proc.stdout.split("plant.q = ")[1].split()[0])
+    assert q > 0.1, proc.stdout                       # the DRC's move (starts at 0.5 s) reached the plant
+
+
 def _write_csv(path, header, rows):
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
