@@ -1,6 +1,6 @@
 """Count crashes of processes that load the plant FMU: at reload, at exit, in every kind of host.
 
-    python benchmarks/abort_counts.py                      # the targets of issue 10 (about 6 min on 2 cores)
+    python benchmarks/abort_counts.py                      # 200 fmpy, 50 libcosim, 50 C host, 20 reloads (~6 min)
     python benchmarks/abort_counts.py --fmpy 25 --libcosim 10 --c-host 10 --reload 20
     python benchmarks/abort_counts.py --fmu /tmp/old/FlexibleFourBar.fmu --fmpy 200   # an FMU built elsewhere
 

@@ -380,7 +380,7 @@ def test_random_call_sequences_get_the_right_statuses(md, unzipped):
 
 
 # ------------------------------------------------------------------------------ fuzz findings
-# Found by benchmarks/fuzz (libFuzzer + UBSan/ASan, docs/conformance.md), reported to H9 as strict
+# Found by benchmarks/fuzz (libFuzzer + UBSan/ASan, docs/conformance.md), reported as strict
 # xfail tests, fixed in 566f3b9 (1, 2) and bc7cacb (3); kept as regression tests.
 # 1. drc_step converted the number of sample instants (t + h - t0) / sample_period to int64
 #    without a bound; beyond 2^63 that is undefined behaviour (UBSan: "outside the range of

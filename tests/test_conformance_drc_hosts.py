@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hosts import EXIT_FMU_STATUS, EXIT_OK, compile_host, run_host, unzip
+from hosts import EXIT_FMU_STATUS, EXIT_OK, compile_host, memcheck, memcheck_problems, run_host, unzip
 
 pytestmark = pytest.mark.fmu
 
@@ -165,30 +165,16 @@ def test_c_host_stops_on_a_nan_strain_with_the_reason(host, drc_dir, start_value
     assert re.search(r"strain_crank.*nan", run.stderr, re.IGNORECASE), run.stderr
 
 
-def memcheck_problems(text: str) -> list[str]:
-    """What a memcheck log reports beyond a clean run: errors, and bytes definitely/indirectly lost."""
-    problems = [] if "ERROR SUMMARY: 0 errors" in text else ["memcheck errors"]
-    for kind in ("definitely", "indirectly"):
-        lost = re.search(rf"{kind} lost: ([\d,]+) bytes", text)
-        if lost and lost.group(1) != "0":
-            problems.append(f"{kind} lost: {lost.group(1)} bytes")
-    return problems
-
-
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind (optional external) not installed")
 def test_c_host_under_memcheck_no_invalid_access_no_leak(host, drc_dir, start_values, tmp_path):
-    def wrapper(log):
-        return ["valgrind", "--tool=memcheck", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
-                "--error-exitcode=99", f"--log-file={log}"]
-
     # three cycles through the move, each with a state serialized, restored and replayed
     run = run_host(host, drc_dir, start_values=start_values, inputs=STRAINS, record=OUTPUTS,
-                   stop=2.0, cycles=3, replay=1.0, wrapper=wrapper(tmp_path / "run.log"), work_dir=tmp_path)
+                   stop=2.0, cycles=3, replay=1.0, wrapper=memcheck(tmp_path / "run.log"), work_dir=tmp_path)
     text = (tmp_path / "run.log").read_text()
     assert run.returncode == EXIT_OK and not memcheck_problems(text), text[-3000:] + run.stderr
     # the error path: a refused start value, after which the host frees the instance (FMI 2.0)
     bad = run_host(host, drc_dir, start_values={**start_values, "psi": -1.0}, stop=0.1,
-                   wrapper=wrapper(tmp_path / "bad.log"), work_dir=tmp_path)
+                   wrapper=memcheck(tmp_path / "bad.log"), work_dir=tmp_path)
     text = (tmp_path / "bad.log").read_text()
     assert bad.returncode == EXIT_FMU_STATUS and not memcheck_problems(text), text[-3000:] + bad.stderr
     assert "psi" in bad.stderr
@@ -201,7 +187,7 @@ def planner_dir(tmp_path_factory) -> Path:
     exe = Path(sys.executable).with_name("drc-cosim")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "drc_fmu.cli"]
     out = tmp_path_factory.mktemp("planner") / "DRCPlanner.fmu"
-    proc = subprocess.run([*cmd, "build-drc", "--plan", "input", "--history", "300", "--out", str(out), "--quiet"],
+    proc = subprocess.run([*cmd, "build-drc", "--plan", "input", "--history", "300", "-o", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return unzip(out, out.parent / "unzipped")
@@ -217,10 +203,8 @@ def test_planner_input_fmu_under_memcheck_with_its_history_wrapping(host, planne
             "qd_plan": 0.7 / 0.6 * (1.0 - np.cos(2 * np.pi * u))}
     gains = {k: v for k, v in start_values.items() if k.startswith(("k_", "A_dir", "C[", "I_cut", "psi"))}
     log = tmp_path / "planner.log"
-    wrapper = ["valgrind", "--tool=memcheck", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
-               "--error-exitcode=99", f"--log-file={log}"]
     run = run_host(host, planner_dir, start_values=gains, inputs=plan, record=OUTPUTS, stop=2.0, cycles=2,
-                   replay=1.0, wrapper=wrapper, work_dir=tmp_path)
+                   replay=1.0, wrapper=memcheck(log), work_dir=tmp_path)
     text = log.read_text()
     assert run.returncode == EXIT_OK and not memcheck_problems(text), text[-3000:] + run.stderr
     assert np.max(run.outputs["tau"]) > 0.1, "the DRC acts on the planner's move"

@@ -8,6 +8,7 @@ tests run a few representative ones.
 
 import csv
 import os
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -100,7 +101,18 @@ def test_non_finite_reference_is_refused(fmu, value):
     assert np.all(np.isfinite(out["outputs"]))
 
 
-# ------------------------------------------------------------- third-party hosts (issue 10)
+@pytest.mark.parametrize("h, integration_step", [(1e300, 1e-3), (1e-3, 1e-300), (2000.0, 1e-3)])
+def test_a_step_of_more_than_a_million_internal_steps_is_refused_at_once(fmu, h, integration_step):
+    """A host's doStep(0, 1e300), or an integration_step of 1e-300 s (inside its declared range), would
+    run for ages: refused with fmi2Error naming communicationStepSize, in well under a second."""
+    out = drive(fmu, "huge_step", h=h, integration_step=integration_step)
+    status, messages = out["step"]
+    assert status == ERROR, out
+    assert any("communicationStepSize" in m and "at most 1000000 per fmi2DoStep" in m for m in messages), messages
+    assert out["seconds"] < 1.0 and np.isfinite(out["q"])
+
+
+# ------------------------------------------------------------- third-party hosts
 
 
 def test_user_style_pytest_file_passes_in_one_pytest_process(fmu):
@@ -205,6 +217,33 @@ def test_a_c_host_without_python_runs_the_plant_as_fmpy_does(fmu, tmp_path):
         expected = np.array([float(r[name]) for r in rows])
         np.testing.assert_allclose(run.outputs[name], expected, rtol=1e-9, atol=1e-13, err_msg=name)
     assert np.ptp(run.outputs["q"]) > 0.04                  # the ramp moved the crank
+
+
+@pytest.mark.slow   # ~1-3 min: the interpreter and numpy/scipy start under valgrind, twice
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind (optional external) not installed")
+def test_c_host_under_memcheck_no_invalid_access_no_leak(fmu, tmp_path):
+    """The C host under memcheck: two cycles of a small mesh with a state serialized, restored and
+    replayed, then the error path (a linkage that does not assemble: fmi2ExitInitializationMode
+    fails in the model, the host frees the instance). Only glibc's loader is suppressed
+    (tests/hosts/python.supp says why); an error in the core, the backend or the host fails."""
+    from hosts import EXIT_FMU_STATUS, EXIT_OK, PYTHON_SUPPRESSIONS, compile_host, memcheck, memcheck_problems
+    from hosts import run_host, unzip
+
+    host = compile_host(tmp_path)
+    unzipped = unzip(fmu, tmp_path / "unzipped")
+    small = {"elements_crank": 1, "elements_coupler": 1, "elements_follower": 1}
+    ramp = {"time": [0.0, 0.02, 0.06], "q_ref": [0.0, 0.0, 0.02]}
+    run = run_host(host, unzipped, start_values=small, inputs=ramp, record=["q", "strain_crank"], stop=0.06,
+                   cycles=2, replay=0.03, wrapper=memcheck(tmp_path / "run.log", PYTHON_SUPPRESSIONS),
+                   work_dir=tmp_path, timeout=1800)
+    text = (tmp_path / "run.log").read_text()
+    assert run.returncode == EXIT_OK and not memcheck_problems(text), text[-4000:] + run.stderr
+    assert np.ptp(run.outputs["q"]) > 0                 # the model ran (and moved)
+    bad = run_host(host, unzipped, start_values={**small, "coupler": 0.1}, stop=0.01,
+                   wrapper=memcheck(tmp_path / "bad.log", PYTHON_SUPPRESSIONS), work_dir=tmp_path, timeout=1800)
+    text = (tmp_path / "bad.log").read_text()
+    assert bad.returncode == EXIT_FMU_STATUS and not memcheck_problems(text), text[-4000:] + bad.stderr
+    assert "does not assemble" in bad.stderr, bad.stderr
 
 
 def test_threads_of_a_c_host_run_their_own_instances_at_once(fmu, tmp_path):

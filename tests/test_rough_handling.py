@@ -38,7 +38,7 @@ ERROR = 3   # fmi2Error: this instance refuses; reset or an earlier state recove
 
 # per FMU: the input to abuse, a valid value for it, a parameter out of range, and a
 # parameter change that makes two instances visibly different
-# (the DRC FMU is a native C FMU since issue 9, strict about calls after fmi2Error: its rough handling is
+# (the DRC FMU is a native C FMU, strict about calls after fmi2Error: its rough handling is
 # tests/test_conformance_drc*.py; the random-strain test at the end still runs it)
 MODELS = {
     "FlexibleFourBar": dict(input="q_ref", ok=0.05, bad_param=("payload_mass", -1.0),

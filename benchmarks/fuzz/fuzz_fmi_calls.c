@@ -22,7 +22,9 @@
  * format (e.g. a String value "%s%n") crashes here.
  *
  * Build flags: -DFUZZ_GUID="\"{...}\"" (the modelDescription guid), -DFUZZ_N_VR=N (value
- * references 0..N-1 are the FMU's; the harness also sends N..N+3 and raw 32-bit ones).
+ * references 0..N-1 are the FMU's; the harness also sends N..N+3 and raw 32-bit ones),
+ * -DFUZZ_RESOURCES="\"file:///...\"" (the resource location an instance gets: a Python FMU's
+ * model lives there; without it a folder that does not exist, which the DRC FMU never reads).
  */
 #include <math.h>
 #include <stdarg.h>
@@ -41,6 +43,10 @@
 #endif
 #ifndef FUZZ_MODEL_IDENTIFIER
 #define FUZZ_MODEL_IDENTIFIER "fuzz"
+#endif
+
+#ifndef FUZZ_RESOURCES
+#define FUZZ_RESOURCES "file:///nonexistent/resources"
 #endif
 
 #define N_SLOTS 2
@@ -91,7 +97,8 @@ static fmi2ValueReference value_reference(Reader *r) {
 static const char *string_value(Reader *r, char *scratch, size_t size) {
     static const char *const table[] = {"trapezoidal", "cycloidal", "poly345", "harmonic",
                                         "", "trapezoidal ", "TRAPEZOIDAL", "%s%s%s%n", "%d%x%p",
-                                        "trapez", "\xff\xfe", "cycloidal\n"};
+                                        "trapez", "\xff\xfe", "cycloidal\n", "nonlinear", "linear",
+                                        "Linear", "nonlinear\n"};
     uint8_t k = u8(r);
     if (k < 200) return table[k % (sizeof table / sizeof *table)];
     size_t n = u8(r) % (size - 1); /* bytes from the input, NUL-terminated */
@@ -176,7 +183,7 @@ static void instantiate(Slot *s, Reader *r) {
     uint8_t flags = u8(r);
     fmi2Type type = (flags & 0x30) == 0x30 ? fmi2ModelExchange : fmi2CoSimulation;
     const char *guid = (flags & 0x0c) == 0x0c ? "{00000000-0000-0000-0000-000000000000}" : FUZZ_GUID;
-    const char *location = (flags & 0x40) ? "" : "file:///nonexistent/resources";
+    const char *location = (flags & 0x40) ? "" : FUZZ_RESOURCES;
     s->c = fmi2Instantiate((flags & 0x80) ? "" : "fuzz", type, guid, location, &CALLBACKS,
                            fmi2False, (flags & 1) ? fmi2True : fmi2False);
     trace("fmi2Instantiate(type=%d, guid=%s) -> %p\n", (int)type, guid, s->c);

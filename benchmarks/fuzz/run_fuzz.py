@@ -1,13 +1,20 @@
-"""Fuzz a source FMU's FMI 2.0 entry points with libFuzzer (``fuzz_fmi_calls.c``), then measure coverage.
+"""Fuzz an FMU's FMI 2.0 entry points with libFuzzer (``fuzz_fmi_calls.c``), then measure coverage.
 
 Run::
 
     nice -n 10 python benchmarks/fuzz/run_fuzz.py fmus/DelayedReferenceControl.fmu --seconds 600
+    nice -n 10 python benchmarks/fuzz/run_fuzz.py fmus/FlexibleFourBar.fmu --seconds 600
+
+The DRC FMU is a source FMU: its ``<SourceFiles>`` are compiled. The plant FMU is a Python FMU
+of this project (no ``sources/``): the same C core with the Python backend is compiled from this
+checkout with the FMU's GUID and variable table (`drc_fmu.fmi.build.python_sources`) and linked
+with libpython; its instances load the model from the unzipped FMU's ``resources/``, so the
+sanitizers see the C code (core, backend, harness) and Python runs the model as in any host.
 
 What it does, in ``--out`` (default ``benchmarks/fuzz/out/<model>/``, not in git):
 
 1. unzips the FMU, reads the GUID, the model identifier, the number of value references and the
-   ``<SourceFiles>`` of ``<CoSimulation>``;
+   ``<SourceFiles>`` of ``<CoSimulation>`` (or, for a Python FMU, the sources of the checkout);
 2. compiles those sources together with the harness by clang with
    ``-fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all`` (every UB report is a crash);
 3. writes a seed corpus (a few well-formed sessions: instantiate, setup, start values, initialize,
@@ -52,23 +59,41 @@ MASK_SUPPRESSIONS = "float-cast-overflow:drc_law.c\n"
 COVERAGE = ["-fsanitize=fuzzer", "-fprofile-instr-generate", "-fcoverage-mapping"]
 
 
-def model_facts(fmu_dir: Path) -> dict:
-    """GUID, model identifier, source files and value-reference count of an unzipped FMU."""
+def model_facts(fmu_dir: Path, work: Path) -> dict:
+    """GUID, model identifier, source files (absolute), compiler flags and value-reference count of
+    an unzipped FMU: a source FMU's ``<SourceFiles>``, or a Python FMU's from this checkout."""
     root = ET.parse(fmu_dir / "modelDescription.xml").getroot()
     cosim = root.find("CoSimulation")
-    sources = [f.get("name") for f in cosim.iter("File")] if cosim is not None else []
-    if not sources:
-        raise SystemExit(f"{fmu_dir}: no <SourceFiles> in <CoSimulation>: not a source FMU")
+    if cosim is None:
+        raise SystemExit(f"{fmu_dir}: no <CoSimulation>: not a co-simulation FMU")
     vrs = [int(v.get("valueReference")) for v in root.iter("ScalarVariable")]
-    return {"guid": root.get("guid"), "model_identifier": cosim.get("modelIdentifier"),
-            "sources": sources, "n_vr": max(vrs) + 1 if vrs else 1}
+    facts = {"guid": root.get("guid"), "model_identifier": cosim.get("modelIdentifier"),
+             "n_vr": max(vrs) + 1 if vrs else 1, "flags": [f"-I{fmu_dir / 'sources'}", f"-I{HEADERS}"],
+             "resources": None, "python": False}
+    sources = [f.get("name") for f in cosim.iter("File")]
+    if sources:
+        facts["sources"] = [str(fmu_dir / "sources" / s) for s in sources]
+        return facts
+    if not (fmu_dir / "resources" / "slavemodule.txt").is_file():
+        raise SystemExit(f"{fmu_dir}: neither <SourceFiles> nor a Python model in resources/: nothing to compile")
+    from drc_fmu.fmi.build import python_sources
+
+    python = python_sources(facts["model_identifier"], facts["guid"], work / "python_sources")
+    if python["n_vars"] != len(vrs):
+        raise SystemExit(f"{fmu_dir} has {len(vrs)} variables, this checkout's {facts['model_identifier']} "
+                         f"{python['n_vars']}: rebuild the FMU from this checkout (drc-cosim build --force)")
+    facts.update(sources=[str(p) for p in python["sources"]], python=True,
+                 flags=[*(f"-I{d}" for d in python["include"]), *python["defines"]], libs=python["libs"],
+                 resources=(fmu_dir / "resources").as_uri())
+    return facts
 
 
-def compile_fuzzer(facts: dict, src_dir: Path, exe: Path, flags: list[str], cc: str) -> list[str]:
+def compile_fuzzer(facts: dict, exe: Path, flags: list[str], cc: str) -> list[str]:
     """Compile the harness with the FMU's sources; return the command (for the record)."""
-    cmd = [cc, "-g", "-O1", *flags, f"-I{src_dir}", f"-I{HEADERS}",
-           f'-DFUZZ_GUID="{facts["guid"]}"', f"-DFUZZ_N_VR={facts['n_vr']}",
-           *[str(src_dir / s) for s in facts["sources"]], str(HARNESS), "-lm", "-o", str(exe)]
+    resources = [f'-DFUZZ_RESOURCES="{facts["resources"]}"'] if facts["resources"] else []
+    cmd = [cc, "-g", "-O1", *flags, *facts["flags"], f'-DFUZZ_GUID="{facts["guid"]}"',
+           f"-DFUZZ_N_VR={facts['n_vr']}", *resources, *facts["sources"], str(HARNESS),
+           *facts.get("libs", []), "-lm", "-o", str(exe)]
     subprocess.run(cmd, check=True)
     return cmd
 
@@ -123,40 +148,83 @@ def tool_version(cmd: str) -> str:
     return out.splitlines()[0] if out else "unknown"
 
 
-def run_fuzzer(exe: Path, corpus: Path, crashes: Path, seconds: int, log: Path, env: dict) -> list[str]:
+def run_fuzzer(exe: Path, corpus: Path, crashes: Path, seconds: int, log: Path, env: dict,
+               timeout: int = 10) -> list[str]:
     """libFuzzer in fork mode (one job): it goes on after a crash, so one run finds several bugs."""
     cmd = [str(exe), str(corpus), "-fork=1", "-ignore_crashes=1", "-ignore_timeouts=1", "-ignore_ooms=1",
            f"-max_total_time={seconds}", "-print_final_stats=1", f"-artifact_prefix={crashes}/",
-           "-max_len=4096", "-timeout=10", "-rss_limit_mb=2048", "-use_value_profile=1"]
+           "-max_len=4096", f"-timeout={timeout}", "-rss_limit_mb=2048", "-use_value_profile=1"]
     with open(log, "w") as f:
         subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
     return cmd
 
 
+def run_fuzzer_in_process(exe: Path, corpus: Path, crashes: Path, seconds: int, log: Path, env: dict,
+                          timeout: int) -> list[str]:
+    """libFuzzer in one process, started again after each crash until `seconds` are spent.
+
+    For a Python FMU: fork mode's jobs are short processes, each of which would spend its time
+    starting the interpreter and importing numpy and scipy under ASan (seconds); one process
+    starts them once and runs every input after that.
+    """
+    cmd = [str(exe), str(corpus), "-print_final_stats=1", f"-artifact_prefix={crashes}/", "-max_len=4096",
+           f"-timeout={timeout}", "-rss_limit_mb=4096", "-use_value_profile=1"]
+    end = time.time() + seconds
+    with open(log, "w") as f:
+        while (left := int(end - time.time())) > timeout:
+            f.write(f"#### run_fuzz: in-process run, {left} s left\n")
+            f.flush()
+            subprocess.run([*cmd, f"-max_total_time={left}"], stdout=f, stderr=subprocess.STDOUT, env=env)
+    return [*cmd, f"-max_total_time={seconds} (restarted after each crash)"]
+
+
 SANITIZER_ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1",
                  "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1"}
+# A Python FMU: no LeakSanitizer. The interpreter is started once per process and never finalized
+# (python/model.c says why), and Python keeps most objects in pymalloc's mmap'd arenas, which LSan
+# does not scan, so every numpy buffer they point to would be reported as lost. (PYTHONMALLOC=malloc
+# would let LSan trace them but makes each step tens of times slower.) The C code's leaks are
+# memcheck's job: tests/test_plant_fmu.py runs the C host under valgrind.
+PYTHON_ENV = {"ASAN_OPTIONS": "detect_leaks=0:abort_on_error=1"}
 
 
 def parse_log(text: str) -> dict:
-    """The fork-mode status lines: '#N: cov: C ft: F corp: K exec/s E oom/timeout/crash: a/b/c time: Ts'."""
+    """Executions, coverage and counts from a libFuzzer log.
+
+    Fork mode: the last status line '#N: cov: C ft: F corp: K exec/s E oom/timeout/crash: a/b/c
+    time: Ts'. In-process runs (restarted after crashes): their final stats summed, the last
+    run's coverage line, crashes counted from the sanitizer reports.
+    """
     last = re.findall(r"#(\d+): cov: (\d+) ft: (\d+) corp: (\d+) exec/s (\d+) "
                       r"oom/timeout/crash: (\d+)/(\d+)/(\d+) time: (\d+)s", text)
-    if not last:
+    if last:
+        n, cov, ft, corp, eps, oom, timeout, crash, secs = (int(x) for x in last[-1])
+        return {"executions": n, "fuzzing_seconds": secs, "executions_per_second": round(n / max(secs, 1)),
+                "coverage_counters": cov, "features": ft, "corpus_size": corp,
+                "ooms": oom, "timeouts": timeout, "crashes_total": crash}
+    units = [int(x) for x in re.findall(r"stat::number_of_executed_units: (\d+)", text)]
+    secs = sum(int(x) for x in re.findall(r"Done \d+ runs in (\d+) second", text))
+    cov = re.findall(r"#\d+\s+\w+\s+cov: (\d+) ft: (\d+) corp: (\d+)", text)
+    if not units and not cov:
         return {"executions": 0}
-    n, cov, ft, corp, eps, oom, timeout, crash, secs = (int(x) for x in last[-1])
-    return {"executions": n, "fuzzing_seconds": secs, "executions_per_second": round(n / max(secs, 1)),
-            "coverage_counters": cov, "features": ft, "corpus_size": corp,
-            "ooms": oom, "timeouts": timeout, "crashes_total": crash}
+    result = {"executions": sum(units), "in_process_runs": text.count("#### run_fuzz: in-process run"),
+              "timeouts": text.count("ALARM: working on the last Unit for"),
+              "crashes_total": len(re.findall(r"^==\d+==ERROR: |^SUMMARY: UndefinedBehaviorSanitizer", text, re.M))}
+    if cov:
+        result.update(coverage_counters=int(cov[-1][0]), features=int(cov[-1][1]), corpus_size=int(cov[-1][2]))
+    if secs:
+        result.update(fuzzing_seconds=secs, executions_per_second=round(sum(units) / secs, 2))
+    return result
 
 
-def classify(exe: Path, artifact: Path, env: dict) -> str:
+def classify(exe: Path, artifact: Path, env: dict, timeout: int = 10) -> str:
     """Re-run one crash file; the sanitizer's one-line summary (dedupes the artifacts).
 
     A timeout file is named by its longest fmi2DoStep (FUZZ_TRACE, the FMU not called for it)
     instead: re-running it would take as long again.
     """
     if artifact.name.startswith("timeout-"):
-        return "timeout: one input ran > 10 s (-timeout=10)"
+        return f"timeout: one input ran > {timeout} s (-timeout={timeout})"
     try:
         proc = subprocess.run([str(exe), str(artifact)], capture_output=True, text=True, timeout=60, env=env)
         out = proc.stdout + proc.stderr
@@ -167,20 +235,20 @@ def classify(exe: Path, artifact: Path, env: dict) -> str:
     return re.sub(r"/\S*/sources/", "sources/", line)
 
 
-def source_coverage(facts: dict, src_dir: Path, corpus: Path, out: Path, cc: str, env: dict) -> dict:
+def source_coverage(facts: dict, corpus: Path, out: Path, cc: str, env: dict) -> dict:
     """Replay the corpus on a coverage build; line/region/branch coverage of the FMU's sources.
 
     `env` is the fuzzing run's (a masked finding must not crash the replay: the profile is
     written at exit).
     """
     exe = out / "fuzz_coverage"
-    compile_fuzzer(facts, src_dir, exe, COVERAGE, cc)
+    compile_fuzzer(facts, exe, COVERAGE, cc)
     profraw = out / "coverage.profraw"
     subprocess.run([str(exe), str(corpus), "-runs=0"], capture_output=True,
                    env={**env, "LLVM_PROFILE_FILE": str(profraw)})
     profdata = out / "coverage.profdata"
     subprocess.run(["llvm-profdata", "merge", "-sparse", str(profraw), "-o", str(profdata)], check=True)
-    files = [str(src_dir / s) for s in facts["sources"]]
+    files = facts["sources"]
     report = subprocess.run(["llvm-cov", "export", str(exe), f"-instr-profile={profdata}",
                              "-summary-only", *files], capture_output=True, text=True, check=True)
     totals = {}
@@ -205,6 +273,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cc", default="clang")
     ap.add_argument("--mask-known", action="store_true", help="suppress the findings already reported")
     ap.add_argument("--max-classified", type=int, default=12, help="artifacts re-run to name them")
+    ap.add_argument("--timeout", type=int, help="seconds one input may run (default 10; 60 for a Python FMU)")
     args = ap.parse_args(argv)
     if shutil.which(args.cc) is None:
         raise SystemExit(f"{args.cc} not found: apt-get install -y clang")
@@ -214,35 +283,38 @@ def main(argv=None) -> int:
     src_root = out / "fmu"
     with zipfile.ZipFile(args.fmu) as z:
         z.extractall(src_root)
-    facts = model_facts(src_root)
-    src_dir = src_root / "sources"
+    facts = model_facts(src_root, out)
+    timeout = args.timeout or (60 if facts["python"] else 10)
     corpus, crashes = out / "corpus", out / "crashes"
     corpus.mkdir(parents=True)
     crashes.mkdir()
     for name, data in seeds(facts["n_vr"]).items():
         (corpus / f"seed_{name}").write_bytes(data)
     exe = out / "fuzz_fmi_calls"
-    env = {**os.environ, **SANITIZER_ENV}
+    env = {**os.environ, **SANITIZER_ENV, **(PYTHON_ENV if facts["python"] else {})}
     flags = list(SANITIZE)
     if args.mask_known:
         (out / "ubsan.supp").write_text(MASK_SUPPRESSIONS)
         flags += MASK_FLAGS
         env["UBSAN_OPTIONS"] += f":suppressions={out / 'ubsan.supp'}"
         env["FUZZ_LOG_VERBATIM"] = "1"
-    build_cmd = compile_fuzzer(facts, src_dir, exe, flags, args.cc)
+    build_cmd = compile_fuzzer(facts, exe, flags, args.cc)
     log = out / "fuzz.log"
     t0 = time.time()
-    run_cmd = run_fuzzer(exe, corpus, crashes, args.seconds, log, env)
+    runner = run_fuzzer_in_process if facts["python"] else run_fuzzer
+    run_cmd = runner(exe, corpus, crashes, args.seconds, log, env, timeout)
     wall = time.time() - t0
     summary = {
-        "fmu": str(args.fmu), "guid": facts["guid"], "sources": facts["sources"],
+        "fmu": str(args.fmu), "guid": facts["guid"], "sources": [re.sub(r"^.*/(drc_fmu|sources)/", r"\1/", s)
+                                                                 for s in facts["sources"]],
         "clang": tool_version(args.cc), "llvm_cov": tool_version("llvm-cov"),
         "build": " ".join(build_cmd), "run": " ".join(run_cmd),
         "wall_seconds": round(wall, 1), **parse_log(log.read_text(errors="replace")),
         "masked_known_findings": args.mask_known,
         "artifacts_total": len(list(crashes.iterdir())),
-        "artifacts": {p.name: classify(exe, p, env) for p in sorted(crashes.iterdir())[:args.max_classified]},
-        "source_coverage": source_coverage(facts, src_dir, corpus, out, args.cc, env),
+        "artifacts": {p.name: classify(exe, p, env, timeout)
+                      for p in sorted(crashes.iterdir())[:args.max_classified]},
+        "source_coverage": source_coverage(facts, corpus, out, args.cc, env),
     }
     summary["distinct_findings"] = sorted(set(summary["artifacts"].values()))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -357,6 +357,34 @@ def _python_binary(spec: describe.FmuSpec, cache: Path) -> Path:
     return target
 
 
+def python_sources(model: str, guid: str, folder: Path) -> dict:
+    """What compiles the binary of the project's Python FMU `model` elsewhere (the fuzzer's sanitizer build).
+
+    A Python FMU ships no ``sources/`` (its binary needs CPython's headers and libpython, which a
+    source-FMU importer does not have), so a tool that compiles the core itself gets them here:
+    ``fmu_config.h`` of `model`'s variable table with `guid` (the GUID of the built FMU it stands
+    for) is written into `folder`.
+
+    Returns
+    -------
+    dict
+        ``sources`` (C files), ``include`` (folders), ``defines`` (``-D`` flags), ``libs``
+        (linker flags of libpython, to link it directly) and ``n_vars`` (of the table).
+    """
+    cls = _load_class(FMUS[model], model)
+    spec = python_spec(cls, model, guid)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "fmu_config.h").write_text(describe.config_header(spec))
+    libdir = sysconfig.get_config_var("LIBDIR")
+    version = sysconfig.get_config_var("LDVERSION") or sysconfig.get_python_version()
+    return {"sources": [FMI_DIR / "core" / "fmi2_core.c", PYTHON_BACKEND],
+            "include": [folder, FMI_DIR / "core", Path(sysconfig.get_paths()["include"]), fmi_headers()],
+            "defines": [f"-DPy_LIMITED_API={LIMITED_API}"],
+            "libs": [f"-L{libdir}", f"-Wl,-rpath,{libdir}", f"-lpython{version}", "-ldl", "-lpthread", "-lm"],
+            "n_vars": len(spec.variables)}
+
+
 BUILD_OPTIONS: dict = {}
 """Accepted by `build_pythonfmu` for callers written for pythonfmu's builder; the options it took
 (needsExecutionTool, canGetAndSetFMUstate, ...) are what every FMU of this builder declares."""

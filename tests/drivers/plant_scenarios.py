@@ -83,6 +83,19 @@ def non_finite_reference(s, value: str) -> dict:
             "outputs": s.get(f, ["q", "strain_crank"])}
 
 
+def huge_step(s, h: float, integration_step: float) -> dict:
+    """One doStep of `h` s with `integration_step`: its status and messages, the seconds it took,
+    and q after it."""
+    import time
+
+    f = s.new("plant")
+    s.init(f, {"integration_step": integration_step})
+    t0 = time.perf_counter()
+    out = {"step": s.call(lambda: f.doStep(0.0, h)), "seconds": time.perf_counter() - t0}
+    out["q"] = s.get(f, ["q"])[0]
+    return out
+
+
 def crafted_states(s, marker: str) -> dict:
     """A real state after 0.1 s, then copies whose model part is replaced (header size and
     FNV-1a checksum fixed, as an attacker would): a pickle whose __reduce__ runs os.system to
@@ -126,7 +139,7 @@ def crafted_states(s, marker: str) -> dict:
     return out
 
 
-SCENARIOS = {"crafted_states": crafted_states, "holds_still": holds_still, "unset_reference": unset_reference,
+SCENARIOS = {"crafted_states": crafted_states, "huge_step": huge_step, "holds_still": holds_still, "unset_reference": unset_reference,
              "bad_parameter": bad_parameter,
              "non_finite_reference": non_finite_reference}
 

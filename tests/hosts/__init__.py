@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
@@ -202,6 +203,26 @@ def run_host(host: Path, fmu_dir: Path, *, start_values: Mapping[str, object] | 
 
 def _unknown(model: Model, name: str):
     model.vr(name)      # raises the KeyError that lists the known names
+
+
+PYTHON_SUPPRESSIONS = HERE / "python.supp"
+"""valgrind suppressions for a host running the Python plant FMU (glibc's loader only; the file says why)."""
+
+
+def memcheck(log: Path, suppressions: Path | None = None) -> list[str]:
+    """The `run_host` wrapper of a memcheck run: every error and definite/indirect leak fails (exit 99)."""
+    return ["valgrind", "--tool=memcheck", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
+            "--error-exitcode=99", f"--log-file={log}", *([f"--suppressions={suppressions}"] if suppressions else [])]
+
+
+def memcheck_problems(text: str) -> list[str]:
+    """What a memcheck log reports beyond a clean run: errors, and bytes definitely/indirectly lost."""
+    problems = [] if "ERROR SUMMARY: 0 errors" in text else ["memcheck errors"]
+    for kind in ("definitely", "indirectly"):
+        lost = re.search(rf"{kind} lost: ([\d,]+) bytes", text)
+        if lost and lost.group(1) != "0":
+            problems.append(f"{kind} lost: {lost.group(1)} bytes")
+    return problems
 
 
 def have(tool: str) -> bool:

@@ -1,5 +1,7 @@
 """FMI 2.0 co-simulation FMU of the flexible four-bar plant (thin adapter over `drc_fmu.plant.model`)."""
 
+import math
+
 from ...mechanics.fourbar import AssemblyError, FourBarParams
 from ...params import declared, from_scalars
 from ...plant.model import INPUT_SIGNALS, OUTPUT_SIGNALS, Plant, PlantOptions
@@ -9,6 +11,10 @@ from ..variables import parameter_vars
 
 # the link lengths, named in the message of a linkage that does not assemble
 _GEOMETRY = tuple(p.name for p in declared(FourBarParams) if p.unit == "m")
+
+MAX_INTERNAL_STEPS = 1_000_000
+"""Internal steps one fmi2DoStep may span: a step of 1e300 s (or one of 1 ms with an integration_step
+of 1e-300 s, which the declared range admits) would run for ages; this one is refused at once."""
 
 
 class FlexibleFourBar(FmuModel):
@@ -22,7 +28,8 @@ class FlexibleFourBar(FmuModel):
     linearized at q_e, discretized exactly. The plant starts at rest in static equilibrium at q0
     with the servo holding the gravity torque, so q_ref = q0 keeps it still (q_ref is an input
     like any other: its value, start 0 rad, is what the servo follows). Any doStep length
-    works: it is split into ceil(h / integration_step) equal internal steps, inputs held.
+    works: it is split into ceil(h / integration_step) equal internal steps, inputs held (at most
+    a million per doStep).
     encoder_lines = 0 (default) is an ideal encoder; the paper's has 20000 lines (80000 counts/rev).
     """
 
@@ -60,6 +67,11 @@ class FlexibleFourBar(FmuModel):
         return []
 
     def step(self, t, h):
+        if h > MAX_INTERNAL_STEPS * self.plant.h:
+            raise ValueError(f"communicationStepSize = {h:.17g} s rejected: it spans "
+                             f"{math.ceil(h / self.plant.h):.3g} internal steps of integration_step = "
+                             f"{self.plant.h:.17g} s; at most {MAX_INTERNAL_STEPS} per fmi2DoStep (split the "
+                             f"step, or raise integration_step)")
         u = self.inputs                     # q_ref, torque_disturbance: the core's values, in place
         step_vector = getattr(self.plant, "step_vector", None)
         if step_vector is not None:

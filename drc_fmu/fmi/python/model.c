@@ -19,7 +19,7 @@
  * turned into the refusal message of the call (fmi2Error from the core). Linked -z nodelete with
  * libpython as an auxiliary dependency (drc_fmu/fmi/build.py says why).
  */
-#define _GNU_SOURCE /* dladdr, RTLD_NOLOAD, strdup */
+#define _GNU_SOURCE /* RTLD_NOLOAD */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
@@ -236,20 +236,6 @@ static int outputs_of_table(int *first)
     return n;
 }
 
-/* pythonfmu's rule, kept: the class has the model identifier's name, which names the binary. */
-static char *model_identifier(void)
-{
-    Dl_info info;
-    const char *file, *slash;
-    char *name, *dot;
-    if (!dladdr((void *)&fmi2Instantiate, &info) || !info.dli_fname) return strdup(FMU_MODEL_NAME);
-    file = info.dli_fname;
-    slash = strrchr(file, '/');
-    name = strdup(slash ? slash + 1 : file);
-    if (name && (dot = strrchr(name, '.')) != NULL) *dot = '\0';
-    return name;
-}
-
 static int hex_digit(char c)
 {
     if (c >= '0' && c <= '9') return c - '0';
@@ -259,7 +245,8 @@ static int hex_digit(char c)
 }
 
 /* The folder of a resource location: file:///p, file:/p, file://localhost/p or a plain path,
- * percent-decoded, without a trailing slash. NULL for another host in the URI or no memory. */
+ * percent-decoded, without a trailing slash. NULL for another host in the URI, an empty path or
+ * no memory. */
 static char *resources_path(const char *uri)
 {
     const char *p = uri;
@@ -284,6 +271,10 @@ static char *resources_path(const char *uri)
     *q = '\0';
     len = strlen(path);
     while (len > 1 && path[len - 1] == '/') path[--len] = '\0';
+    if (len == 0) { /* no folder: the model would be looked up in the host's working folder */
+        free(path);
+        return NULL;
+    }
     return path;
 }
 
@@ -294,7 +285,7 @@ int model_new(FmuInstance *fmu, const char *resources)
     PyGILState_STATE gil;
     PyObject *helper = NULL, *cls = NULL, *folder = NULL, *identifier = NULL, *memory = NULL, *kwargs = NULL;
     PyObject *args = NULL;
-    char *path = resources ? resources_path(resources) : NULL, *id = NULL;
+    char *path = resources ? resources_path(resources) : NULL;
     int k, failed = 1;
     if (!path) {
         snprintf(fmu->msg, sizeof fmu->msg, "the resource location must be a local folder (file:///...): "
@@ -316,8 +307,8 @@ int model_new(FmuInstance *fmu, const char *resources)
     if (!(helper = helper_module())) goto done;
     m->describe = PyObject_GetAttrString(helper, "describe");
     m->is_discard = PyObject_GetAttrString(helper, "is_discard");
-    id = model_identifier();
-    identifier = id ? PyUnicode_FromString(id) : NULL;
+    /* the class has the model identifier's name (pythonfmu's rule); this binary is its FMU's own */
+    identifier = PyUnicode_FromString(FMU_MODEL_NAME);
     folder = PyUnicode_DecodeFSDefault(path);
     if (!m->describe || !identifier || !folder) goto done;
     cls = PyObject_CallMethod(helper, "model_class", "OO", folder, identifier);
@@ -345,7 +336,6 @@ done:
     Py_XDECREF(identifier);
     Py_XDECREF(helper);
     PyGILState_Release(gil);
-    free(id);
     free(path);
     return failed;
 }
