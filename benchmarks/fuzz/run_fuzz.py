@@ -138,6 +138,13 @@ def seeds(n_vr: int) -> dict[str, bytes]:
         "out_of_order": step + init + _call(4) + setup + step + _call(1) + step,
         "two_instances": setup + _call(0, slot=1, body=b"\x00") + init + _call(3, slot=1)
         + _call(4, slot=1) + run[:200] + _call(15, slot=1, body=b"\x00\x00\x00") + _call(1, slot=1),
+        # huge steps (refused: the DRC's sample bound, the plant's internal-step bound), then a reset
+        "huge_steps": setup + init + _call(15, body=bytes([200]) + _raw(1e300) + b"\x00\x00") + _call(22, body=b"\x00")
+        + setup + init + _call(15, body=bytes([200]) + _raw(1e6) + b"\x00\x00"),
+        # every value reference in turn set to a small value before initialization: a model that
+        # refuses the combination (a linkage that does not assemble) answers in ExitInitializationMode
+        "each_value_small": setup + b"".join(_call(22, body=b"\x00") + _call(3) + _call(5, vrs=(v,), body=_raw(1e-3))
+                                             + _call(4) + step for v in range(min(n_vr, 48))),
     }
 
 
@@ -225,6 +232,8 @@ def classify(exe: Path, artifact: Path, env: dict, timeout: int = 10) -> str:
     """
     if artifact.name.startswith("timeout-"):
         return f"timeout: one input ran > {timeout} s (-timeout={timeout})"
+    if artifact.name.startswith("slow-unit-"):
+        return "slow unit: one input ran > 10 s (libFuzzer's -report_slow_units; not a crash)"
     try:
         proc = subprocess.run([str(exe), str(artifact)], capture_output=True, text=True, timeout=60, env=env)
         out = proc.stdout + proc.stderr
@@ -316,10 +325,10 @@ def main(argv=None) -> int:
                       for p in sorted(crashes.iterdir())[:args.max_classified]},
         "source_coverage": source_coverage(facts, corpus, out, args.cc, env),
     }
-    summary["distinct_findings"] = sorted(set(summary["artifacts"].values()))
+    summary["distinct_findings"] = sorted(set(v for v in summary["artifacts"].values() if not v.startswith("slow")))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
-    return 1 if summary["artifacts"] else 0
+    return 1 if summary["distinct_findings"] else 0
 
 
 if __name__ == "__main__":

@@ -21,7 +21,8 @@ declaring them, as data) and implements small hooks on top of :class:`FmuModel`:
 Everything FMI is elsewhere, once for both FMUs: the phases, the fmi2Set*/Get* calls, range
 checks, the time check, the FMU state box with its checksum are the C core's
 (``drc_fmu/fmi/core/fmi2_core.c``, docs/fmi.md); ``drc_fmu/fmi/python/model.c`` calls the
-``_fmu_*`` methods below, one Python call per fmi2DoStep. The values live in the core's array:
+``_fmu_*`` methods below, one Python call per fmi2DoStep (outputs returned as a tuple or list are
+copied into the core's array in C). The values live in the core's array:
 ``self.v`` and ``self.inputs`` read it in place.
 """
 
@@ -37,6 +38,8 @@ from .variables import Var  # noqa: F401 - the FMU scripts import Var from here
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 """FMI 2.0 statuses, for :meth:`FmuModel.log`."""
+
+_SEQUENCES = (tuple, list)
 
 
 class Discard(Exception):
@@ -124,6 +127,7 @@ class FmuModel:
         self._n_out = sum(1 for _, var, _ in table if var.causality == "output")
         self._outputs = [var.name for var in self.VARIABLES if var.causality == "output"]
         self._out_sizes = [var.size or 1 for var in self.VARIABLES if var.causality == "output"]
+        self._flat = all(size == 1 for size in self._out_sizes)     # one number per output
         self._values = np.array([_start(var, index) for _, var, index in table], dtype=float)
         self._bind_views()
         self.v = _Values(self)
@@ -148,9 +152,12 @@ class FmuModel:
 
     def write_outputs(self, values) -> None:
         """Store outputs given as `step` returns them (e.g. the initial ones, from `setup`)."""
+        if type(values) is np.ndarray or self._flat and not isinstance(values, Mapping):
+            self._output_view[:] = values
+            return
         if isinstance(values, Mapping):
             values = [values[name] for name in self._outputs]
-        if all(size == 1 for size in self._out_sizes):
+        if self._flat:
             self._output_view[:] = values
         else:
             self._output_view[:] = np.concatenate([np.ravel(v) for v in values])
@@ -174,14 +181,15 @@ class FmuModel:
             raise ValueError("; ".join(problems))
         self._built_from = self._parameters()
 
-    def _fmu_step(self, t: float, h: float) -> None:
+    def _fmu_step(self, t: float, h: float):
+        """The model's step; its outputs returned to the C side (a tuple or list of numbers, which
+        it copies: the fast path) or written here (an array, a mapping, vector outputs: None).
+        The core checks them (finite) and restores the previous ones on failure."""
         values = self.step(t, h)
-        if isinstance(values, Mapping):
-            values = [values[name] for name in self._outputs]
-        if self._n_out == len(self._outputs):
-            self._output_view[:] = values        # the core checks them (finite) and restores on failure
-        else:
-            self.write_outputs(values)
+        if self._flat and type(values) in _SEQUENCES:
+            return values
+        self.write_outputs(values)
+        return None
 
     def _fmu_reset(self) -> None:
         self._built_from = None

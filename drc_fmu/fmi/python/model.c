@@ -7,7 +7,7 @@
  * fmi2ExitInitializationMode, fmi2DoStep, fmi2Reset and FMU-state call:
  *
  *   _fmu_bind(memoryview of the core's value array)   at instantiation
- *   _fmu_initialize()    _fmu_step(t, h)    _fmu_reset()
+ *   _fmu_initialize()    _fmu_step(t, h) -> the outputs (a tuple or list) or None    _fmu_reset()
  *   _fmu_get_state() -> bytes    _fmu_check_state(bytes)    _fmu_set_state(bytes, has_model)
  *
  * Interpreter rules: the host's interpreter when the process has one (Py_IsInitialized: FMPy,
@@ -44,6 +44,7 @@ static const char *const METHOD_NAMES[N_METHODS] = {
 
 typedef struct {
     PyObject *slave, *log, *describe, *is_discard;
+    PyObject *step;             /* slave._fmu_step, bound once: the one call per fmi2DoStep */
     int discard;                /* the last exception was the model's Discard */
     PyObject *method[N_METHODS];
     PyObject *state_bytes;      /* the payload model_state_size prepared */
@@ -317,6 +318,8 @@ int model_new(FmuInstance *fmu, const char *resources)
     kwargs = args ? Py_BuildValue("{s:s,s:O}", "instance_name", fmu->name, "resources", folder) : NULL;
     if (kwargs) m->slave = PyObject_Call(cls, args, kwargs);
     if (!m->slave) goto done;
+    m->step = PyObject_GetAttrString(m->slave, "_fmu_step");
+    if (!m->step) goto done;
     m->log = PyObject_GetAttrString(m->slave, "_log");
     if (!m->log || !PyList_Check(m->log)) {
         PyErr_SetString(PyExc_TypeError, "the model's _log must be a list");
@@ -355,6 +358,7 @@ void model_free(FmuInstance *fmu)
         Py_CLEAR(m->log);
         Py_CLEAR(m->describe);
         Py_CLEAR(m->is_discard);
+        Py_CLEAR(m->step);
         Py_CLEAR(m->slave);
         PyGILState_Release(gil);
     }
@@ -379,18 +383,19 @@ int model_reset(FmuInstance *fmu)
     WITH_GIL(call(fmu, M_RESET, "", NULL, NULL))
 }
 
-/* 0 when outputs first..first+n of the values are finite; else 1 with the message. */
-static int outputs_finite(FmuInstance *fmu, const char *when)
+/* 0 when outputs first..first+n of the values are finite; else 1 with the message. `when` is
+ * "initialization" or NULL for the step from t. */
+static int outputs_finite(FmuInstance *fmu, const char *when, double t)
 {
     PyModel *m = (PyModel *)fmu->model;
-    char a[32];
+    char a[32], b[32];
     int i;
     for (i = 0; i < m->n_outputs; i++) {
         double x = fmu->s.value[m->first_output + i];
         if (!isfinite(x)) {
-            snprintf(fmu->msg, sizeof fmu->msg, "%s produced %s = %s; outputs keep their last finite values; "
-                     "reset the FMU or restore a saved state", when, FMU_VARS[m->first_output + i].name,
-                     fmu_num(a, x));
+            snprintf(fmu->msg, sizeof fmu->msg, "%s%s%s produced %s = %s; outputs keep their last finite values; "
+                     "reset the FMU or restore a saved state", when ? when : "step at t = ",
+                     when ? "" : fmu_num(b, t), when ? "" : " s", FMU_VARS[m->first_output + i].name, fmu_num(a, x));
             return 1;
         }
     }
@@ -399,7 +404,7 @@ static int outputs_finite(FmuInstance *fmu, const char *when)
 
 static int initialize(FmuInstance *fmu)
 {
-    return call(fmu, M_INITIALIZE, "", NULL, NULL) || outputs_finite(fmu, "initialization");
+    return call(fmu, M_INITIALIZE, "", NULL, NULL) || outputs_finite(fmu, "initialization", 0.0);
 }
 
 int model_initialize(FmuInstance *fmu)
@@ -412,27 +417,66 @@ void model_preview(FmuInstance *fmu)
     (void)fmu; /* the outputs are computed at fmi2ExitInitializationMode */
 }
 
+/* The outputs `_fmu_step` returned (a tuple or list, one number per output) into the values; None:
+ * the model wrote them itself. 0, or 1 with the message. */
+static int take_outputs(FmuInstance *fmu, PyObject *result, double *outputs)
+{
+    PyModel *m = (PyModel *)fmu->model;
+    int list = PyList_Check(result), i;
+    Py_ssize_t n;
+    if (result == Py_None) return 0;
+    if (!list && !PyTuple_Check(result)) {
+        snprintf(fmu->msg, sizeof fmu->msg, "_fmu_step returned neither a tuple, a list nor None");
+        return 1;
+    }
+    n = list ? PyList_Size(result) : PyTuple_Size(result);
+    if (n != m->n_outputs) {
+        snprintf(fmu->msg, sizeof fmu->msg, "step returned %ld values for the %d outputs", (long)n, m->n_outputs);
+        return 1;
+    }
+    for (i = 0; i < m->n_outputs; i++) {
+        double x = PyFloat_AsDouble(list ? PyList_GetItem(result, i) : PyTuple_GetItem(result, i));
+        if (x == -1.0 && PyErr_Occurred()) {
+            take_error(fmu, "");
+            {
+                char text[sizeof fmu->msg];
+                memcpy(text, fmu->msg, sizeof text);
+                snprintf(fmu->msg, sizeof fmu->msg, "output %s: %.900s", FMU_VARS[m->first_output + i].name, text);
+            }
+            return 1;
+        }
+        outputs[i] = x;
+    }
+    return 0;
+}
+
 static int step(FmuInstance *fmu, double t, double h)
 {
     PyModel *m = (PyModel *)fmu->model;
     double saved[FMU_NVARS];
     double *outputs = fmu->s.value + (m->n_outputs ? m->first_output : 0);
-    PyObject *pt = PyFloat_FromDouble(t), *ph = PyFloat_FromDouble(h);
-    char when[64], a[32];
-    int failed;
+    PyObject *pt = PyFloat_FromDouble(t), *ph = PyFloat_FromDouble(h), *result = NULL;
+    int failed = 1;
+    m->discard = 0;
     memcpy(saved, outputs, sizeof(double) * (size_t)m->n_outputs);
-    snprintf(when, sizeof when, "step at t = %s s", fmu_num(a, t));
-    if (!pt || !ph) {
+    if (pt && ph) result = PyObject_CallFunctionObjArgs(m->step, pt, ph, NULL);
+    if (!result) {
         take_error(fmu, "");
-        failed = 1;
-    } else if ((failed = call(fmu, M_STEP, "", pt, ph)) != 0 && m->discard) {
+        drain(fmu);
+    } else {
+        failed = take_outputs(fmu, result, outputs);
+        Py_DECREF(result);
+        if (m->log && PyList_Size(m->log) > 0) drain(fmu);
+    }
+    if (failed && m->discard) {
         failed = MODEL_DISCARD;     /* the outputs stay those of the last step taken */
     } else if (failed) {
-        char text[sizeof fmu->msg];
+        char text[sizeof fmu->msg], a[32];
         memcpy(text, fmu->msg, sizeof text);
-        snprintf(fmu->msg, sizeof fmu->msg, "%s failed (%.900s); reset the FMU or restore a saved state", when, text);
+        snprintf(fmu->msg, sizeof fmu->msg, "step at t = %s s failed (%.900s); reset the FMU or restore a saved "
+                 "state", fmu_num(a, t), text);
     } else {
-        failed = outputs_finite(fmu, when);
+        failed = outputs_finite(fmu, NULL, t);
     }
     if (failed) memcpy(outputs, saved, sizeof(double) * (size_t)m->n_outputs);   /* no NaN reaches the host */
     Py_XDECREF(pt);
