@@ -56,7 +56,7 @@ import numpy as np
 
 from ..mechanics.fourbar_params import PAPER_ELEMENTS, PAPER_Q_E
 from . import presets
-from .parameters import NOT_IN_FMU, DRCParameters, correction_gain_names, start_values
+from .parameters import DRCParameters, correction_gain_names, start_values
 from .strain_maps import four_bar_maps, from_dict
 
 N_ELASTIC = 15
@@ -258,19 +258,8 @@ def fmu_start_values(params: DRCParameters) -> dict:
 
 
 def preset_start_values(name: str) -> dict:
-    """FMU start values of the DRC FMU for preset `name` ("a", "b", "c" or a preset file).
-
-    Raises ValueError when the preset sets a parameter the FMU does not have (`NOT_IN_FMU`):
-    dropping it would run another controller than the preset names.
-    """
-    params = parameter_set(name)
-    default = DRCParameters(gauges=params.gauges, actuators=params.actuators)
-    used = [f for f in NOT_IN_FMU if not np.array_equal(np.asarray(getattr(params, f)),
-                                                        np.asarray(getattr(default, f)))]
-    if used:
-        raise ValueError(f"preset {name!r} sets {', '.join(used)}, which the DRC FMU does not have yet; "
-                         "run it with the Python controller (drc_fmu.control.drc)")
-    return start_values(params)
+    """FMU start values of the DRC FMU for preset `name` ("a", "b", "c" or a preset file)."""
+    return start_values(parameter_set(name))
 
 
 def main(argv=None):

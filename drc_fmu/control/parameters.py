@@ -112,11 +112,6 @@ BUILTIN_ONLY = ("q_end", "t_start", "t_motion", "profile", "accel_fraction", "sh
                 "shaper_zeta", "shaper_v_tol")
 """Parameters of the built-in plan (absent from a planner-input FMU)."""
 
-NOT_IN_FMU = ("drc_strain", "map_angle", "shaper", "shaper_omega", "shaper_zeta", "shaper_v_tol",
-              "dq_enabled", "dq_gain", "dq_wp", "dq_zp", "dq_wh", "dq_max", "dq_rate_max", "dq_fade")
-"""Parameters of the Python law that the native FMU does not expose yet (its C twin is being wired);
-they are left out of the FMU's scalars and start values, so a preset never names a missing variable."""
-
 NYQUIST_FACTOR = math.pi
 """A filter frequency must be below pi / sample_period [rad/s] (the Nyquist frequency)."""
 
@@ -261,7 +256,7 @@ class DRCParameters:
                                 f"n = {self.n}; got {np.shape(getattr(self, name))}")
         if problems:
             return problems
-        for name, p, value in scalar_parameters(self, fmu=False):
+        for name, p, value in scalar_parameters(self):
             # each scalar checked under its FMU name, so Python and the FMU log say the same
             why = dataclasses.replace(p, name=name, size=None, default=value).problem(value)
             if why:
@@ -436,15 +431,48 @@ def output_names(params: DRCParameters) -> tuple[str, ...]:
                  + [f"strain_dyn_{g}" for g in params.gauges])
 
 
-def scalar_parameters(params: DRCParameters, fmu: bool = True) -> list[tuple[str, Param, object]]:
+def signals(params: DRCParameters) -> list[tuple[Param, str, str, tuple[int, ...]]]:
+    """Every input and output scalar: (declaration under its FMI name, causality, base name, shape).
+
+    The base name is the C field of ``DrcInputs`` / ``DrcOutputs`` (``strain_crank`` -> ``strain[0]``,
+    ``dq_shoulder`` -> ``dq[0]``); the shape is that field's, so the k-th scalar of a base is its
+    k-th entry (row-major). In the order of `input_names` and `output_names`.
+    """
+    r, n = (params.r,), (params.n,)
+    outputs = {p.name: p for p in OUTPUT_SIGNALS}
+    rows = []
+
+    def named(decl, name, description):
+        return dataclasses.replace(decl, name=name, description=description, size=None)
+
+    for g in params.gauges:
+        rows.append((named(STRAIN, f"strain_{g}", f"{g} gauge strain"), "input", "strain", n))
+    per_joint_inputs = list(PLAN_INPUTS) if params.plan == "input" else []
+    for decl in per_joint_inputs + [Q_MEAS]:
+        for name, a in zip(per_actuator(params, decl.name), params.actuators):
+            rows.append((named(decl, name, f"{decl.description} ({a})"), "input", decl.name, r))
+    rows.append((DQ_GATE, "input", "dq_gate", ()))
+    for base in ("q_ref", "qd_ref", "tau", "l", "beta", "dq"):
+        decl = outputs[base]
+        if base in ("tau", "l"):
+            rows.append((decl, "output", base, ()))
+            continue
+        for name, a in zip(per_actuator(params, base), params.actuators):
+            rows.append((named(decl, name, f"{decl.description} ({a})"), "output", base, r))
+    for g in params.gauges:
+        rows.append((named(STRAIN_DYN, f"strain_dyn_{g}", f"{STRAIN_DYN.description} ({g} gauge)"),
+                     "output", "strain_dyn", n))
+    return rows
+
+
+def scalar_parameters(params: DRCParameters) -> list[tuple[str, Param, object]]:
     """Every FMU parameter scalar: (FMI name, its declaration, value), in declaration order.
 
-    Planner-input controllers omit the built-in plan's parameters (`BUILTIN_ONLY`); ``fmu=False``
-    also lists those the FMU does not have yet (`NOT_IN_FMU`), for the range checks.
+    Planner-input controllers omit the built-in plan's parameters (`BUILTIN_ONLY`).
     """
     out = []
     for p in params.declaration():
-        if (params.plan == "input" and p.name in BUILTIN_ONLY) or (fmu and p.name in NOT_IN_FMU):
+        if params.plan == "input" and p.name in BUILTIN_ONLY:
             continue
         if p.name == "gains":
             names = [f"k_{g}" for g in params.gauges]

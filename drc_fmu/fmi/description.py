@@ -334,10 +334,8 @@ def drc_variables(params) -> tuple[FmuVar, ...]:
     ``A_dir[0][1]``, ``q_ref`` -> ``q_ref[0]``, ``tau`` -> ``tau``): the declaration's name is
     the C name, so a declared parameter needs only its field in ``drc_law.h``.
     """
-    from ..control.parameters import (OUTPUT_SIGNALS, PLAN_INPUTS, STRAIN, VECTOR_FIELDS, per_actuator,
-                                      scalar_parameters)
+    from ..control.parameters import VECTOR_FIELDS, scalar_parameters, signals
 
-    outputs = {p.name: p for p in OUTPUT_SIGNALS}
     rows = []
     seen: dict[str, int] = {}
 
@@ -349,20 +347,9 @@ def drc_variables(params) -> tuple[FmuVar, ...]:
             index = tuple(int(i) for i in np.unravel_index(k, shape))   # row-major, as declared
         rows.append(FmuVar(len(rows), param, causality, quantity, index))
 
-    for gauge in params.gauges:
-        add(_scalar(STRAIN, f"strain_{gauge}", 0.0, f"{gauge} gauge strain"), "input", "strain", (params.n,))
-    if params.plan == "input":
-        for decl in PLAN_INPUTS:
-            for name, actuator in zip(per_actuator(params, decl.name), params.actuators):
-                add(_scalar(decl, name, 0.0, f"{decl.description} ({actuator})"), "input", decl.name,
-                    (params.r,))
-    per_joint = {"q_ref", "qd_ref", "beta"}
-    for out in ("q_ref", "qd_ref", "tau", "l", "beta"):
-        decl = outputs[out]
-        names = per_actuator(params, out) if out in per_joint else [out]
-        for name, actuator in zip(names, params.actuators):
-            text = decl.description + (f" ({actuator})" if out in per_joint else "")
-            add(_scalar(decl, name, 0.0, text), "output", out, (params.r,) if out in per_joint else ())
+    # inputs and outputs as the declaration lists them (name, causality, C field and its shape)
+    for decl, causality, base, shape in signals(params):
+        add(_scalar(decl, decl.name, decl.default, decl.description), causality, base, shape)
     for name, decl, value in scalar_parameters(params):
         quantity = "k" if decl.name == "gains" else decl.name
         description = decl.description

@@ -30,19 +30,17 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+from ..control import native_files
 from ..control.parameters import DRCParameters
 from . import description as describe
 
 FMI_DIR = Path(__file__).resolve().parent
-LAW_DIR = FMI_DIR.parent / "control" / "native"   # the law (the controller's C twin)
+LAW_DIR = native_files.NATIVE_DIR                  # the law (the controller's C twin)
 SOURCE_PATHS = {                                   # name in sources/ -> file in the package
     "fmi2_core.c": FMI_DIR / "core" / "fmi2_core.c",
     "model.c": FMI_DIR / "drc" / "model.c",
-    "drc_law.c": LAW_DIR / "drc_law.c",
-    "drc_plan.c": LAW_DIR / "drc_plan.c",
     "model.h": FMI_DIR / "core" / "model.h",
-    "drc_law.h": LAW_DIR / "drc_law.h",
-    "drc_plan.h": LAW_DIR / "drc_plan.h",
+    **native_files.SOURCES,                        # the law's own list of its files
 }
 SOURCES = tuple(name for name in SOURCE_PATHS if name.endswith(".c"))
 HEADERS = tuple(name for name in SOURCE_PATHS if name.endswith(".h"))
@@ -98,6 +96,9 @@ def generate(params: DRCParameters, model: str, folder: Path, description: str |
     # the GUID names this exact build (table + sources), so rebuilding the same model gives the same FMU
     law_config = describe.drc_config_header(params, model)
     digest.update(law_config.encode())
+    for name, text in native_files.generated(params).items():   # the law's generated headers (maps)
+        (sources / name).write_text(text)
+        digest.update(text.encode())
     digest.update(describe.config_header(describe.drc_spec(params, model, "", description, SOURCES)).encode())
     guid = "{" + str(describe.uuid_of(digest.digest())) + "}"
     spec = describe.drc_spec(params, model, guid, description, SOURCES)

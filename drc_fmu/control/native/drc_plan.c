@@ -73,6 +73,22 @@ static double joint_beta(const DrcLaw *law, int i, double l)
     shape(law->p.profile, u, 0.0, 0.0, 0.0, &s, &ds);
     return j->scale * ds;
 }
+
+/* d2q/dl2 of one joint at l (MotionLaw.acceleration_at). */
+static double joint_accel(const DrcLaw *law, int i, double l)
+{
+    const DrcJoint *j = &law->joint[i];
+    double u = (l - law->p.t_start) / law->p.t_motion, dds;
+    if (u <= 0.0 || u >= 1.0)
+        return 0.0;
+    if (law->p.profile == 0)
+        dds = u < j->a ? j->amax : (u > 1.0 - j->a ? -j->amax : 0.0);
+    else if (law->p.profile == 1)
+        dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u);
+    else
+        dds = TWO_PI * sin(TWO_PI * u);
+    return j->dq * dds / pow(law->p.t_motion, 2.0);
+}
 #endif
 
 #if DRC_PLAN_INPUT
@@ -158,6 +174,29 @@ static int plan_sample(const DrcLaw *law, double l, double *q, double *beta, cha
     return 0;
 }
 
+/* d2q_plan/dl2 at l (PlanHistory.accel): the Hermite segment's second derivative, 0 outside. */
+static int plan_accel(const DrcLaw *law, double l, double *acc, char *msg, size_t len)
+{
+    int k = segment(law, l), i;
+    if (k == -2)
+        return history_error(law, l, msg, len);
+    if (k == -1 || k == law->h_count - 1) {
+        for (i = 0; i < DRC_R; i++)
+            acc[i] = 0.0;
+    } else {
+        int a = H_AT(law, k), b = H_AT(law, k + 1);
+        double ta = law->ht[a], tb = law->ht[b];
+        double dt = tb - ta;
+        double s = (l - ta) / dt;
+        double e00 = (12.0 * s - 6.0) / (dt * dt);
+        double e10 = (6.0 * s - 4.0) / dt;
+        double e11 = (6.0 * s - 2.0) / dt;
+        for (i = 0; i < DRC_R; i++)
+            acc[i] = e00 * (law->hq[a][i] - law->hq[b][i]) + e10 * law->hqd[a][i] + e11 * law->hqd[b][i];
+    }
+    return 0;
+}
+
 void drc_history_reset(DrcLaw *law, double t0)
 {
     int i;
@@ -210,17 +249,25 @@ void drc_history_undo(DrcLaw *law, const DrcHistoryUndo *undo)
 }
 #endif
 
-/* beta of every joint at l: returns 0, or 1 (planner mode, before the buffer). */
+/* beta of every joint at l: returns 0, or 1 (planner mode, before the buffer). The built-in
+ * plan's shaper: beta = sum_k a_k beta_law(l - t_k) (BuiltinPlan.beta). */
 int drc_plan_beta(const DrcLaw *law, double l, double *beta, char *msg, size_t len)
 {
 #if DRC_PLAN_INPUT
     return plan_sample(law, l, NULL, beta, msg, len);
 #else
-    int i;
+    int i, k;
     (void)msg;
     (void)len;
-    for (i = 0; i < DRC_R; i++)
-        beta[i] = joint_beta(law, i, l);
+    for (i = 0; i < DRC_R; i++) {
+        if (!law->pulses) {
+            beta[i] = joint_beta(law, i, l);
+            continue;
+        }
+        beta[i] = 0.0;
+        for (k = 0; k < law->pulses; k++)
+            beta[i] += law->pulse_a[k] * joint_beta(law, i, l - law->pulse_t[k]);
+    }
     return 0;
 #endif
 }
@@ -230,11 +277,43 @@ int drc_plan_at(const DrcLaw *law, double l, double *q, double *beta, char *msg,
 #if DRC_PLAN_INPUT
     return plan_sample(law, l, q, beta, msg, len);
 #else
-    int i;
+    int i, k;
     (void)msg;
     (void)len;
-    for (i = 0; i < DRC_R; i++)
-        joint_at(law, i, l, &q[i], &beta[i]);
+    for (i = 0; i < DRC_R; i++) {
+        double qk, bk;
+        if (!law->pulses) {
+            joint_at(law, i, l, &q[i], &beta[i]);
+            continue;
+        }
+        q[i] = beta[i] = 0.0;
+        for (k = 0; k < law->pulses; k++) {
+            joint_at(law, i, l - law->pulse_t[k], &qk, &bk);
+            q[i] += law->pulse_a[k] * qk;
+            beta[i] += law->pulse_a[k] * bk;
+        }
+    }
+    return 0;
+#endif
+}
+
+int drc_plan_accel(const DrcLaw *law, double l, double *acc, char *msg, size_t len)
+{
+#if DRC_PLAN_INPUT
+    return plan_accel(law, l, acc, msg, len);
+#else
+    int i, k;
+    (void)msg;
+    (void)len;
+    for (i = 0; i < DRC_R; i++) {
+        if (!law->pulses) {
+            acc[i] = joint_accel(law, i, l);
+            continue;
+        }
+        acc[i] = 0.0;
+        for (k = 0; k < law->pulses; k++)
+            acc[i] += law->pulse_a[k] * joint_accel(law, i, l - law->pulse_t[k]);
+    }
     return 0;
 #endif
 }

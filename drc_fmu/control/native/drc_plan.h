@@ -8,6 +8,8 @@
  * Return 0, or 1 with a message (planner mode: l before the oldest sample kept). */
 int drc_plan_beta(const DrcLaw *law, double l, double *beta, char *msg, size_t len);
 int drc_plan_at(const DrcLaw *law, double l, double *q, double *beta, char *msg, size_t len);
+/* d2q_plan/dl2 of every joint at l (the strain maps' input). */
+int drc_plan_accel(const DrcLaw *law, double l, double *acc, char *msg, size_t len);
 
 #if DRC_PLAN_INPUT
 /* What an append changed (PlanHistory.append's token), to undo a step that failed. */

@@ -206,7 +206,18 @@ const char *model_state_problem(const FmuInstance *fmu, const FmuCore *s, const 
         memcmp(rebuilt->p.k, law->p.k, sizeof p.k) != 0 || rebuilt->p.sample_period != law->p.sample_period ||
         rebuilt->p.I_cut != law->p.I_cut || rebuilt->p.psi != law->p.psi ||
         rebuilt->p.drc_enabled != law->p.drc_enabled || rebuilt->p.profile != law->p.profile ||
-        memcmp(rebuilt->p.C, law->p.C, sizeof p.C) != 0)
+        memcmp(rebuilt->p.C, law->p.C, sizeof p.C) != 0 ||
+        /* the plan's shaper, the strain the delay reads, the correction and its coefficients */
+        rebuilt->p.drc_strain != law->p.drc_strain || rebuilt->p.map_angle != law->p.map_angle ||
+        rebuilt->p.dq_enabled != law->p.dq_enabled || rebuilt->needs_y != law->needs_y ||
+        memcmp(rebuilt->p.dq_gain, law->p.dq_gain, sizeof p.dq_gain) != 0 ||
+        rebuilt->p.dq_max != law->p.dq_max || rebuilt->coef.hp_c != law->coef.hp_c ||
+        rebuilt->coef.hp_d != law->coef.hp_d || rebuilt->coef.b0 != law->coef.b0 ||
+        rebuilt->coef.a1 != law->coef.a1 || rebuilt->coef.a2 != law->coef.a2 ||
+        rebuilt->coef.step_max != law->coef.step_max || rebuilt->coef.fade_step != law->coef.fade_step ||
+        rebuilt->coef.fade_now != law->coef.fade_now || rebuilt->pulses != law->pulses ||
+        memcmp(rebuilt->pulse_a, law->pulse_a, sizeof law->pulse_a) != 0 ||
+        memcmp(rebuilt->pulse_t, law->pulse_t, sizeof law->pulse_t) != 0)
         why = "the law does not match the saved parameters";
     free(rebuilt);
     if (why)
@@ -214,8 +225,14 @@ const char *model_state_problem(const FmuInstance *fmu, const FmuCore *s, const 
     if (law->n < 0 || (double)law->n > (s->time - law->t0) / p.sample_period + 2.0)
         return "sample counter outside the run";
     if (!isfinite(law->tau) || (law->latched_valid != 0 && law->latched_valid != 1) ||
-        !finite_all(law->latched, DRC_R) || !finite_all(law->held, DRC_R))
+        !finite_all((const double *)&law->latched, (int)(sizeof law->latched / sizeof(double))) ||
+        !finite_all(law->held, DRC_R) || !finite_all(law->held_y, DRC_N))
         return "law state not finite";
+    if ((law->corr.fresh != 0 && law->corr.fresh != 1) || !(law->corr.authority >= 0.0 && law->corr.authority <= 1.0) ||
+        !finite_all(&law->corr.hp1[0][0], 2 * DRC_R) || !finite_all(&law->corr.hp2[0][0], 2 * DRC_R) ||
+        !finite_all(&law->corr.lp[0][0], 4 * DRC_R) || !finite_all(law->corr.dq, DRC_R) ||
+        !finite_all(law->corr.dq_prev, DRC_R))
+        return "correction state corrupted";
 #if DRC_PLAN_INPUT
     if (law->h_first < 0 || law->h_first > DRC_HISTORY || law->h_count < 1 ||
         law->h_count > DRC_HISTORY || (law->h_dropped != 0 && law->h_dropped != 1) ||
