@@ -156,7 +156,7 @@ class MotionLaw:
             dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
         else:
             dds = _TWO_PI * math.sin(_TWO_PI * u)
-        return self._dq * dds / self.t_motion ** 2
+        return self._dq * dds / (self.t_motion * self.t_motion)
 
     # ------------------------------------------------------------ array path
     def evaluate(self, l):
@@ -255,7 +255,8 @@ def _shape_scalar(kind, u, a, vmax, amax):
         return 0.5 * amax * a * a + vmax * (u - a), vmax
     if kind == 1:
         u2 = u * u
-        return u2 * u * (10.0 - 15.0 * u + 6.0 * u2), 30.0 * u2 * (1.0 - u) ** 2
+        w = 1.0 - u
+        return u2 * u * (10.0 - 15.0 * u + 6.0 * u2), 30.0 * u2 * (w * w)
     return u - math.sin(_TWO_PI * u) / _TWO_PI, 1.0 - math.cos(_TWO_PI * u)
 
 

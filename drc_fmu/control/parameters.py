@@ -256,9 +256,11 @@ class DRCParameters:
                                 f"n = {self.n}; got {np.shape(getattr(self, name))}")
         if problems:
             return problems
+        kinds = {p.name: (p.default[0] if isinstance(p.default, list) else p.default) for p in declared(DRCParameters)}
         for name, p, value in scalar_parameters(self):
-            # each scalar checked under its FMU name, so Python and the FMU log say the same
-            why = dataclasses.replace(p, name=name, size=None, default=value).problem(value)
+            # each scalar checked under its FMU name, so Python and the FMU log say the same; the
+            # declared default sets the kind (a string given for a number is refused as such)
+            why = dataclasses.replace(p, name=name, size=None, default=kinds[p.name]).problem(value)
             if why:
                 problems.append(why)
         if problems:

@@ -68,7 +68,7 @@ def zv(omega: float, zeta: float) -> Shaper:
 def zvd(omega: float, zeta: float) -> Shaper:
     """Zero-vibration-and-derivative shaper for a mode omega [rad/s], zeta [1]."""
     k, period = _damped(omega, zeta)
-    d = (1.0 + k) ** 2
+    d = (1.0 + k) * (1.0 + k)
     return Shaper("zvd", (1.0 / d, 2.0 * k / d, k * k / d), (0.0, float(0.5 * period), float(period)))
 
 

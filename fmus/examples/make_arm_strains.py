@@ -1,7 +1,7 @@
 """The toy plant of fmus/examples/two_axis_arm.json, and a strain record to replay through its DRC FMU.
 
-`ToyArm` is the made-up two-axis arm that the model file describes under `_plant` (a
-`drc_cosim.blocks.Block`): two servoed joints, three lightly damped modes, three gauges.
+`ToyArm` is the made-up two-axis arm that the model file describes with its ``modes`` and ``servo``
+(a `drc_cosim.blocks.Block`): two servoed joints, three lightly damped modes, three gauges.
 Running this file writes fmus/examples/two_axis_arm_strains.csv: the three gauges while the arm
 makes the file's move with no DRC, starting with a modal deflection (columns time, strain_root,
 strain_mid, strain_tip), for
@@ -25,7 +25,7 @@ U0 = (3e-4, 2e-4, 0.0)
 
 
 class ToyArm:
-    """The example's toy plant (`_plant`): two servoed joints, three lightly damped modes, three gauges.
+    """The example's toy plant (``modes``, ``servo``): two servoed joints, three lightly damped modes, three gauges.
 
     x = [q (2), qd (2), u (3), ud (3)]; q'' = ws^2 (q_ref - q) - 2 zs ws q';
     u'' + 2 zeta w u' + w^2 u = -M_ER q''; strains = S u. Exact discretization with q_ref held.
@@ -35,10 +35,10 @@ class ToyArm:
     outputs = ("strain_root", "strain_mid", "strain_tip")
 
     def __init__(self, data, h=1e-3, u0=(0.0, 0.0, 0.0)):
-        p = data["_plant"]
-        w, zeta, M = np.array(p["omega"]), p["zeta"], np.array(data["M_ER"])
-        ws, zs = p["servo_omega"], p["servo_zeta"]
-        self.S, self.u0 = np.array(p["S"]), np.array(u0)
+        modes, servo = data["modes"], data["servo"]
+        w, zeta, M = np.array(modes["omega"]), modes["zeta"], np.array(data["M_ER"])
+        ws, zs = servo["omega"], servo["zeta"]
+        self.S, self.u0 = np.array(modes["S"]), np.array(u0)
         A, B = np.zeros((10, 10)), np.zeros((10, 2))
         A[0:2, 2:4] = np.eye(2)
         A[2:4, 0:2], A[2:4, 2:4], B[2:4] = -ws ** 2 * np.eye(2), -2 * zs * ws * np.eye(2), ws ** 2 * np.eye(2)

@@ -184,7 +184,7 @@ static void shaper_pulses(DrcLaw *law, const DrcParams *p)
     }
     law->pulses = 3;
     if (p->shaper == 2) {                        /* ZVD */
-        d = pow(1.0 + k, 2.0);
+        d = (1.0 + k) * (1.0 + k);
         law->pulse_a[0] = 1.0 / d;
         law->pulse_a[1] = 2.0 * k / d;
         law->pulse_a[2] = k * k / d;

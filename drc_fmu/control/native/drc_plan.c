@@ -29,9 +29,9 @@ static void shape(int kind, double u, double a, double vmax, double amax, double
             *ds = vmax;
         }
     } else if (kind == 1) {
-        double u2 = u * u;
+        double u2 = u * u, w = 1.0 - u;      /* squares as products, as in motion.py */
         *s = u2 * u * (10.0 - 15.0 * u + 6.0 * u2);
-        *ds = 30.0 * u2 * pow(1.0 - u, 2.0);
+        *ds = 30.0 * u2 * (w * w);
     } else {
         *s = u - sin(TWO_PI * u) / TWO_PI;
         *ds = 1.0 - cos(TWO_PI * u);
@@ -87,7 +87,7 @@ static double joint_accel(const DrcLaw *law, int i, double l)
         dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u);
     else
         dds = TWO_PI * sin(TWO_PI * u);
-    return j->dq * dds / pow(law->p.t_motion, 2.0);
+    return j->dq * dds / (law->p.t_motion * law->p.t_motion);
 }
 #endif
 
