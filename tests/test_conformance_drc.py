@@ -33,7 +33,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 pytestmark = pytest.mark.fmu
 
 INPUTS = ("strain_crank", "strain_follower")
-OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta")
+OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta", "dq", "strain_dyn_crank", "strain_dyn_follower")
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
 

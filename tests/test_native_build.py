@@ -54,9 +54,11 @@ def example_fmu(tmp_path_factory):
 def test_the_example_fmu_has_the_users_names_and_the_files_model(example_fmu):
     md = read_model_description(str(example_fmu), validate=True)
     causal = {c: [v.name for v in md.modelVariables if v.causality == c] for c in ("input", "output")}
-    assert causal["input"] == ["strain_root", "strain_mid", "strain_tip"]
+    assert causal["input"] == ["strain_root", "strain_mid", "strain_tip", "q_meas_shoulder", "q_meas_elbow",
+                               "dq_gate"]
     assert causal["output"] == ["q_ref_shoulder", "q_ref_elbow", "qd_ref_shoulder", "qd_ref_elbow", "tau", "l",
-                                "beta_shoulder", "beta_elbow"]
+                                "beta_shoulder", "beta_elbow", "dq_shoulder", "dq_elbow", "strain_dyn_root",
+                                "strain_dyn_mid", "strain_dyn_tip"]
     starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
     want = start_values(load_model(EXAMPLE))
     assert set(starts) == set(want)
@@ -115,7 +117,9 @@ def test_a_bad_model_file_is_refused_naming_the_key(tmp_path, change, text):
 
 def test_npz_model_files_give_the_same_controller(tmp_path):
     data = json.loads(EXAMPLE.read_text())
-    arrays = {k: np.array(v) for k, v in data.items() if not k.startswith("_") and k not in ("parameters", "gains")}
+    arrays = {k: np.array(v) for k, v in data.items()
+              if not k.startswith("_") and k not in ("parameters", "gains", "modes", "servo")}
+    arrays.update({f"{k}.{name}": np.array(v) for k in ("modes", "servo") for name, v in data[k].items()})
     arrays["gains"] = np.array([data["gains"][g] for g in data["gauges"]])
     arrays.update({f"parameters.{k}": np.array(v) for k, v in data["parameters"].items()})
     np.savez(tmp_path / "arm.npz", **arrays)
@@ -239,7 +243,10 @@ def test_the_readme_replay_of_the_arm_strains(example_fmu, tmp_path):
     c = DelayedReferenceControl(load_model(EXAMPLE))
     ref = simulate(c, rows[:, 0], rows[:-1, 1:])
     for i, name in enumerate(c.outputs):
-        np.testing.assert_allclose(got[name], ref[:, i], rtol=1e-12, atol=1e-300, err_msg=name)
+        # the dynamic strain is the input minus the maps: FMPy's interpolation of the CSV rows
+        # rounds the input in its last bits, which shows where the strain crosses zero
+        atol = 1e-18 if name.startswith("strain_dyn") else 1e-300
+        np.testing.assert_allclose(got[name], ref[:, i], rtol=1e-12, atol=atol, err_msg=name)
     assert np.max(np.abs(got["tau"])) > 1e-3
 
 

@@ -24,7 +24,7 @@ from drc_fmu.fmi import native_build
 pytestmark = pytest.mark.fmu
 
 STRAINS = ("strain_crank", "strain_follower")
-OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta")
+OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta", "dq", "strain_dyn_crank", "strain_dyn_follower")
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +132,7 @@ def test_model_description_a_tool_chain_reads(fmu, unzipped):
     assert cs.needsExecutionTool is False and cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
     assert float(md.defaultExperiment.stepSize) == 1e-3 and float(md.defaultExperiment.stopTime) == 4.0
     names = [v.name for v in md.modelVariables]
-    assert [v.name for v in md.modelVariables if v.causality == "input"] == list(STRAINS)
+    assert [v.name for v in md.modelVariables if v.causality == "input"] == [*STRAINS, "q_meas", "dq_gate"]
     assert [v.name for v in md.modelVariables if v.causality == "output"] == list(OUTPUTS)
     assert {"k_crank", "k_follower", "A_dir[1,1]", "C[1,1]", "profile"} <= set(names)
     # every start value is the paper's controller b (one home: the declaration)
@@ -149,11 +149,12 @@ def test_model_description_a_tool_chain_reads(fmu, unzipped):
                                                                "profile", "accel_fraction"}
     # a source FMU: the C files listed, no Python anywhere
     assert [f.get("name") for f in root.find("CoSimulation/SourceFiles")] == ["fmi2_core.c", "model.c", "drc_law.c",
-                                                                               "drc_plan.c"]
+                                                                               "drc_plan.c", "drc_correction.c"]
     with zipfile.ZipFile(fmu) as z:
         files = z.namelist()
     assert {"sources/drc_law.c", "sources/drc_plan.c", "sources/fmi2_core.c", "sources/model.c",
             "sources/model.h", "sources/fmu_config.h", "sources/drc_config.h", "sources/drc_law.h", "sources/drc_plan.h",
+            "sources/drc_correction.c", "sources/drc_correction.h", "sources/drc_maps.h",
             "binaries/linux64/DelayedReferenceControl.so", "documentation/index.html"} <= set(files)
     assert not any(f.endswith(".py") for f in files)
     ldd = subprocess.run(["ldd", f"{unzipped}/binaries/linux64/DelayedReferenceControl.so"],

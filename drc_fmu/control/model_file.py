@@ -1,6 +1,7 @@
 """A user's mechanism as a model file: the input of ``drc-cosim build-drc`` (docs/drc.md).
 
-JSON (or ``.npz`` with the same keys as arrays)::
+JSON (or ``.npz`` with the same keys as arrays; an object's entries as ``<key>.<name>``, e.g.
+``parameters.I_cut``, ``modes.omega``)::
 
     {
       "gauges":    ["root", "mid", "tip"],          # n names: inputs strain_<gauge>, gains k_<gauge>
@@ -58,9 +59,9 @@ def _read(path: Path) -> dict:
         for key, value in raw.items():
             if key in ("gauges", "actuators"):
                 out[key] = [str(x) for x in np.atleast_1d(value)]
-            elif key.startswith("parameters."):
-                out.setdefault("parameters", {})[key.split(".", 1)[1]] = (
-                    value.item() if value.ndim == 0 else value.tolist())
+            elif "." in key:            # parameters.<name>, modes.<name>, servo.<name>, strain_maps.<name>
+                group, name = key.split(".", 1)
+                out.setdefault(group, {})[name] = value.item() if value.ndim == 0 else value.tolist()
             else:
                 out[key] = value.tolist()
         return out

@@ -386,8 +386,8 @@ def _drc_dependencies(params, table) -> dict:
     for var in table:
         if var.causality != "output":
             continue
-        if var.quantity in ("tau", "l"):
-            deps[var.vr] = ()                  # tau(t0) = 0, l(t0) = t0
+        if var.quantity in ("tau", "l", "dq", "strain_dyn"):
+            deps[var.vr] = ()                  # tau(t0) = 0, l(t0) = t0, dq(t0) = 0, no strain used yet
             continue
         wanted = plan
         if params.plan == "input":
