@@ -1,16 +1,20 @@
 """One point of the study: a method under a condition -> its metrics.
 
-Every run: the paper's move (0 -> 0.7 rad from t = 0.5 s), 1 ms Jacobi coupling, nonlinear
-plant, `STOP_TIME` s. Metrics (`drc_cosim.metrics.comparison_metrics`), the same for every run:
+Every run: the condition's move (the paper's: 0 -> 0.7 rad from t = 0.5 s), 1 ms Jacobi coupling,
+nonlinear plant, `STOP_TIME` s. Metrics, the same for every run (dynamic strain = gauge strain minus
+the static strain of the condition's own plant at the measured angle):
 
-- peak |dynamic strain| per gauge from the planned start t_start on;
-- residual: peak and RMS |dynamic strain| over ONE fixed window [`WINDOW_START`, `STOP_TIME`]
-  for every run of the study: the planned end (1.1 s) plus `ADDED_BUDGET`, the largest added
-  time the study admits in a comparison (a run that arrives later is not compared);
-- added time: arrival of the crank in the 1 mrad band minus the planned end (1.1 s);
-- peak tau [s] and peak motor torque [N.m].
-
-Dynamic strain uses the static strain of the condition's own plant (payload and EI change it).
+- ``peak_<g>``: peak |dynamic strain| per gauge from the planned start on (a kick before the move
+  is the same for every method and not what they are judged on);
+- ``residual_rms_<g>``, ``residual_peak_<g>``, ``decay_<g>`` [1/s], ``logdec_<g>``: RMS, peak,
+  decay rate and log decrement of the dynamic strain over the condition's residual window
+  (`drc_fmu.study.residual`): from the planned end (1.1 s) plus `ADDED_BUDGET`, the largest added
+  time the study admits in a comparison, to `STOP_TIME`; for a pulse after that instant, from the
+  pulse's end plus one first-mode period (`Condition.window_start`);
+- ``added_time``: arrival of the crank in the `drc_cosim.metrics.DEFAULT_BAND` (1 mrad) band minus
+  the planned end; ``arrived`` False when the run ends outside the band (a stall);
+- ``peak_tau`` [s], ``peak_torque`` [N.m], and ``peak_dq`` [rad] (the reference correction's
+  largest |dq|) when the reference block outputs ``dq``.
 """
 
 from __future__ import annotations
@@ -21,84 +25,105 @@ import math
 import time
 from functools import lru_cache
 
-from .conditions import CONDITIONS, Condition
+import numpy as np
+
+from .conditions import CONDITIONS, Condition, inputs, transforms
 from .loop import plant_block, run_loop
-from .methods import label, paper_move, planned_end, reference_block
+from .methods import first_mode_period, label, paper_move, planned_end, reference_block
+from .residual import residual_metrics
 
 ADDED_BUDGET = 0.6
 """Largest added time [s] compared; sets the residual window start."""
 STOP_TIME = 3.0
 """End of every run [s]: 1.3 s of residual window after the budget."""
-GAUGES = ("crank", "follower")
 
 
-def window_start() -> float:
-    """Start of the study's common residual window [s]: planned end + `ADDED_BUDGET`."""
-    move = paper_move()
-    return move.t_start + move.t_motion + ADDED_BUDGET
+def gauges() -> tuple[str, ...]:
+    """The gauges the study measures: the paper controller's (`DRCParameters.gauges`, its one home)."""
+    from dataclasses import fields
+
+    from drc_fmu.control.parameters import DRCParameters
+
+    return tuple(next(f.default for f in fields(DRCParameters) if f.name == "gauges"))
 
 
-def point_id(method: dict, condition: str) -> str:
+GAUGES = gauges()
+
+
+def condition_of(condition: str | Condition) -> Condition:
+    """A `Condition` from itself or its name in `CONDITIONS` (ValueError naming the known ones)."""
+    if isinstance(condition, Condition):
+        return condition
+    if condition not in CONDITIONS:
+        raise ValueError(f"condition = {condition!r} must be one of {', '.join(CONDITIONS)} "
+                         "(or a Condition, e.g. from a study file)")
+    return CONDITIONS[condition]
+
+
+def window_start(condition: str | Condition | None = None) -> float:
+    """Start of the residual window of `condition` [s] (default: the common one of the paper's move)."""
+    cond = None if condition is None else condition_of(condition)
+    move = paper_move() if cond is None else cond.move_law(paper_move())
+    common = planned_end(move) + ADDED_BUDGET
+    return common if cond is None else cond.window_start(common, first_mode_period())
+
+
+def point_id(method: dict, condition: str | Condition) -> str:
     """Stable identifier of a (method, condition) point: what resumption matches on.
 
     It hashes the method and the condition's *definition* (every field), so a results file
     written before a condition was changed is not mistaken for the new condition's results.
     """
-    from dataclasses import asdict
-
-    cond = asdict(CONDITIONS[condition]) if condition in CONDITIONS else condition
-    text = json.dumps({"method": method, "condition": cond}, sort_keys=True)
+    text = json.dumps({"method": method, "condition": condition_of(condition).definition()}, sort_keys=True)
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
-@lru_cache(maxsize=None)
-def _static_tables(condition_name: str):
+@lru_cache(maxsize=64)
+def _static_tables(cond: Condition, q_lo: float, q_hi: float):
     from drc_fmu.paper.job import static_strain_tables
 
-    return static_strain_tables(params=CONDITIONS[condition_name].four_bar_params())
+    grid = np.arange(q_lo - 0.1, q_hi + 0.1 + 1e-9, 0.01)
+    return static_strain_tables(q_grid=grid, params=cond.four_bar_params())
 
 
 def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_TIME) -> dict:
     """Simulate `method` under `condition` (a name of `CONDITIONS` or a Condition); return a flat record.
 
-    A run that fails (the plant's Newton iterations diverge, a DRC stall) is a record with
-    ``"error"`` set and NaN metrics, never an exception: a sweep goes on.
+    A run that fails (the plant's Newton iterations diverge, a controller refusing its input) is a
+    record with ``"error"`` set and no metrics, never an exception: a sweep goes on.
     """
-    from drc_cosim.metrics import comparison_metrics
+    from drc_cosim.metrics import DEFAULT_BAND, arrival_time, dynamic_strain
 
-    cond = CONDITIONS[condition] if isinstance(condition, str) else condition
-    record = {"id": point_id(method, cond.name), "condition": cond.name, "method": method,
+    cond = condition_of(condition)
+    record = {"id": point_id(method, cond), "condition": cond.name, "method": method,
               "family": method["family"], "label": label(method), "error": None}
     t0 = time.perf_counter()
     try:
-        reference, feedback, planner = reference_block(method)
+        move = cond.move_law(paper_move())
+        reference, feedback, planner = reference_block(method, move=move)
         plant = plant_block(cond.four_bar_params(), cond.servo_gains())
-        res = run_loop(reference, plant, feedback, stop_time, disturbance=cond.disturbance(),
-                       gauge_transform=cond.gauge_transform(), planner=planner)
-        tables = _static_tables(cond.name) if isinstance(condition, str) else None
-        if tables is None:
-            from drc_fmu.paper.job import static_strain_tables
-
-            tables = static_strain_tables(params=cond.four_bar_params())
-        move = paper_move()
-        run = {"t": res["time"], "q": res["plant.q"], "q_ref": res["DRC.q_ref"], "tau": res["DRC.tau"],
-               "torque": res["plant.motor_torque"],
-               "gauges": {g: (res[f"plant.strain_{g}"], *tables[g]) for g in GAUGES}}
-        (m,) = comparison_metrics([run], q_start=move.q_start, q_end=move.q_end, t_start=move.t_start,
-                                  t_motion=planned_end(method) - move.t_start, window_start=window_start())
-        # peak from the planned start: a pre-move kick (condition initial_vibration) is the same for
-        # every method and is not what the methods are judged on (elsewhere the rest before the
-        # start is static equilibrium, dynamic strain 0, so this changes nothing)
-        from drc_cosim.metrics import dynamic_strain
-
-        moving = res["time"] >= move.t_start
+        res = run_loop(reference, plant, feedback, stop_time, inputs=inputs(cond),
+                       transforms=transforms(cond), planner=planner)
+        t, q = res["time"], res["plant.q"]
+        tables = _static_tables(cond, min(move.q_start, move.q_end), max(move.q_start, move.q_end))
+        arrival = arrival_time(t, q, move.q_end, DEFAULT_BAND)
+        start = window_start(cond)
+        period = first_mode_period()
+        m = {"added_time": arrival - planned_end(move), "arrival": arrival, "arrived": math.isfinite(arrival),
+             "window_start": start, "peak_tau": float(np.max(np.abs(res["DRC.tau"]))),
+             "peak_torque": float(np.max(np.abs(res["plant.motor_torque"]))),
+             "final_error": float(q[-1] - move.q_end)}
+        if "DRC.dq" in res:
+            m["peak_dq"] = float(np.max(np.abs(res["DRC.dq"])))
+        moving = t >= move.t_start
         for g in GAUGES:
-            dyn = dynamic_strain(res[f"plant.strain_{g}"], res["plant.q"], *tables[g])
-            m[f"peak_{g}"] = float(abs(dyn[moving]).max())
-        keep = ["added_time", "arrival", "peak_tau", "peak_torque", "final_error", "settling_time"]
-        for g in GAUGES:
-            keep += [f"peak_{g}", f"residual_common_{g}", f"residual_rms_common_{g}", f"rms_{g}"]
-        record.update({k: float(m[k]) for k in keep})
+            dyn = dynamic_strain(res[f"plant.strain_{g}"], q, *tables[g])
+            m[f"peak_{g}"] = float(np.max(np.abs(dyn[moving])))
+            for k, v in residual_metrics(t, dyn, start, period).items():
+                m[f"residual_{k}_{g}" if k in ("rms", "peak") else f"{k}_{g}"] = v
+        if not all(math.isfinite(v) for k, v in m.items() if k.startswith(("peak_", "residual_"))):
+            raise FloatingPointError("a metric is not finite: the run diverged")
+        record.update({k: (v if isinstance(v, bool) else float(v)) for k, v in m.items()})
     except Exception as e:  # noqa: BLE001 - one diverging point must not stop a sweep; it is recorded
         record["error"] = f"{type(e).__name__}: {e}"
     record["wall"] = time.perf_counter() - t0

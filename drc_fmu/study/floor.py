@@ -1,0 +1,83 @@
+"""The quasi-static peak floor: the dynamic strain an infinitely well damped arm would still see.
+
+A controller can remove vibration, not the bending that the move's own inertia loads cause. With
+every elastic mode critically over-damped the links follow the planned rigid motion q(t)
+quasi-statically: the elastic equations of the ERLS model (`drc_fmu.mechanics.fourbar.FourBar`,
+M_gen x'' = f(x, x') + b torque, x = [u; q]) with u' = u'' = 0 give
+
+    K_ff(q) u = f_u(q, q', u = 0) - M_uq(q) q'',
+
+gravity, the centrifugal and Coriolis loads of q' and the inertial load of q'' on the links; the
+gauge strain of that u minus the static (gravity) strain at q is the quasi-static dynamic strain.
+Its peak over the planned move (:func:`quasi_static_peak`) is the floor of the study's peak metric
+for that law and duration: no reference generator that follows the plan can go below it, and one
+that arrives later can only use a longer plan. :func:`floor_curve` gives it against added time
+(a law of duration T arrives T - 0.6 s after the paper's planned end, servo lag aside), and the
+Pareto figures draw the lowest floor of the study's laws at each added time.
+
+The crank is taken to follow the plan exactly (the servo's few-ms lag is neglected), on the
+nominal plant or the condition's (`params`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import lru_cache
+
+import numpy as np
+
+LAWS = ("trapezoidal", "poly345", "cycloidal")
+SAMPLES = 241
+"""Points per move at which the quasi-static strain is evaluated (every 2.5 ms of a 0.6 s move)."""
+
+
+def quasi_static_strain(law, params=None, samples: int = SAMPLES):
+    """(t [s], quasi-static dynamic strain (samples, 3) [1]) of the gauges (crank, follower, coupler).
+
+    `law` is a `MotionLaw` (positions, speeds and accelerations in its time); `params` a
+    `FourBarParams` (default nominal).
+    """
+    from drc_fmu.mechanics.fourbar import FourBar
+
+    model = FourBar(params=params)
+    e = model.n_elastic
+    t = np.linspace(law.t_start, law.t_end, samples)
+    q, qd, qdd = law.evaluate(t)
+    zero = np.zeros(e)
+    out = np.empty((samples, 3))
+    for i in range(samples):
+        m_gen, f = model.evaluate(q[i], qd[i], zero, zero)
+        _, kt = model.tangent(q[i], 0.0, zero, zero)
+        k_ff = kt[:e, :e]
+        u = np.linalg.solve(k_ff, f[:e] - m_gen[:e, e] * qdd[i])
+        u_static = np.linalg.solve(k_ff, model.evaluate(q[i], 0.0, zero, zero)[1][:e])
+        out[i] = model.strain_rows(q[i]) @ (u - u_static)
+    return t, out
+
+
+@lru_cache(maxsize=None)
+def quasi_static_peak(profile: str, t_motion: float, q_start: float = 0.0, q_end: float = 0.7,
+                      params=None) -> tuple[float, float]:
+    """Peak |quasi-static dynamic strain| (crank, follower) [1] of a law of `profile` over `t_motion` [s]."""
+    from drc_fmu.control.motion import PAPER_MOVE
+
+    law = replace(PAPER_MOVE, profile=profile, t_motion=float(t_motion), q_start=q_start, q_end=q_end)
+    _, eps = quasi_static_strain(law, params)
+    peak = np.max(np.abs(eps), axis=0)
+    return float(peak[0]), float(peak[1])
+
+
+def floor_curve(added, q_start: float = 0.0, q_end: float = 0.7, params=None, t_planned: float = 0.6):
+    """Per added time [s] in `added`: the lowest quasi-static peak (crank, follower) [1] over `LAWS`.
+
+    A move of duration T = `t_planned` + added is the longest plan arriving within that added time.
+    """
+    out = []
+    for a in added:
+        t = t_planned + float(a)
+        if t <= 0:
+            out.append((float("nan"), float("nan")))
+            continue
+        peaks = [quasi_static_peak(p, round(t, 6), q_start, q_end, params) for p in LAWS]
+        out.append((min(p[0] for p in peaks), min(p[1] for p in peaks)))
+    return np.asarray(out)
