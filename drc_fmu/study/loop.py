@@ -1,4 +1,4 @@
-"""One closed-loop run of the study: reference Block + plant Block on `drc_fmu.blocks.interconnect`.
+"""One closed-loop run of the study: reference Block + plant Block on `drc_cosim.blocks.interconnect`.
 
 The coupling is the co-simulation master's (Jacobi, 1 ms communication step) with the paper's
 wiring (`drc_fmu.closed_loop.CONNECTIONS`, the one home: the scenario's connection table), so a
@@ -17,7 +17,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from drc_fmu.blocks import interconnect
+from drc_cosim.blocks import interconnect
 
 from .conditions import CONTROLLER
 
