@@ -1,7 +1,7 @@
 """The comparison study on a handful of runs: its results, its resumption, its Dask path.
 
-The default study (about 2000 runs) is not run here: `drc-cosim compare` runs it. These tests
-run the tiny study (4 methods x 2 conditions) once on a two-worker LocalCluster and check what
+The default study (thousands of runs) is not run here: `drc-cosim compare` runs it. These tests
+run the tiny study (17 runs, two stages) once on a two-worker LocalCluster and check what
 a physicist would expect of its numbers, then that an interrupted results file is resumed
 without re-running what it holds, and that the sweep's plain-Python plant is the plant FMU.
 """
@@ -23,15 +23,20 @@ pytestmark = pytest.mark.fmu   # Dask worker processes, and an FMU in the last t
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
+    from drc_fmu.study.compare import run_study
+
     out = tmp_path_factory.mktemp("study")
-    points = design.points("tiny")
-    records = run_sweep(points, out / "runs.jsonl", workers=2, quiet=True)
-    return out, points, {(r["label"], r["condition"]): r for r in records}
+    result = run_study("tiny", out, workers=2, quiet=True)
+    records = read_records(out / "runs.jsonl")
+    return out, result, {(r["label"], r["condition"]): r for r in records}
 
 
 def test_tiny_study_results_are_physical(tiny):
-    _, points, rec = tiny
-    assert len(rec) == len(points) == 8
+    _, result, rec = tiny
+    s = design.tiny_study()
+    # stage one: 3 open-loop families x 2 durations x 2 conditions + 3 DRC configurations on the selection
+    # set; stage two: the selected configuration and DRC b on the report set
+    assert result["runs"] == len(rec) == 3 * 2 * 2 + 3 + 2
     assert all(r["error"] is None for r in rec.values())
     nominal = {lab: r for (lab, c), r in rec.items() if c == "nominal"}
     inner, slow = nominal["trapezoid T=0.60"], nominal["trapezoid T=0.80"]
@@ -40,54 +45,66 @@ def test_tiny_study_results_are_physical(tiny):
     assert 0.12 < slow["added_time"] - inner["added_time"] < 0.2
     # a slower move and a ZV shaper both lower the peak; the shaper designed on this mode kills the residual
     assert slow["peak_crank"] < 0.7 * inner["peak_crank"]
-    assert nominal["zv T=0.60"]["residual_common_crank"] < 0.3 * inner["residual_common_crank"]
+    assert nominal["zv T=0.60"]["residual_rms_crank"] < 0.3 * inner["residual_rms_crank"]
+    # the residual decays at the first mode's zeta omega (0.06 x 48.8 rad/s at the end posture)
+    assert 2.3 < inner["decay_crank"] < 3.3
     # the open-loop planners never delay: tau = 0; the DRC does
-    assert inner["peak_tau"] == 0.0 and nominal["drc b"]["peak_tau"] > 0.1
-    # EI -20 %: a softer arm bends more under the same move, and the nominal ZV is mistuned
+    assert inner["peak_tau"] == 0.0 and rec[("drc b", "EI_-20")]["peak_tau"] > 0.1
+    # EI -20 %: a softer arm bends more under the same move, the nominal ZV is mistuned, the robust SI is not
     soft = {lab: r for (lab, c), r in rec.items() if c == "EI_-20"}
     assert soft["trapezoid T=0.60"]["peak_crank"] > inner["peak_crank"]
-    assert soft["zv T=0.60"]["residual_common_crank"] > 2 * nominal["zv T=0.60"]["residual_common_crank"]
+    assert soft["zv T=0.60"]["residual_rms_crank"] > 2 * nominal["zv T=0.60"]["residual_rms_crank"]
+    assert soft["si-band T=0.60"]["residual_rms_crank"] < 0.6 * soft["zv T=0.60"]["residual_rms_crank"]
+    # held out: only the selected configuration (and the reference) ran on the report condition
+    drc_report = {lab for (lab, c) in rec if c == "EI_-20" and lab.startswith("drc")}
+    assert drc_report == {result["selected"]["drc"]["label"], "drc b"}
+    assert set(s.selection) == {"nominal"}
 
 
 def test_interrupted_sweep_resumes_only_the_missing_runs(tiny, tmp_path):
-    out, points, rec = tiny
+    out, _, rec = tiny
+    points = design.stage_one(design.tiny_study())
     lines = (out / "runs.jsonl").read_text().splitlines()
+    ids = {point_id(m, c) for m, c in points}
+    first = [line for line in lines if json.loads(line)["id"] in ids]
     partial = tmp_path / "runs.jsonl"
     # three finished runs and a fourth torn mid-write, as a killed sweep leaves the file
-    partial.write_text("\n".join(lines[:3]) + "\n" + lines[3][: len(lines[3]) // 2])
-    kept = {json.loads(line)["id"] for line in lines[:3]}
+    partial.write_text("\n".join(first[:3]) + "\n" + first[3][: len(first[3]) // 2])
+    kept = {json.loads(line)["id"] for line in first[:3]}
     records = run_sweep(points, partial, plain=True, quiet=True)
-    ids = [r["id"] for r in read_records(partial)]
-    assert len(ids) == 3 + 5 and set(ids) == {point_id(m, c) for m, c in points}
-    assert set(ids[:3]) == kept                       # nothing finished was re-run
+    got = [r["id"] for r in read_records(partial)]
+    assert len(got) == len(points) and set(got) == ids
+    assert set(got[:3]) == kept                       # nothing finished was re-run
     # the resumed runs are the same numbers: runs are deterministic
     for r in records:
         assert r["peak_crank"] == rec[(r["label"], r["condition"])]["peak_crank"]
-    # a third call has nothing left to do
-    assert len(run_sweep(points, partial, plain=True, quiet=True)) == 8
-    assert len(read_records(partial)) == 8
+    assert len(run_sweep(points, partial, plain=True, quiet=True)) == len(points)
+    assert len(read_records(partial)) == len(points)
 
 
 def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys):
     from drc_fmu.study import compare
 
-    out, _, _ = tiny
-    args = argparse.Namespace(out=str(out), study="tiny", conditions=None, scheduler=None, workers=1,
+    out, _, rec = tiny
+    args = argparse.Namespace(out=str(out), study="tiny", study_file=None, scheduler=None, workers=1,
                               stop_time=None, quiet=True)
     assert compare.main(args) == 0
     text = capsys.readouterr().out
-    assert "compare: 8 runs (0 failed); this call ran 0" in text
-    # two conditions and one-member families: the verdict must not pass for the goal's
-    assert "PARTIAL study (averaged over EI_-20 only" in text
+    assert f"compare: {len(rec)} runs (0 failed); this call ran 0" in text
+    # one report condition and no noise or pulse conditions: the verdict must not pass for the goal's
+    assert "PARTIAL study (no model_noisy, initial_vibration, disturbance, noise_floor" in text
+    assert "headline (best on the selection set nominal): drc " in text
     goal = (out / "goal.md").read_text()
-    assert "drc b" in goal
-    for name in ("pareto_nominal.png", "pareto_EI_-20.png", "table.csv", "matched.csv"):
+    assert "model: residual RMS crank factor" in goal
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["selection"] == ["nominal"] and summary["report"] == ["EI_-20"]
+    for name in ("pareto_nominal.png", "pareto_EI_-20.png", "table.csv", "conditions.csv", "selection.csv"):
         assert (out / name).stat().st_size > 1000 or name.endswith(".csv")
 
 
 def test_a_failing_point_is_recorded_not_raised():
     r = run_point({"family": "nonsense", "t_motion": 0.6}, "nominal")
-    assert r["error"].startswith("ValueError: method family = 'nonsense'")
+    assert r["error"].startswith("ValueError: method family = 'nonsense' must be one of trapezoid")
     assert "peak_crank" not in r
 
 

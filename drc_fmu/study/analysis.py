@@ -1,19 +1,25 @@
-"""From run records to answers: time matching, Pareto fronts, the goal.
+"""From run records to answers: time matching, held-out selection, the goal's figures, Pareto fronts.
 
-Time matching (docs/comparison.md). A DRC run d under condition c took added time
-Delta = added_time(d, c). The time-matched alternative of open-loop family f is the member
-of f (designed on the nominal model: a planned duration T, shapers on the nominal mode) that
-*under the same condition c* takes the same added time: the metric of f is interpolated
-linearly in added time between the two members of f (ordered by T) that bracket Delta.
-Matching under c, not at nominal, means neither side is credited with time it did not spend.
-A family that cannot be as fast as d (every member slower) is not a candidate for d.
+Time matching (docs/comparison.md). A feedback run d under condition c took added time
+Delta = added_time(d, c). The time-matched alternative of open-loop family f is the member of f
+(designed on the nominal model, or robustly over the declared band: a planned duration T and its
+shaper) that *under the same condition c* takes the same added time: the metric of f is
+interpolated linearly in added time between the two members of f (ordered by T) that bracket
+Delta. Matching under c credits neither side with time it did not spend. A family that cannot be
+as fast as d (every member slower) is not a candidate for d.
 
-The goal's number for a DRC configuration d and a metric m (peak or residual, per gauge):
+Factor of a feedback configuration d on a metric m over a set of conditions C:
 
-    improvement(d, m) = 1 - mean_c m(d, c) / min_f mean_c m_f(Delta(d, c), c),
+    factor(d, m, C) = min_f mean_c m_f(Delta(d, c), c) / mean_c m(d, c),
 
-c over the +-20 % model-error conditions (`conditions.MODEL_ERROR`), f over the open-loop
-families: the best single open-loop family an engineer could pick, averaged like the DRC.
+f over the open-loop families: the best single open-loop family an engineer could pick, averaged
+like d (> 1: d is better). It is computed per metric (the best family for the crank's residual may
+not be the best for the follower's), which favours the alternatives.
+
+Held-out evaluation. Every feedback family's configurations are run on the selection conditions
+(`conditions.SELECTION`) and ONE configuration per family is selected there
+(:func:`select`); only the selected ones are run on the report conditions, and the goal's figures
+(:func:`goal_figures`) come from the report conditions only.
 """
 
 from __future__ import annotations
@@ -23,14 +29,21 @@ from collections import defaultdict
 
 import numpy as np
 
-from .conditions import MODEL_ERROR
 from .methods import FEEDBACK, OPEN_LOOP
-from .runner import ADDED_BUDGET, finite
+from .runner import ADDED_BUDGET, GAUGES, finite
 
-METRICS = ("peak_crank", "peak_follower", "residual_common_crank", "residual_common_follower")
-"""The four numbers the study compares (dynamic strain [1])."""
-SHORT = {"peak_crank": "peak crank", "peak_follower": "peak follower",
-         "residual_common_crank": "residual crank", "residual_common_follower": "residual follower"}
+RESIDUAL = tuple(f"residual_rms_{g}" for g in GAUGES)
+PEAK = tuple(f"peak_{g}" for g in GAUGES)
+METRICS = PEAK + RESIDUAL
+"""The numbers the study compares (dynamic strain [1])."""
+SHORT = {**{f"peak_{g}": f"peak {g}" for g in GAUGES}, **{f"residual_rms_{g}": f"residual RMS {g}" for g in GAUGES}}
+
+PEAK_ALLOWANCE = 1.05
+"""A selected configuration's peak dynamic strain may exceed its alternative's by at most 5 %."""
+DQ_CAP = 5e-4
+"""Largest |dq| [rad] the goal admits (0.5 mrad, half the 1 mrad arrival band)."""
+TAU_CAP = 0.5
+"""Largest delay tau [s] the goal admits."""
 
 
 def usable(r) -> bool:
@@ -38,11 +51,9 @@ def usable(r) -> bool:
     return not r.get("error") and finite(r, "added_time") and r["added_time"] <= ADDED_BUDGET
 
 
-def by_condition(records) -> dict:
-    out = defaultdict(list)
-    for r in records:
-        out[r["condition"]].append(r)
-    return out
+def index(records) -> dict:
+    """{(label, condition): record}."""
+    return {(r["label"], r["condition"]): r for r in records}
 
 
 def family_curve(records, family: str, condition: str):
@@ -52,23 +63,36 @@ def family_curve(records, family: str, condition: str):
     return np.array([r["added_time"] for r in rs]), {m: np.array([r[m] for r in rs]) for m in METRICS}
 
 
-def matched(records_c, family: str, condition: str, added: float) -> dict | None:
-    """Metrics of open-loop `family` interpolated at `added` time [s] under `condition`; None if out of reach."""
-    x, ys = family_curve(records_c, family, condition)
-    if x.size < 2 or added < x.min():
-        return None
-    # first member (in T order) at or beyond `added`, and the one before it
-    beyond = np.flatnonzero(x >= added)
-    if beyond.size == 0:
-        return None
-    i = int(beyond[0])
-    if i == 0:
-        return {m: float(ys[m][0]) for m in METRICS} | {"T": None}
-    x0, x1 = x[i - 1], x[i]
-    w = 0.0 if x1 == x0 else (added - x0) / (x1 - x0)
-    if not 0.0 <= w <= 1.0:   # non-monotone added time between the two members: take the later one
-        w = 1.0
-    return {m: float((1 - w) * ys[m][i - 1] + w * ys[m][i]) for m in METRICS}
+class Curves:
+    """Open-loop family curves, computed once per (family, condition)."""
+
+    def __init__(self, records):
+        self.records = [r for r in records if r["family"] in OPEN_LOOP]
+        self._cache = {}
+        self.families = tuple(sorted({r["family"] for r in self.records}, key=OPEN_LOOP.index))
+
+    def curve(self, family, condition):
+        key = (family, condition)
+        if key not in self._cache:
+            self._cache[key] = family_curve(self.records, family, condition)
+        return self._cache[key]
+
+    def matched(self, family: str, condition: str, added: float) -> dict | None:
+        """Metrics of `family` interpolated at `added` time [s] under `condition`; None if out of reach."""
+        x, ys = self.curve(family, condition)
+        if x.size < 2 or added < x.min():
+            return None
+        beyond = np.flatnonzero(x >= added)
+        if beyond.size == 0:
+            return None
+        i = int(beyond[0])
+        if i == 0:
+            return {m: float(ys[m][0]) for m in METRICS}
+        x0, x1 = x[i - 1], x[i]
+        w = 0.0 if x1 == x0 else (added - x0) / (x1 - x0)
+        if not 0.0 <= w <= 1.0:   # non-monotone added time between the two members: take the later one
+            w = 1.0
+        return {m: float((1 - w) * ys[m][i - 1] + w * ys[m][i]) for m in METRICS}
 
 
 def pareto(points) -> list[tuple[float, float]]:
@@ -81,84 +105,172 @@ def pareto(points) -> list[tuple[float, float]]:
     return front
 
 
-def goal_table(records, conditions=MODEL_ERROR) -> list[dict]:
-    """Per DRC configuration: mean metrics over `conditions`, the best time-matched open-loop
-    family per metric and the improvement (module docstring). Configurations that fail or exceed
-    the budget in any of the conditions are left out."""
-    by_method = defaultdict(dict)
+def compare_on(per_c: dict, conditions, curves: Curves) -> dict | None:
+    """A configuration's means over `conditions` against the best time-matched family per metric.
+
+    `per_c` maps condition -> record. None when a record is missing or unusable under a condition.
+    Returns ``{m: mean, f"alt_{m}": best family's mean, f"best_{m}": its name, f"factor_{m}": alt / mean,
+    "added_time": mean, "peak_tau": max, "peak_dq": max}``.
+    """
+    if not all(c in per_c and usable(per_c[c]) for c in conditions):
+        return None
+    rs = [per_c[c] for c in conditions]
+    row = {"added_time": float(np.mean([r["added_time"] for r in rs])),
+           "peak_tau": float(max(r["peak_tau"] for r in rs)),
+           "peak_dq": float(max(r.get("peak_dq", 0.0) for r in rs))}
+    alternatives = {}
+    for f in curves.families:
+        ms = [curves.matched(f, c, per_c[c]["added_time"]) for c in conditions]
+        if all(m is not None for m in ms):
+            alternatives[f] = {k: float(np.mean([m[k] for m in ms])) for k in METRICS}
+    for k in METRICS:
+        mine = float(np.mean([r[k] for r in rs]))
+        row[k] = mine
+        if alternatives:
+            f, alt = min(((f, a[k]) for f, a in alternatives.items()), key=lambda s: s[1])
+            row[f"best_{k}"], row[f"alt_{k}"] = f, alt
+            row[f"factor_{k}"] = alt / mine if mine > 0 else math.inf
+        else:
+            row[f"best_{k}"], row[f"alt_{k}"], row[f"factor_{k}"] = "", float("nan"), float("nan")
+    # the peak against the alternative that wins the residual (the one a reader compares with)
+    f_res = row.get(f"best_{RESIDUAL[0]}")
+    if f_res in alternatives:
+        row["peak_ratio"] = max(row[p] / alternatives[f_res][p] for p in PEAK)
+    else:
+        row["peak_ratio"] = float("nan")
+    return row
+
+
+def worse_residual_factor(row) -> float:
+    """The smaller of the gauges' residual factors (a method must win on both gauges)."""
+    return min(row.get(f"factor_{k}", float("nan")) for k in RESIDUAL)
+
+
+def feasible(row) -> bool:
+    """Within the goal's limits: peak <= `PEAK_ALLOWANCE` x the alternative's, |dq| and tau capped."""
+    return (math.isfinite(row.get("peak_ratio", float("nan"))) and row["peak_ratio"] <= PEAK_ALLOWANCE
+            and row["peak_dq"] <= DQ_CAP and row["peak_tau"] <= TAU_CAP)
+
+
+def by_configuration(records) -> dict:
+    """{label: {condition: record}} of the feedback records."""
+    out = defaultdict(dict)
     for r in records:
-        if r["family"] in FEEDBACK and r["condition"] in conditions:
-            by_method[r["label"]][r["condition"]] = r
-    rows = []
-    for lab, per_c in sorted(by_method.items()):
-        if set(per_c) != set(conditions) or not all(usable(r) for r in per_c.values()):
-            continue
-        row = {"method": lab, "family": next(iter(per_c.values()))["family"],
-               "added_time": float(np.mean([per_c[c]["added_time"] for c in conditions])),
-               "peak_tau": float(max(per_c[c]["peak_tau"] for c in conditions))}
-        alternatives = {}
-        for f in OPEN_LOOP:
-            ms = [matched(records, f, c, per_c[c]["added_time"]) for c in conditions]
-            if all(m is not None for m in ms):
-                alternatives[f] = {k: float(np.mean([m[k] for m in ms])) for k in METRICS}
-        for k in METRICS:
-            drc = float(np.mean([per_c[c][k] for c in conditions]))
-            row[k] = drc
-            if alternatives:
-                f, alt = min(((f, a[k]) for f, a in alternatives.items()), key=lambda s: s[1])
-                row[f"best_{k}"] = f
-                row[f"alt_{k}"] = alt
-                row[f"improvement_{k}"] = 1.0 - drc / alt if alt > 0 else float("nan")
-            else:
-                row[f"best_{k}"], row[f"alt_{k}"], row[f"improvement_{k}"] = "", float("nan"), float("nan")
-        rows.append(row)
-    return rows
-
-
-PAIRS = {"peak": ("peak_crank", "peak_follower"),
-         "residual": ("residual_common_crank", "residual_common_follower")}
-"""The goal counts a metric as beaten only on BOTH gauges: a DRC that halves the follower's
-0.1 µε residual while doubling the crank's 2 µε one has not reduced the vibration."""
-
-
-def both_gauges(row, kind: str) -> float:
-    """The smaller of the two gauges' improvements for `kind` ("peak" or "residual")."""
-    return min(row[f"improvement_{k}"] for k in PAIRS[kind])
-
-
-def best_configurations(rows) -> dict:
-    """For "peak" and "residual": the goal-table row whose worse gauge improves the most."""
-    out = {}
-    for kind, keys in PAIRS.items():
-        cands = [r for r in rows if all(finite(r, f"improvement_{k}") for k in keys)]
-        if cands:
-            out[kind] = max(cands, key=lambda r: both_gauges(r, kind))
+        if r["family"] in FEEDBACK:
+            out[r["label"]][r["condition"]] = r
     return out
 
 
-def condition_table(records, methods_of_interest) -> list[dict]:
-    """Rows (condition, method label, metrics) for the methods named in `methods_of_interest`."""
-    rows = []
-    for r in records:
-        if r["label"] in methods_of_interest and not r.get("error"):
-            rows.append({"condition": r["condition"], "method": r["label"], "added_time": r["added_time"],
-                         "peak_tau": r["peak_tau"], **{k: r[k] for k in METRICS}})
-    order = {m: i for i, m in enumerate(methods_of_interest)}
-    return sorted(rows, key=lambda r: (r["condition"], order[r["method"]]))
+def select(records, selection, curves: Curves | None = None) -> dict:
+    """Per feedback family, the configuration picked on the `selection` conditions only.
 
-
-def matched_at_conditions(records, method_label: str, conditions) -> list[dict]:
-    """For one DRC configuration: per condition its metrics and every family's time-matched ones."""
-    rows = []
-    for c in conditions:
-        d = next((r for r in records if r["label"] == method_label and r["condition"] == c), None)
-        if d is None or not usable(d):
+    The rule: among configurations usable under every selection condition, the feasible ones
+    (:func:`feasible`) first, then the largest worse-gauge residual factor; ties broken by label.
+    Returns ``{family: {"label", "method", "row", "feasible", "candidates"}}``.
+    """
+    curves = Curves(records) if curves is None else curves
+    per_family = defaultdict(list)
+    for lab, per_c in by_configuration(records).items():
+        row = compare_on(per_c, selection, curves)
+        if row is None:
             continue
-        row = {"condition": c, "method": method_label, "added_time": d["added_time"],
-               **{k: d[k] for k in METRICS}}
-        for f in OPEN_LOOP:
-            m = matched(records, f, c, d["added_time"])
-            for k in METRICS:
-                row[f"{f}:{k}"] = m[k] if m else float("nan")
-        rows.append(row)
+        any_r = next(iter(per_c.values()))
+        per_family[any_r["family"]].append((lab, any_r["method"], row))
+    out = {}
+    for fam, cands in per_family.items():
+        lab, method, row = max(cands, key=lambda c: (feasible(c[2]), _finite_or(worse_residual_factor(c[2])),
+                                                    c[0]))
+        out[fam] = {"label": lab, "method": method, "row": row, "feasible": feasible(row),
+                    "candidates": len(cands)}
+    return out
+
+
+def _finite_or(x, default=-math.inf):
+    return x if isinstance(x, float) and math.isfinite(x) else default
+
+
+GOAL = {"model": 3.0, "model_noisy": 2.0, "initial_vibration": 10.0, "disturbance": 2.0,
+        "follower_allowance": 1.2, "noise_floor": 0.15e-6}
+"""The goal's thresholds: residual factors on both gauges (model errors, with noise), crank factors
+(initial vibration, after a pulse) with the follower no more than 20 % worse, the crank residual RMS
+[1] on the nominal plant with 2 µε gauge noise."""
+
+
+def goal_figures(records, label: str, groups: dict, curves: Curves | None = None) -> dict:
+    """Every figure of the goal for one configuration, on the report conditions.
+
+    `groups` names the condition sets: ``model``, ``model_noisy`` (tuples of conditions),
+    ``initial_vibration``, ``disturbance``, ``noise_floor`` (one condition each) and ``all`` (every
+    condition the configuration must run under without a stall, within the |dq| and tau caps).
+    Returns ``{group: row or value, "checks": {name: (value, threshold, passed)}}``.
+    """
+    curves = Curves(records) if curves is None else curves
+    per_c = by_configuration(records).get(label, {})
+    out, checks = {}, {}
+    for key in ("model", "model_noisy"):
+        conds = groups.get(key)
+        row = compare_on(per_c, conds, curves) if conds else None
+        out[key] = row
+        if row is not None:
+            for k in RESIDUAL:
+                checks[f"{key}: {SHORT[k]} factor"] = (row[f"factor_{k}"], GOAL[key], row[f"factor_{k}"] >= GOAL[key])
+            if key == "model":
+                checks["model: peak / alternative's"] = (row["peak_ratio"], PEAK_ALLOWANCE,
+                                                         row["peak_ratio"] <= PEAK_ALLOWANCE)
+    for key in ("initial_vibration", "disturbance"):
+        c = groups.get(key)
+        row = compare_on(per_c, (c,), curves) if c else None
+        out[key] = row
+        if row is not None:
+            crank, follower = RESIDUAL[0], RESIDUAL[1]
+            checks[f"{key}: crank factor"] = (row[f"factor_{crank}"], GOAL[key], row[f"factor_{crank}"] >= GOAL[key])
+            checks[f"{key}: follower factor"] = (row[f"factor_{follower}"], 1.0 / GOAL["follower_allowance"],
+                                                 row[f"factor_{follower}"] >= 1.0 / GOAL["follower_allowance"])
+    c = groups.get("noise_floor")
+    if c and c in per_c and usable(per_c[c]):
+        v = per_c[c][RESIDUAL[0]]
+        out["noise_floor"] = v
+        checks["noise floor: crank residual RMS [1]"] = (v, GOAL["noise_floor"], v <= GOAL["noise_floor"])
+    conds = groups.get("all", ())
+    rs = [per_c.get(c) for c in conds]
+    ran = [r for r in rs if r is not None]
+    missing = len(rs) - len(ran)
+    bad = [r["condition"] for r in ran if r.get("error") or not r.get("arrived", True)]
+    dq = max((r.get("peak_dq", 0.0) for r in ran if not r.get("error")), default=float("nan"))
+    tau = max((r["peak_tau"] for r in ran if not r.get("error")), default=float("nan"))
+    checks["every condition: runs that failed or stalled"] = (len(bad) + missing, 0, not bad and not missing)
+    checks["every condition: largest dq magnitude [rad]"] = (dq, DQ_CAP, dq <= DQ_CAP)
+    checks["every condition: peak tau [s]"] = (tau, TAU_CAP, tau <= TAU_CAP)
+    out["failed"] = bad
+    out["checks"] = checks
+    return out
+
+
+def condition_rows(records, labels, conditions, curves: Curves | None = None) -> list[dict]:
+    """Per configuration and condition: its metrics and the best time-matched family's (with factors)."""
+    curves = Curves(records) if curves is None else curves
+    configs = by_configuration(records)
+    rows = []
+    for lab in labels:
+        for c in conditions:
+            r = configs.get(lab, {}).get(c)
+            if r is None:
+                continue
+            row = {"condition": c, "method": lab, "error": r.get("error") or ("" if usable(r) else "late")}
+            cmp = compare_on({c: r}, (c,), curves) if usable(r) else None
+            if cmp:
+                row.update(cmp)
+                for g in GAUGES:
+                    row[f"decay_{g}"] = r.get(f"decay_{g}", float("nan"))
+            rows.append(row)
     return rows
+
+
+def reference_rows(records, labels) -> list[dict]:
+    """Rows (condition, method label, metrics) for the methods named in `labels`, in that order."""
+    keep = [r for r in records if r["label"] in labels and not r.get("error")]
+    order = {m: i for i, m in enumerate(labels)}
+    rows = [{"condition": r["condition"], "method": r["label"], "added_time": r["added_time"],
+             "peak_tau": r["peak_tau"], **{k: r[k] for k in METRICS},
+             **{f"decay_{g}": r.get(f"decay_{g}", float("nan")) for g in GAUGES}} for r in keep]
+    return sorted(rows, key=lambda r: (r["condition"], order[r["method"]]))

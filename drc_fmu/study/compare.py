@@ -1,46 +1,49 @@
-"""``drc-cosim compare``: DRC against the time-matched open-loop alternatives, under model error.
+"""``drc-cosim compare``: feedback methods against the time-matched open-loop alternatives, held out.
 
-Runs the study's sweep (`drc_fmu.study.design`: every point a Dask task, resumable from
-``<out>/runs.jsonl``), then writes into ``<out>``:
+:func:`run_study` runs a study (`drc_fmu.study.design`: the default, the tiny one for CI, or a
+user's study file, `drc_fmu.study.userfile`) in two stages, every run a Dask task, resumable from
+``<out>/runs.jsonl``: (1) open-loop members under every condition and feedback configurations
+under the selection conditions; one configuration per feedback family is selected there
+(`drc_fmu.study.analysis.select`); (2) the selected configurations and the reference ones (the
+paper's presets) under the report conditions. It writes into ``<out>``:
 
-- ``pareto_<condition>.png``: peak and residual dynamic strain vs added time, one front per
-  method family, per condition;
-- ``robustness.png``: the metrics vs payload at C and vs EI error, one line per method;
-- ``goal.csv`` / ``goal.md``: per DRC configuration the mean over the +-20 % model-error
-  conditions and the improvement over the best time-matched open-loop family (the goal);
-- ``matched.csv`` / ``matched.md``: the best DRC configurations and every family's
-  time-matched value, condition by condition;
-- ``table.csv`` / ``table.md``: the reference methods under every condition.
+- ``selection.csv/.md``: per family the selected configuration and its selection-set figures;
+- ``goal.csv/.md``: the goal's figures of every selected configuration on the report conditions,
+  each check with its threshold; ``summary.json``: the same as data (the docs quote it);
+- ``conditions.csv/.md``: the selected configurations and the best time-matched open-loop family,
+  condition by condition (RMS residual, peak, decay rate);
+- ``table.csv/.md``: the reference methods under every condition;
+- ``pareto_<condition>.png``: peak and RMS residual vs added time, one front per family, with the
+  quasi-static peak floor (`drc_fmu.study.floor`); ``robustness.png``.
 
-It prints the number of runs, the runs per second and the verdict on the goal (>= 25 %).
-docs/comparison.md explains every choice and gives the default study's numbers.
+The headline configuration is the selected one whose family scores best on the selection set
+(never on the report set). docs/comparison.md explains every choice and gives the default study's
+numbers.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import sys
 import time
 from pathlib import Path
 
 from . import analysis, design, figures
-from .analysis import METRICS, SHORT
-from .conditions import CONDITIONS, MODEL_ERROR
+from .analysis import METRICS, RESIDUAL, SHORT
 from .methods import label
-from .sweep import run_sweep
+from .sweep import read_records, run_sweep
 
-GOAL = 0.25
 REFERENCE_METHODS = ("trapezoid T=0.60", "trapezoid T=0.72", "cycloidal T=0.64", "zv T=0.60", "zvd T=0.60",
-                     "ei T=0.60", "drc a", "drc b", "drc c", "drc tuned")
-ROBUSTNESS_METHODS = ("trapezoid T=0.60", "trapezoid T=0.72", "zv T=0.60", "zvd T=0.60", "ei T=0.60",
-                      "cycloidal T=0.64", "drc b", "drc tuned", "drc-poly345 g=0.72 psi=0.0045 I=1",
-                      "drc-cycloidal g=0.36 psi=0.0045 I=0.15")
+                     "ei T=0.60", "si-band T=0.60", "cycloidal+si-band T=0.60", "drc a", "drc b", "drc c", "drc tuned")
 
 
 def _fmt(v, scale=1.0, digits=3):
     if isinstance(v, str):
         return v
+    if isinstance(v, bool):
+        return "yes" if v else "no"
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "n/a"
     return f"{v * scale:.{digits}g}"
@@ -62,107 +65,178 @@ def write_table(rows: list[dict], columns: list[tuple], path: Path, title: str) 
     return md
 
 
-def goal_columns():
-    cols = [("method", "DRC configuration", 1), ("added_time", "added time, mean [s]", 1),
-            ("peak_tau", "peak tau, max [s]", 1)]
+def _compare_columns():
+    cols = [("added_time", "added time, mean [s]", 1), ("peak_tau", "peak tau [s]", 1),
+            ("peak_dq", "peak dq [mrad]", 1e3)]
     for k in METRICS:
         cols += [(k, f"{SHORT[k]} [µε]", 1e6), (f"best_{k}", "best alternative", 1),
-                 (f"alt_{k}", "its value [µε]", 1e6), (f"improvement_{k}", "improvement [%]", 100)]
-    return cols
+                 (f"alt_{k}", "its value [µε]", 1e6), (f"factor_{k}", "factor [x]", 1)]
+    return cols + [("peak_ratio", "peak / alternative's", 1)]
 
 
-def analyse(records, out: Path, conditions) -> dict:
-    """Write every table and figure; return the headline numbers."""
+def headline(selected: dict) -> str | None:
+    """The family whose selected configuration scores best ON THE SELECTION SET (feasible first)."""
+    if not selected:
+        return None
+    return max(selected, key=lambda f: (selected[f]["feasible"],
+                                        analysis._finite_or(analysis.worse_residual_factor(selected[f]["row"])), f))
+
+
+def analyse(records, s: design.Study, out: Path, selected: dict | None = None) -> dict:
+    """Write every table and figure of study `s` from `records`; return the headline numbers."""
     out.mkdir(parents=True, exist_ok=True)
-    model = [c for c in MODEL_ERROR if c in conditions]
-    goal_rows = analysis.goal_table(records, model) if model else []
-    goal_rows.sort(key=lambda r: -max(analysis.both_gauges(r, kind) for kind in analysis.PAIRS))
-    write_table(goal_rows, goal_columns(), out / "goal",
-                f"DRC vs the best time-matched open-loop family, mean over {', '.join(model)}")
-    best = analysis.best_configurations(goal_rows)
-    labels = []
-    for k, r in best.items():
-        if r["method"] not in labels:
-            labels.append(r["method"])
-    if "drc tuned" not in labels:
-        labels.append("drc tuned")
-    matched_rows = []
-    for lab in labels:
-        matched_rows += analysis.matched_at_conditions(records, lab, conditions)
-    mcols = [("condition", "condition", 1), ("method", "DRC", 1), ("added_time", "added [s]", 1)]
-    for k in ("peak_crank", "residual_common_crank"):
-        mcols += [(k, f"DRC {SHORT[k]} [µε]", 1e6)]
-        mcols += [(f"{f}:{k}", f"{f} [µε]", 1e6) for f in ("trapezoid", "poly345", "cycloidal", "zv", "zvd", "ei")]
-    write_table(matched_rows, mcols, out / "matched", "Best DRC configurations and the time-matched open-loop "
-                "families, condition by condition (crank gauge)")
-    table_rows = analysis.condition_table(records, [m for m in REFERENCE_METHODS])
+    records = design.resolve(records, s)
+    curves = analysis.Curves(records)
+    if selected is None:
+        selected = analysis.select([r for r in records if r["condition"] in s.selection], s.selection, curves)
+    sel_rows = [{"family": f, "method": v["label"], "feasible": v["feasible"], "candidates": v["candidates"],
+                 **v["row"]} for f, v in sorted(selected.items())]
+    write_table(sel_rows, [("family", "family", 1), ("method", "selected configuration", 1),
+                           ("candidates", "candidates", 1), ("feasible", "within limits", 1)] + _compare_columns(),
+                out / "selection", f"Selection (on {', '.join(s.selection)} only): one configuration per family")
+    goals, goal_rows = {}, []
+    for f, v in sorted(selected.items()):
+        g = analysis.goal_figures(records, v["label"], s.groups, curves)
+        goals[f] = g
+        for name, (value, threshold, passed) in g["checks"].items():
+            goal_rows.append({"family": f, "method": v["label"], "check": name, "value": value,
+                              "threshold": threshold, "passed": passed})
+    write_table(goal_rows, [("family", "family", 1), ("method", "configuration", 1), ("check", "check", 1),
+                            ("value", "value", 1), ("threshold", "threshold", 1), ("passed", "passed", 1)],
+                out / "goal", f"The goal on the report conditions ({', '.join(s.report)}); "
+                              "factors = best time-matched open-loop family / method")
+    labels = [v["label"] for v in selected.values()] + [label(m) for m in s.references]
+    cond_rows = analysis.condition_rows(records, labels, s.all_conditions, curves)
+    ccols = [("condition", "condition", 1), ("method", "method", 1), ("added_time", "added [s]", 1)]
+    for k in RESIDUAL + analysis.PEAK:
+        ccols += [(k, f"{SHORT[k]} [µε]", 1e6), (f"best_{k}", "best alternative", 1),
+                  (f"alt_{k}", "its value [µε]", 1e6), (f"factor_{k}", "factor", 1)]
+    ccols += [(f"decay_{g}", f"decay {g} [1/s]", 1) for g in analysis.GAUGES]
+    write_table(cond_rows, ccols, out / "conditions", "Selected and reference configurations against the best "
+                "time-matched open-loop family, condition by condition")
+    table_rows = analysis.reference_rows(records, list(REFERENCE_METHODS))
     tcols = [("condition", "condition", 1), ("method", "method", 1), ("added_time", "added time [s]", 1),
              ("peak_tau", "peak tau [s]", 1)] + [(k, f"{SHORT[k]} [µε]", 1e6) for k in METRICS]
     write_table(table_rows, tcols, out / "table", "Reference methods under every condition")
-    pngs = [figures.pareto_figure(records, c, out) for c in conditions]
-    if all(c in conditions for c in ("nominal", "payload_20", "EI_-20", "EI_+20")):
-        pngs.append(figures.robustness_figure(records, list(ROBUSTNESS_METHODS), out))
-    return {"best": best, "goal_rows": goal_rows, "figures": pngs, "model": model}
+    pngs = [figures.pareto_figure(records, c, out, highlight=labels) for c in s.all_conditions]
+    curves_needed = ("nominal", "payload_20", "EI_-20", "EI_+20")
+    if all(c in s.conditions for c in curves_needed):
+        pngs.append(figures.robustness_figure(records, list(REFERENCE_METHODS[:8]) + labels, out))
+    head = headline(selected)
+    summary = {"study": s.name, "selection": list(s.selection), "report": list(s.report),
+               "headline": head, "selected": {f: {"label": v["label"], "method": v["method"],
+                                                  "feasible": v["feasible"], "selection": v["row"]}
+                                              for f, v in selected.items()},
+               "goal": {f: {"checks": {k: list(c) for k, c in g["checks"].items()},
+                            **{key: g.get(key) for key in ("model", "model_noisy", "initial_vibration",
+                                                           "disturbance", "noise_floor")}}
+                        for f, g in goals.items()}}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_plain) + "\n", encoding="utf-8")
+    return {"selected": selected, "goals": goals, "headline": head, "figures": pngs, "summary": summary}
 
 
-def verdict(best: dict, model=MODEL_ERROR) -> str:
-    """The goal in a few lines: reached or not, with the best configuration per metric.
+def _plain(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return str(x)
 
-    A study without all of `MODEL_ERROR` (the tiny one, a ``--conditions`` subset) says so first:
-    its numbers are not the goal's.
+
+def verdict(result: dict, s: design.Study) -> str:
+    """The goal in a few lines for the headline configuration (every check, passed or not)."""
+    head = result["headline"]
+    if head is None:
+        return "goal: no feedback configuration ran under every selection condition within the budget"
+    sel = result["selected"][head]
+    g = result["goals"][head]
+    lines = [f"headline (best on the selection set {', '.join(s.selection)}): {sel['label']}"]
+    passed = all(p for _, _, p in g["checks"].values()) and bool(g["checks"])
+    for name, (value, threshold, ok) in g["checks"].items():
+        lines.append(f"  [{'pass' if ok else 'FAIL'}] {name}: {_fmt(value, 1, 3)} (goal {_fmt(threshold, 1, 3)})")
+    missing = [k for k in ("model", "model_noisy", "initial_vibration", "disturbance", "noise_floor")
+               if k not in s.groups]
+    tail = "goal REACHED on the report conditions" if passed and not missing else "goal NOT reached"
+    if missing:
+        tail = f"PARTIAL study (no {', '.join(missing)} conditions): not the goal's figures"
+    return "\n".join([tail + ":"] + lines)
+
+
+def run_study(study: str | design.Study = "default", out: Path | str = Path("out/study"), *,
+              study_file: Path | str | None = None, scheduler: str | None = None, workers: int | None = None,
+              stop_time: float | None = None, quiet: bool = False, plain: bool = False) -> dict:
+    """Run a study in its two stages and write its tables and figures (module docstring).
+
+    Parameters
+    ----------
+    study : str or Study
+        "default", "tiny", or a `Study`.
+    out : path
+        Output folder; ``runs.jsonl`` there is resumed.
+    study_file : path, optional
+        A user's study file (TOML, `drc_fmu.study.userfile`); replaces `study`.
+    scheduler, workers, plain
+        Dask: an existing scheduler's address, LocalCluster workers (default: cores), or no Dask.
+    stop_time : float, optional
+        Run length [s] (default the study's).
+
+    Returns
+    -------
+    dict
+        ``runs`` (how many points), ``ran`` (run by this call), ``failed``, ``wall`` [s], ``verdict``
+        and the `analyse` result.
     """
-    if not best:
-        return "goal: no DRC configuration ran under every model-error condition within the budget"
-    lines, reached = [], False
-    for kind, r in best.items():
-        worse = analysis.both_gauges(r, kind)
-        reached |= worse >= GOAL
-        parts = ", ".join(f"{g} {100 * r[f'improvement_{k}']:+.1f} % vs {r[f'best_{k}']}"
-                          for g, k in zip(("crank", "follower"), analysis.PAIRS[kind]))
-        lines.append(f"  {kind}: best {r['method']} at {r['added_time']:.3f} s added: {parts}")
-    head = ("goal REACHED" if reached else "goal NOT reached") + \
-        f" (>= {100 * GOAL:.0f} % better on both gauges than the best time-matched open-loop family, " \
-        "mean over the model-error conditions):"
-    if tuple(model) != tuple(MODEL_ERROR):
-        head = (f"PARTIAL study (averaged over {', '.join(model) or 'nothing'} only, not the goal's "
-                f"{', '.join(MODEL_ERROR)}): " + head)
-    return "\n".join([head, *lines])
+    if study_file is not None:
+        from .userfile import load
+
+        s = load(study_file)
+    else:
+        s = study if isinstance(study, design.Study) else design.study(study)
+    out = Path(out)
+    results = out / "runs.jsonl"
+    stop = s.stop_time if stop_time is None else float(stop_time)
+    before = len(read_records(results))
+    t0 = time.perf_counter()
+    kw = dict(scheduler=scheduler, workers=workers, stop_time=stop, quiet=quiet, plain=plain)
+    one = design.stage_one(s)
+    records = run_sweep(one, results, **kw)
+    curves = analysis.Curves(design.resolve(records, s))
+    selected = analysis.select([r for r in design.resolve(records, s) if r["condition"] in s.selection],
+                               s.selection, curves)
+    two = design.stage_two(s, selected)
+    records = records + run_sweep(two, results, **kw)
+    wall = time.perf_counter() - t0
+    ran = len(read_records(results)) - before
+    for r in records:   # labels from the method itself, so an old results file reads the same
+        r["label"] = label(r["method"])
+    unique = {r["id"]: r for r in records}
+    records = list(unique.values())
+    result = analyse(records, s, out, selected)
+    failed = [r for r in records if r.get("error")]
+    return {"runs": len(unique), "ran": ran, "failed": failed, "wall": wall, "verdict": verdict(result, s),
+            "study": s, **result}
 
 
 def main(args) -> int:
+    res = run_study(args.study, args.out, study_file=getattr(args, "study_file", None), scheduler=args.scheduler,
+                    workers=args.workers, stop_time=args.stop_time, quiet=args.quiet)
+    ran, wall = res["ran"], res["wall"]
+    print(f"compare: {res['runs']} runs ({len(res['failed'])} failed); this call ran {ran} in {wall:.1f} s"
+          + (f" = {ran / wall:.2f} runs/s" if ran else f" (all were in {Path(args.out) / 'runs.jsonl'})"))
+    print(res["verdict"])
     out = Path(args.out)
-    conditions = tuple(args.conditions.split(",")) if args.conditions else design.STUDIES[args.study][1]
-    pts = design.points(args.study, conditions)
-    from .sweep import read_records
-
-    before = len(read_records(out / "runs.jsonl"))
-    t0 = time.perf_counter()
-    records = run_sweep(pts, out / "runs.jsonl", scheduler=args.scheduler, workers=args.workers,
-                        stop_time=args.stop_time, quiet=args.quiet)
-    wall = time.perf_counter() - t0
-    ran = len(read_records(out / "runs.jsonl")) - before
-    for r in records:   # labels from the method itself, so an old results file reads the same
-        r["label"] = label(r["method"])
-    records = design.resolve(records, conditions)
-    failed = [r for r in records if r.get("error")]
-    result = analyse(records, out, conditions)
-    print(f"compare: {len(pts)} runs ({len(failed)} failed); this call ran {ran} in {wall:.1f} s"
-          + (f" = {ran / wall:.2f} runs/s" if ran else f" (all were in {out / 'runs.jsonl'})"))
-    print(verdict(result["best"], result["model"]))
-    print(f"tables: {out / 'goal.md'}, {out / 'matched.md'}, {out / 'table.md'}; {len(result['figures'])} figures")
-    for r in failed[:5]:
+    print(f"tables: {out / 'goal.md'}, {out / 'selection.md'}, {out / 'conditions.md'}, {out / 'table.md'}; "
+          f"{len(res['figures'])} figures")
+    for r in res["failed"][:5]:
         print(f"  failed: {r['label']} under {r['condition']}: {r['error']}", file=sys.stderr)
     return 0
 
 
 def add_command(subparsers) -> None:
     """``drc-cosim compare``: the comparison study (docs/comparison.md)."""
-    p = subparsers.add_parser("compare", help="DRC vs time-matched open-loop alternatives under model error",
+    p = subparsers.add_parser("compare", help="feedback methods vs time-matched open-loop alternatives, held out",
                               description=__doc__.splitlines()[0])
     p.add_argument("-o", "--out", default="out/study", help="output folder (runs.jsonl there is resumed)")
-    p.add_argument("--study", choices=sorted(design.STUDIES), default="default", help="which sweep")
-    p.add_argument("--conditions", default=None,
-                   help=f"comma-separated subset of: {', '.join(CONDITIONS)}")
+    p.add_argument("--study", choices=sorted(design.STUDIES), default="default", help="which built-in study")
+    p.add_argument("--study-file", default=None, help="a study file (TOML: conditions, methods, sets) instead")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://host:8786)")
     p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: cores)")
     p.add_argument("--stop-time", type=float, default=None, help="run length [s] (default 3.0)")

@@ -1,112 +1,192 @@
-"""What the study runs: the methods x conditions of the default study (and of a tiny one for CI).
+"""What the study runs: methods x conditions, in two stages (selection, then report).
 
-Open-loop families are swept over the planned duration T (`T_GRID`): that is how they trade
-time for vibration. DRC families are swept over their gains (`DRC_GRID`; on the smooth laws
-`SMOOTH_DRC_GRID`; on a ZV/ZVD-shaped plan, the DRC in planner-input mode, `SHAPED_DRC_GRID`),
-plus the paper's presets, the tuned preset and the tuned DRC on stretched moves. Conditions whose only change
-is in the gauges (bias, noise) leave the open-loop runs identical to the nominal ones, so
-those are not re-run: :func:`resolve` maps them to the nominal records.
+A :class:`Study` is plain data: the open-loop families and their planned durations (`T_GRID`),
+the feedback configurations (grids per family, presets), the selection and report conditions.
+Stage 1 runs every open-loop member under every plant condition and every feedback configuration
+under the selection conditions; `drc_fmu.study.analysis.select` picks one configuration per
+feedback family there; stage 2 runs the picked ones (and the named reference configurations, the
+paper's presets) under the report conditions. The goal's figures come from stage 2 only.
+
+Conditions that change only what the controller measures (gauge bias, noise) leave an open-loop
+run identical to its plant condition's run, so those are not re-run: :func:`resolve` copies them.
 """
 
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .conditions import CONDITIONS, MODEL_ERROR
-from .methods import FEEDBACK, OPEN_LOOP, SHAPED_DRC, paper_move
+from .conditions import CONDITIONS, MODEL_ERROR, MODEL_ERROR_NOISY, REPORT, SELECTION, Condition
+from .methods import FAMILIES, OPEN_LOOP, paper_move, with_shaper
 
-T_GRID = tuple(float(x) for x in np.round(np.arange(0.48, 1.2401, 0.04), 2))
+T_GRID = tuple(float(x) for x in np.round(np.arange(0.48, 1.0001, 0.04), 2))
 """Planned durations of the open-loop sweeps [s] (the paper's 0.6 s included)."""
-DRC_GRID = {"gain_scale": (0.24, 0.48, 0.72, 0.96, 1.2, 1.5), "psi": (1e-4, 1e-3, 4.5e-3)}
-SMOOTH_DRC_GRID = {"gain_scale": (0.48, 0.96, 1.2, 1.5), "psi": (1e-3, 4.5e-3)}
-SHAPED_DRC_GRID = {"gain_scale": (0.24, 0.48, 0.96), "psi": (1e-4, 1e-3)}
-GOAL_SEARCH_GRID = {"gain_scale": (0.24, 0.36, 0.48, 0.72), "psi": (4.5e-3, 1e-2, 2e-2), "I_cut": (0.15, 1.0)}
-"""A finer look, under the goal's conditions only, where the first sweep found the DRC closest to the
-goal (low gain, large psi, on every law)."""
-SHORTLIST = ({"family": "drc-poly345", "gain_scale": 0.72, "psi": 4.5e-3, "I_cut": 1.0},
-             {"family": "drc-cycloidal", "gain_scale": 0.36, "psi": 4.5e-3, "I_cut": 0.15})
-"""The goal search's best configurations (peak; residual), also run under every other condition."""
+DEFAULT_OPEN_LOOP = ("trapezoid", "poly345", "cycloidal", "zv", "zvd", "ei", "zvd-band", "ei-band", "ei2-band",
+                     "si-band", "si2-band", "poly345+zvd", "poly345+si-band", "cycloidal+zvd", "cycloidal+ei",
+                     "cycloidal+si-band", "cycloidal+si2-band")
+"""The open-loop families of the default study: the plain laws, the nominal shapers, the robust ones
+(`drc_fmu.study.shaping`) and shapers on the smooth laws."""
+DRC_GRID = {"gain_scale": (0.24, 0.48, 0.96, 1.5), "psi": (1e-4, 1e-3, 4.5e-3)}
+SMOOTH_DRC_GRID = {"gain_scale": (0.36, 0.72, 1.2), "psi": (1e-3, 4.5e-3)}
+SHAPED_DRC_GRID = {"gain_scale": (0.24, 0.48), "psi": (1e-4, 1e-3)}
 PRESETS = ("a", "b", "c", "tuned")
-TUNED_STRETCH = (0.7, 0.8, 0.9)
-SENSOR_ONLY = ("gauge_bias_noise",)
-"""Conditions that change only what the DRC measures (open-loop runs = nominal runs)."""
+"""The paper's controllers and the shipped tuned preset: run under every condition, never selected."""
 
 
-def default_methods() -> list[dict]:
-    T0 = paper_move().t_motion
-    out = [{"family": f, "t_motion": t} for f in OPEN_LOOP for t in T_GRID]
-    out += [{"family": "drc", "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": 0.15, "gauge_ratio": 1.0}
-            for g, p in itertools.product(*DRC_GRID.values())]
-    out += [{"family": f, "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": 0.15, "gauge_ratio": 1.0}
-            for f in ("drc-poly345", "drc-cycloidal") for g, p in itertools.product(*SMOOTH_DRC_GRID.values())]
-    out += [{"family": f, "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": 0.15, "gauge_ratio": 1.0}
-            for f in SHAPED_DRC for g, p in itertools.product(*SHAPED_DRC_GRID.values())]
-    out += [{"family": "drc", "t_motion": T0, "preset": name} for name in PRESETS]
-    out += [{"family": m["family"], "t_motion": T0, "gain_scale": m["gain_scale"], "psi": m["psi"],
-             "I_cut": m["I_cut"], "gauge_ratio": 1.0} for m in SHORTLIST]
-    out += [{"family": "drc", "t_motion": t, "preset": "tuned"} for t in TUNED_STRETCH]
+@dataclass(frozen=True)
+class Study:
+    """A study as data.
+
+    Attributes
+    ----------
+    name : str
+    open_loop : tuple of str
+        Open-loop families, each swept over `t_grid`.
+    t_grid : tuple of float
+        Planned durations [s].
+    feedback : tuple of dict
+        Feedback configurations (method dicts) to select from, per family.
+    references : tuple of dict
+        Feedback configurations run under every condition without selection (the paper's presets).
+    conditions : dict name -> Condition
+    selection, report : tuple of str
+        Condition names of the two sets (disjoint).
+    groups : dict
+        The goal's condition groups (`drc_fmu.study.analysis.goal_figures`).
+    stop_time : float
+        Run length [s].
+    """
+
+    name: str
+    open_loop: tuple
+    t_grid: tuple
+    feedback: tuple
+    references: tuple
+    conditions: dict
+    selection: tuple
+    report: tuple
+    groups: dict = field(default_factory=dict)
+    stop_time: float = 3.0
+
+    def __post_init__(self):
+        errors = []
+        unknown = [f for f in self.open_loop if f not in OPEN_LOOP]
+        if unknown:
+            errors.append(f"open-loop families {unknown} unknown; known: {', '.join(OPEN_LOOP)}")
+        for m in self.feedback + self.references:
+            if m.get("family") not in FAMILIES or FAMILIES[m["family"]].open_loop:
+                errors.append(f"feedback method {m!r}: family must be one of "
+                              f"{', '.join(n for n, f in FAMILIES.items() if not f.open_loop)}")
+        for name in self.selection + self.report:
+            if name not in self.conditions:
+                errors.append(f"condition {name!r} is not defined; defined: {', '.join(self.conditions)}")
+        both = set(self.selection) & set(self.report)
+        if both:
+            errors.append(f"conditions {sorted(both)} are in both the selection and the report set: "
+                          "the report must be held out")
+        if not all(t > 0 for t in self.t_grid):
+            errors.append(f"t_grid = {self.t_grid!r}: every planned duration must be > 0 s")
+        if errors:
+            raise ValueError(f"study {self.name!r}: " + "; ".join(errors))
+
+    @property
+    def all_conditions(self) -> tuple:
+        return self.selection + self.report
+
+    def condition(self, name: str) -> Condition:
+        return self.conditions[name]
+
+
+def _grid(family, grid, **fixed):
+    t0 = paper_move().t_motion
+    return [{"family": family, "t_motion": t0, **dict(zip(grid, values)), **fixed}
+            for values in itertools.product(*grid.values())]
+
+
+def default_feedback() -> list[dict]:
+    out = _grid("drc", DRC_GRID)
+    for f in ("drc-poly345", "drc-cycloidal"):
+        out += _grid(f, SMOOTH_DRC_GRID)
+    for f in ("drc-zv", "drc-zvd"):
+        out += _grid(f, SHAPED_DRC_GRID)
     return out
 
 
-def goal_search_methods() -> list[dict]:
-    """The `GOAL_SEARCH_GRID` for the DRC on the three planned laws (not already in the default)."""
-    T0 = paper_move().t_motion
-    base = {json_key(m) for m in default_methods()}
-    out = []
-    for f in ("drc", "drc-poly345", "drc-cycloidal"):
-        for g, p, i in itertools.product(*GOAL_SEARCH_GRID.values()):
-            m = {"family": f, "t_motion": T0, "gain_scale": g, "psi": p, "I_cut": i, "gauge_ratio": 1.0}
-            if json_key(m) not in base:
-                out.append(m)
-    return out
+def default_study() -> Study:
+    groups = {"model": MODEL_ERROR, "model_noisy": MODEL_ERROR_NOISY, "initial_vibration": "initial_vibration",
+              "disturbance": "disturbance", "noise_floor": "gauge_noise", "all": tuple(CONDITIONS)}
+    t0 = paper_move().t_motion
+    return Study("default", DEFAULT_OPEN_LOOP, T_GRID, tuple(default_feedback()),
+                 tuple({"family": "drc", "t_motion": t0, "preset": p} for p in PRESETS),
+                 dict(CONDITIONS), SELECTION, REPORT, groups)
 
 
-def json_key(method: dict) -> str:
-    import json
-
-    return json.dumps(method, sort_keys=True)
-
-
-def tiny_methods() -> list[dict]:
-    """A handful of runs (CI): two trapezoids, a ZV, DRC b."""
-    T0 = paper_move().t_motion
-    return [{"family": "trapezoid", "t_motion": T0}, {"family": "trapezoid", "t_motion": 0.8},
-            {"family": "zv", "t_motion": T0}, {"family": "drc", "t_motion": T0, "preset": "b"}]
+def tiny_study() -> Study:
+    """A handful of runs (CI): two trapezoids, a ZV and a robust SI shaper, DRC b and two DRC configurations."""
+    t0 = paper_move().t_motion
+    conds = {c: CONDITIONS[c] for c in ("nominal", "EI_-20")}
+    return Study("tiny", ("trapezoid", "zv", "si-band"), (t0, 0.8), tuple(_grid("drc", {"gain_scale": (0.48, 0.96),
+                                                                                        "psi": (1e-3,)})),
+                 ({"family": "drc", "t_motion": t0, "preset": "b"},), conds, ("nominal",), ("EI_-20",),
+                 {"model": ("EI_-20",), "all": ("nominal", "EI_-20")})
 
 
-STUDIES = {
-    "default": (default_methods, tuple(CONDITIONS)),
-    "tiny": (tiny_methods, ("nominal", "EI_-20")),
-}
+STUDIES = {"default": default_study, "tiny": tiny_study}
 
 
-def points(study: str = "default", conditions=None) -> list[tuple[dict, str]]:
-    """The (method, condition) points to run (sensor-only conditions: feedback methods only)."""
-    if study not in STUDIES:
-        raise ValueError(f"study = {study!r} must be one of {', '.join(STUDIES)}")
-    make, default_conditions = STUDIES[study]
-    conds = tuple(conditions) if conditions else default_conditions
-    bad = [c for c in conds if c not in CONDITIONS]
-    if bad:
-        raise ValueError(f"condition(s) {', '.join(bad)} unknown; known: {', '.join(CONDITIONS)}")
-    out = []
-    for c in conds:
-        for m in make():
-            if c in SENSOR_ONLY and m["family"] not in FEEDBACK:
-                continue
-            out.append((m, c))
-        if study == "default" and c in ("nominal", *MODEL_ERROR):
-            out += [(m, c) for m in goal_search_methods()]
-    return out
+def study(name: str = "default") -> Study:
+    if name not in STUDIES:
+        raise ValueError(f"study = {name!r} must be one of {', '.join(STUDIES)} (or a study file)")
+    return STUDIES[name]()
 
 
-def resolve(records: list[dict], conditions) -> list[dict]:
-    """Records plus, for each sensor-only condition, copies of the nominal open-loop records."""
+def open_loop_methods(s: Study) -> list[dict]:
+    return [with_shaper({"family": f, "t_motion": t}) for f in s.open_loop for t in s.t_grid]
+
+
+def _plant_conditions(s: Study, names) -> list[str]:
+    """The conditions open-loop members run under: every plant condition, and a sensor-only one
+    only when the study has no plant condition equal to it without its gauge errors."""
+    return [c for c in names if not s.conditions[c].plant_only or _base_name(s, s.conditions[c]) is None]
+
+
+def stage_one(s: Study) -> list[tuple[dict, Condition]]:
+    """Open-loop members under every plant condition; candidate and reference configurations under
+    the selection conditions (sensor-only conditions: feedback methods only)."""
+    ol = open_loop_methods(s)
+    pts = [(m, s.conditions[c]) for c in _plant_conditions(s, s.all_conditions) for m in ol]
+    pts += [(with_shaper(m), s.conditions[c]) for c in s.selection for m in s.feedback + s.references]
+    return pts
+
+
+def stage_two(s: Study, selected: dict) -> list[tuple[dict, Condition]]:
+    """The selected configuration of each family and the reference ones under the report conditions."""
+    chosen = [v["method"] for v in selected.values()]
+    return [(with_shaper(m), s.conditions[c]) for c in s.report for m in chosen + list(s.references)]
+
+
+def resolve(records: list[dict], s: Study) -> list[dict]:
+    """Records plus, for each sensor-only condition, copies of its plant condition's open-loop records."""
     out = list(records)
-    nominal = [r for r in records if r["condition"] == "nominal" and r["family"] not in FEEDBACK]
-    for c in conditions:
-        if c in SENSOR_ONLY:
-            out += [{**r, "condition": c} for r in nominal]
+    by_condition = {}
+    for r in records:
+        if r["family"] in OPEN_LOOP:
+            by_condition.setdefault(r["condition"], []).append(r)
+    for name in s.all_conditions:
+        c = s.conditions[name]
+        base = _base_name(s, c) if c.plant_only else None
+        if base is not None:
+            out += [{**r, "condition": name} for r in by_condition.get(base, [])]
     return out
+
+
+def _base_name(s: Study, c: Condition) -> str | None:
+    """Name of the study's plant condition equal to `c` without its gauge errors (ignoring name/group/seed)."""
+    want = {k: v for k, v in c.sensor_base().definition().items() if k not in ("name", "group", "seed")}
+    for n in s.all_conditions:
+        d = {k: v for k, v in s.conditions[n].definition().items() if k not in ("name", "group", "seed")}
+        if d == want and not s.conditions[n].plant_only:
+            return n
+    return None

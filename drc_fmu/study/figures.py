@@ -4,14 +4,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .analysis import METRICS, SHORT, pareto, usable
-from .conditions import EI_CURVE, PAYLOAD_CURVE, PAYLOAD_20, CONDITIONS
-from .methods import FEEDBACK, OPEN_LOOP
+import numpy as np
 
-STYLE = {"trapezoid": ("tab:gray", "-"), "poly345": ("tab:olive", "-"), "cycloidal": ("tab:brown", "-"),
-         "zv": ("tab:blue", "--"), "zvd": ("tab:cyan", "--"), "ei": ("tab:purple", "--"),
-         "drc": ("tab:red", "-"), "drc-poly345": ("tab:orange", "-"), "drc-cycloidal": ("tab:pink", "-"),
-         "drc-zv": ("tab:green", "-."), "drc-zvd": ("darkgreen", "-.")}
+from .analysis import METRICS, PEAK, SHORT, pareto, usable
+from .conditions import EI_CURVE, PAYLOAD_CURVE, PAYLOAD_20, CONDITIONS
+from .runner import ADDED_BUDGET
+from .methods import FAMILIES, FEEDBACK, OPEN_LOOP, paper_move
+
+_COLORS = ("tab:gray", "tab:olive", "tab:brown", "tab:blue", "tab:cyan", "tab:purple", "navy", "teal",
+           "slateblue", "darkcyan", "steelblue", "yellowgreen", "darkkhaki", "peru", "rosybrown", "sienna",
+           "chocolate", "tan")
+_FEEDBACK_COLORS = ("tab:red", "tab:orange", "tab:pink", "tab:green", "darkgreen", "crimson", "magenta",
+                    "gold", "black", "firebrick", "darkorange")
+
+
+def _style(fam: str):
+    """(colour, line style) of a family: open-loop dashed (shaped) or solid (plain law), feedback bold."""
+    if fam in OPEN_LOOP:
+        return _COLORS[OPEN_LOOP.index(fam) % len(_COLORS)], ("--" if FAMILIES[fam].shaper else "-")
+    return _FEEDBACK_COLORS[FEEDBACK.index(fam) % len(_FEEDBACK_COLORS)], "-"
 UE = 1e6
 PALETTE = ("black", "tab:gray", "tab:blue", "tab:cyan", "tab:purple", "tab:olive", "tab:red", "tab:orange",
            "tab:green", "tab:brown", "tab:pink")
@@ -26,32 +37,45 @@ def _plt():
     return plt
 
 
-def pareto_figure(records, condition: str, out: Path) -> Path:
-    """Peak and residual dynamic strain vs added time, one front per method family, one condition."""
+def pareto_figure(records, condition: str, out: Path, highlight=()) -> Path:
+    """Peak and RMS residual dynamic strain vs added time, one front per family, one condition.
+
+    The peak panels draw the quasi-static peak floor (`drc_fmu.study.floor`, nominal plant): the
+    least peak any method following a plan of that duration can reach. `highlight` labels are
+    annotated (the selected configurations).
+    """
+    from .floor import floor_curve
+
     plt = _plt()
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
     rs = [r for r in records if r["condition"] == condition and usable(r)]
+    t_plan = paper_move().t_motion
     for ax, k in zip(axes.flat, METRICS):
         for fam in OPEN_LOOP + FEEDBACK:
             pts = [(r["added_time"], r[k] * UE) for r in rs if r["family"] == fam]
             if not pts:
                 continue
-            color, ls = STYLE[fam]
+            color, ls = _style(fam)
             ax.scatter(*zip(*pts), s=9, color=color, alpha=0.35, linewidths=0)
             front = pareto(pts)
-            ax.plot(*zip(*front), ls, color=color, lw=1.6 if fam in FEEDBACK else 1.2, label=fam,
+            ax.plot(*zip(*front), ls, color=color, lw=1.8 if fam in FEEDBACK else 1.1, label=fam,
                     marker="o" if fam in FEEDBACK else None, ms=3)
         for r in rs:
-            if r["method"].get("preset") and abs(r["method"]["t_motion"] - 0.6) < 1e-9:
-                ax.annotate(r["method"]["preset"], (r["added_time"], r[k] * UE), fontsize=7, color="darkred",
-                            xytext=(3, 3), textcoords="offset points")
+            if r["label"] in highlight or r["method"].get("preset"):
+                ax.annotate(r["method"].get("preset") or r["family"], (r["added_time"], r[k] * UE), fontsize=6,
+                            color="darkred", xytext=(3, 3), textcoords="offset points")
+        if k in PEAK and rs:
+            xs = np.linspace(min(r["added_time"] for r in rs), max(r["added_time"] for r in rs), 12)
+            fl = floor_curve(xs, t_planned=t_plan)[:, PEAK.index(k)] * UE
+            ax.plot(xs, fl, ":", color="black", lw=1.5, label="quasi-static floor")
         ax.set_ylabel(f"{SHORT[k]} [µε]")
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
     for ax in axes[1]:
-        ax.set_xlabel("added motion time [s] (arrival in 1 mrad band - planned end 1.1 s)")
-    axes[0, 0].legend(fontsize=7, ncol=3)
-    fig.suptitle(f"Pareto fronts (lower-left is better), condition: {condition}; dots = every run")
+        ax.set_xlabel(f"added motion time [s] (arrival in the 1 mrad band - planned end, {t_plan:g} s plan)")
+    axes[0, 0].legend(fontsize=6, ncol=3)
+    fig.suptitle(f"Pareto fronts (lower-left is better), condition: {condition}; dots = every run; "
+                 "dotted = quasi-static peak floor")
     fig.tight_layout()
     path = out / f"pareto_{condition}.png"
     fig.savefig(path, dpi=110)
@@ -88,7 +112,7 @@ def robustness_figure(records, methods: list[str], out: Path) -> Path:
     axes[0, 0].legend(fontsize=6)
     fig.suptitle(f"Robustness: every method designed on the nominal model (payload up to {PAYLOAD_20} kg "
                  "lowers the first mode 20 %)\ndashed = open loop, solid = DRC, (nominal added time); "
-                 "a missing point = arrived later than the 0.6 s budget")
+                 f"a missing point = arrived later than the {ADDED_BUDGET:g} s budget")
     fig.tight_layout()
     path = out / "robustness.png"
     fig.savefig(path, dpi=110)

@@ -27,8 +27,9 @@ from functools import lru_cache
 import numpy as np
 
 LAWS = ("trapezoidal", "poly345", "cycloidal")
-SAMPLES = 241
-"""Points per move at which the quasi-static strain is evaluated (every 2.5 ms of a 0.6 s move)."""
+SAMPLES = 121
+"""Points per move at which the quasi-static strain is evaluated (every 5 ms of a 0.6 s move; the
+peak moves by < 0.5 % against 481 points on the paper's laws, tests/test_study_floor.py)."""
 
 
 def quasi_static_strain(law, params=None, samples: int = SAMPLES):

@@ -29,13 +29,18 @@ import sys
 from pathlib import Path
 
 from .methods import follower_gain, paper_move
-from .runner import finite
+from .runner import GAUGES, finite
 
 GRID = {"gain_scale": (0.24, 0.48, 0.72, 0.96, 1.2, 1.5),
         "psi": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2),
         "I_cut": (0.15, 1.0, 3.0),
         "gauge_ratio": (0.5, 1.0, 2.0)}
+GRIDS = {"full": GRID,
+         "quick": {"gain_scale": (0.48, 1.2), "psi": (1e-3, 4.5e-3), "I_cut": (0.15,), "gauge_ratio": (1.0,)}}
+"""Named grids: ``full`` (the default, what the shipped preset was made with: 270 points) and ``quick``
+(4 points and one pattern round: a smoke run of the command, e.g. in the README's test)."""
 ROUNDS = 4
+QUICK_ROUNDS = 1
 START_FACTOR = 1.5
 """Pattern search: first multiplicative step of every parameter (then halved in log)."""
 PRESET_DIR = Path(__file__).resolve().parents[2] / "drc_fmu" / "control" / "data" / "presets"
@@ -53,19 +58,28 @@ def score(record, baseline, objective="peak", budget=0.15, max_tau=0.5) -> float
         return math.inf
     if record["added_time"] > budget or record["peak_tau"] > max_tau:
         return math.inf
-    key = "peak_{}" if objective == "peak" else "residual_common_{}"
-    return max(record[key.format(g)] / baseline[key.format(g)] for g in ("crank", "follower"))
+    key = "peak_{}" if objective == "peak" else "residual_rms_{}"
+    return max(record[key.format(g)] / baseline[key.format(g)] for g in GAUGES)
 
 
 def tune(objective="peak", budget=0.15, max_tau=0.5, results=Path("out/tune/runs.jsonl"), scheduler=None,
-         workers=None, quiet=False, grid=None, rounds=ROUNDS, plain=False):
+         workers=None, quiet=False, grid=None, rounds=None, plain=False):
     """Run the search; return (best parameters, its record, the inner-loop record, J).
 
     ``plain=True`` runs every point in this process (no Dask): same results, for small searches.
+    `grid` is a mapping of parameter -> values or the name of one of `GRIDS`; `rounds` of the
+    pattern search default to `ROUNDS` (`QUICK_ROUNDS` for the ``quick`` grid).
     """
     from .sweep import dask_client
 
-    grid = GRID if grid is None else grid
+    if grid is None:
+        grid = GRID
+    elif isinstance(grid, str):
+        if grid not in GRIDS:
+            raise ValueError(f"grid = {grid!r} must be one of {', '.join(GRIDS)} (or a mapping)")
+        rounds = (QUICK_ROUNDS if grid == "quick" else ROUNDS) if rounds is None else rounds
+        grid = GRIDS[grid]
+    rounds = ROUNDS if rounds is None else rounds
     if plain:
         return _search(objective, budget, max_tau, results, None, quiet, grid, rounds)
     with dask_client(scheduler, workers) as client:
@@ -86,7 +100,7 @@ def _search(objective, budget, max_tau, results, client, quiet, grid, rounds):
     scored = [(score(r, baseline, objective, budget, max_tau), r) for r in records[1:]]
     best_j, best = min(scored, key=lambda s: (s[0], s[1]["id"]))
     if not math.isfinite(best_j):
-        raise SystemExit(f"tune: no grid point meets added time <= {budget} s and peak tau <= {max_tau} s")
+        raise ValueError(f"tune: no grid point meets added time <= {budget} s and peak tau <= {max_tau} s")
     names = ("gain_scale", "psi", "I_cut", "gauge_ratio")
     x = [best["method"][n] for n in names]
     step = START_FACTOR
@@ -107,15 +121,15 @@ def write_preset(name: str, params: dict, record: dict, baseline: dict, objectiv
     from drc_fmu.control import design
 
     if name in design.PAPER_GAINS:
-        raise SystemExit(f"tune: preset name = {name!r} is one of the paper's controllers; choose another")
+        raise ValueError(f"tune: preset name = {name!r} is one of the paper's controllers; choose another")
     k_follower = follower_gain(design.parameter_set("b", gain_scale=params["gain_scale"])) * params["gauge_ratio"]
-    red = {g: 100 * (1 - record[f"peak_{g}"] / baseline[f"peak_{g}"]) for g in ("crank", "follower")}
-    res = {g: 100 * (1 - record[f"residual_common_{g}"] / baseline[f"residual_common_{g}"])
-           for g in ("crank", "follower")}
+    red = {g: 100 * (1 - record[f"peak_{g}"] / baseline[f"peak_{g}"]) for g in GAUGES}
+    res = {g: 100 * (1 - record[f"residual_rms_{g}"] / baseline[f"residual_rms_{g}"])
+           for g in GAUGES}
     preset = {
         "_comment": (f"drc-cosim tune --objective {objective} --budget {budget} --max-tau {max_tau}: nominal plant, "
                      f"paper move. Peak dynamic strain -{red['crank']:.1f} % crank / -{red['follower']:.1f} % "
-                     f"follower vs the inner loop alone, common-window residual {-res['crank']:+.1f} % / "
+                     f"follower vs the inner loop alone, RMS residual {-res['crank']:+.1f} % / "
                      f"{-res['follower']:+.1f} %, added time {record['added_time']:.3f} s, peak tau "
                      f"{record['peak_tau']:.3f} s. gauge_ratio {params['gauge_ratio']:.4g} (k_follower / k_crank "
                      "in magnitude against the paper's 1)."),
@@ -138,10 +152,10 @@ def main(args) -> int:
                         Path(args.preset_dir) if args.preset_dir else PRESET_DIR)
     print(f"tune: J = {j:.4f}; gain_scale = {params['gain_scale']:.4g}, psi = {params['psi']:.3g}, "
           f"I_cut = {params['I_cut']:.4g} rad/s, gauge_ratio = {params['gauge_ratio']:.4g}")
-    for g in ("crank", "follower"):
+    for g in GAUGES:
         print(f"  {g}: peak {record[f'peak_{g}'] * 1e6:.1f} µε (inner {baseline[f'peak_{g}'] * 1e6:.1f}), "
-              f"residual {record[f'residual_common_{g}'] * 1e6:.2f} µε (inner "
-              f"{baseline[f'residual_common_{g}'] * 1e6:.2f})")
+              f"RMS residual {record[f'residual_rms_{g}'] * 1e6:.2f} µε (inner "
+              f"{baseline[f'residual_rms_{g}'] * 1e6:.2f})")
     print(f"  added time {record['added_time']:.3f} s, peak tau {record['peak_tau']:.3f} s -> {path}")
     return 0
 
