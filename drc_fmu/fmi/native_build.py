@@ -1,24 +1,25 @@
 """Build the native C DRC FMU: a source FMU plus its linux64 binary (docs/drc.md).
 
-    drc-cosim build-drc MODEL_FILE --out X.fmu [--plan input] [--history N]
-    python -m drc_fmu.fmi.native_build MODEL_FILE --out X.fmu
-    python -m drc_fmu.fmi.native_build            # the paper's fmus/DelayedReferenceControl.fmu
+    drc-cosim build-drc MODEL_FILE -o X.fmu [--plan input] [--history N]
+    drc-cosim build-drc                            # the paper's DelayedReferenceControl.fmu
 
 The FMU's variables, value references, start values and ranges are generated
 from the DRC parameter declaration (`drc_fmu.control.parameters`) for the
-controller's r, n and names: ``sources/drc_config.h`` (the table the C glue
-validates against) and ``modelDescription.xml`` come from one table
-(:func:`variables`), never from a second hand-written list. The C sources
-(``drc_fmu/control/native/``: the law in ``drc_law.c``, its plan in ``drc_plan.c``; ``drc_fmu/fmi/native/``:
-the FMI functions in ``fmi2_glue.c``) are compiled with the system C compiler (``cc``, C99, no
-Python at run time) into ``binaries/linux64/<modelIdentifier>.so``; any other
-tool can compile ``sources/`` for its platform (``<SourceFiles>`` in the model
-description, the FMI headers from the tool).
+controller's r, n and names: ``sources/fmu_config.h`` (the table the C core
+validates against and the binding of each variable to the law's struct field of
+the same name), ``sources/drc_config.h`` (r, n, plan mode) and
+``modelDescription.xml`` come from one table (`drc_fmu.fmi.description`), never
+from a second hand-written list. The C sources (``drc_fmu/fmi/core/``: the FMI
+functions in ``fmi2_core.c``; ``drc_fmu/fmi/drc/model.c``: the DRC backend;
+``drc_fmu/control/native/``: the law in ``drc_law.c``, its plan in ``drc_plan.c``)
+are compiled with the system C compiler (``cc``, C99, no Python at run time) into
+``binaries/linux64/<modelIdentifier>.so``; any other tool can compile ``sources/``
+for its platform (``<SourceFiles>`` in the model description, the FMI headers from
+the tool).
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import os
 import re
@@ -30,12 +31,21 @@ import zipfile
 from pathlib import Path
 
 from ..control.parameters import DRCParameters
-from . import native_description as describe
+from . import description as describe
 
-NATIVE_DIR = Path(__file__).resolve().parent / "native"          # the FMI glue
-LAW_DIR = Path(__file__).resolve().parents[1] / "control" / "native"   # the law (the controller's C twin)
-SOURCES = ("drc_law.c", "drc_plan.c", "fmi2_glue.c")
-HEADERS = ("drc_law.h", "drc_plan.h")
+FMI_DIR = Path(__file__).resolve().parent
+LAW_DIR = FMI_DIR.parent / "control" / "native"   # the law (the controller's C twin)
+SOURCE_PATHS = {                                   # name in sources/ -> file in the package
+    "fmi2_core.c": FMI_DIR / "core" / "fmi2_core.c",
+    "model.c": FMI_DIR / "drc" / "model.c",
+    "drc_law.c": LAW_DIR / "drc_law.c",
+    "drc_plan.c": LAW_DIR / "drc_plan.c",
+    "model.h": FMI_DIR / "core" / "model.h",
+    "drc_law.h": LAW_DIR / "drc_law.h",
+    "drc_plan.h": LAW_DIR / "drc_plan.h",
+}
+SOURCES = tuple(name for name in SOURCE_PATHS if name.endswith(".c"))
+HEADERS = tuple(name for name in SOURCE_PATHS if name.endswith(".h"))
 DEFAULT_MODEL = "DelayedReferenceControl"
 PROJECT_FMUS = Path(__file__).resolve().parents[2] / "fmus"
 
@@ -80,21 +90,23 @@ def generate(params: DRCParameters, model: str, folder: Path, description: str |
     """Write the unzipped FMU except its binary into `folder`; return its GUID."""
     sources = folder / "sources"
     sources.mkdir(parents=True, exist_ok=True)
-    table = describe.variables(params)
     digest = hashlib.sha256()
-    for name in SOURCES + HEADERS:
-        text = ((NATIVE_DIR if name == "fmi2_glue.c" else LAW_DIR) / name).read_bytes()
+    for name, path in SOURCE_PATHS.items():
+        text = path.read_bytes()
         (sources / name).write_bytes(text)
         digest.update(text)
     # the GUID names this exact build (table + sources), so rebuilding the same model gives the same FMU
-    digest.update(describe.config_header(params, model, "", table).encode())
+    law_config = describe.drc_config_header(params, model)
+    digest.update(law_config.encode())
+    digest.update(describe.config_header(describe.drc_spec(params, model, "", description, SOURCES)).encode())
     guid = "{" + str(describe.uuid_of(digest.digest())) + "}"
-    (sources / "drc_config.h").write_text(describe.config_header(params, model, guid, table))
-    (folder / "modelDescription.xml").write_bytes(
-        describe.model_description(params, model, guid, table, description, SOURCES))
+    spec = describe.drc_spec(params, model, guid, description, SOURCES)
+    (sources / "drc_config.h").write_text(law_config)
+    (sources / "fmu_config.h").write_text(describe.config_header(spec))
+    (folder / "modelDescription.xml").write_bytes(describe.model_description(spec))
     docs = folder / "documentation"
     docs.mkdir(exist_ok=True)
-    (docs / "index.html").write_text(describe.documentation_html(params, model, table, description))
+    (docs / "index.html").write_text(describe.documentation_html(spec, describe.DRC_REQUIREMENTS_HTML))
     return guid
 
 
@@ -194,60 +206,3 @@ def build(out: Path | str = PROJECT_FMUS, force: bool = False, quiet: bool = Fal
 
 
 # --------------------------------------------------------------------- CLI
-def _configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model_file", nargs="?", type=Path,
-                        help="mechanism model file (.json or .npz; format in docs/drc.md); "
-                             "default: the paper's four-bar, controller b")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="output .fmu path (default: fmus/<model file stem>.fmu in the current folder)")
-    parser.add_argument("--name", default=None, help="modelIdentifier (default: the output file stem)")
-    parser.add_argument("--plan", choices=("builtin", "input"), default=None,
-                        help="where q_plan comes from: the built-in law, or inputs q_plan/qd_plan "
-                             "written by your planner")
-    parser.add_argument("--history", type=int, default=None,
-                        help="planner-input mode: plan samples kept (default 4096)")
-    parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
-    parser.add_argument("--quiet", action="store_true")
-    parser.set_defaults(func=_run)
-
-
-def _run(args) -> int:
-    from ..control.model_file import description_of, load_model
-
-    overrides = {k: v for k, v in (("plan", args.plan), ("history", args.history)) if v is not None}
-    try:
-        description = None
-        if args.model_file is None:
-            import dataclasses
-
-            params = dataclasses.replace(paper_parameters(), **overrides)
-            name = DEFAULT_MODEL
-        else:
-            params = load_model(args.model_file, **overrides)
-            name, description = args.model_file.stem, description_of(args.model_file)
-        fmu = args.out or Path("fmus") / f"{args.name or name}.fmu"
-        build_fmu(params, fmu, model=args.name or (name if args.out is None else None),
-                  force=args.force, quiet=args.quiet, description=description)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
-        print(f"build-drc: {exc}", file=sys.stderr)
-        return 2
-    print(fmu)
-    return 0
-
-
-def add_command(subparsers) -> None:
-    """``drc-cosim build-drc``: a DRC FMU for the user's own mechanism."""
-    parser = subparsers.add_parser("build-drc", help="build a native DRC FMU for a mechanism model file",
-                                   description=__doc__.splitlines()[0])
-    _configure(parser)
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drc_fmu.fmi.native_build", description=__doc__.splitlines()[0])
-    _configure(parser)
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

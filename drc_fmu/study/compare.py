@@ -26,7 +26,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -161,8 +160,9 @@ def verdict(result: dict, s: design.Study) -> str:
 
 
 def run_study(study: str | design.Study = "default", out: Path | str = Path("out/study"), *,
-              study_file: Path | str | None = None, scheduler: str | None = None, workers: int | None = None,
-              stop_time: float | None = None, quiet: bool = False, plain: bool = False) -> dict:
+              study_file: Path | str | None = None, conditions=None, scheduler: str | None = None,
+              workers: int | None = None, stop_time: float | None = None, quiet: bool = False,
+              plain: bool = False) -> dict:
     """Run a study in its two stages and write its tables and figures (module docstring).
 
     Parameters
@@ -173,6 +173,9 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
         Output folder; ``runs.jsonl`` there is resumed.
     study_file : path, optional
         A user's study file (TOML, `drc_fmu.study.userfile`); replaces `study`.
+    conditions : sequence of str, optional
+        Keep only these of the study's conditions (each stays in its set; the verdict says PARTIAL
+        when a goal group loses a condition).
     scheduler, workers, plain
         Dask: an existing scheduler's address, LocalCluster workers (default: cores), or no Dask.
     stop_time : float, optional
@@ -182,7 +185,8 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
     -------
     dict
         ``runs`` (how many points), ``ran`` (run by this call), ``failed``, ``wall`` [s], ``verdict``
-        and the `analyse` result.
+        ``lines`` (what the command prints: counts, run rate, the verdict, where the tables are) and
+        the `analyse` result.
     """
     if study_file is not None:
         from .userfile import load
@@ -190,6 +194,8 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
         s = load(study_file)
     else:
         s = study if isinstance(study, design.Study) else design.study(study)
+    if conditions:
+        s = subset(s, conditions)
     out = Path(out)
     results = out / "runs.jsonl"
     stop = s.stop_time if stop_time is None else float(stop_time)
@@ -211,44 +217,34 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
     records = list(unique.values())
     result = analyse(records, s, out, selected)
     failed = [r for r in records if r.get("error")]
-    return {"runs": len(unique), "ran": ran, "failed": failed, "wall": wall, "verdict": verdict(result, s),
+    text = verdict(result, s)
+    lines = [f"compare: {len(unique)} runs ({len(failed)} failed); this call ran {ran} in {wall:.1f} s"
+             + (f" = {ran / wall:.2f} runs/s" if ran else f" (all were in {results})"), *text.splitlines(),
+             f"tables: {out / 'goal.md'}, {out / 'selection.md'}, {out / 'conditions.md'}, {out / 'table.md'}; "
+             f"{len(result['figures'])} figures"]
+    lines += [f"  failed: {r['label']} under {r['condition']}: {r['error']}" for r in failed[:5]]
+    return {"runs": len(unique), "ran": ran, "failed": failed, "wall": wall, "verdict": text, "lines": lines,
             "study": s, **result}
 
 
-def main(args) -> int:
-    res = run_study(args.study, args.out, study_file=getattr(args, "study_file", None), scheduler=args.scheduler,
-                    workers=args.workers, stop_time=args.stop_time, quiet=args.quiet)
-    ran, wall = res["ran"], res["wall"]
-    print(f"compare: {res['runs']} runs ({len(res['failed'])} failed); this call ran {ran} in {wall:.1f} s"
-          + (f" = {ran / wall:.2f} runs/s" if ran else f" (all were in {Path(args.out) / 'runs.jsonl'})"))
-    print(res["verdict"])
-    out = Path(args.out)
-    print(f"tables: {out / 'goal.md'}, {out / 'selection.md'}, {out / 'conditions.md'}, {out / 'table.md'}; "
-          f"{len(res['figures'])} figures")
-    for r in res["failed"][:5]:
-        print(f"  failed: {r['label']} under {r['condition']}: {r['error']}", file=sys.stderr)
-    return 0
+def subset(s: design.Study, names) -> design.Study:
+    """`s` restricted to the conditions `names` (ValueError naming the unknown ones)."""
+    from dataclasses import replace
 
+    names = tuple(names)
+    bad = [n for n in names if n not in s.conditions]
+    if bad:
+        raise ValueError(f"condition(s) {', '.join(bad)} not in study {s.name!r}; its conditions: "
+                         f"{', '.join(s.all_conditions)}")
+    keep = set(names)
+    groups = {}
+    for k, v in s.groups.items():
+        members = (v,) if isinstance(v, str) else tuple(v)
+        if k == "all":
+            groups[k] = tuple(c for c in members if c in keep)
+        elif all(c in keep for c in members):
+            groups[k] = v
+    return replace(s, conditions={n: c for n, c in s.conditions.items() if n in keep},
+                   selection=tuple(c for c in s.selection if c in keep),
+                   report=tuple(c for c in s.report if c in keep), groups=groups)
 
-def add_command(subparsers) -> None:
-    """``drc-cosim compare``: the comparison study (docs/comparison.md)."""
-    p = subparsers.add_parser("compare", help="feedback methods vs time-matched open-loop alternatives, held out",
-                              description=__doc__.splitlines()[0])
-    p.add_argument("-o", "--out", default="out/study", help="output folder (runs.jsonl there is resumed)")
-    p.add_argument("--study", choices=sorted(design.STUDIES), default="default", help="which built-in study")
-    p.add_argument("--study-file", default=None, help="a study file (TOML: conditions, methods, sets) instead")
-    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (tcp://host:8786)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: cores)")
-    p.add_argument("--stop-time", type=float, default=None, help="run length [s] (default 3.0)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(func=main)
-
-
-if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m drc_fmu.study.compare")
-    sub = parser.add_subparsers(required=True)
-    add_command(sub)
-    ns = parser.parse_args(["compare", *sys.argv[1:]])
-    raise SystemExit(ns.func(ns))
