@@ -58,7 +58,7 @@ PENDING_LABELS = {
     # files that still carry a label, each to be cleaned by its owner; the test fails once a file is clean
     # (remove it here then), so this list only shrinks
     "benchmarks/abort_counts.py", "docs/comparison.md", "docs/conformance.md", "docs/third-party.md",
-    "drc_fmu/mechanics/fourbar_params.py", "drc_fmu/study/__init__.py", "tests/test_conformance_drc.py",
+    "drc_fmu/mechanics/fourbar_params.py", "tests/test_conformance_drc.py",
     "tests/test_plant_fmu.py", "tests/test_rough_handling.py",
 }
 PENDING_HISTORY = {"README.md", "docs/design.md", "docs/drc.md", "docs/third-party.md"}

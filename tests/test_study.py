@@ -45,7 +45,7 @@ def test_tiny_study_results_are_physical(tiny):
     assert 0.12 < slow["added_time"] - inner["added_time"] < 0.2
     # a slower move and a ZV shaper both lower the peak; the shaper designed on this mode kills the residual
     assert slow["peak_crank"] < 0.7 * inner["peak_crank"]
-    assert nominal["zv T=0.60"]["residual_rms_crank"] < 0.3 * inner["residual_rms_crank"]
+    assert nominal["zv T=0.60"]["residual_rms_common_crank"] < 0.3 * inner["residual_rms_common_crank"]
     # the residual decays at the first mode's zeta omega (0.06 x 48.8 rad/s at the end posture)
     assert 2.3 < inner["decay_crank"] < 3.3
     # the open-loop planners never delay: tau = 0; the DRC does
@@ -53,8 +53,8 @@ def test_tiny_study_results_are_physical(tiny):
     # EI -20 %: a softer arm bends more under the same move, the nominal ZV is mistuned, the robust SI is not
     soft = {lab: r for (lab, c), r in rec.items() if c == "EI_-20"}
     assert soft["trapezoid T=0.60"]["peak_crank"] > inner["peak_crank"]
-    assert soft["zv T=0.60"]["residual_rms_crank"] > 2 * nominal["zv T=0.60"]["residual_rms_crank"]
-    assert soft["si-band T=0.60"]["residual_rms_crank"] < 0.6 * soft["zv T=0.60"]["residual_rms_crank"]
+    assert soft["zv T=0.60"]["residual_rms_common_crank"] > 2 * nominal["zv T=0.60"]["residual_rms_common_crank"]
+    assert soft["si-band T=0.60"]["residual_rms_common_crank"] < 0.6 * soft["zv T=0.60"]["residual_rms_common_crank"]
     # held out: only the selected configuration (and the reference) ran on the report condition
     drc_report = {lab for (lab, c) in rec if c == "EI_-20" and lab.startswith("drc")}
     assert drc_report == {result["selected"]["drc"]["label"], "drc b"}

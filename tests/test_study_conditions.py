@@ -11,7 +11,6 @@ import pytest
 
 from drc_fmu.study import conditions as cond
 from drc_fmu.study.conditions import CONDITIONS, Condition
-from drc_fmu.study.loop import signal
 from drc_fmu.study.userfile import StudyFileError, load, parse
 
 
@@ -31,6 +30,14 @@ def test_plant_start_values_are_the_plant_fmu_variables_the_condition_changes():
     names = {f.name for f in fields(FourBarParams)} | {f.name for f in fields(ServoGains)}
     for c in CONDITIONS.values():
         assert set(cond.plant_start(c)) <= names
+
+
+def signal(specs, n=4000):
+    """The chain's values at t_k = k ms, as every master evaluates it."""
+    from drc_cosim.signals import evaluate
+
+    values = evaluate(specs, 0.0, 1e-3, n)
+    return lambda t: float(values[int(round(t / 1e-3))])
 
 
 def test_pulses_and_gauge_errors_are_signal_specs_that_evaluate_to_the_condition():

@@ -32,11 +32,11 @@ import numpy as np
 from .methods import FEEDBACK, OPEN_LOOP
 from .runner import ADDED_BUDGET, GAUGES, finite
 
-RESIDUAL = tuple(f"residual_rms_{g}" for g in GAUGES)
+RESIDUAL = tuple(f"residual_rms_common_{g}" for g in GAUGES)
 PEAK = tuple(f"peak_{g}" for g in GAUGES)
 METRICS = PEAK + RESIDUAL
 """The numbers the study compares (dynamic strain [1])."""
-SHORT = {**{f"peak_{g}": f"peak {g}" for g in GAUGES}, **{f"residual_rms_{g}": f"residual RMS {g}" for g in GAUGES}}
+SHORT = {**{f"peak_{g}": f"peak {g}" for g in GAUGES}, **{f"residual_rms_common_{g}": f"residual RMS {g}" for g in GAUGES}}
 
 PEAK_ALLOWANCE = 1.05
 """A selected configuration's peak dynamic strain may exceed its alternative's by at most 5 %."""

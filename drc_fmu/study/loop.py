@@ -7,15 +7,13 @@ plant everywhere: the linear plant is not used by the study (no test shows its m
 2 % of the nonlinear plant's on these conditions, so the study does not rely on it).
 
 A condition reaches the loop as data (`drc_fmu.study.conditions.inputs` / `transforms`: pulse,
-constant and seeded noise specs), evaluated here exactly as the co-simulation master evaluates a
-scenario's ``[inputs]`` and ``[transforms]`` (:func:`signal` / :func:`transform`).
+constant and seeded noise specs of `drc_cosim.signals`), which `interconnect` evaluates exactly as the
+co-simulation master evaluates a scenario's ``[inputs]`` and ``[transforms]``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-
-import numpy as np
 
 from drc_cosim.blocks import interconnect
 
@@ -39,51 +37,6 @@ def drc_block(params):
     from drc_fmu.control.drc import DelayedReferenceControl
 
     return DelayedReferenceControl(params)
-
-
-# -- signal specs (plain data) -> functions ----------------------------------------------------------
-
-def _as_list(specs):
-    return [specs] if isinstance(specs, Mapping) else list(specs)
-
-
-def signal(specs, step: float = STEP, start_time: float = 0.0):
-    """A function of t [s] summing the signal specs (``pulse``, ``step``, ``constant``, ``noise``).
-
-    Noise: ``default_rng(seed).standard_normal()`` drawn once per communication step index
-    k = round((t - start_time) / step), the same number on every master.
-    """
-    try:
-        from drc_cosim.signals import signal_function
-    except ImportError:   # the library's evaluator, when present, is the one home of the semantics
-        signal_function = None
-    if signal_function is not None:
-        return signal_function(specs, step=step, start_time=start_time)
-    parts = [_one(s, step, start_time) for s in _as_list(specs)]
-    return lambda t: sum(p(t) for p in parts)
-
-
-def _one(spec, step, start_time):
-    kind = spec.get("kind")
-    if kind == "constant":
-        v = float(spec["value"])
-        return lambda t: v
-    if kind == "pulse":
-        a, t0, t1 = float(spec["amplitude"]), float(spec["start"]), float(spec["start"]) + float(spec["duration"])
-        return lambda t: a if t0 <= t < t1 - 1e-12 else 0.0
-    if kind == "step":
-        a, t0 = float(spec["amplitude"]), float(spec["start"])
-        return lambda t: a if t >= t0 - 1e-12 else 0.0
-    if kind == "noise":
-        std, rng, drawn = float(spec["std"]), np.random.default_rng(int(spec["seed"])), []
-
-        def noise(t):
-            k = int(round((t - start_time) / step))
-            while len(drawn) <= k:
-                drawn.append(float(rng.standard_normal()))
-            return std * drawn[k]
-        return noise
-    raise ValueError(f"signal kind = {kind!r} must be one of constant, pulse, step, noise")
 
 
 def run_loop(reference, plant, feedback: bool, stop_time: float, *, inputs: Mapping | None = None,
@@ -120,13 +73,8 @@ def run_loop(reference, plant, feedback: bool, stop_time: float, *, inputs: Mapp
         if block == CONTROLLER and (not feedback or name not in reference.inputs):
             continue
         connections[src] = dst
-    exogenous = {k: signal(v) for k, v in (inputs or {}).items()}
-    transform = {}
-    if feedback:
-        for k, specs in (transforms or {}).items():
-            extra = signal(specs)
-            # a transform sees the connected value; the extra signal is a function of the step's time
-            transform[k] = _Added(extra)
+    exogenous = dict(inputs or {})
+    transform = dict(transforms or {}) if feedback else {}
     blocks = {CONTROLLER: reference, "plant": plant}
     if planner is not None:
         blocks = {"plan": planner, **blocks}
@@ -134,19 +82,6 @@ def run_loop(reference, plant, feedback: bool, stop_time: float, *, inputs: Mapp
     record = [f"plant.{s}" for s in PLANT_SIGNALS] + [f"{CONTROLLER}.{s}" for s in REFERENCE_SIGNALS]
     extra_outputs = [s for s in ("dq", "strain_dynamic") if s in getattr(reference, "outputs", ())]
     record += [f"{CONTROLLER}.{s}" for s in extra_outputs]
-    for f in transform.values():
-        f.k = 0
     return interconnect(blocks, connections, step=STEP, stop_time=stop_time,
                         exogenous=exogenous, record=record, transform=transform)
 
-
-class _Added:
-    """value -> value + extra(t_k), t_k the communication point of the k-th call (one call per step)."""
-
-    def __init__(self, extra):
-        self.extra, self.k = extra, 0
-
-    def __call__(self, value):
-        t = self.k * STEP
-        self.k += 1
-        return value + self.extra(t)

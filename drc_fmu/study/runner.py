@@ -6,9 +6,10 @@ the static strain of the condition's own plant at the measured angle):
 
 - ``peak_<g>``: peak |dynamic strain| per gauge from the planned start on (a kick before the move
   is the same for every method and not what they are judged on);
-- ``residual_rms_<g>``, ``residual_peak_<g>``, ``decay_<g>`` [1/s], ``logdec_<g>``: RMS, peak,
-  decay rate and log decrement of the dynamic strain over the condition's residual window
-  (`drc_fmu.study.residual`): from the planned end (1.1 s) plus `ADDED_BUDGET`, the largest added
+- ``residual_rms_common_<g>``, ``residual_common_<g>`` (peak), ``decay_<g>`` [1/s], ``logdec_<g>``:
+  RMS, peak, decay rate and log decrement (`drc_fmu.study.residual`) of the dynamic strain over the
+  condition's residual window, one window for every method under a condition (names as in
+  `drc_cosim.metrics.comparison_metrics`): from the planned end (1.1 s) plus `ADDED_BUDGET`, the largest added
   time the study admits in a comparison, to `STOP_TIME`; for a pulse after that instant, from the
   pulse's end plus one first-mode period (`Condition.window_start`);
 - ``added_time``: arrival of the crank in the `drc_cosim.metrics.DEFAULT_BAND` (1 mrad) band minus
@@ -120,7 +121,7 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
             dyn = dynamic_strain(res[f"plant.strain_{g}"], q, *tables[g])
             m[f"peak_{g}"] = float(np.max(np.abs(dyn[moving])))
             for k, v in residual_metrics(t, dyn, start, period).items():
-                m[f"residual_{k}_{g}" if k in ("rms", "peak") else f"{k}_{g}"] = v
+                m[{"rms": f"residual_rms_common_{g}", "peak": f"residual_common_{g}"}.get(k, f"{k}_{g}")] = v
         if not all(math.isfinite(v) for k, v in m.items() if k.startswith(("peak_", "residual_"))):
             raise FloatingPointError("a metric is not finite: the run diverged")
         record.update({k: (v if isinstance(v, bool) else float(v)) for k, v in m.items()})

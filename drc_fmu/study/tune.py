@@ -57,7 +57,7 @@ def score(record, baseline, objective="peak", budget=0.15, max_tau=0.5) -> float
         return math.inf
     if record["added_time"] > budget or record["peak_tau"] > max_tau:
         return math.inf
-    key = "peak_{}" if objective == "peak" else "residual_rms_{}"
+    key = "peak_{}" if objective == "peak" else "residual_rms_common_{}"
     return max(record[key.format(g)] / baseline[key.format(g)] for g in GAUGES)
 
 
@@ -123,7 +123,7 @@ def write_preset(name: str, params: dict, record: dict, baseline: dict, objectiv
         raise ValueError(f"tune: preset name = {name!r} is one of the paper's controllers; choose another")
     k_follower = follower_gain(design.parameter_set("b", gain_scale=params["gain_scale"])) * params["gauge_ratio"]
     red = {g: 100 * (1 - record[f"peak_{g}"] / baseline[f"peak_{g}"]) for g in GAUGES}
-    res = {g: 100 * (1 - record[f"residual_rms_{g}"] / baseline[f"residual_rms_{g}"])
+    res = {g: 100 * (1 - record[f"residual_rms_common_{g}"] / baseline[f"residual_rms_common_{g}"])
            for g in GAUGES}
     preset = {
         "_comment": (f"drc-cosim tune --objective {objective} --budget {budget} --max-tau {max_tau}: nominal plant, "
