@@ -8,7 +8,6 @@ without re-running what it holds, and that the sweep's plain-Python plant is the
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
@@ -83,12 +82,10 @@ def test_interrupted_sweep_resumes_only_the_missing_runs(tiny, tmp_path):
 
 
 def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys):
-    from drc_fmu.study import compare
+    from drc_fmu.cli import main
 
     out, _, rec = tiny
-    args = argparse.Namespace(out=str(out), study="tiny", study_file=None, scheduler=None, workers=1,
-                              stop_time=None, quiet=True)
-    assert compare.main(args) == 0
+    assert main(["compare", "-o", str(out), "--study", "tiny", "--workers", "1", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert f"compare: {len(rec)} runs (0 failed); this call ran 0" in text
     # one report condition and no noise or pulse conditions: the verdict must not pass for the goal's

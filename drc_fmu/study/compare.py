@@ -48,9 +48,15 @@ def _fmt(v, scale=1.0, digits=3):
     return f"{v * scale:.{digits}g}"
 
 
-def write_table(rows: list[dict], columns: list[tuple], path: Path, title: str) -> str:
-    """``path``.csv (SI, full precision) and ``path``.md (scaled); columns (key, header, scale)."""
+def write_table(rows: list[dict], columns: list[tuple], path: Path, title: str, command: str | None = None) -> str:
+    """``path``.csv (SI, full precision) and ``path``.md (scaled); columns (key, header, scale).
+
+    `command` (what wrote the table) heads both files (``# command: ...`` / ``<!-- command: ... -->``), so a
+    copy under docs/data is a record the docs can quote (tests/docs_markers.py).
+    """
     with open(path.with_suffix(".csv"), "w", newline="") as f:
+        if command:
+            f.write(f"# command: {command}\n")
         w = csv.writer(f)
         w.writerow([k for k, _, _ in columns])
         for r in rows:
@@ -60,7 +66,8 @@ def write_table(rows: list[dict], columns: list[tuple], path: Path, title: str) 
     for r in rows:
         lines.append("| " + " | ".join(_fmt(r.get(k, float("nan")), s) for k, _, s in columns) + " |")
     md = "\n".join(lines) + "\n"
-    path.with_suffix(".md").write_text(f"# {title}\n\n{md}", encoding="utf-8")
+    head = f"<!-- command: {command} -->\n" if command else ""
+    path.with_suffix(".md").write_text(f"{head}# {title}\n\n{md}", encoding="utf-8")
     return md
 
 
@@ -81,9 +88,15 @@ def headline(selected: dict) -> str | None:
                                         analysis._finite_or(analysis.worse_residual_factor(selected[f]["row"])), f))
 
 
-def analyse(records, s: design.Study, out: Path, selected: dict | None = None) -> dict:
+def command_of(s: design.Study, out: Path) -> str:
+    """The command line that writes study `s` into `out` (the records' provenance)."""
+    return f"drc-cosim compare -o {out} --study {s.name}"
+
+
+def analyse(records, s: design.Study, out: Path, selected: dict | None = None, command: str | None = None) -> dict:
     """Write every table and figure of study `s` from `records`; return the headline numbers."""
     out.mkdir(parents=True, exist_ok=True)
+    command = command or command_of(s, out)
     records = design.resolve(records, s)
     curves = analysis.Curves(records)
     if selected is None:
@@ -92,7 +105,7 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None) -
                  **v["row"]} for f, v in sorted(selected.items())]
     write_table(sel_rows, [("family", "family", 1), ("method", "selected configuration", 1),
                            ("candidates", "candidates", 1), ("feasible", "within limits", 1)] + _compare_columns(),
-                out / "selection", f"Selection (on {', '.join(s.selection)} only): one configuration per family")
+                out / "selection", f"Selection (on {', '.join(s.selection)} only): one configuration per family", command)
     goals, goal_rows = {}, []
     for f, v in sorted(selected.items()):
         g = analysis.goal_figures(records, v["label"], s.groups, curves)
@@ -103,7 +116,7 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None) -
     write_table(goal_rows, [("family", "family", 1), ("method", "configuration", 1), ("check", "check", 1),
                             ("value", "value", 1), ("threshold", "threshold", 1), ("passed", "passed", 1)],
                 out / "goal", f"The goal on the report conditions ({', '.join(s.report)}); "
-                              "factors = best time-matched open-loop family / method")
+                              "factors = best time-matched open-loop family / method", command)
     labels = [v["label"] for v in selected.values()] + [label(m) for m in s.references]
     cond_rows = analysis.condition_rows(records, labels, s.all_conditions, curves)
     ccols = [("condition", "condition", 1), ("method", "method", 1), ("added_time", "added [s]", 1)]
@@ -112,17 +125,17 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None) -
                   (f"alt_{k}", "its value [µε]", 1e6), (f"factor_{k}", "factor", 1)]
     ccols += [(f"decay_{g}", f"decay {g} [1/s]", 1) for g in analysis.GAUGES]
     write_table(cond_rows, ccols, out / "conditions", "Selected and reference configurations against the best "
-                "time-matched open-loop family, condition by condition")
+                "time-matched open-loop family, condition by condition", command)
     table_rows = analysis.reference_rows(records, list(REFERENCE_METHODS))
     tcols = [("condition", "condition", 1), ("method", "method", 1), ("added_time", "added time [s]", 1),
              ("peak_tau", "peak tau [s]", 1)] + [(k, f"{SHORT[k]} [µε]", 1e6) for k in METRICS]
-    write_table(table_rows, tcols, out / "table", "Reference methods under every condition")
+    write_table(table_rows, tcols, out / "table", "Reference methods under every condition", command)
     pngs = [figures.pareto_figure(records, c, out, highlight=labels) for c in s.all_conditions]
     curves_needed = ("nominal", "payload_20", "EI_-20", "EI_+20")
     if all(c in s.conditions for c in curves_needed):
         pngs.append(figures.robustness_figure(records, list(REFERENCE_METHODS[:8]) + labels, out))
     head = headline(selected)
-    summary = {"study": s.name, "selection": list(s.selection), "report": list(s.report),
+    summary = {"command": command, "study": s.name, "selection": list(s.selection), "report": list(s.report),
                "headline": head, "selected": {f: {"label": v["label"], "method": v["method"],
                                                   "feasible": v["feasible"], "selection": v["row"]}
                                               for f, v in selected.items()},
