@@ -47,14 +47,14 @@ def test_overrides_and_tuned_preset_files(tmp_path, monkeypatch):
     p = parameter_set("b", k_follower=2.5, psi=1e-3)
     assert p.gain_of("follower") == 2.5 and p.psi == 1e-3
     assert p.gain_of("crank") == parameter_set("b").gain_of("crank")
-    monkeypatch.setattr("drc_fmu.control.design.PRESET_DIR", tmp_path)
+    monkeypatch.setenv("DRC_COSIM_PRESETS", str(tmp_path))
     (tmp_path / "fast.json").write_text('{"base": "b", "gain_scale": 0.96, "psi": 1e-3, "I_cut": 0.2}')
     tuned = parameter_set("fast")
     assert tuned.psi == 1e-3 and tuned.I_cut == 0.2
     assert tuned.gain_of("crank") == pytest.approx(2.0 * parameter_set("b").gain_of("crank"))
     assert preset_start_values("fast")["psi"] == 1e-3
     assert parameter_set("fast", psi=2e-3).psi == 2e-3           # caller overrides the file
-    with pytest.raises(ValueError, match="'slow' must be one of a, b, c, fast"):
+    with pytest.raises(ValueError, match="'slow' must be one of a, b, c, fast, tuned"):
         parameter_set("slow")
     (tmp_path / "bad.json").write_text('{"base": "z"}')
     with pytest.raises(ValueError, match="base"):
@@ -116,3 +116,47 @@ def test_sign_rule_makes_the_drc_damp_the_first_mode():
     damped = _residual_vibration(1.0, data)
     anti = _residual_vibration(-1.0, data)
     assert damped < 0.8 * free < 0.8 * anti, (damped, free, anti)
+
+
+def test_presets_say_only_what_the_mechanism_and_the_paper_fix():
+    from drc_fmu.control.parameters import DRCParameters
+
+    declared = DRCParameters()
+    for name in PAPER_GAINS:
+        p = parameter_set(name)
+        for field in ("I_cut", "psi", "sample_period", "gauges", "actuators", "q_start", "q_end", "t_start",
+                      "t_motion", "profile", "accel_fraction", "drc_enabled", "dq_enabled"):
+            assert np.array_equal(np.asarray(getattr(p, field)), np.asarray(getattr(declared, field))), field
+
+
+@pytest.mark.fmu
+def test_a_changed_declared_default_reaches_the_api_the_fmu_and_its_documentation(tmp_path):
+    """Edit the declaration's psi default in a copy of the package: preset "b", the built FMU's start
+    value and its documentation page all follow, with nothing else edited."""
+    import re
+    import shutil
+    import subprocess
+    import sys
+    import zipfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for package in ("drc_fmu", "drc_cosim"):
+        shutil.copytree(root / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    source = tmp_path / "drc_fmu" / "control" / "parameters.py"
+    text, count = re.subn(r"psi: float = spec\(1e-4,", "psi: float = spec(3.5e-4,", source.read_text())
+    assert count == 1
+    source.write_text(text)
+    script = ("from drc_fmu.control.design import parameter_set\n"
+              "from drc_fmu.fmi.native_build import build\n"
+              "print(parameter_set('b').psi)\n"
+              f"print(build({str(tmp_path / 'fmus')!r}, quiet=True))\n")
+    out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path), "HOME": str(tmp_path)})
+    assert out.returncode == 0, out.stderr
+    psi, fmu = out.stdout.split()
+    assert float(psi) == 3.5e-4
+    with zipfile.ZipFile(fmu) as z:
+        md, page = z.read("modelDescription.xml").decode(), z.read("documentation/index.html").decode()
+    assert re.search(r'name="psi"[^>]*>\s*<Real start="0.00035"', md)
+    assert "<td>psi</td>" in page and "<td>0.00035</td>" in page
