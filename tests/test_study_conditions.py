@@ -125,6 +125,7 @@ psi = [1e-3, 4.5e-3]
 """
 
 
+@pytest.mark.slow   # designs the SI shaper
 def test_a_study_file_becomes_a_study_of_plain_data(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text(STUDY)
@@ -172,3 +173,35 @@ def test_the_goals_groups_must_be_held_out():
     data = {"study": {"selection": ["nominal", "EI_-20"], "report": ["EI_+20"], "groups": {"model": ["EI_-20"]}}}
     with pytest.raises(StudyFileError, match="'EI_-20' is not a report condition"):
         parse(data)
+
+
+def test_correction_families_build_the_controllers_correction_on_the_named_plan():
+    from drc_fmu.study.methods import drc_parameters, label, reference_block
+
+    m = {"family": "corr-zvd", "t_motion": 0.6, "dq_gain_crank": 20.0}
+    p = drc_parameters(m)
+    assert p.dq_enabled and not p.drc_enabled and p.shaper == "zvd" and p.map_angle == "measured"
+    assert list(p.array("dq_gain")[0]) == [20.0, 0.0]
+    block, feedback, planner = reference_block(m)
+    assert feedback and planner is None and "q_meas" in block.inputs and "dq" in block.outputs
+    both = drc_parameters({"family": "drc+corr", "t_motion": 0.6, "gain_scale": 0.24, "psi": 4.5e-3,
+                           "dq_gain_crank": 20.0})
+    assert both.dq_enabled and both.drc_enabled and both.shaper == "none"
+    assert label(m) == "corr-zvd T=0.60 crank=20"
+    smooth = drc_parameters({"family": "corr-cycloidal", "t_motion": 0.7, "dq_gain_crank": 10.0, "dq_wp": 40.0})
+    assert smooth.profile == "cycloidal" and smooth.t_motion == 0.7 and smooth.dq_wp == 40.0
+
+
+@pytest.mark.slow   # designs the default study's robust shapers (linear programs)
+def test_default_study_selects_every_feedback_family_on_the_selection_set_only():
+    from drc_fmu.study import design
+
+    s = design.default_study()
+    one = design.stage_one(s)
+    feedback_conditions = {c.name for m, c in one if m["family"] not in design.OPEN_LOOP}
+    assert feedback_conditions == set(s.selection)
+    families = {m["family"] for m in s.feedback}
+    assert {"corr-cycloidal", "corr-zv", "corr-zvd", "drc+corr", "drc", "drc-cycloidal"} <= families
+    fake = {f: {"method": next(m for m in s.feedback if m["family"] == f)} for f in families}
+    two = design.stage_two(s, fake)
+    assert {c.name for _, c in two} == set(s.report)

@@ -31,6 +31,13 @@ DEFAULT_OPEN_LOOP = ("trapezoid", "poly345", "cycloidal", "zv", "zvd", "ei", "zv
 DRC_GRID = {"gain_scale": (0.24, 0.48, 0.96, 1.5), "psi": (1e-4, 1e-3, 4.5e-3)}
 SMOOTH_DRC_GRID = {"gain_scale": (0.36, 0.72, 1.2), "psi": (1e-3, 4.5e-3)}
 SHAPED_DRC_GRID = {"gain_scale": (0.24, 0.48), "psi": (1e-4, 1e-3)}
+CORRECTION_GRID = {"dq_gain_crank": (10.0, 20.0, 30.0)}
+"""Correction gain on the crank gauge [rad per unit strain] (20 = 20 µrad/µε); the filter keeps its
+declared corners (35 rad/s, zeta 0.7, high-pass 10 rad/s)."""
+CORRECTION_PLANS = {"corr-cycloidal": (0.6, 0.7), "corr-poly345": (0.7,), "corr-trapezoid": (0.6,),
+                    "corr-zv": (0.6,), "corr-zvd": (0.6,)}
+"""Planned durations [s] the correction families are tried with (the plan sets most of the added time)."""
+DRC_CORR_GRID = {"gain_scale": (0.24, 0.48), "psi": (4.5e-3,), "dq_gain_crank": (20.0,)}
 PRESETS = ("a", "b", "c", "tuned")
 """The paper's controllers and the shipped tuned preset: run under every condition, never selected."""
 
@@ -111,7 +118,14 @@ def default_feedback() -> list[dict]:
         out += _grid(f, SMOOTH_DRC_GRID)
     for f in ("drc-zv", "drc-zvd"):
         out += _grid(f, SHAPED_DRC_GRID)
+    out += correction_feedback()
+    out += _grid("drc+corr", DRC_CORR_GRID)
     return out
+
+
+def correction_feedback(families=CORRECTION_PLANS, grid=CORRECTION_GRID) -> list[dict]:
+    """The correction families' configurations: each planned duration x the gain grid."""
+    return [{**m, "t_motion": t} for f, ts in families.items() for t in ts for m in _grid(f, grid)]
 
 
 def default_study() -> Study:
@@ -133,7 +147,28 @@ def tiny_study() -> Study:
                  {"model": ("EI_-20",), "all": ("nominal", "EI_-20")})
 
 
-STUDIES = {"default": default_study, "tiny": tiny_study}
+COMPACT_OPEN_LOOP = ("trapezoid", "cycloidal", "zvd", "ei", "si-band", "cycloidal+si-band")
+COMPACT_T_GRID = (0.48, 0.54, 0.6, 0.66, 0.72, 0.8)
+
+
+def compact_study() -> Study:
+    """The default study's conditions, sets and goal with fewer runs (about 450): the strongest
+    baselines of the default study (the nominal ZVD and EI, the robust SI, SI on the cycloidal law and
+    the plain laws) on a coarser duration grid, and the correction on the cycloidal law only with the
+    gains 10 and 20 µrad/µε. For a machine where the default study does not fit the time at hand."""
+    s = default_study()
+    from dataclasses import replace
+
+    conds = {n: c for n, c in s.conditions.items() if n != "encoder_20000"}
+    groups = {**s.groups, "all": tuple(conds)}
+    feedback = tuple(correction_feedback({"corr-cycloidal": (0.7,)}, {"dq_gain_crank": (10.0, 20.0)}))
+    t0 = paper_move().t_motion
+    return replace(s, name="compact", open_loop=COMPACT_OPEN_LOOP, t_grid=COMPACT_T_GRID, feedback=feedback,
+                   references=({"family": "drc", "t_motion": t0, "preset": "b"},), conditions=conds,
+                   report=tuple(c for c in s.report if c in conds), groups=groups)
+
+
+STUDIES = {"default": default_study, "compact": compact_study, "tiny": tiny_study}
 
 
 def study(name: str = "default") -> Study:

@@ -73,6 +73,9 @@ def run_loop(reference, plant, feedback: bool, stop_time: float, *, inputs: Mapp
         if block == CONTROLLER and (not feedback or name not in reference.inputs):
             continue
         connections[src] = dst
+    if feedback and "q_meas" in reference.inputs:
+        # the correction's strain maps at the measured angle: the encoder, beside the paper's wiring
+        connections["plant.q"] = f"{CONTROLLER}.q_meas"
     exogenous = dict(inputs or {})
     transform = dict(transforms or {}) if feedback else {}
     blocks = {CONTROLLER: reference, "plant": plant}
@@ -80,7 +83,7 @@ def run_loop(reference, plant, feedback: bool, stop_time: float, *, inputs: Mapp
         blocks = {"plan": planner, **blocks}
         connections.update({"plan.q_ref": f"{CONTROLLER}.q_plan", "plan.qd_ref": f"{CONTROLLER}.qd_plan"})
     record = [f"plant.{s}" for s in PLANT_SIGNALS] + [f"{CONTROLLER}.{s}" for s in REFERENCE_SIGNALS]
-    extra_outputs = [s for s in ("dq", "strain_dynamic") if s in getattr(reference, "outputs", ())]
+    extra_outputs = [s for s in getattr(reference, "outputs", ()) if s == "dq" or s.startswith("strain_dyn_")]
     record += [f"{CONTROLLER}.{s}" for s in extra_outputs]
     return interconnect(blocks, connections, step=STEP, stop_time=stop_time,
                         exogenous=exogenous, record=record, transform=transform)

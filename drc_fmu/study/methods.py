@@ -8,6 +8,10 @@ A method is a plain dict (it travels to Dask workers and into the results file):
     over their gains. Shaped families carry their impulse sequence as data,
     ``"shaper": [[A_1, t_1], ...]`` (designed once by the study, `with_shaper`), so a worker never
     re-designs it and the results file says exactly what ran.
+Correction keys (families ``corr-*`` and ``drc+corr``): ``dq_gain_<gauge>`` [rad per unit strain],
+optionally ``dq_wp``, ``dq_zp``, ``dq_wh`` [rad/s, 1, rad/s] (default: the declared ones); the
+correction reads the dynamic strain at the measured crank angle (``map_angle = "measured"``,
+``plant.q`` wired to ``q_meas``).
 DRC keys: ``gain_scale`` (``drc_fmu.control.design.parameter_set("b", gain_scale=...)``: k_i = sign_i x
 gain_scale x 125; the paper presets use 0.48), ``psi``, ``I_cut`` [rad/s] (default: the declared one),
 ``gauge_ratio`` (k_follower / k_crank in magnitude; 1 in the paper), or ``preset``.
@@ -17,7 +21,10 @@ feedback law. Shapers: ``zv``, ``zvd``, ``ei`` designed on the NOMINAL closed-lo
 paper's posture (the engineer does not know the error), and the robust ones of
 `drc_fmu.study.shaping` (designed over the path's mode band and the model-error band). Names:
 ``<law>``, ``<shaper>`` (on the trapezoid), ``<law>+<shaper>`` (on a smooth law), ``drc``,
-``drc-<law>``, ``drc-<shaper>`` (the paper's DRC in planner-input mode on a shaped trapezoid).
+``drc-<law>``, ``drc-<shaper>`` (the paper's DRC in planner-input mode on a shaped trapezoid),
+``corr-<law>``, ``corr-<shaper>`` (the correction on that plan, the delay off; shaped plans are the
+controller's built-in ones, designed on the same nominal mode) and ``drc+corr`` (the paper's DRC
+with the correction, on the trapezoid).
 """
 
 from __future__ import annotations
@@ -52,6 +59,13 @@ def _families() -> dict[str, Family]:
     for law in ("poly345", "cycloidal"):
         for s in ("zvd", "ei", "si-band", "si2-band"):
             out[f"{law}+{s}"] = Family(f"{law}+{s}", laws[law], s)
+    # the reference correction dq (drc_fmu.control.correction): on the plain laws, on a shaped
+    # trapezoid (the controller's built-in ZV/ZVD plan), and with the paper's delay beside it
+    for name, profile in laws.items():
+        out[f"corr-{name}"] = Family(f"corr-{name}", profile, None, "corr")
+    for s in ("zv", "zvd"):
+        out[f"corr-{s}"] = Family(f"corr-{s}", "trapezoidal", s, "corr")
+    out["drc+corr"] = Family("drc+corr", "trapezoidal", None, "drc+corr")
     out["drc"] = Family("drc", "trapezoidal", None, "drc")
     for law in ("poly345", "cycloidal"):
         out[f"drc-{law}"] = Family(f"drc-{law}", laws[law], None, "drc")
@@ -112,9 +126,10 @@ def design_shaper(name: str, move=None):
 
 
 def with_shaper(method: dict, move=None) -> dict:
-    """`method` with its family's impulse sequence as data (``"shaper": [[A, t], ...]``), if shaped."""
+    """`method` with its family's impulse sequence as data (``"shaper": [[A, t], ...]``), if shaped
+    by a planner (the correction families use the controller's built-in shaped plan instead)."""
     fam = family(method)
-    if not fam.shaper or "shaper" in method:
+    if not fam.shaper or "shaper" in method or fam.feedback in ("corr", "drc+corr"):
         return method
     s = design_shaper(fam.shaper, move)
     return {**method, "shaper": [[float(a), float(t)] for a, t in zip(s.amplitudes, s.times)]}
@@ -130,9 +145,15 @@ def label(method: dict) -> str:
     stretch = "" if abs(method["t_motion"] - paper_move().t_motion) < 1e-12 else f" T={method['t_motion']:.2f}"
     if method.get("preset"):
         return f"{f} {method['preset']}{stretch}"
+    corr = " ".join(f"{k[len('dq_gain_'):] if k.startswith('dq_gain_') else k[3:]}={method[k]:g}"
+                    for k in sorted(method) if k.startswith("dq_"))
+    if FAMILIES[f].feedback == "corr":
+        return f"{f} T={method['t_motion']:.2f} {corr}"
+    if FAMILIES[f].feedback == "drc+corr":
+        corr = " " + corr
     extra = f" r={method['gauge_ratio']:g}" if method.get("gauge_ratio", 1.0) != 1.0 else ""
     i_cut = f" I={method['I_cut']:g}" if "I_cut" in method else ""
-    return f"{f} g={method['gain_scale']:g} psi={method['psi']:.2g}{i_cut}{extra}{stretch}"
+    return f"{f} g={method['gain_scale']:g} psi={method['psi']:.2g}{i_cut}{extra}{stretch}{corr}"
 
 
 def _shaper_of(method: dict):
@@ -160,8 +181,17 @@ def drc_parameters(method: dict, move=None):
     from drc_fmu.control import design
 
     law = law_of(method, move)
+    fam = family(method)
     overrides = {k: getattr(law, k) for k in ("q_start", "q_end", "t_start", "t_motion", "profile")}
-    if family(method).shaper:
+    if fam.feedback in ("corr", "drc+corr"):
+        overrides.update(dq_enabled=True, map_angle="measured", drc_enabled=fam.feedback == "drc+corr",
+                         **{k: float(v) for k, v in method.items() if k.startswith("dq_")})
+        if fam.shaper:
+            w, z = nominal_mode()
+            overrides.update(shaper=fam.shaper, shaper_omega=w, shaper_zeta=z)
+        if fam.feedback == "corr":
+            return design.parameter_set("b", **overrides)
+    elif fam.shaper:
         overrides["plan"] = "input"
     if method.get("preset"):
         return replace(design.parameter_set(method["preset"]), **overrides)
@@ -183,12 +213,17 @@ def reference_block(method: dict, sample_period: float = 1e-3, move=None):
 
     fam = family(method)
     law = law_of(method, move)
-    plan = (planners.ShapedReference(law, _shaper_of(method), sample_period) if fam.shaper
-            else planners.PlannedReference(law, sample_period))
-    if fam.feedback == "drc":
+    if fam.feedback in ("corr", "drc+corr"):
         from .loop import drc_block
 
-        return drc_block(drc_parameters(method, move)), True, plan if fam.shaper else None
+        return drc_block(drc_parameters(method, move)), True, None
+    plan = (planners.ShapedReference(law, _shaper_of(method), sample_period) if fam.shaper
+            else planners.PlannedReference(law, sample_period))
+    if fam.feedback:
+        from .loop import drc_block
+
+        planner = plan if fam.shaper and fam.feedback == "drc" else None   # the DRC's planner-input mode
+        return drc_block(drc_parameters(method, move)), True, planner
     return plan, False, None
 
 

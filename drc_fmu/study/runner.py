@@ -28,6 +28,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from drc_fmu.control.parameters import PAPER_GAUGES as GAUGES
+
 from .conditions import CONDITIONS, Condition, inputs, transforms
 from .loop import plant_block, run_loop
 from .methods import first_mode_period, label, paper_move, planned_end, reference_block
@@ -37,18 +39,8 @@ ADDED_BUDGET = 0.6
 """Largest added time [s] compared; sets the residual window start."""
 STOP_TIME = 3.0
 """End of every run [s]: 1.3 s of residual window after the budget."""
-
-
-def gauges() -> tuple[str, ...]:
-    """The gauges the study measures: the paper controller's (`DRCParameters.gauges`, its one home)."""
-    from dataclasses import fields
-
-    from drc_fmu.control.parameters import DRCParameters
-
-    return tuple(next(f.default for f in fields(DRCParameters) if f.name == "gauges"))
-
-
-GAUGES = gauges()
+GAUGES = tuple(GAUGES)
+"""The gauges the study measures: the paper controller's (their one home, `drc_fmu.control.parameters`)."""
 
 
 def condition_of(condition: str | Condition) -> Condition:

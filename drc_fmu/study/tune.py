@@ -14,7 +14,7 @@ Search (deterministic: a fixed grid, then a fixed pattern search, no random numb
 2. from the best feasible point, a pattern search in log coordinates: each round tries every
    parameter x/÷ the step factor, moves to the best improvement, halves the log step when none
    improves; `ROUNDS` rounds.
-The result is written as a preset ``drc_fmu/control/data/presets/<name>.json``
+The result is written as a preset ``<name>.json`` in the user's preset folder (`drc_fmu.control.presets`)
 (``{"base": "b", "gain_scale": ..., "psi": ..., "I_cut": ..., "k_follower": ...}``: the
 arguments of `drc_fmu.control.design.parameter_set`), which ``drc-cosim run``/``paper``
 scenarios (``preset = "<name>"``) and the DRC FMU builds accept.
@@ -23,7 +23,6 @@ scenarios (``preset = "<name>"``) and the DRC FMU builds accept.
 from __future__ import annotations
 
 import itertools
-import json
 import math
 from pathlib import Path
 
@@ -42,7 +41,6 @@ ROUNDS = 4
 QUICK_ROUNDS = 1
 START_FACTOR = 1.5
 """Pattern search: first multiplicative step of every parameter (then halved in log)."""
-PRESET_DIR = Path(__file__).resolve().parents[2] / "drc_fmu" / "control" / "data" / "presets"
 
 
 def method(gain_scale, psi, I_cut, gauge_ratio, family="drc"):
@@ -115,31 +113,26 @@ def _search(objective, budget, max_tau, results, client, quiet, grid, rounds):
 
 
 def write_preset(name: str, params: dict, record: dict, baseline: dict, objective: str, budget: float,
-                 max_tau: float, directory: Path = PRESET_DIR) -> Path:
-    """Write ``<directory>/<name>.json`` in the preset format of `drc_fmu.control.design.parameter_set`."""
-    from drc_fmu.control import design
-
-    if name in design.PAPER_GAINS:
-        raise ValueError(f"tune: preset name = {name!r} is one of the paper's controllers; choose another")
+                 max_tau: float, directory: Path | None = None) -> Path:
+    """Write ``<directory>/<name>.json`` (default: the user's preset folder, `drc_fmu.control.presets`)
+    in the preset format of `drc_fmu.control.design.parameter_set`."""
+    from drc_fmu.control import design, presets
     k_follower = follower_gain(design.parameter_set("b", gain_scale=params["gain_scale"])) * params["gauge_ratio"]
     red = {g: 100 * (1 - record[f"peak_{g}"] / baseline[f"peak_{g}"]) for g in GAUGES}
     res = {g: 100 * (1 - record[f"residual_rms_common_{g}"] / baseline[f"residual_rms_common_{g}"])
            for g in GAUGES}
-    preset = {
-        "_comment": (f"drc-cosim tune --objective {objective} --budget {budget} --max-tau {max_tau}: nominal plant, "
+    comment = (f"drc-cosim tune --objective {objective} --budget {budget} --max-tau {max_tau}: nominal plant, "
                      f"paper move. Peak dynamic strain -{red['crank']:.1f} % crank / -{red['follower']:.1f} % "
                      f"follower vs the inner loop alone, RMS residual {-res['crank']:+.1f} % / "
                      f"{-res['follower']:+.1f} %, added time {record['added_time']:.3f} s, peak tau "
                      f"{record['peak_tau']:.3f} s. gauge_ratio {params['gauge_ratio']:.4g} (k_follower / k_crank "
-                     "in magnitude against the paper's 1)."),
+                     "in magnitude against the paper's 1).")
+    preset = {
         "base": "b",
         "gain_scale": round(params["gain_scale"], 6),
         "psi": float(f"{params['psi']:.6g}"),
         "I_cut": round(params["I_cut"], 6),
         "k_follower": float(f"{k_follower:.9g}"),
     }
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"{name}.json"
-    path.write_text(json.dumps(preset, indent=2) + "\n", encoding="utf-8")
-    return path
+    return presets.write(name, preset, directory, comment)
 
