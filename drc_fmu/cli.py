@@ -285,29 +285,35 @@ def cmd_tune(args) -> int:
 
 def _preset_dir() -> Path:
     """Where tune writes a preset by default: the user's preset folder, where scenarios find it by name."""
-    try:
-        from drc_fmu.control.presets import user_dir
-    except ImportError:
-        from drc_fmu.study.tune import PRESET_DIR
+    from drc_fmu.control.presets import user_dir
 
-        return Path(PRESET_DIR)
     return Path(user_dir())
 
 
 def cmd_compare(args) -> int:
+    import inspect
+
     from drc_fmu.study import compare as study
 
-    if hasattr(study, "run_study"):
-        kwargs = dict(scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time, quiet=args.quiet)
-        if args.conditions:
-            kwargs["conditions"] = tuple(args.conditions.split(","))
-        result = study.run_study(args.study, args.output, **kwargs)
-        for line in result.get("lines", []) if isinstance(result, dict) else []:
-            print(line)
-        return 0
-    return study.main(argparse.Namespace(out=args.output, study=args.study, conditions=args.conditions,
-                                         scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time,
-                                         quiet=args.quiet))
+    if not hasattr(study, "run_study"):  # the study's library call; until then its old entry point
+        return study.main(argparse.Namespace(out=args.output, study=args.study, conditions=args.conditions,
+                                             scheduler=args.scheduler, workers=args.workers,
+                                             stop_time=args.stop_time, quiet=args.quiet))
+    accepted = inspect.signature(study.run_study).parameters
+    kwargs = dict(scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time, quiet=args.quiet)
+    for name, value in (("conditions", tuple(args.conditions.split(",")) if args.conditions else None),
+                        ("study_file", args.study_file)):
+        if value is not None:
+            if name not in accepted:
+                raise CosimError(f"compare: --{name.replace('_', '-')} is not supported by this study version")
+            kwargs[name] = value
+    result = study.run_study(args.study, args.output, **kwargs)
+    failed = result.get("failed") or []
+    print(f"compare: {result.get('runs')} runs ({len(failed)} failed); this call ran {result.get('ran')} in "
+          f"{result.get('wall', float('nan')):.1f} s -> {args.output}")
+    if result.get("verdict"):
+        print(result["verdict"])
+    return 0
 
 
 # -- the parser --------------------------------------------------------------------------------------
@@ -445,6 +451,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--study", default="default", help="which sweep: default, or tiny (8 runs) and the others "
                                                       "of docs/comparison.md (default: default)")
     c.add_argument("--conditions", help="comma-separated subset of the study's model-error conditions")
+    c.add_argument("--study-file", metavar="FILE", help="your own study (TOML) instead of --study")
     c.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler (tcp://host:8786)")
     c.add_argument("--workers", type=int, help="local Dask worker processes (default: one per core)")
     _stop_time(c, "3 s")

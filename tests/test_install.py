@@ -111,6 +111,11 @@ def test_paper_job_and_ci_folder_run_from_an_empty_folder_and_leave_site_package
         assert (work / name).is_file(), f"{name} not written in the working folder"
     summary = (work / "results/paper/summary.md").read_text(encoding="utf-8")
     assert summary.count("\n| ") >= 6, summary  # header + five runs
+    # a bundled scenario, from the command line and from Python, finds the FMUs in ./fmus
+    _run(["drc-cosim", "run", "paper_b", "--stop-time", "0.5", "-o", "out/b", "-q"], work, env)
+    assert (work / "out/b/drc_b.csv").is_file()
+    _run([python, "-c", "import drc_cosim; r = drc_cosim.run('paper_b', {'stop_time': 0.5}); assert r.completed"],
+         work, env)
     # the README's CI snippet, on a copy of the folder a user copies
     shutil.copytree(REPO / "examples" / "ci", work / "examples" / "ci",
                     ignore=shutil.ignore_patterns("reference", "__pycache__", ".pytest_cache"))

@@ -119,6 +119,11 @@ def load_paper(path: Path | str = PAPER_FILE) -> dict:
     with open(path, "rb") as f:
         job = tomllib.load(f)
     component = job["signals"]["q_ref"].partition(".")[0]  # the component planning the move
+    if "gauges" not in job["signals"]:  # the DRC's gauges, read from the plant's strain_<gauge> outputs
+        from drc_fmu.control.parameters import PAPER_GAUGES
+
+        plant = job["signals"]["q"].partition(".")[0]
+        job["signals"]["gauges"] = {g: f"{plant}.strain_{g}" for g in PAPER_GAUGES}
     for run in job["runs"]:
         run["scenario"] = str(path.parent / run["scenario"])
         run["maneuver"] = maneuver(run["scenario"], component)
