@@ -282,3 +282,15 @@ def test_a_step_spanning_too_many_samples_is_refused():
     c = DelayedReferenceControl(params())
     with pytest.raises(ValueError, match=r"step size h = 1e\+300 s spans more than 1e\+08 samples"):
         step(c, 0.0, 1e300, (0.0, 0.0))
+
+
+def test_the_parameter_table_of_the_docs_is_the_declaration():
+    """docs/drc.md section 3 shows `markdown_table()`; regenerate it when the declaration changes."""
+    from pathlib import Path
+
+    from drc_fmu.control.parameters import markdown_table
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "drc.md").read_text()
+    start = text.index("<!-- parameter table: drc_fmu.control.parameters.markdown_table() -->\n")
+    end = text.index("\n<!-- end parameter table -->")
+    assert text[start:end].split("\n", 1)[1] == markdown_table()

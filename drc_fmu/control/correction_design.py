@@ -7,11 +7,11 @@ second-order Pade approximant); y = the strain deviation (the maps remove the st
 quasi-static strain, which the linearization does not contain). `drc_cosim.linear.connect` closes
 it and `drc_cosim.linear.margins` measures it at the cut ``plant.q_ref``.
 
-What is designed: the corner wp (the filter's phase lead must meet the mode's residue, which sits
-near +90 deg), and the gain g on a fixed direction of the gauges (the four-bar: the crank gauge, the
+What is designed: the corner wp and the damping zp of the filter (its phase lead must meet the
+modes' residues, which sit near +90 deg), and the gain g on a fixed direction of the gauges (the four-bar: the crank gauge, the
 one the first mode strains most; a modal model: W = M_ER^T pinv(S), actuator i feeding back the
-modal coordinates it excites), sign included. zp (0.7) and wh (the high-pass, a fifth of the first
-mode) are kept: zp sets the filter's own damping, wh how fast a constant strain error is forgotten.
+modal coordinates it excites), sign included. wh (the high-pass) is a fifth of the first mode: it
+sets how fast a constant strain error is forgotten.
 Criterion, on the *selection* conditions only (nominal, EI x0.9 and x1.1, payload_10): the smallest
 |g| whose closed loop reaches `target_zeta` on every mode in the band (the oscillatory closed-loop
 poles between half the lowest and 1.5 times the highest target mode), with gain margin >= 2, phase
@@ -41,6 +41,13 @@ lowers the loop's first mode by 20 %)."""
 REPORT = {"EI_-20": {"ei_scale": 0.8}, "EI_+20": {"ei_scale": 1.2}, "payload_20": {"payload_mass": 0.352},
           "servo_-30": {"servo_scale": 0.7}, "servo_+30": {"servo_scale": 1.3}}
 """Held-out conditions: evaluated and reported, never used to choose."""
+
+WP_FACTORS = (0.55, 0.75, 1.0, 1.3, 1.7, 2.2)
+"""Filter corners tried, as multiples of the lowest target mode: below it (lead over the first mode
+alone) to above it (lead spread over a band of modes, as a modal model's second mode needs)."""
+
+ZP_CHOICES = (0.7, 1.0)
+"""Filter damping ratios tried (the prototype's 0.7; 1.0 spreads the lead over a wider band)."""
 
 CUTOFF = 3000.0
 """Plant modes faster than this [rad/s] enter the design by their static part only (`truncated`)."""
@@ -299,7 +306,7 @@ def _four_bar_cases(params, postures, band):
     return cases
 
 
-def design(model_file=None, *, target_zeta: float = 0.15, base: str = "b", postures: int = 5, zp: float = 0.7,
+def design(model_file=None, *, target_zeta: float = 0.15, base: str = "b", postures: int = 5, zp: float | None = None,
            band: float = 2.5, preset: str | None = None, directory=None, figure=None, reporter=None) -> DesignResult:
     """Design the correction (module docstring); optionally write a preset and a figure.
 
@@ -313,8 +320,8 @@ def design(model_file=None, *, target_zeta: float = 0.15, base: str = "b", postu
         The four-bar's paper controller the preset starts from (its maps and move).
     postures : int
         Linearization postures along the planned path (its end points included).
-    zp : float
-        The filter's damping ratio (> 0).
+    zp : float, optional
+        The filter's damping ratio (> 0); default: chosen among `ZP_CHOICES`.
     band : float
         Target modes: the plant's lightly damped modes up to `band` x the first.
     preset : str, optional
@@ -328,7 +335,7 @@ def design(model_file=None, *, target_zeta: float = 0.15, base: str = "b", postu
 
     if not 0.0 < target_zeta < 1.0:
         raise ValueError(f"target_zeta = {target_zeta!r} rejected: must be in (0, 1) (a damping ratio)")
-    if not zp > 0.0:
+    if zp is not None and not zp > 0.0:
         raise ValueError(f"zp = {zp!r} rejected: must be in (0, inf)")
     if not (isinstance(postures, int) and postures >= 1):
         raise ValueError(f"postures = {postures!r} rejected: must be an integer >= 1")
@@ -362,25 +369,27 @@ def design(model_file=None, *, target_zeta: float = 0.15, base: str = "b", postu
     first = min(min(c.modes) for c in selection)
     wh = round(first / 5.0, 2)
     candidates = []
-    for wp_factor in (0.55, 0.65, 0.75, 0.85, 1.0):
+    for wp_factor in WP_FACTORS:
         wp = round(wp_factor * first, 2)
-        for g in np.concatenate([-np.geomspace(0.5, 200.0, 25), np.geomspace(0.5, 200.0, 25)]):
-            W = g * direction
-            rows = [evaluate(c, W, wp, zp, wh, delay, gauges, actuators, with_margins=False) for c in selection]
-            if all(r["stable"] for r in rows):
-                worst = min(r["zeta"] for r in rows)
-                reached = worst >= target_zeta
-                # preference: reach the target with the least gain (noise, cap), else the best worst case
-                candidates.append(((0, abs(g)) if reached else (1, -worst), W, wp, reached))
+        for z in ZP_CHOICES if zp is None else (zp,):
+            for g in np.concatenate([-np.geomspace(0.5, 200.0, 25), np.geomspace(0.5, 200.0, 25)]):
+                W = g * direction
+                rows = [evaluate(c, W, wp, z, wh, delay, gauges, actuators, with_margins=False) for c in selection]
+                if all(r["stable"] for r in rows):
+                    worst = min(r["zeta"] for r in rows)
+                    reached = worst >= target_zeta
+                    # preference: reach the target with the least gain (noise, cap), else the best worst case
+                    candidates.append(((0, abs(g)) if reached else (1, -worst), W, wp, z, reached))
         say(f"  wp = {wp:g} rad/s: {len(candidates)} stable candidates so far")
     candidates.sort(key=lambda c: c[0])
     best = None
     for candidate in candidates[:40]:     # margins (costly) in order of preference until one passes
-        rows = [evaluate(c, candidate[1], candidate[2], zp, wh, delay, gauges, actuators) for c in selection]
+        rows = [evaluate(c, candidate[1], candidate[2], candidate[3], wh, delay, gauges, actuators)
+                for c in selection]
         if all(_robust(r) for r in rows):
             best = candidate
             break
-    _, W, wp, reached = best
+    _, W, wp, zp, reached = best
     table = [evaluate(c, W, wp, zp, wh, delay, gauges, actuators) for c in cases]
     names = [f"dq_gain_{g}" for g in gauges] if len(actuators) == 1 else \
         [f"dq_gain_{a}_{g}" for a in actuators for g in gauges]

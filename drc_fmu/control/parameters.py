@@ -180,8 +180,8 @@ class DRCParameters:
                         "second-order filter")
     dq_wh: float = spec(10.0, unit="rad/s", low=0.0, low_open=True, description="corner of the "
                         "correction's double high-pass (zero mean: no static dq)")
-    dq_max: float = spec(5e-4, unit="rad", low=0.0, low_open=True, high=0.1, description="cap on |dq|")
-    dq_rate_max: float = spec(0.05, unit="rad/s", low=0.0, low_open=True, description="cap on |d dq/dt|")
+    dq_max: float = spec(5e-4, unit="rad", low=0.0, low_open=True, high=0.1, description="cap on the magnitude of dq")
+    dq_rate_max: float = spec(0.05, unit="rad/s", low=0.0, low_open=True, description="cap on the rate of change of dq")
     dq_fade: float = spec(0.05, unit="s", low=0.0, description="time the correction's authority takes to "
                           "go from 0 to 1 (at the start and when dq_gate switches)")
     # [1 us, 1 s]: a digital controller's rates; the lower bound keeps every sample count of a
@@ -522,3 +522,28 @@ def from_start_values(template: DRCParameters, values: dict) -> DRCParameters:
         else:
             changes[field_name] = entries[0]
     return dataclasses.replace(template, **changes)
+
+
+def markdown_table(params: DRCParameters | None = None) -> str:
+    """The parameter table of docs/drc.md, generated from the declaration (a test compares the two).
+
+    One row per declared field: FMU name pattern, unit, default (the paper controller's FMU start
+    for the mechanism fields), allowed range, description.
+    """
+    params = DRCParameters() if params is None else params
+    names = {"gains": "`k_<gauge>`", "A_dir": "`A_dir[i,j]`", "C": "`C[i,j]`",
+             "q_start": "`q_start` (`_<actuator>` if r > 1)", "q_end": "`q_end` (`_<actuator>` if r > 1)",
+             "dq_gain": "`dq_gain_<gauge>` (`dq_gain_<actuator>_<gauge>` if r > 1)"}
+    rows = ["| FMU name | unit | default | allowed | meaning |", "|---|---|---|---|---|"]
+    for p in declared(type(params)):
+        default = p.default
+        if isinstance(default, list):
+            default = "per mechanism" if p.name in ("gains", "A_dir", "C") else (
+                "0" if not any(default) else ", ".join(f"{x:g}" for x in default))
+        elif isinstance(default, bool):
+            default = str(default).lower()
+        elif isinstance(default, float):
+            default = f"{default:g}"
+        rows.append(f"| {names.get(p.name, f'`{p.name}`')} | {p.unit if p.unit and p.unit != '1' else ''} | "
+                    f"{default} | {p.range_text()} | {p.description} |")
+    return "\n".join(rows)
