@@ -320,7 +320,7 @@ class CallSequence(RuleBasedStateMachine):
             return
         self.time = t + h
         if self.recording:
-            self.saved = (*self.saved[:3], (list(self.strains), t, h, self.fmu.outputs()))
+            self.saved = (*self.saved[:3], (list(self.strains), t, h, self.fmu.outputs()), self.saved[4])
             self.recording = False
 
     @precondition(lambda self: not self.errored)
@@ -330,7 +330,7 @@ class CallSequence(RuleBasedStateMachine):
             assert self.fmu.call("freeFMUstate", self.saved[0])[0] == OK
         status, state = self.fmu.call("getFMUstate")
         assert status == OK, self.fmu.messages()
-        self.saved = (state, self.time, self.fmu.outputs(), None)
+        self.saved = (state, self.time, self.fmu.outputs(), None, list(self.strains))
         self.recording = True
 
     @precondition(lambda self: self.saved is not None)
@@ -345,7 +345,8 @@ class CallSequence(RuleBasedStateMachine):
         assert self.fmu.call("setFMUstate", state)[0] == OK, self.fmu.messages()
         if serialize:
             assert self.fmu.call("freeFMUstate", state)[0] == OK
-        self.errored, self.time = False, self.saved[1]
+        # an FMU state holds the input values too: the strains are those of the save again
+        self.errored, self.time, self.strains = False, self.saved[1], list(self.saved[4])
         self.recording = self.saved[3] is None
         assert self.fmu.outputs() == self.saved[2], "restored state gives other outputs"
         replay = self.saved[3]

@@ -54,7 +54,7 @@ def test_overrides_and_tuned_preset_files(tmp_path, monkeypatch):
     assert tuned.gain_of("crank") == pytest.approx(2.0 * parameter_set("b").gain_of("crank"))
     assert preset_start_values("fast")["psi"] == 1e-3
     assert parameter_set("fast", psi=2e-3).psi == 2e-3           # caller overrides the file
-    with pytest.raises(ValueError, match="'slow' must be one of a, b, c, fast, tuned"):
+    with pytest.raises(ValueError, match="'slow' must be one of a, b, c, corrected, fast, tuned"):
         parameter_set("slow")
     (tmp_path / "bad.json").write_text('{"base": "z"}')
     with pytest.raises(ValueError, match="base"):
