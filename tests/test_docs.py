@@ -61,8 +61,7 @@ PENDING_LABELS = {
     "drc_fmu/mechanics/fourbar_params.py", "drc_fmu/study/__init__.py", "tests/test_conformance_drc.py",
     "tests/test_plant_fmu.py", "tests/test_rough_handling.py",
 }
-PENDING_HISTORY = {"README.md", "docs/design.md", "docs/drc.md", "docs/third-party.md"}
-"""README.md: the sections on the DRC FMU, the C host and the plant mesh still tell what the first versions were."""
+PENDING_HISTORY = {"docs/design.md", "docs/drc.md", "docs/third-party.md"}
 
 
 def _offenders(pattern: re.Pattern, paths) -> dict[str, list[str]]:
