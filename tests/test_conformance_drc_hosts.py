@@ -199,9 +199,9 @@ def planner_dir(tmp_path_factory) -> Path:
     """A planner-input DRC FMU with a short history (300 samples: the ring wraps every 0.3 s; the
     peak delay of preset "b" on the example is 0.249 s), built by the user's ``drc-cosim build-drc``."""
     exe = Path(sys.executable).with_name("drc-cosim")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "drc_fmu.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "drc_fmu"]
     out = tmp_path_factory.mktemp("planner") / "DRCPlanner.fmu"
-    proc = subprocess.run([*cmd, "build-drc", "--plan", "input", "--history", "300", "--out", str(out), "--quiet"],
+    proc = subprocess.run([*cmd, "build-drc", "--plan", "input", "--history", "300", "-o", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return unzip(out, out.parent / "unzipped")

@@ -44,7 +44,7 @@ ToyArm, U0 = ARM.ToyArm, ARM.U0
 @pytest.fixture(scope="module")
 def example_fmu(tmp_path_factory):
     out = tmp_path_factory.mktemp("build_drc") / "TwoAxisArm.fmu"
-    proc = subprocess.run([shutil.which("drc-cosim"), "build-drc", str(EXAMPLE), "--out", str(out)],
+    proc = subprocess.run([shutil.which("drc-cosim"), "build-drc", str(EXAMPLE), "-o", str(out)],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.strip() == str(out)
@@ -77,7 +77,7 @@ def test_the_example_fmu_has_the_users_names_and_the_files_model(example_fmu):
 
 def test_planner_mode_build_from_the_module_entry_point(tmp_path):
     out = tmp_path / "ArmPlanner.fmu"
-    proc = subprocess.run([sys.executable, "-m", "drc_fmu.fmi.native_build", str(EXAMPLE), "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu", "build-drc", str(EXAMPLE), "-o", str(out),
                            "--plan", "input", "--history", "300", "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     md = read_model_description(str(out))
@@ -107,7 +107,7 @@ def test_a_bad_model_file_is_refused_naming_the_key(tmp_path, change, text):
     change(data)
     path = tmp_path / "arm.json"
     path.write_text(json.dumps(data))
-    proc = subprocess.run([sys.executable, "-m", "drc_fmu.fmi.native_build", str(path), "--out",
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu", "build-drc", str(path), "-o",
                            str(tmp_path / "Arm.fmu")], capture_output=True, text=True)
     assert proc.returncode == 2 and text in proc.stderr, proc.stderr
     assert not (tmp_path / "Arm.fmu").exists()
@@ -203,7 +203,7 @@ def test_planner_mode_from_the_command_line_follows_the_planners_csv(tmp_path):
 
     fmu = tmp_path / "DRCPlanner.fmu"
     inputs = EXAMPLE.with_name("planner_inputs.csv")
-    build = subprocess.run([shutil.which("drc-cosim"), "build-drc", "--plan", "input", "--out", str(fmu)],
+    build = subprocess.run([shutil.which("drc-cosim"), "build-drc", "--plan", "input", "-o", str(fmu)],
                            capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     out = tmp_path / "planner_replay.csv"
