@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -38,13 +37,11 @@ def version() -> str:
 
 
 def fmu_folder(args) -> Path:
-    """The FMU folder: ``--fmu-dir``, else ``$DRC_COSIM_FMU_DIR``, else ``./fmus``."""
+    """The FMU folder: ``--fmu-dir``, else :func:`drc_fmu.fmi.build.default_fmu_dir` (``$DRC_COSIM_FMU_DIR``, ``./fmus``)."""
     if getattr(args, "fmu_dir", None):
         return Path(args.fmu_dir)
-    try:
-        from drc_fmu.fmi.build import default_fmu_dir
-    except ImportError:
-        return Path(os.environ.get(FMU_DIR_ENV) or "fmus")
+    from drc_fmu.fmi.build import default_fmu_dir
+
     return Path(default_fmu_dir())
 
 

@@ -16,7 +16,6 @@ own defaults, which are ``drc_fmu.control.motion.PAPER_MOVE``), never written he
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import sys
 import time
 import tomllib
@@ -99,14 +98,6 @@ def maneuver(scenario: Path | str, component: str) -> dict[str, float]:
         defaults = {v.name: v.start for v in read_model_description(comp["fmu"], validate=False).modelVariables}
         start = {**defaults, **start}
     return {k: float(start[k]) for k in MANEUVER_KEYS}
-
-
-def _default_fmu_dir() -> Path:
-    from drc_fmu.fmi import build
-
-    if hasattr(build, "default_fmu_dir"):
-        return Path(build.default_fmu_dir())
-    return Path(os.environ.get("DRC_COSIM_FMU_DIR") or "fmus")
 
 
 def load_paper(path: Path | str = PAPER_FILE) -> dict:
@@ -258,7 +249,11 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
     t_begin = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fmu_dir = Path(fmu_dir) if fmu_dir is not None else _default_fmu_dir()
+    if fmu_dir is None:
+        from drc_fmu.fmi.build import default_fmu_dir
+
+        fmu_dir = default_fmu_dir()
+    fmu_dir = Path(fmu_dir)
     if build:
         from drc_fmu.fmi.build import build as build_fmus
 
