@@ -64,6 +64,9 @@ class Study:
         The goal's condition groups (`drc_fmu.study.analysis.goal_figures`).
     stop_time : float
         Run length [s].
+    compare_on : tuple of str, optional
+        Conditions under which the open-loop families run (default: all). Elsewhere a feedback
+        configuration is only checked for failures and limits, not compared.
     """
 
     name: str
@@ -76,6 +79,7 @@ class Study:
     report: tuple
     groups: dict = field(default_factory=dict)
     stop_time: float = 3.0
+    compare_on: tuple | None = None
 
     def __post_init__(self):
         errors = []
@@ -147,15 +151,17 @@ def tiny_study() -> Study:
                  {"model": ("EI_-20",), "all": ("nominal", "EI_-20")})
 
 
-COMPACT_OPEN_LOOP = ("trapezoid", "cycloidal", "zvd", "ei", "si-band", "cycloidal+si-band")
-COMPACT_T_GRID = (0.48, 0.54, 0.6, 0.66, 0.72, 0.8)
+COMPACT_OPEN_LOOP = ("trapezoid", "zvd", "ei", "si-band", "cycloidal+si-band")
+COMPACT_T_GRID = (0.48, 0.54, 0.6, 0.66, 0.72)
 
 
 def compact_study() -> Study:
-    """The default study's conditions, sets and goal with fewer runs (about 450): the strongest
-    baselines of the default study (the nominal ZVD and EI, the robust SI, SI on the cycloidal law and
-    the plain laws) on a coarser duration grid, and the correction on the cycloidal law only with the
-    gains 10 and 20 µrad/µε. For a machine where the default study does not fit the time at hand."""
+    """The default study's conditions, sets and goal with fewer runs (about 250): the strongest
+    baselines of the default study (the nominal ZVD and EI, the robust SI, SI on the cycloidal law) and
+    the trapezoid on a duration grid that brackets the correction's added time, compared only where
+    the goal compares (the servo conditions check the correction's limits), and the correction on the
+    cycloidal law with the gains 10 and 20 µrad/µε. For a machine where the default study does not fit
+    the time at hand."""
     s = default_study()
     from dataclasses import replace
 
@@ -163,9 +169,12 @@ def compact_study() -> Study:
     groups = {**s.groups, "all": tuple(conds)}
     feedback = tuple(correction_feedback({"corr-cycloidal": (0.7,)}, {"dq_gain_crank": (10.0, 20.0)}))
     t0 = paper_move().t_motion
+    compared = set(s.selection) | {c for k, v in groups.items() if k != "all"
+                                   for c in ((v,) if isinstance(v, str) else v)}
     return replace(s, name="compact", open_loop=COMPACT_OPEN_LOOP, t_grid=COMPACT_T_GRID, feedback=feedback,
                    references=({"family": "drc", "t_motion": t0, "preset": "b"},), conditions=conds,
-                   report=tuple(c for c in s.report if c in conds), groups=groups)
+                   report=tuple(c for c in s.report if c in conds), groups=groups,
+                   compare_on=tuple(c for c in conds if c in compared))
 
 
 STUDIES = {"default": default_study, "compact": compact_study, "tiny": tiny_study}
@@ -191,7 +200,8 @@ def stage_one(s: Study) -> list[tuple[dict, Condition]]:
     """Open-loop members under every plant condition; candidate and reference configurations under
     the selection conditions (sensor-only conditions: feedback methods only)."""
     ol = open_loop_methods(s)
-    pts = [(m, s.conditions[c]) for c in _plant_conditions(s, s.all_conditions) for m in ol]
+    where = s.all_conditions if s.compare_on is None else tuple(c for c in s.all_conditions if c in s.compare_on)
+    pts = [(m, s.conditions[c]) for c in _plant_conditions(s, where) for m in ol]
     pts += [(with_shaper(m), s.conditions[c]) for c in s.selection for m in s.feedback + s.references]
     return pts
 
