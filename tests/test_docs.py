@@ -57,7 +57,7 @@ TEXT_SUFFIXES = {".py", ".md", ".toml", ".c", ".h", ".txt", ".cfg", ".json", ".y
 PENDING_LABELS = {
     # files that still carry a label, each to be cleaned by its owner; the test fails once a file is clean
     # (remove it here then), so this list only shrinks
-    "benchmarks/abort_counts.py", "docs/comparison.md", "docs/conformance.md", "docs/third-party.md",
+    "benchmarks/abort_counts.py", "docs/conformance.md", "docs/third-party.md",
     "drc_fmu/mechanics/fourbar_params.py", "tests/test_conformance_drc.py",
     "tests/test_plant_fmu.py", "tests/test_rough_handling.py",
 }

@@ -126,3 +126,18 @@ def test_quasi_static_floor_is_what_the_plant_does_on_a_slow_move():
     assert r["peak_crank"] == pytest.approx(crank, rel=0.04)
     assert r["peak_follower"] == pytest.approx(follower, rel=0.04)
     assert r["peak_crank"] >= crank * 0.99
+
+
+def test_the_conditions_first_modes_are_as_docs_comparison_states():
+    """docs/comparison.md: the first mode at 0.35 rad and at the end posture against the design mode."""
+    from drc_fmu.control.shapers import closed_loop_first_mode
+    from drc_fmu.study.conditions import CONDITIONS
+
+    design = closed_loop_first_mode()[0]
+    stated = {"nominal": (0, 5), "payload_20": (-20, -14), "EI_-20": (-9, -4), "EI_+20": (8, 14),
+              "EI_-10": (-4, 1), "EI_+10": (4, 10), "payload_10": (-12, -6)}
+    for name, (mid, end) in stated.items():
+        c = CONDITIONS[name]
+        got = [100 * (closed_loop_first_mode(c.four_bar_params(), c.servo_gains(), q)[0] / design - 1)
+               for q in (0.35, 0.7)]
+        assert round(got[0]) == mid and round(got[1]) == end, name

@@ -205,3 +205,33 @@ def test_default_study_selects_every_feedback_family_on_the_selection_set_only()
     fake = {f: {"method": next(m for m in s.feedback if m["family"] == f)} for f in families}
     two = design.stage_two(s, fake)
     assert {c.name for _, c in two} == set(s.report)
+
+
+def _rec(family, label, condition, added, residual, peak=1e-4, t=0.6, **extra):
+    r = {"family": family, "label": label, "condition": condition, "method": {"family": family, "t_motion": t},
+         "error": None, "added_time": added, "peak_tau": 0.0, "arrived": True}
+    for g in ("crank", "follower"):
+        r[f"peak_{g}"], r[f"residual_rms_common_{g}"] = peak, residual
+    return {**r, **extra}
+
+
+def test_goal_figures_are_time_matched_factors_on_the_report_set():
+    from drc_fmu.study import analysis
+
+    records = []
+    for c in ("EI_-20", "EI_+20"):
+        records += [_rec("zvd", "zvd T=0.50", c, 0.0, 2e-6, t=0.5), _rec("zvd", "zvd T=0.70", c, 0.2, 4e-6, t=0.7),
+                    _rec("trapezoid", "trapezoid T=0.50", c, 0.0, 9e-6, t=0.5),
+                    _rec("trapezoid", "trapezoid T=0.70", c, 0.2, 9e-6, t=0.7)]
+    # the method at 0.1 s added: zvd interpolates to 3 uE, the method leaves 1 uE: a factor of 3
+    records += [_rec("corr-cycloidal", "corr", c, 0.1, 1e-6, peak=1.02e-4, peak_dq=3e-4) for c in ("EI_-20", "EI_+20")]
+    g = analysis.goal_figures(records, "corr", {"model": ("EI_-20", "EI_+20"), "all": ("EI_-20", "EI_+20")})
+    f = g["figures"]
+    assert f["model_residual_crank"] == pytest.approx(3.0) and f["model_alternative_crank"] == "zvd"
+    assert f["model_peak_ratio"] == pytest.approx(1.02)
+    assert g["checks"]["model: residual RMS crank factor"][2] is True
+    assert f["peak_dq"] == 3e-4 and f["failed"] == 0
+    # a stalled run under any condition fails the 'every condition' check
+    records[-1]["arrived"] = False
+    g = analysis.goal_figures(records, "corr", {"model": ("EI_-20",), "all": ("EI_-20", "EI_+20")})
+    assert g["checks"]["every condition: runs that failed or stalled"][2] is False

@@ -206,31 +206,41 @@ def goal_figures(records, label: str, groups: dict, curves: Curves | None = None
     """
     curves = Curves(records) if curves is None else curves
     per_c = by_configuration(records).get(label, {})
-    out, checks = {}, {}
-    for key in ("model", "model_noisy"):
+    out, checks, flat = {}, {}, {}
+
+    def check(name, key, value, threshold, passed):
+        checks[name] = (value, threshold, passed)
+        flat[key] = value
+
+    for key, short in (("model", "model"), ("model_noisy", "noisy")):
         conds = groups.get(key)
         row = compare_on(per_c, conds, curves) if conds else None
         out[key] = row
         if row is not None:
-            for k in RESIDUAL:
-                checks[f"{key}: {SHORT[k]} factor"] = (row[f"factor_{k}"], GOAL[key], row[f"factor_{k}"] >= GOAL[key])
+            for k, g in zip(RESIDUAL, GAUGES):
+                check(f"{key}: {SHORT[k]} factor", f"{short}_residual_{g}", row[f"factor_{k}"], GOAL[key],
+                      row[f"factor_{k}"] >= GOAL[key])
+                flat[f"{short}_alternative_{g}"] = row[f"best_{k}"]
+            flat[f"{short}_added_time"] = row["added_time"]
             if key == "model":
-                checks["model: peak / alternative's"] = (row["peak_ratio"], PEAK_ALLOWANCE,
-                                                         row["peak_ratio"] <= PEAK_ALLOWANCE)
+                check("model: peak / alternative's", "model_peak_ratio", row["peak_ratio"], PEAK_ALLOWANCE,
+                      row["peak_ratio"] <= PEAK_ALLOWANCE)
     for key in ("initial_vibration", "disturbance"):
         c = groups.get(key)
         row = compare_on(per_c, (c,), curves) if c else None
         out[key] = row
         if row is not None:
             crank, follower = RESIDUAL[0], RESIDUAL[1]
-            checks[f"{key}: crank factor"] = (row[f"factor_{crank}"], GOAL[key], row[f"factor_{crank}"] >= GOAL[key])
-            checks[f"{key}: follower factor"] = (row[f"factor_{follower}"], 1.0 / GOAL["follower_allowance"],
-                                                 row[f"factor_{follower}"] >= 1.0 / GOAL["follower_allowance"])
+            check(f"{key}: crank factor", f"{key}_crank", row[f"factor_{crank}"], GOAL[key],
+                  row[f"factor_{crank}"] >= GOAL[key])
+            check(f"{key}: follower factor", f"{key}_follower", row[f"factor_{follower}"],
+                  1.0 / GOAL["follower_allowance"], row[f"factor_{follower}"] >= 1.0 / GOAL["follower_allowance"])
     c = groups.get("noise_floor")
     if c and c in per_c and usable(per_c[c]):
         v = per_c[c][RESIDUAL[0]]
         out["noise_floor"] = v
-        checks["noise floor: crank residual RMS [1]"] = (v, GOAL["noise_floor"], v <= GOAL["noise_floor"])
+        check("noise floor: crank residual RMS [1]", "noise_floor_crank", v, GOAL["noise_floor"],
+              v <= GOAL["noise_floor"])
     conds = groups.get("all", ())
     rs = [per_c.get(c) for c in conds]
     ran = [r for r in rs if r is not None]
@@ -238,11 +248,12 @@ def goal_figures(records, label: str, groups: dict, curves: Curves | None = None
     bad = [r["condition"] for r in ran if r.get("error") or not r.get("arrived", True)]
     dq = max((r.get("peak_dq", 0.0) for r in ran if not r.get("error")), default=float("nan"))
     tau = max((r["peak_tau"] for r in ran if not r.get("error")), default=float("nan"))
-    checks["every condition: runs that failed or stalled"] = (len(bad) + missing, 0, not bad and not missing)
-    checks["every condition: largest dq magnitude [rad]"] = (dq, DQ_CAP, dq <= DQ_CAP)
-    checks["every condition: peak tau [s]"] = (tau, TAU_CAP, tau <= TAU_CAP)
+    check("every condition: runs that failed or stalled", "failed", len(bad) + missing, 0, not bad and not missing)
+    check("every condition: largest dq magnitude [rad]", "peak_dq", dq, DQ_CAP, dq <= DQ_CAP)
+    check("every condition: peak tau [s]", "peak_tau", tau, TAU_CAP, tau <= TAU_CAP)
     out["failed"] = bad
     out["checks"] = checks
+    out["figures"] = flat
     return out
 
 

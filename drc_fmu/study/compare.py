@@ -80,6 +80,14 @@ def _compare_columns():
     return cols + [("peak_ratio", "peak / alternative's", 1)]
 
 
+def fixed(s: design.Study) -> dict:
+    """A study without candidates reports its reference configurations as fixed in advance."""
+    if s.feedback:
+        return {}
+    return {m["family"]: {"label": label(m), "method": m, "row": {}, "feasible": True, "candidates": 0}
+            for m in s.references}
+
+
 def headline(selected: dict) -> str | None:
     """The family whose selected configuration scores best ON THE SELECTION SET (feasible first)."""
     if not selected:
@@ -101,6 +109,7 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None, c
     curves = analysis.Curves(records)
     if selected is None:
         selected = analysis.select([r for r in records if r["condition"] in s.selection], s.selection, curves)
+        selected.update(fixed(s))
     sel_rows = [{"family": f, "method": v["label"], "feasible": v["feasible"], "candidates": v["candidates"],
                  **v["row"]} for f, v in sorted(selected.items())]
     write_table(sel_rows, [("family", "family", 1), ("method", "selected configuration", 1),
@@ -139,6 +148,7 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None, c
                "headline": head, "selected": {f: {"label": v["label"], "method": v["method"],
                                                   "feasible": v["feasible"], "selection": v["row"]}
                                               for f, v in selected.items()},
+               "figures": {f: g["figures"] for f, g in goals.items()},
                "goal": {f: {"checks": {k: list(c) for k, c in g["checks"].items()},
                             **{key: g.get(key) for key in ("model", "model_noisy", "initial_vibration",
                                                            "disturbance", "noise_floor")}}
@@ -160,7 +170,9 @@ def verdict(result: dict, s: design.Study) -> str:
         return "goal: no feedback configuration ran under every selection condition within the budget"
     sel = result["selected"][head]
     g = result["goals"][head]
-    lines = [f"headline (best on the selection set {', '.join(s.selection)}): {sel['label']}"]
+    how = (f"best on the selection set {', '.join(s.selection)}" if s.selection and sel["candidates"]
+           else "fixed in advance, nothing selected")
+    lines = [f"headline ({how}): {sel['label']}"]
     passed = all(p for _, _, p in g["checks"].values()) and bool(g["checks"])
     for name, (value, threshold, ok) in g["checks"].items():
         lines.append(f"  [{'pass' if ok else 'FAIL'}] {name}: {_fmt(value, 1, 3)} (goal {_fmt(threshold, 1, 3)})")
@@ -220,6 +232,7 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
     curves = analysis.Curves(design.resolve(records, s))
     selected = analysis.select([r for r in design.resolve(records, s) if r["condition"] in s.selection],
                                s.selection, curves)
+    selected.update(fixed(s))
     two = design.stage_two(s, selected)
     records = records + run_sweep(two, results, **kw)
     wall = time.perf_counter() - t0

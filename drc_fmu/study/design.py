@@ -177,7 +177,28 @@ def compact_study() -> Study:
                    compare_on=tuple(c for c in conds if c in compared))
 
 
-STUDIES = {"default": default_study, "compact": compact_study, "tiny": tiny_study}
+def fixed_study() -> Study:
+    """The goal measured on one correction configuration fixed in advance (about 110 runs).
+
+    The configuration is the controller's declared correction (`drc_fmu.control.parameters`: gain 20
+    µrad/µε on the crank gauge, filter 35 rad/s / 0.7 / high-pass 10 rad/s, cap 0.5 mrad) on a
+    cycloidal plan of 0.7 s, the values chosen on the selection conditions (nominal, EI +-10 %,
+    payload_10) when the correction was designed; nothing here is selected, so every condition is a
+    report condition. The open-loop alternatives are the compact study's, on the durations that
+    bracket the configuration's added time, under the conditions the goal compares."""
+    s = compact_study()
+    from dataclasses import replace
+
+    fixed = ({"family": "corr-cycloidal", "t_motion": 0.7, "dq_gain_crank": 20.0},)
+    report = tuple(c for c in s.report if c in s.groups["all"])
+    compared = {c for k, v in s.groups.items() if k not in ("all", "noise_floor")
+                for c in ((v,) if isinstance(v, str) else v)}
+    return replace(s, name="fixed", t_grid=(0.48, 0.54, 0.6, 0.66), feedback=(), references=fixed,
+                   selection=(), report=report, groups={**s.groups, "all": report},
+                   compare_on=tuple(c for c in report if c in compared))
+
+
+STUDIES = {"default": default_study, "compact": compact_study, "fixed": fixed_study, "tiny": tiny_study}
 
 
 def study(name: str = "default") -> Study:
@@ -209,7 +230,8 @@ def stage_one(s: Study) -> list[tuple[dict, Condition]]:
 def stage_two(s: Study, selected: dict) -> list[tuple[dict, Condition]]:
     """The selected configuration of each family and the reference ones under the report conditions."""
     chosen = [v["method"] for v in selected.values()]
-    return [(with_shaper(m), s.conditions[c]) for c in s.report for m in chosen + list(s.references)]
+    refs = [m for m in s.references if m not in chosen]
+    return [(with_shaper(m), s.conditions[c]) for c in s.report for m in chosen + refs]
 
 
 def resolve(records: list[dict], s: Study) -> list[dict]:

@@ -82,3 +82,26 @@ def floor_curve(added, q_start: float = 0.0, q_end: float = 0.7, params=None, t_
         peaks = [quasi_static_peak(p, round(t, 6), q_start, q_end, params) for p in LAWS]
         out.append((min(p[0] for p in peaks), min(p[1] for p in peaks)))
     return np.asarray(out)
+
+
+def record(path) -> dict:
+    """Write the floor of each law at 0.6, 0.7 and 0.8 s (crank, follower [1]) as JSON to `path`."""
+    import json
+    from pathlib import Path
+
+    out = {"command": f"python -m drc_fmu.study.floor {path}"}
+    for law in LAWS:
+        for t in (0.6, 0.7, 0.8):
+            c, f = quasi_static_peak(law, t)
+            out[f"{law}_{round(t * 1000)}ms"] = {"crank": c, "follower": f}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    return out
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) != 2:
+        raise SystemExit("usage: python -m drc_fmu.study.floor OUT.json")
+    record(sys.argv[1])
