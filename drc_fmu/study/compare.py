@@ -126,7 +126,7 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None, c
                             ("value", "value", 1), ("threshold", "threshold", 1), ("passed", "passed", 1)],
                 out / "goal", f"The goal on the report conditions ({', '.join(s.report)}); "
                               "factors = best time-matched open-loop family / method", command)
-    labels = [v["label"] for v in selected.values()] + [label(m) for m in s.references]
+    labels = list(dict.fromkeys([v["label"] for v in selected.values()] + [label(m) for m in s.references]))
     cond_rows = analysis.condition_rows(records, labels, s.all_conditions, curves)
     ccols = [("condition", "condition", 1), ("method", "method", 1), ("added_time", "added [s]", 1)]
     for k in RESIDUAL + analysis.PEAK:
