@@ -112,11 +112,6 @@ BUILTIN_ONLY = ("q_end", "t_start", "t_motion", "profile", "accel_fraction", "sh
                 "shaper_zeta", "shaper_v_tol")
 """Parameters of the built-in plan (absent from a planner-input FMU)."""
 
-NOT_IN_FMU = ("drc_strain", "map_angle", "shaper", "shaper_omega", "shaper_zeta", "shaper_v_tol",
-              "dq_enabled", "dq_gain", "dq_wp", "dq_zp", "dq_wh", "dq_max", "dq_rate_max", "dq_fade")
-"""Parameters of the Python law that the native FMU does not expose yet (its C twin is being wired);
-they are left out of the FMU's scalars and start values, so a preset never names a missing variable."""
-
 NYQUIST_FACTOR = math.pi
 """A filter frequency must be below pi / sample_period [rad/s] (the Nyquist frequency)."""
 
@@ -185,8 +180,8 @@ class DRCParameters:
                         "second-order filter")
     dq_wh: float = spec(10.0, unit="rad/s", low=0.0, low_open=True, description="corner of the "
                         "correction's double high-pass (zero mean: no static dq)")
-    dq_max: float = spec(5e-4, unit="rad", low=0.0, low_open=True, high=0.1, description="cap on |dq|")
-    dq_rate_max: float = spec(0.05, unit="rad/s", low=0.0, low_open=True, description="cap on |d dq/dt|")
+    dq_max: float = spec(5e-4, unit="rad", low=0.0, low_open=True, high=0.1, description="cap on the magnitude of dq")
+    dq_rate_max: float = spec(0.05, unit="rad/s", low=0.0, low_open=True, description="cap on the rate of change of dq")
     dq_fade: float = spec(0.05, unit="s", low=0.0, description="time the correction's authority takes to "
                           "go from 0 to 1 (at the start and when dq_gate switches)")
     # [1 us, 1 s]: a digital controller's rates; the lower bound keeps every sample count of a
@@ -261,9 +256,11 @@ class DRCParameters:
                                 f"n = {self.n}; got {np.shape(getattr(self, name))}")
         if problems:
             return problems
-        for name, p, value in scalar_parameters(self, fmu=False):
-            # each scalar checked under its FMU name, so Python and the FMU log say the same
-            why = dataclasses.replace(p, name=name, size=None, default=value).problem(value)
+        kinds = {p.name: (p.default[0] if isinstance(p.default, list) else p.default) for p in declared(DRCParameters)}
+        for name, p, value in scalar_parameters(self):
+            # each scalar checked under its FMU name, so Python and the FMU log say the same; the
+            # declared default sets the kind (a string given for a number is refused as such)
+            why = dataclasses.replace(p, name=name, size=None, default=kinds[p.name]).problem(value)
             if why:
                 problems.append(why)
         if problems:
@@ -436,15 +433,48 @@ def output_names(params: DRCParameters) -> tuple[str, ...]:
                  + [f"strain_dyn_{g}" for g in params.gauges])
 
 
-def scalar_parameters(params: DRCParameters, fmu: bool = True) -> list[tuple[str, Param, object]]:
+def signals(params: DRCParameters) -> list[tuple[Param, str, str, tuple[int, ...]]]:
+    """Every input and output scalar: (declaration under its FMI name, causality, base name, shape).
+
+    The base name is the C field of ``DrcInputs`` / ``DrcOutputs`` (``strain_crank`` -> ``strain[0]``,
+    ``dq_shoulder`` -> ``dq[0]``); the shape is that field's, so the k-th scalar of a base is its
+    k-th entry (row-major). In the order of `input_names` and `output_names`.
+    """
+    r, n = (params.r,), (params.n,)
+    outputs = {p.name: p for p in OUTPUT_SIGNALS}
+    rows = []
+
+    def named(decl, name, description):
+        return dataclasses.replace(decl, name=name, description=description, size=None)
+
+    for g in params.gauges:
+        rows.append((named(STRAIN, f"strain_{g}", f"{g} gauge strain"), "input", "strain", n))
+    per_joint_inputs = list(PLAN_INPUTS) if params.plan == "input" else []
+    for decl in per_joint_inputs + [Q_MEAS]:
+        for name, a in zip(per_actuator(params, decl.name), params.actuators):
+            rows.append((named(decl, name, f"{decl.description} ({a})"), "input", decl.name, r))
+    rows.append((DQ_GATE, "input", "dq_gate", ()))
+    for base in ("q_ref", "qd_ref", "tau", "l", "beta", "dq"):
+        decl = outputs[base]
+        if base in ("tau", "l"):
+            rows.append((decl, "output", base, ()))
+            continue
+        for name, a in zip(per_actuator(params, base), params.actuators):
+            rows.append((named(decl, name, f"{decl.description} ({a})"), "output", base, r))
+    for g in params.gauges:
+        rows.append((named(STRAIN_DYN, f"strain_dyn_{g}", f"{STRAIN_DYN.description} ({g} gauge)"),
+                     "output", "strain_dyn", n))
+    return rows
+
+
+def scalar_parameters(params: DRCParameters) -> list[tuple[str, Param, object]]:
     """Every FMU parameter scalar: (FMI name, its declaration, value), in declaration order.
 
-    Planner-input controllers omit the built-in plan's parameters (`BUILTIN_ONLY`); ``fmu=False``
-    also lists those the FMU does not have yet (`NOT_IN_FMU`), for the range checks.
+    Planner-input controllers omit the built-in plan's parameters (`BUILTIN_ONLY`).
     """
     out = []
     for p in params.declaration():
-        if (params.plan == "input" and p.name in BUILTIN_ONLY) or (fmu and p.name in NOT_IN_FMU):
+        if params.plan == "input" and p.name in BUILTIN_ONLY:
             continue
         if p.name == "gains":
             names = [f"k_{g}" for g in params.gauges]
@@ -492,3 +522,28 @@ def from_start_values(template: DRCParameters, values: dict) -> DRCParameters:
         else:
             changes[field_name] = entries[0]
     return dataclasses.replace(template, **changes)
+
+
+def markdown_table(params: DRCParameters | None = None) -> str:
+    """The parameter table of docs/drc.md, generated from the declaration (a test compares the two).
+
+    One row per declared field: FMU name pattern, unit, default (the paper controller's FMU start
+    for the mechanism fields), allowed range, description.
+    """
+    params = DRCParameters() if params is None else params
+    names = {"gains": "`k_<gauge>`", "A_dir": "`A_dir[i,j]`", "C": "`C[i,j]`",
+             "q_start": "`q_start` (`_<actuator>` if r > 1)", "q_end": "`q_end` (`_<actuator>` if r > 1)",
+             "dq_gain": "`dq_gain_<gauge>` (`dq_gain_<actuator>_<gauge>` if r > 1)"}
+    rows = ["| FMU name | unit | default | allowed | meaning |", "|---|---|---|---|---|"]
+    for p in declared(type(params)):
+        default = p.default
+        if isinstance(default, list):
+            default = "per mechanism" if p.name in ("gains", "A_dir", "C") else (
+                "0" if not any(default) else ", ".join(f"{x:g}" for x in default))
+        elif isinstance(default, bool):
+            default = str(default).lower()
+        elif isinstance(default, float):
+            default = f"{default:g}"
+        rows.append(f"| {names.get(p.name, f'`{p.name}`')} | {p.unit if p.unit and p.unit != '1' else ''} | "
+                    f"{default} | {p.range_text()} | {p.description} |")
+    return "\n".join(rows)

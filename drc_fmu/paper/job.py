@@ -16,7 +16,6 @@ own defaults, which are ``drc_fmu.control.motion.PAPER_MOVE``), never written he
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import sys
 import time
 import tomllib
@@ -101,14 +100,6 @@ def maneuver(scenario: Path | str, component: str) -> dict[str, float]:
     return {k: float(start[k]) for k in MANEUVER_KEYS}
 
 
-def _default_fmu_dir() -> Path:
-    from drc_fmu.fmi import build
-
-    if hasattr(build, "default_fmu_dir"):
-        return Path(build.default_fmu_dir())
-    return Path(os.environ.get("DRC_COSIM_FMU_DIR") or "fmus")
-
-
 def load_paper(path: Path | str = PAPER_FILE) -> dict:
     """The paper job file: runs (name, scenario path, label, maneuver), signals and metric settings.
 
@@ -119,6 +110,11 @@ def load_paper(path: Path | str = PAPER_FILE) -> dict:
     with open(path, "rb") as f:
         job = tomllib.load(f)
     component = job["signals"]["q_ref"].partition(".")[0]  # the component planning the move
+    if "gauges" not in job["signals"]:  # the DRC's gauges, read from the plant's strain_<gauge> outputs
+        from drc_fmu.control.parameters import PAPER_GAUGES
+
+        plant = job["signals"]["q"].partition(".")[0]
+        job["signals"]["gauges"] = {g: f"{plant}.strain_{g}" for g in PAPER_GAUGES}
     for run in job["runs"]:
         run["scenario"] = str(path.parent / run["scenario"])
         run["maneuver"] = maneuver(run["scenario"], component)
@@ -253,7 +249,11 @@ def run_paper(out: Path | str = "out/paper", jobs: int = 2, fmu_dir=None, stop_t
     t_begin = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fmu_dir = Path(fmu_dir) if fmu_dir is not None else _default_fmu_dir()
+    if fmu_dir is None:
+        from drc_fmu.fmi.build import default_fmu_dir
+
+        fmu_dir = default_fmu_dir()
+    fmu_dir = Path(fmu_dir)
     if build:
         from drc_fmu.fmi.build import build as build_fmus
 
