@@ -102,7 +102,8 @@ class NativeControl:
         self.inputs = input_names(params)
         self.outputs = output_names(params)
         self._lib, spec = _library(params)
-        self._values = np.zeros(self._lib.drc_fast_nvars())
+        # a ctypes array: setting and reading single items costs less than through numpy
+        self._values = (ctypes.c_double * self._lib.drc_fast_nvars())()
         vr = {}
         for var in spec.variables:
             p = var.param
@@ -117,7 +118,8 @@ class NativeControl:
         self._out = [vr[name] for name in self.outputs]
         self._law = ctypes.create_string_buffer(self._lib.drc_fast_size())
         self._msg = ctypes.create_string_buffer(_MSG)
-        self._ptr = self._values.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        self._ptr = ctypes.cast(self._values, ctypes.POINTER(ctypes.c_double))
+        self._step = self._lib.drc_fast_step
         self.reset(t0)
 
     def _fail(self, what: str):
@@ -134,20 +136,25 @@ class NativeControl:
 
     def output(self) -> dict[str, float]:
         values = self._values
-        return dict(zip(self.outputs, values[self._out].tolist()))
+        return dict(zip(self.outputs, [values[i] for i in self._out]))
 
     def step(self, t: float, h: float, inputs: Mapping[str, float]) -> dict[str, float]:
         values, where = self._values, self._in
-        for name, value in inputs.items():
-            values[where[name]] = value
-        if self._lib.drc_fast_step(self._law, t, h, self._ptr, self._msg, _MSG):
+        try:
+            for name, value in inputs.items():
+                values[where[name]] = value
+        except KeyError as exc:
+            raise KeyError(f"{exc.args[0]!r} is not an input; inputs are {', '.join(self.inputs)}") from None
+        except TypeError:
+            raise ValueError(f"inputs must be numbers; got {dict(inputs)!r}") from None
+        if self._step(self._law, t, h, self._ptr, self._msg, _MSG):
             self._fail(f"step at t = {t!r} s")
-        return dict(zip(self.outputs, values[self._out].tolist()))
+        return dict(zip(self.outputs, [values[i] for i in self._out]))
 
     def get_state(self) -> bytes:
-        return self._law.raw + self._values.tobytes()
+        return self._law.raw + bytes(self._values)
 
     def set_state(self, state: bytes) -> None:
         size = len(self._law.raw)
         ctypes.memmove(self._law, state[:size], size)
-        self._values[:] = np.frombuffer(state[size:], dtype=float)
+        ctypes.memmove(self._values, state[size:], ctypes.sizeof(self._values))
