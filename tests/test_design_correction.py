@@ -37,7 +37,7 @@ def test_the_correction_block_is_the_filter_behind_the_delay():
     np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
-def test_the_prototypes_correction_damps_the_first_mode_and_its_sign_matters():
+def test_a_20_urad_per_ue_crank_correction_damps_the_first_mode_and_its_sign_matters():
     params = parameter_set("b")
     cases = [c for c in cd._four_bar_cases(params, [0.35], 2.5) if c.condition in ("nominal", "payload_20")]
     for gain, low, high in ((20.0, 0.13, 0.35), (-20.0, -1.0, 0.0)):

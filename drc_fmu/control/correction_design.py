@@ -22,6 +22,10 @@ x0.8, x1.2, payload_20, servo x0.7, x1.3), evaluated, never selected on.
 For a mechanism given to ``build-drc`` the plant is the model file's modal model and servo
 (`drc_fmu.control.model_file.modal_model`): q_i'' = ws^2 (q_ref_i - q_i) - 2 zs ws q_i',
 u'' + 2 zeta w u' + w^2 u = -M_ER q'', eps = S u (posture-independent: one linearization).
+
+Why one file of ~450 lines: the plants' linear blocks, the correction's block, the evaluation and the
+search belong to one procedure and share its conventions (signal names, the delay, the band); split,
+each part would restate them.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ WP_FACTORS = (0.55, 0.75, 1.0, 1.3, 1.7, 2.2)
 alone) to above it (lead spread over a band of modes, as a modal model's second mode needs)."""
 
 ZP_CHOICES = (0.7, 1.0)
-"""Filter damping ratios tried (the prototype's 0.7; 1.0 spreads the lead over a wider band)."""
+"""Filter damping ratios tried (0.7: a flat lead around the corner; 1.0 spreads it over a wider band)."""
 
 CUTOFF = 3000.0
 """Plant modes faster than this [rad/s] enter the design by their static part only (`truncated`)."""

@@ -35,6 +35,10 @@ times are identical for 1 ms, 0.25 ms, 10 ms or 3.7 ms steps whenever the inputs
 instants are the same. The outputs at t_n+1 use what was held over [t_n, t_n+1] (``qd_ref`` =
 beta dl/dt + d dq/dt, ``strain_dyn``), so no output depends on the current input (no direct
 feed-through).
+
+Why one file of ~480 lines: the controller's sample loop and the three parts it sequences (the plan,
+the delay law, the correction's inputs) must be read together to check them against the C twin, which
+mirrors this file's order of operations.
 """
 
 from __future__ import annotations
