@@ -9,6 +9,8 @@ project (no ``os._exit``, no unzip-once, no preload):
 
 ``fmpy``      ``python -m fmpy simulate FlexibleFourBar.fmu --stop-time 0.2``
 ``libcosim``  ``python -m drc_cosim.libcosim_run paper_b --out X.csv`` (both FMUs of the paper scenario)
+``libcosim-user``  ``tests/user_style/libcosim_user.py``: a libcosimpy script whose execution is freed
+              by libcosimpy at interpreter shutdown; a run that prints "fatal" counts as failed
 ``c-host``    the generic C host of ``tests/hosts`` (no Python in the program; the FMU's binary
               brings libpython in itself): 0.1 s of the plant, twice (``--cycles 2``: instantiate,
               run, free, instantiate again, the second run bit-identical to the first);
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import json
 import os
 import signal
 import subprocess
@@ -69,6 +72,14 @@ def libcosim_run(fmu: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
                  "--out", str(tmp / f"libcosim_{k}.csv")], PROJECT)
 
 
+def libcosim_user_run(fmu: Path, tmp: Path, k: int) -> subprocess.CompletedProcess:
+    proc = _run([sys.executable, str(PROJECT / "tests" / "user_style" / "libcosim_user.py"),
+                 str(fmu.parent / "DelayedReferenceControl.fmu"), str(fmu), "0.3"], tmp)
+    if proc.returncode == 0 and "fatal" in (proc.stdout + proc.stderr).lower():
+        return subprocess.CompletedProcess(proc.args, 98, proc.stdout, proc.stderr + "\n(a fatal message: exit 98)")
+    return proc
+
+
 def c_host_run(host: Path, unzipped: Path, tmp: Path, k: int, preload: str | None, stop: float,
                cycles: int) -> subprocess.CompletedProcess:
     from tests.hosts import run_host
@@ -103,6 +114,8 @@ def main(argv=None) -> int:
     parser.add_argument("--fmu", type=Path, default=PROJECT / "fmus" / "FlexibleFourBar.fmu")
     parser.add_argument("--fmpy", type=int, default=200, help="runs of `python -m fmpy simulate`")
     parser.add_argument("--libcosim", type=int, default=50, help="runs of the libcosim runner")
+    parser.add_argument("--libcosim-user", type=int, default=20,
+                        help="runs of tests/user_style/libcosim_user.py (freed at interpreter shutdown)")
     parser.add_argument("--c-host", type=int, default=50, help="runs of the C host")
     parser.add_argument("--reload", type=int, default=20, help="simulate_fmu calls in one process")
     parser.add_argument("--c-host-preload", metavar="LIBPYTHON", default=None,
@@ -110,6 +123,7 @@ def main(argv=None) -> int:
     parser.add_argument("--c-host-stop", type=float, default=0.1, help="simulated time per C host cycle [s]")
     parser.add_argument("--c-host-cycles", type=int, default=2, help="instantiate...free cycles per C host run")
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--json", type=Path, help="write the counts (and this command) to this file")
     args = parser.parse_args(argv)
     fmu = args.fmu.resolve()
     results = {}
@@ -119,6 +133,9 @@ def main(argv=None) -> int:
             results["fmpy"] = count("fmpy", args.fmpy, lambda k: fmpy_run(fmu, tmp, k), args.jobs)
         if args.libcosim:
             results["libcosim"] = count("libcosim", args.libcosim, lambda k: libcosim_run(fmu, tmp, k), args.jobs)
+        if args.libcosim_user:
+            results["libcosim-user"] = count("libcosim-user", args.libcosim_user,
+                                             lambda k: libcosim_user_run(fmu, tmp, k), args.jobs)
         if args.c_host:
             from fmpy import extract
 
@@ -140,6 +157,11 @@ def main(argv=None) -> int:
                                  "failed": args.reload - done}
     bad = sum(r["aborts"] + r["failed"] for r in results.values())
     print("all clean" if not bad else f"{bad} bad runs")
+    if args.json:
+        options = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items()
+                           if k in ("fmpy", "libcosim", "libcosim_user", "c_host", "reload"))
+        args.json.write_text(json.dumps({"command": f"python benchmarks/abort_counts.py {options} --json {args.json}",
+                                         "load_average": round(os.getloadavg()[0], 1), **results}, indent=2) + "\n")
     return 0 if not bad else 1
 
 

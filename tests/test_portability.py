@@ -4,8 +4,10 @@ environment where this project, pythonfmu and drc_fmu are not installed.
 - The DRC FMU is native C (`drc_fmu.fmi.native_build`): it carries its C sources and a Linux
   binary that links only the C library, no Python code and no requirements; it runs in a venv
   that has only fmpy (and fmpy's own dependencies).
-- The plant FMU is a pythonfmu FMU: it carries its code as an embedded package and declares its
-  numeric packages in resources/requirements.txt; it runs once those are installed too.
+- The plant FMU is a Python FMU (the C core's Python backend): it carries its code as an embedded
+  package (with any compiled kernel prebuilt beside its module) and declares its numeric packages
+  in resources/requirements.txt; it runs once those are installed too, and writes nothing outside
+  its folder.
 
 One venv per module (``pip install fmpy``, ~18 s with a warm pip cache); the plant's requirements
 are added to it by the plant test's fixture, after the DRC tests (file order), so the DRC runs
@@ -136,6 +138,22 @@ def test_plant_fmu_carries_its_package_and_requirements(fmu_dir):
     assert not any(n.startswith("resources/drc_fmu/") for n in names)  # never shadows an importer's drc_fmu
     assert {r.split(">")[0].split("=")[0] for r in requirements(fmu)} >= {"numpy", "scipy"}
     assert md.find("CoSimulation").get("needsExecutionTool") == "false"
+    # a module with a compiled kernel travels with its C sources and its library prebuilt beside it
+    import importlib
+
+    from drc_fmu import native
+    from drc_fmu.fmi.build import PACKAGE_DIR, kernel_modules, package_files
+
+    files = package_files("drc_fmu.fmi.models.flexible_four_bar")
+    kernels = kernel_modules({".".join(p.relative_to(PACKAGE_DIR.parent).with_suffix("").parts): p
+                              for p in files if p.suffix == ".py"})
+    for name in kernels:
+        kernel = importlib.import_module(name)
+        folder = Path(kernel.__file__).resolve().parent.relative_to(PACKAGE_DIR).as_posix()
+        library = native.library_filename(kernel.STEM, kernel.SOURCES, kernel.FLAGS)
+        assert f"resources/{package}/{folder}/{library}" in names, (library, sorted(names))
+        for source in kernel.SOURCES:
+            assert f"resources/{package}/{Path(source).resolve().relative_to(PACKAGE_DIR).as_posix()}" in names
 
 
 # ------------------------------------------------------------------------------------------ the DRC
@@ -190,10 +208,17 @@ def test_plant_in_a_venv_with_its_requirements_matches_the_python_plant(plant_py
     assert_not_importable(plant_python, ("drc_fmu", "drc_cosim", "pythonfmu"), tmp_path)
     h, stop = 1e-3, 1.5
     write_csv(tmp_path / "q_ref.csv", {"time": Q_BREAKS, "q_ref": Q_REF})
-    proc = run_clean(*fmpy_cli_command(plant_python, "simulate", str(fmu_dir / f"{PLANT}.fmu"), "--input-file",
-                     "q_ref.csv", "--stop-time", str(stop), "--output-interval", str(h), "--output-file",
-                     "out.csv"), cwd=tmp_path)
+    # a user with an empty home: the FMU must not write (compile a kernel, cache anything) outside its folder
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {**clean_env(), "HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache")}
+    env.pop("DRC_COSIM_CACHE", None)
+    proc = subprocess.run(fmpy_cli_command(plant_python, "simulate", str(fmu_dir / f"{PLANT}.fmu"), "--input-file",
+                                           "q_ref.csv", "--stop-time", str(stop), "--output-interval", str(h),
+                                           "--output-file", "out.csv"),
+                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert not any(home.rglob("*")), sorted(home.rglob("*"))    # nothing cached, nothing compiled
     out = read_csv(tmp_path / "out.csv")
     t = out["time"]
     assert len(t) == round(stop / h) + 1

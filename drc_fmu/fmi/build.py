@@ -96,8 +96,9 @@ def _module_name(path: Path) -> str:
 def package_files(module: str, absolute_ok: bool = False) -> list[Path]:
     """Every file of this package that `module` imports, directly or not (read from the sources).
 
-    Package ``__init__`` files on the way and the data files (``*.json``) of each package a
-    module is taken from are included. With `absolute_ok` false an ``import drc_fmu...``
+    Package ``__init__`` files on the way, the data files (``*.json``) of each package a
+    module is taken from and the C sources of a module with a compiled kernel
+    (:func:`kernel_modules`) are included. With `absolute_ok` false an ``import drc_fmu...``
     statement is a BuildError naming its file and line: the embedded copy lives under another
     top-level name, so the package's modules must import each other relatively.
     """
@@ -135,7 +136,24 @@ def package_files(module: str, absolute_ok: bool = False) -> list[Path]:
     files = set(seen.values())
     for path in list(files):
         files.update(p for p in path.parent.glob("*.json"))
+    for name in kernel_modules(seen):
+        files.update(Path(p).resolve() for p in importlib.import_module(name).SOURCES)
     return sorted(files)
+
+
+def kernel_modules(modules: dict[str, Path]) -> list[str]:
+    """The modules (name -> file) that ship a compiled C kernel: those defining ``SOURCES`` and
+    ``compile_library(out_dir)`` at top level (the contract of ``drc_fmu.plant.kernel``), read
+    from their text; an FMU embeds their sources and the library compiled next to the module."""
+    found = []
+    for name, path in sorted(modules.items()):
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+        assigned = {t.id for n in tree.body if isinstance(n, (ast.Assign, ast.AnnAssign))
+                    for t in (n.targets if isinstance(n, ast.Assign) else [n.target]) if isinstance(t, ast.Name)}
+        if "compile_library" in functions and "SOURCES" in assigned:
+            found.append(name)
+    return found
 
 
 def embedded_package_name(digest: str) -> str:
@@ -314,6 +332,10 @@ def build_python_fmu(source: str | Path, fmu: Path, model: str | None = None, fo
             target = resources / alias / path.relative_to(PACKAGE_DIR)
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(path, target)
+        for name in kernel_modules({_module_name(p): p for p in files if p.suffix == ".py"}):
+            # prebuilt next to the module, where its load() looks first: nothing compiles at run time
+            kernel = importlib.import_module(name)
+            kernel.compile_library(resources / alias / Path(kernel.__file__).resolve().parent.relative_to(PACKAGE_DIR))
         if in_package:
             module = alias + source[len(PACKAGE):]
         else:
