@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import os
 import re
 import statistics
 import subprocess
@@ -205,7 +206,10 @@ def main(argv=None) -> int:
     ap.add_argument("--fmu", type=Path, help="DRC FMU (default: built now with drc_fmu.fmi.native_build)")
     ap.add_argument("--rounds", type=int, default=9, help="interleaved FMPy rounds of 3000 steps")
     ap.add_argument("--no-old", action="store_true", help="skip the old pythonfmu FMU")
+    ap.add_argument("--json", type=Path, help="write the figures (and this command) to this file")
     args = ap.parse_args(argv)
+    record = {"command": "python benchmarks/bench_drc_native.py" + (" --no-old" if args.no_old else "")
+              + (f" --rounds {args.rounds}" if args.rounds != 9 else "") + (f" --json {args.json}" if args.json else "")}
     with tempfile.TemporaryDirectory(prefix="bench_drc_native_") as tmp:
         tmp = Path(tmp)
         if args.fmu is None:
@@ -221,6 +225,9 @@ def main(argv=None) -> int:
         drc = instruction_counts(host, drc_dir, start_values, tmp)
         empty = instruction_counts(host, empty_dir, {}, tmp)
         print(f"  {'':34s} {'DRC':>10s} {'empty':>10s} {'DRC-empty':>10s}")
+        record["callgrind_instructions_per_step"] = {
+            key: {"DRC": round(drc[key]), "empty": round(empty[key]), "DRC_minus_empty": round(drc[key] - empty[key])}
+            for key in drc}
         for key, label in (("doStep_per_call", "fmi2DoStep, whole record"),
                            ("doStep_per_call_move", "fmi2DoStep, during the move"),
                            ("set_step_get_per_step", "set + doStep + get, whole record"),
@@ -237,6 +244,12 @@ def main(argv=None) -> int:
         e, d = new["median_s"]["empty"] * 1e6, new["median_s"]["drc"] * 1e6
         print(f"  empty C FMU                 {e:7.2f}")
         print(f"  DRC, native C               {d:7.2f}   ratio to empty {new['ratio_median']:.3f} (target <= 1.2)")
+        record["fmpy_wall_us_per_step"] = {"empty": round(e, 2), "DRC": round(d, 2)}
+        record["fmpy_ratio_to_empty"] = round(new["ratio_median"], 3)
+        record["load_average"] = round(os.getloadavg()[0], 1)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(record, indent=2) + "\n")
         if args.no_old:
             return 0
         old_fmu = build_old_pythonfmu_drc(tmp)

@@ -2,7 +2,7 @@
 
 Run::
 
-    python benchmarks/empty_fmu/bench_python_backend.py [--rounds 15] [--json PATH] [--old 18717b8]
+    python benchmarks/empty_fmu/bench_python_backend.py [--rounds 15] [--json PATH] [--old 18717b8 | --no-old]
 
 What it builds (in a temporary folder) and measures:
 
@@ -14,11 +14,13 @@ What it builds (in a temporary folder) and measures:
   ``drc_fmu/fmi/export/bridge*.c``), from ``git archive``;
 - the plant FMU ``FlexibleFourBar`` of this checkout and of ``--old`` (the whole model).
 
-1. **Wall time through FMPy's FMU2Slave**, every FMU in ONE process (the one FMPy, the one
+1. **Time through FMPy's FMU2Slave**, every FMU in ONE process (the one FMPy, the one
    interpreter), interleaved rounds (median): per step ``setReal`` of the inputs, ``doStep``,
-   ``getReal`` of 5 outputs, as a master does. The Python backend's overhead is EmptyPython
-   minus Empty: what a Python model costs beyond FMPy's own ctypes calls (aim: <= 8 us). The
-   plant rows give its real-time factor through FMPy (1 ms steps: 1000 us / us-per-step).
+   ``getReal`` of 5 outputs, as a master does. The process's CPU time (``time.process_time``),
+   not wall time: on a shared machine the wall time also counts the waits for a core. The
+   Python backend's overhead is EmptyPython minus Empty: what a Python model costs beyond
+   FMPy's own ctypes calls (aim: <= 8 us). The plant rows give its real-time factor through
+   FMPy (1 ms steps: 1000 us / us-per-step).
 2. **Instructions per step** (``valgrind --tool=callgrind``, deterministic) in the C host of
    ``tests/hosts`` (no FMPy): fmi2SetReal + fmi2DoStep + fmi2GetReal inclusive, per step.
 
@@ -73,12 +75,12 @@ def _timer(path: str, inputs, outputs, rows):
         fmu.exitInitializationMode()
         state["initialized"] = True
         set_real, do_step, get_real = fmu.setReal, fmu.doStep, fmu.getReal
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k, row in enumerate(rows):
             set_real(u, row)
             do_step(k * 1e-3, 1e-3)
             get_real(y)
-        return (time.perf_counter() - t0) / len(rows)
+        return (time.process_time() - t0) / len(rows)
     return one_round
 
 
@@ -179,6 +181,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=15, help="interleaved FMPy rounds")
     ap.add_argument("--old", default=OLD_COMMIT, help="commit whose builder makes the old-bridge FMUs")
+    ap.add_argument("--no-old", action="store_true", help="skip the old-bridge FMUs (no git history needed)")
     ap.add_argument("--no-callgrind", action="store_true", help="skip the instruction counts")
     ap.add_argument("--json", type=Path, help="write the figures (and this command) to this file")
     ap.add_argument("--measure", help=argparse.SUPPRESS)   # internal: the timing process
@@ -193,13 +196,10 @@ def main(argv=None) -> int:
     ramp = [[0.05 * min(1.0, k / 300), 0.0] for k in range(600)]                     # 0.6 s, moving
     with tempfile.TemporaryDirectory(prefix="bench_python_backend_") as tmp:
         tmp = Path(tmp)
-        fmus = {**build_current(tmp), **build_old(tmp, args.old)}
-        specs = {"Empty": (str(fmus["Empty"]), *EMPTY_IO, strains),
-                 "DRC": (str(fmus["DRC"]), *DRC_IO, strains),
-                 "EmptyPython": (str(fmus["EmptyPython"]), *EMPTY_IO, strains),
-                 "EmptyBridge": (str(fmus["EmptyBridge"]), *EMPTY_IO, strains),
-                 "plant": (str(fmus["plant"]), *PLANT_IO, ramp),
-                 "plant_old": (str(fmus["plant_old"]), *PLANT_IO, ramp)}
+        fmus = {**build_current(tmp), **({} if args.no_old else build_old(tmp, args.old))}
+        io = {"Empty": (EMPTY_IO, strains), "DRC": (DRC_IO, strains), "EmptyPython": (EMPTY_IO, strains),
+              "EmptyBridge": (EMPTY_IO, strains), "plant": (PLANT_IO, ramp), "plant_old": (PLANT_IO, ramp)}
+        specs = {name: (str(fmus[name]), *io[name][0], io[name][1]) for name in io if name in fmus}
         load = os.getloadavg()[0]
         timing = run_measure(specs, args.rounds)
         us = {k: v * 1e6 for k, v in timing["median_s"].items()}
@@ -207,15 +207,16 @@ def main(argv=None) -> int:
         result = {
             "command": "python benchmarks/empty_fmu/bench_python_backend.py"
                        + (f" --rounds {args.rounds}" if args.rounds != 15 else "")
-                       + (f" --json {args.json}" if args.json else ""),
+                       + (" --no-old" if args.no_old else "") + (f" --json {args.json}" if args.json else ""),
             "old_commit": args.old, "load_average": round(load, 1), "cpus": os.cpu_count(),
-            "fmpy_us_per_step": {k: round(v, 2) for k, v in us.items()},
+            "fmpy_cpu_us_per_step": {k: round(v, 2) for k, v in us.items()},
             "ratio_to_empty": {k: round(v, 3) for k, v in ratio.items()},
-            "backend_overhead_us": {"EmptyPython": round(us["EmptyPython"] - us["Empty"], 2),
-                                    "EmptyBridge": round(us["EmptyBridge"] - us["Empty"], 2)},
-            "bridge_over_backend": round(ratio["EmptyBridge"] / ratio["EmptyPython"], 2),
-            "plant_real_time_factor": {k: round(1000.0 / us[k], 1) for k in ("plant", "plant_old")},
+            "backend_overhead_us": {k: round(us[k] - us["Empty"], 2)
+                                    for k in ("EmptyPython", "EmptyBridge") if k in us},
+            "plant_real_time_factor": {k: round(1000.0 / us[k], 1) for k in ("plant", "plant_old") if k in us},
         }
+        if "EmptyBridge" in us:
+            result["bridge_over_backend"] = round(ratio["EmptyBridge"] / ratio["EmptyPython"], 2)
         if not args.no_callgrind:
             sys.path.insert(0, str(PROJECT / "tests"))
             from hosts import compile_host
@@ -223,18 +224,20 @@ def main(argv=None) -> int:
             host = compile_host(tmp)
             result["callgrind_instructions_per_step"] = {
                 name: round(instructions_per_step(host, fmus[name], EMPTY_IO, tmp))
-                for name in ("Empty", "EmptyPython", "EmptyBridge")}
+                for name in ("Empty", "EmptyPython", "EmptyBridge") if name in fmus}
     print(f"FMPy FMU2Slave, setReal + doStep + getReal per 1 ms step, {args.rounds} interleaved rounds in one "
-          f"process (load average {load:.1f} on {os.cpu_count()} CPUs) [us/step, median]")
+          f"process (load average {load:.1f} on {os.cpu_count()} CPUs) [us of CPU time per step, median]")
     labels = {"Empty": "empty C FMU", "DRC": "DRC, native C", "EmptyPython": "empty Python FMU (C core backend)",
               "EmptyBridge": f"empty Python FMU (old bridge, {args.old})", "plant": "plant FMU",
               "plant_old": f"plant FMU ({args.old})"}
     for name, label in labels.items():
-        print(f"  {label:40s} {us[name]:8.2f}   x{ratio[name]:.2f} of empty C")
-    print(f"Python backend overhead (empty Python - empty C): {result['backend_overhead_us']['EmptyPython']:.2f} "
-          f"us/step (aim <= 8); old bridge: {result['backend_overhead_us']['EmptyBridge']:.2f} us/step")
-    print(f"plant real-time factor through FMPy: {result['plant_real_time_factor']['plant']}x "
-          f"({args.old}: {result['plant_real_time_factor']['plant_old']}x)")
+        if name in us:
+            print(f"  {label:40s} {us[name]:8.2f}   x{ratio[name]:.2f} of empty C")
+    overhead, factor = result["backend_overhead_us"], result["plant_real_time_factor"]
+    print(f"Python backend overhead (empty Python - empty C): {overhead['EmptyPython']:.2f} us/step (aim <= 8)"
+          + (f"; old bridge: {overhead['EmptyBridge']:.2f} us/step" if "EmptyBridge" in overhead else ""))
+    print(f"plant real-time factor through FMPy (CPU time): {factor['plant']}x"
+          + (f" ({args.old}: {factor['plant_old']}x)" if "plant_old" in factor else ""))
     if "callgrind_instructions_per_step" in result:
         cg = result["callgrind_instructions_per_step"]
         print("C host, callgrind, set + doStep + get inclusive [instructions/step]: "

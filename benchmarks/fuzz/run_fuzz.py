@@ -283,6 +283,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mask-known", action="store_true", help="suppress the findings already reported")
     ap.add_argument("--max-classified", type=int, default=12, help="artifacts re-run to name them")
     ap.add_argument("--timeout", type=int, help="seconds one input may run (default 10; 60 for a Python FMU)")
+    ap.add_argument("--record", type=Path, help="also write the figures (and this command) to this JSON file")
     args = ap.parse_args(argv)
     if shutil.which(args.cc) is None:
         raise SystemExit(f"{args.cc} not found: apt-get install -y clang")
@@ -328,6 +329,14 @@ def main(argv=None) -> int:
     summary["distinct_findings"] = sorted(set(v for v in summary["artifacts"].values() if not v.startswith("slow")))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
+    if args.record:
+        keep = ("sources", "clang", "executions", "fuzzing_seconds", "executions_per_second", "in_process_runs",
+                "corpus_size", "timeouts", "crashes_total", "artifacts_total", "source_coverage", "distinct_findings")
+        record = {"command": f"python benchmarks/fuzz/run_fuzz.py fmus/{args.fmu.name} --seconds {args.seconds} "
+                             f"--record {args.record}", "fmu": args.fmu.stem,
+                  **{k: summary[k] for k in keep if k in summary}}
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+        args.record.write_text(json.dumps(record, indent=2) + "\n")
     return 1 if summary["distinct_findings"] else 0
 
 

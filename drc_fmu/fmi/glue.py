@@ -186,8 +186,12 @@ class FmuModel:
         it copies: the fast path) or written here (an array, a mapping, vector outputs: None).
         The core checks them (finite) and restores the previous ones on failure."""
         values = self.step(t, h)
-        if self._flat and type(values) in _SEQUENCES:
-            return values
+        if self._flat:
+            kind = type(values)
+            if kind in _SEQUENCES:
+                return values
+            if kind is np.ndarray:
+                return values.tolist()      # copied in C: cheaper than a numpy slice assignment
         self.write_outputs(values)
         return None
 

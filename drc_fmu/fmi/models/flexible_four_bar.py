@@ -64,19 +64,21 @@ class FlexibleFourBar(FmuModel):
             return [f"the linkage does not assemble ({lengths}; q0 = {v['q0']:g} rad, "
                     f"q_e = {v['q_e']:g} rad): {exc}"]
         self.write_outputs(self.plant.output())
+        # bound once: the per-step path is one Python call into the plant
+        self._step_vector = getattr(self.plant, "step_vector", None)
+        self._h_max = MAX_INTERNAL_STEPS * self.plant.h
         return []
 
     def step(self, t, h):
-        if h > MAX_INTERNAL_STEPS * self.plant.h:
+        if h > self._h_max:
             raise ValueError(f"communicationStepSize = {h:.17g} s rejected: it spans "
                              f"{math.ceil(h / self.plant.h):.3g} internal steps of integration_step = "
                              f"{self.plant.h:.17g} s; at most {MAX_INTERNAL_STEPS} per fmi2DoStep (split the "
                              f"step, or raise integration_step)")
-        u = self.inputs                     # q_ref, torque_disturbance: the core's values, in place
-        step_vector = getattr(self.plant, "step_vector", None)
-        if step_vector is not None:
-            return step_vector(t, h, float(u[0]), float(u[1]))
-        values = self.plant.step(t, h, {"q_ref": float(u[0]), "torque_disturbance": float(u[1])})
+        q_ref, disturbance = self.inputs.tolist()   # the core's values, in place
+        if self._step_vector is not None:
+            return self._step_vector(t, h, q_ref, disturbance)
+        values = self.plant.step(t, h, {"q_ref": q_ref, "torque_disturbance": disturbance})
         return [values[name] for name in self._outputs]
 
     def internal_state(self):
