@@ -106,7 +106,7 @@ def count(name: str, n: int, job, jobs: int) -> dict:
     failed = sum(v for o, v in outcomes.items() if o.startswith("failed"))
     print(f"{name:9s} runs {n:4d}  exit 0 {outcomes.get('ok', 0):4d}  aborts {aborts:3d}  other failures {failed:3d}"
           f"  ({time.perf_counter() - t0:.0f} s)  {outcomes}", flush=True)
-    return {"runs": n, "aborts": aborts, "failed": failed}
+    return {"runs": n, "ok": outcomes.get("ok", 0), "aborts": aborts, "failed": failed}
 
 
 def main(argv=None) -> int:
@@ -153,7 +153,7 @@ def main(argv=None) -> int:
                   f"process {_outcome(proc)}", flush=True)
             if proc.returncode:
                 print("    " + "\n    ".join(proc.stderr.strip().splitlines()[-6:]))
-            results["reload"] = {"runs": args.reload, "aborts": int(proc.returncode < 0),
+            results["reload"] = {"runs": args.reload, "ok": done, "aborts": int(proc.returncode < 0),
                                  "failed": args.reload - done}
     bad = sum(r["aborts"] + r["failed"] for r in results.values())
     print("all clean" if not bad else f"{bad} bad runs")

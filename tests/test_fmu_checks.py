@@ -68,7 +68,7 @@ def test_checkers_reject_a_broken_copy(fmu, tmp_path):
 
 
 def test_plant_outputs_declare_no_direct_feedthrough(fmu_dir):
-    """<ModelStructure>: every output of the plant is listed with dependencies="" (glue.declare_no_feedthrough:
+    """<ModelStructure>: every output of the plant is listed with dependencies="" (description.model_description:
     outputs are states of the plant's integrator, changed only by fmi2DoStep)."""
     with zipfile.ZipFile(fmu_dir / "FlexibleFourBar.fmu") as z:
         root = ET.fromstring(z.read("modelDescription.xml"))

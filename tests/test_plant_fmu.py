@@ -246,6 +246,30 @@ def test_c_host_under_memcheck_no_invalid_access_no_leak(fmu, tmp_path):
     assert "does not assemble" in bad.stderr, bad.stderr
 
 
+def test_without_a_resource_location_instantiation_fails_with_the_reason(fmu, tmp_path):
+    """An empty or missing resource location: NULL from fmi2Instantiate and a message; the model is
+    never looked up in the host's working folder (run from an empty one here)."""
+    out = drive(fmu, "no_resource_location")
+    for case in ("empty", "none"):
+        assert out[case]["instance"] is False, out
+        assert any("the resource location must be a local folder" in m for m in out[case]["messages"]), out
+
+
+def test_a_renamed_binary_still_finds_its_model(fmu, tmp_path):
+    """The model class is found by the model identifier compiled into the binary, not by the file's
+    name: a host that loads the binary under another name (a link, a copy) gets the same model."""
+    from hosts import EXIT_OK, compile_host, run_host, unzip
+
+    unzipped = unzip(fmu, tmp_path / "unzipped")
+    binaries = unzipped / "binaries" / "linux64"
+    (binaries / "FlexibleFourBar.so").rename(binaries / "Renamed.so")
+    (unzipped / "modelDescription.xml").write_text((unzipped / "modelDescription.xml").read_text().replace(
+        'modelIdentifier="FlexibleFourBar"', 'modelIdentifier="Renamed"'))
+    run = run_host(compile_host(tmp_path), unzipped, record=["q"], stop=0.01, work_dir=tmp_path)
+    assert run.returncode == EXIT_OK, run.stderr
+    assert len(run.outputs["q"]) == 11
+
+
 def test_threads_of_a_c_host_run_their_own_instances_at_once(fmu, tmp_path):
     """tests/hosts/fmi2_threads.c: four threads instantiate (concurrently, one unzip folder) and step.
 
@@ -281,6 +305,25 @@ def test_the_binary_is_the_projects_build_of_the_export_library(fmu, tmp_path):
     assert "NODELETE" in dynamic
     assert f"Auxiliary library: [{libpython_soname()}]" in dynamic
     assert "NEEDED" in dynamic and "Shared library: [libpython" not in dynamic  # not a hard dependency
+
+
+@pytest.mark.parametrize("rehash", [False, True], ids=["corrupted", "crafted"])
+def test_a_corrupted_serialized_state_never_crashes_the_importer(fmu, rehash):
+    """tests/hosts/corrupt_state.py on the plant: 8-byte slots of a serialized state (every 23rd)
+    set to NaN, 1e9 and -1 in turn. A damaged copy (checksum not fixed) is always refused; a
+    crafted one (checksum fixed) is refused where it breaks the core's fields or the payload's
+    plain-data structure or finiteness, and accepted where it is another finite plant state (the
+    plant checks no more than shapes and finiteness); the process never crashes."""
+    driver = PROJECT / "tests" / "hosts" / "corrupt_state.py"
+    proc = subprocess.run([sys.executable, str(driver), str(fmu), "--steps=20", "--stride=23",
+                           *(["--rehash"] if rehash else [])], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, f"exit {proc.returncode}:\n{proc.stdout[-600:]}\n{proc.stderr[-600:]}"
+    accepted, cases = (int(x) for x in proc.stdout.strip().splitlines()[-1].split()[1::2])
+    assert cases > 100
+    if not rehash:
+        assert accepted == 0
+    else:
+        assert 0 < accepted < cases       # NaN slots in the core's values or the payload are refused
 
 
 def test_a_crafted_state_is_refused_and_runs_nothing(fmu, tmp_path):

@@ -10,6 +10,9 @@ of this project (no ``sources/``): the same C core with the Python backend is co
 checkout with the FMU's GUID and variable table (`drc_fmu.fmi.build.python_sources`) and linked
 with libpython; its instances load the model from the unzipped FMU's ``resources/``, so the
 sanitizers see the C code (core, backend, harness) and Python runs the model as in any host.
+A Python FMU of a model script (``tests/fmus/cosim_test_integrator.py``, built by
+``drc_fmu.fmi.build.build_python_fmu``) works the same: a light model reaches the backend's
+paths hundreds of times faster than the plant, whose every input builds a finite-element model.
 
 What it does, in ``--out`` (default ``benchmarks/fuzz/out/<model>/``, not in git):
 
@@ -66,19 +69,32 @@ def model_facts(fmu_dir: Path, work: Path) -> dict:
     cosim = root.find("CoSimulation")
     if cosim is None:
         raise SystemExit(f"{fmu_dir}: no <CoSimulation>: not a co-simulation FMU")
-    vrs = [int(v.get("valueReference")) for v in root.iter("ScalarVariable")]
+    variables = list(root.iter("ScalarVariable"))
+    vrs = [int(v.get("valueReference")) for v in variables]
+
+    def refs(causality, kind):
+        return [int(v.get("valueReference")) for v in variables
+                if v.get("causality") == causality and v.find(kind) is not None]
+
     facts = {"guid": root.get("guid"), "model_identifier": cosim.get("modelIdentifier"),
              "n_vr": max(vrs) + 1 if vrs else 1, "flags": [f"-I{fmu_dir / 'sources'}", f"-I{HEADERS}"],
-             "resources": None, "python": False}
+             "resources": None, "python": False, "inputs": refs("input", "Real"),
+             "parameters": refs("parameter", "Real"),
+             "strings": [int(v.get("valueReference")) for v in variables if v.find("String") is not None]}
     sources = [f.get("name") for f in cosim.iter("File")]
     if sources:
         facts["sources"] = [str(fmu_dir / "sources" / s) for s in sources]
         return facts
     if not (fmu_dir / "resources" / "slavemodule.txt").is_file():
         raise SystemExit(f"{fmu_dir}: neither <SourceFiles> nor a Python model in resources/: nothing to compile")
-    from drc_fmu.fmi.build import python_sources
+    from drc_fmu.fmi.build import FMUS, python_sources
 
-    python = python_sources(facts["model_identifier"], facts["guid"], work / "python_sources")
+    # the project's FMU of that name, or the model script the FMU carries (a test or user model)
+    model = facts["model_identifier"]
+    module = (fmu_dir / "resources" / "slavemodule.txt").read_text().strip()
+    script = fmu_dir / "resources" / f"{module}.py"
+    source = None if model in FMUS else script
+    python = python_sources(model, facts["guid"], work / "python_sources", source)
     if python["n_vars"] != len(vrs):
         raise SystemExit(f"{fmu_dir} has {len(vrs)} variables, this checkout's {facts['model_identifier']} "
                          f"{python['n_vars']}: rebuild the FMU from this checkout (drc-cosim build --force)")
@@ -113,28 +129,32 @@ def _call(op: int, slot: int = 0, vrs: tuple[int, ...] = (), body: bytes = b"") 
     return bytes([op, slot, len(vrs), *vrs]) + body
 
 
-def seeds(n_vr: int) -> dict[str, bytes]:
-    """A few sessions: normal run, out-of-order calls, states, bad values, two instances."""
+def seeds(n_vr: int, inputs: list[int], parameters: list[int], strings: list[int]) -> dict[str, bytes]:
+    """A few well-formed sessions of the FMU at hand (its Real inputs, Real parameters and String
+    variables by value reference): a run through the move, parameters, states, bad values, huge
+    steps, every value reference set small in turn, two instances, calls out of order."""
     setup = _call(0, body=b"\x00") + _call(2, vrs=(), body=b"\x00\x00" + _raw(0.0) * 3)
     init = _call(3) + _call(4)
-    strains = lambda k: _call(5, vrs=(0, 1), body=_moderate(k) + _moderate(-k))  # noqa: E731
-    four = lambda k: _call(5, vrs=(0, 1, 2, 3), body=_moderate(k) * 2 + _moderate(k) + _moderate(1))  # noqa: E731
+    ins = tuple(inputs[:4])
+    two, four = ins[:2], ins
+    signals = lambda k, vrs: _call(5, vrs=vrs, body=b"".join(  # noqa: E731
+        _moderate(k if i % 2 == 0 else -k) for i in range(len(vrs))))
     step = _call(15, body=b"\x00\x00\x00")                       # 1 ms from the FMU's time
     run_on = _call(17, body=b"\xff")                               # 256 steps of 1 ms
-    run = b"".join(strains(k % 100) + step for k in range(60))
-    params = b"".join(_call(5, vrs=(v,), body=_moderate(3)) for v in range(2, min(n_vr, 40)))
+    run = b"".join(signals(k % 100, two) + step for k in range(60))
+    params = b"".join(_call(5, vrs=(v,), body=_moderate(3)) for v in parameters[:40])
     state = _call(18, body=b"\x00") + run[:200] + _call(21, body=bytes([0, 0, 1, 0, 1, 0])) + _call(19, body=b"\x00")
     return {
         "normal": setup + init + run + _call(22, body=b"\x01") + _call(1),
         "parameters": setup + params + init + run,
         "state": setup + init + run[:300] + state + run[:300],
-        "bad_values": setup + init + _call(5, vrs=(0,), body=b"\x00") + step + _call(22, body=b"\x00")
+        "bad_values": setup + init + _call(5, vrs=two[:1], body=b"\x00") + step + _call(22, body=b"\x00")
         + init + run[:100],
-        "strings": setup + _call(10, vrs=tuple(range(min(n_vr, 8))), body=bytes(range(8))) + init + run[:100],
-        "through_the_move": setup + init + strains(5) + run_on * 2 + strains(-5) + run_on * 2
+        "strings": setup + _call(10, vrs=tuple(strings[:8]), body=bytes(range(len(strings[:8])))) + init + run[:100],
+        "through_the_move": setup + init + signals(5, two) + run_on * 2 + signals(-5, two) + run_on * 2
         + _call(18, body=b"\x00") + run_on + _call(21, body=bytes([0, 0, 1, 0, 1, 0])) + _call(19, body=b"\x00")
         + run_on,
-        "four_inputs": setup + init + b"".join(four(k % 100) + step for k in range(80)),  # planner mode
+        "all_inputs": setup + init + b"".join(signals(k % 100, four) + step for k in range(80)),  # planner inputs
         "out_of_order": step + init + _call(4) + setup + step + _call(1) + step,
         "two_instances": setup + _call(0, slot=1, body=b"\x00") + init + _call(3, slot=1)
         + _call(4, slot=1) + run[:200] + _call(15, slot=1, body=b"\x00\x00\x00") + _call(1, slot=1),
@@ -274,6 +294,16 @@ def source_coverage(facts: dict, corpus: Path, out: Path, cc: str, env: dict) ->
             for k, (c, n) in totals.items()}
 
 
+def write_record(summary: dict, fmu: Path, seconds: int, path: Path) -> None:
+    """The figures docs quote (a committed record under docs/data names its command)."""
+    keep = ("sources", "clang", "executions", "fuzzing_seconds", "executions_per_second", "in_process_runs",
+            "corpus_size", "timeouts", "crashes_total", "artifacts_total", "source_coverage", "distinct_findings")
+    record = {"command": f"nice -n 10 python benchmarks/fuzz/run_fuzz.py {fmu} --seconds {seconds} "
+                         f"--record {path}", "fmu": fmu.stem, **{k: summary[k] for k in keep if k in summary}}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=2) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("fmu", type=Path)
@@ -298,7 +328,7 @@ def main(argv=None) -> int:
     corpus, crashes = out / "corpus", out / "crashes"
     corpus.mkdir(parents=True)
     crashes.mkdir()
-    for name, data in seeds(facts["n_vr"]).items():
+    for name, data in seeds(facts["n_vr"], facts["inputs"], facts["parameters"], facts["strings"]).items():
         (corpus / f"seed_{name}").write_bytes(data)
     exe = out / "fuzz_fmi_calls"
     env = {**os.environ, **SANITIZER_ENV, **(PYTHON_ENV if facts["python"] else {})}
@@ -330,13 +360,7 @@ def main(argv=None) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
     if args.record:
-        keep = ("sources", "clang", "executions", "fuzzing_seconds", "executions_per_second", "in_process_runs",
-                "corpus_size", "timeouts", "crashes_total", "artifacts_total", "source_coverage", "distinct_findings")
-        record = {"command": f"python benchmarks/fuzz/run_fuzz.py fmus/{args.fmu.name} --seconds {args.seconds} "
-                             f"--record {args.record}", "fmu": args.fmu.stem,
-                  **{k: summary[k] for k in keep if k in summary}}
-        args.record.parent.mkdir(parents=True, exist_ok=True)
-        args.record.write_text(json.dumps(record, indent=2) + "\n")
+        write_record(summary, args.fmu, args.seconds, args.record)
     return 1 if summary["distinct_findings"] else 0
 
 

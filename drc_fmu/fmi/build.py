@@ -20,6 +20,9 @@ why); it is built for Linux only: the plant FMU is a Linux FMU (no win64 binary)
 
 Staleness is by content: an FMU's GUID is a hash of everything that goes into it, and a build
 whose GUID equals the one of the FMU already there is skipped.
+
+Length: the package closure, the compiler and link rules, the zip layout and both FMUs' entry
+points belong to one builder (one place decides what goes into an FMU).
 """
 
 from __future__ import annotations
@@ -379,13 +382,14 @@ def _python_binary(spec: describe.FmuSpec, cache: Path) -> Path:
     return target
 
 
-def python_sources(model: str, guid: str, folder: Path) -> dict:
-    """What compiles the binary of the project's Python FMU `model` elsewhere (the fuzzer's sanitizer build).
+def python_sources(model: str, guid: str, folder: Path, source: str | Path | None = None) -> dict:
+    """What compiles the binary of a Python FMU elsewhere (the fuzzer's sanitizer build).
 
     A Python FMU ships no ``sources/`` (its binary needs CPython's headers and libpython, which a
     source-FMU importer does not have), so a tool that compiles the core itself gets them here:
-    ``fmu_config.h`` of `model`'s variable table with `guid` (the GUID of the built FMU it stands
-    for) is written into `folder`.
+    ``fmu_config.h`` of the variable table of class `model` (from `source`: a module of this
+    package or a script file; default the project's FMU of that name, `FMUS`) with `guid` (the
+    GUID of the built FMU it stands for) is written into `folder`.
 
     Returns
     -------
@@ -393,7 +397,7 @@ def python_sources(model: str, guid: str, folder: Path) -> dict:
         ``sources`` (C files), ``include`` (folders), ``defines`` (``-D`` flags), ``libs``
         (linker flags of libpython, to link it directly) and ``n_vars`` (of the table).
     """
-    cls = _load_class(FMUS[model], model)
+    cls = _load_class(FMUS[model] if source is None else source, model)
     spec = python_spec(cls, model, guid)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

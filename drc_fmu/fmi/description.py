@@ -12,6 +12,9 @@ backend with a binding the C struct field of the same name). From it come
 The DRC's table is made from the declaration in `drc_fmu.control.parameters` for one
 controller's r, n and names (:func:`drc_variables`, :func:`drc_spec`, and its build constants in
 ``drc_config.h``, :func:`drc_config_header`).
+
+Length: the three outputs of both FMUs and the DRC's table in one file, so that a name, a unit
+or a range cannot be written two ways.
 """
 
 from __future__ import annotations

@@ -96,6 +96,24 @@ def huge_step(s, h: float, integration_step: float) -> dict:
     return out
 
 
+def no_resource_location(s) -> dict:
+    """fmi2Instantiate called by hand with an empty resource location (and with none): the
+    instance it returns (NULL or not) and the messages; nothing may be looked up in the working folder."""
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+    messages = []
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    f = FMU2Slave(guid=s.md.guid, unzipDirectory=s.unzipped, modelIdentifier=s.md.coSimulation.modelIdentifier,
+                  instanceName="nowhere")
+    out = {}
+    for case, location in (("empty", b""), ("none", None)):
+        component = f.fmi2Instantiate(b"nowhere", 1, s.md.guid.encode(), location, callbacks, 0, 0)
+        out[case] = {"instance": bool(component), "messages": list(messages)}
+        messages.clear()
+    return out
+
+
 def crafted_states(s, marker: str) -> dict:
     """A real state after 0.1 s, then copies whose model part is replaced (header size and
     FNV-1a checksum fixed, as an attacker would): a pickle whose __reduce__ runs os.system to
@@ -139,7 +157,7 @@ def crafted_states(s, marker: str) -> dict:
     return out
 
 
-SCENARIOS = {"crafted_states": crafted_states, "huge_step": huge_step, "holds_still": holds_still, "unset_reference": unset_reference,
+SCENARIOS = {"crafted_states": crafted_states, "huge_step": huge_step, "no_resource_location": no_resource_location, "holds_still": holds_still, "unset_reference": unset_reference,
              "bad_parameter": bad_parameter,
              "non_finite_reference": non_finite_reference}
 

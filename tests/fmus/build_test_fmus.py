@@ -1,7 +1,7 @@
-"""Build the tests' own tiny FMUs into a folder (about 0.2 s each once the export library is built).
+"""Build the tests' own tiny FMUs into a folder: ``python tests/fmus/build_test_fmus.py OUT``.
 
-They are pythonfmu FMUs built with the project's export library (`drc_fmu.fmi.build.build_pythonfmu`),
-like the plant FMU, so a process that loads them exits cleanly.
+They are Python FMUs of the project's builder (`drc_fmu.fmi.build.build_python_fmu`: the C core
+with its Python backend), like the plant FMU.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ SCRIPTS = {"CosimTestIntegrator": HERE / "cosim_test_integrator.py"}
 def build(out: Path | str, cache: Path | str | None = None) -> dict[str, Path]:
     """Build every test FMU into `out`; return model identifier -> .fmu path.
 
-    `cache` is the export library's build folder (default ``<out>/.build``; the tests pass the
-    session's `export_cache`, so it is compiled once).
+    `cache` is the folder of compiled binaries (default ``<out>/.build``; the tests pass the
+    session's `export_cache`, so each binary is compiled once).
     """
     from drc_fmu.fmi.build import build_pythonfmu
 

@@ -1,8 +1,10 @@
 """Feed an FMU corrupted serialized states through FMPy, the way a host that reads states back from disk would.
 
-Run: ``python -m hosts.corrupt_state FMU`` (from ``tests/``) or ``python tests/hosts/corrupt_state.py FMU``.
+Run: ``python -m hosts.corrupt_state FMU [--rehash] [--steps=600] [--stride=1]`` (from ``tests/``) or
+``python tests/hosts/corrupt_state.py FMU ...``.
 
-The FMU runs 0.6 s of constant strains (into the move), its state is serialized, and each aligned
+The FMU runs 0.6 s (``--steps``) with its inputs held at 1e-4 (the DRC: strains into the move;
+the plant: q_ref of 0.1 mrad), its state is serialized, and each aligned
 8-byte slot after the first 8 bytes is overwritten in turn with NaN, 1e9 and -1 (a double where
 the FMU may keep a double, an index, a count or a phase). Each corrupted copy goes through
 fmi2DeSerializeFMUstate and fmi2SetFMUstate; when the FMU accepts it, fmi2GetString, fmi2GetReal
@@ -27,9 +29,10 @@ def fnv1a(data: bytes) -> int:
     return h
 
 
-def main(path: str, rehash: bool = False) -> int:
+def main(path: str, rehash: bool = False, steps: int = 600, stride: int = 1) -> int:
     """`rehash`: recompute the checksum (bytes 8-15, over bytes 16-) after corrupting a slot, as a
-    deliberately crafted state would, so the FMU's field checks are what stands between it and a crash."""
+    deliberately crafted state would, so the FMU's field checks are what stands between it and a crash.
+    `steps`: 1 ms steps run before the state is taken; `stride`: every stride-th slot only."""
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import FMU2Slave
@@ -49,12 +52,12 @@ def main(path: str, rehash: bool = False) -> int:
         fmu.exitInitializationMode()
 
     start()
-    for k in range(600):
+    for k in range(steps):
         fmu.setReal(inputs, [1e-4] * len(inputs))
         fmu.doStep(k * 1e-3, 1e-3)
     good = fmu.serializeFMUstate(fmu.getFMUstate())
     cases = accepted = 0
-    for offset in range(8, len(good) - 7, 8):
+    for offset in range(8, len(good) - 7, 8 * stride):
         for bad in (math.nan, 1e9, -1.0):
             cases += 1
             data = bytearray(good)
@@ -72,7 +75,7 @@ def main(path: str, rehash: bool = False) -> int:
             accepted += 1
             print(f"accepted: slot at byte {offset} = {bad!r}", flush=True)
             for call in (lambda: fmu.getString(strings), lambda: fmu.getReal(reals),
-                         lambda: fmu.doStep(0.6, 1e-3)):
+                         lambda: fmu.doStep(steps * 1e-3, 1e-3)):
                 try:
                     call()
                 except FMICallException:
@@ -86,4 +89,6 @@ def main(path: str, rehash: bool = False) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], rehash="--rehash" in sys.argv[2:]))
+    options = dict(a[2:].split("=", 1) for a in sys.argv[2:] if a.startswith("--") and "=" in a)
+    sys.exit(main(sys.argv[1], rehash="--rehash" in sys.argv[2:], steps=int(options.get("steps", 600)),
+                  stride=int(options.get("stride", 1))))

@@ -18,6 +18,9 @@
  * at process exit) gets the C memory freed and no message. No Python exception escapes: each is
  * turned into the refusal message of the call (fmi2Error from the core). Linked -z nodelete with
  * libpython as an auxiliary dependency (drc_fmu/fmi/build.py says why).
+ *
+ * Length: the interpreter, the model's loader, errors and log, steps and FMU states of one
+ * backend; each part uses the others' helpers, so they stay in one file.
  */
 #define _GNU_SOURCE /* RTLD_NOLOAD */
 #define PY_SSIZE_T_CLEAN
