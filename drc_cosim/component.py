@@ -35,14 +35,18 @@ def print_log(component: str, status: str, category: str, message: str) -> None:
 
 
 def check_fmu_path(path: Path) -> Path:
-    """`path` if it is an existing file, else UnknownNameError listing the FMUs next to it."""
+    """`path` if it is an existing file, else UnknownNameError naming the folders searched and the FMUs there."""
+    from .scenario import FMU_DIR_ENV, fmu_search_dir
+
     path = Path(path)
     if path.is_file():
         return path
-    folder = path.parent
+    folder, search = path.parent, fmu_search_dir()
     found = sorted(p.name for p in folder.glob("*.fmu")) if folder.is_dir() else []
     where = f"in {folder}" if folder.is_dir() else f"(folder {folder} does not exist either)"
-    raise UnknownNameError(f"FMU file {path} not found." + suggest(path.name, found, f"FMUs {where}")
+    also = "" if search.resolve() == folder.resolve() else (
+        f" Not in the FMU folder {search} either (${FMU_DIR_ENV}, else ./fmus).")
+    raise UnknownNameError(f"FMU file {path} not found." + also + suggest(path.name, found, f"FMUs {where}")
                            + (" Build the project's FMUs with `drc-cosim build`." if path.suffix == ".fmu" else ""))
 
 

@@ -12,8 +12,9 @@ A scenario file::
     output = "paper_b.csv"              # relative to the run's output folder
 
     [components.DRC]
-    fmu = "fmus/DelayedReferenceControl.fmu"   # relative to this file, else to the project
-    preset = "b"                        # a DRC design by name: its start values ...
+    fmu = "DelayedReferenceControl.fmu" # relative to this file, else by name in the FMU folder
+    preset = "b"                        # start values by name, from the installed providers ...
+    parameters = "drc_b.ssv"            # ... and/or an SSP parameter set file (relative to this file) ...
     [components.DRC.start]
     drc_enabled = true                  # ... which explicit values override
 
@@ -31,13 +32,17 @@ order, then this file is deep-merged over them: tables merge key by key, everyth
 else (numbers, strings, lists) is replaced. Paths are resolved relative to the file that
 wrote them, so a base file can live anywhere.
 
-Presets (the design choice for controller parameters): ``preset = "b"`` in a component
-table names a DRC design by data; it is resolved when the experiment is built by
-``drc_fmu.control.design.preset_start_values(name)`` ("a", "b", "c" of the paper, or a
-tuned preset file of ``drc_fmu/control/data/presets/``), and explicit ``start`` values win.
-A scenario therefore always uses the current design (no copied numbers to regenerate),
-and renaming a Python module breaks no data file. ``drc-cosim show <scenario>`` prints the
-fully resolved values.
+FMU files: a relative ``fmu`` is taken next to the file that names it; when it is not
+there (and the caller passes no ``fmu_dir``), it is looked up by file name in the FMU folder
+(:func:`fmu_search_dir`: ``$DRC_COSIM_FMU_DIR``, else ``./fmus`` of the working folder). A
+caller's ``fmu_dir`` takes every component's FMU from that folder by file name.
+
+Start values, lowest priority first: the ``preset``'s values (a name, resolved when the
+experiment is built by the installed preset providers, :mod:`drc_cosim.providers`), the
+``parameters`` file's (an SSP 1.0 parameter set, ``.ssv``), then the explicit ``start``
+table. A scenario that names a preset always uses the current design (no copied numbers to
+regenerate). Bundled scenarios -- ``run("paper_b")`` -- come from the installed scenario
+providers too. ``drc-cosim show <scenario>`` prints the fully resolved values.
 
 Checks: every key of a file, of a table given in Python and of a command-line override is
 checked against the keys below, with a "did you mean" for a misspelling, and every value
@@ -54,14 +59,19 @@ import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
-from . import signals
+from . import providers, signals
 from .errors import CosimError, UnknownNameError, close_matches, suggest
 from .experiment import ComponentSpec, Experiment
 from .naming import split_name
 
-# bundled scenarios: the paper application's (to become a provider hook, so this library names no application)
-SCENARIO_DIR = Path(__file__).resolve().parents[1] / "drc_fmu" / "paper" / "scenarios"
-"""The bundled scenarios (``drc-cosim run paper_b`` finds ``paper_b.toml`` here)."""
+FMU_DIR_ENV = "DRC_COSIM_FMU_DIR"
+"""Environment variable naming the FMU folder (default ``./fmus`` of the working folder)."""
+
+
+def fmu_search_dir() -> Path:
+    """The FMU folder a scenario's FMU is looked up in by file name: ``$DRC_COSIM_FMU_DIR``, else ``./fmus``."""
+    env = os.environ.get(FMU_DIR_ENV)
+    return Path(env).expanduser() if env else Path.cwd() / "fmus"
 
 
 def _number(value) -> bool:
@@ -93,18 +103,11 @@ TOP_KEYS = {
 }
 COMPONENT_KEYS = {
     "fmu": (lambda v: isinstance(v, (str, os.PathLike)), "a path to an .fmu file"),
-    "preset": (_text, "a DRC preset name (drc_fmu.control.design.preset_start_values)"),
+    "preset": (_text, "a preset name (resolved by the installed preset providers)"),
+    "parameters": (lambda v: isinstance(v, (str, os.PathLike)), "a path to an SSP parameter set (.ssv) file"),
     "start": (lambda v: isinstance(v, Mapping), "a table of start values"),
 }
 _BASE = "__base__"  # file a table was read from, stored in the merged table
-
-
-def project_root(start: Path) -> Path:
-    """The nearest folder at or above `start` holding a pyproject.toml, else the working folder."""
-    for folder in [start, *start.parents]:
-        if (folder / "pyproject.toml").is_file():
-            return folder
-    return Path.cwd()
 
 
 def deep_merge(base: Mapping, override: Mapping) -> dict:
@@ -118,15 +121,24 @@ def deep_merge(base: Mapping, override: Mapping) -> dict:
     return out
 
 
+def bundled_scenarios() -> dict[str, Path]:
+    """Scenario name -> file, from the installed scenario providers (the first folder naming it wins)."""
+    found: dict[str, Path] = {}
+    for folder in providers.scenario_folders():
+        for path in sorted(Path(folder).glob("*.toml")):
+            found.setdefault(path.stem, path)
+    return found
+
+
 def scenario_path(text: str | Path) -> Path:
-    """A scenario file given as a path, or as a bundled name (with or without .toml) in drc_fmu/paper/scenarios."""
+    """A scenario file given as a path, or as a bundled scenario's name (with or without .toml)."""
     path = Path(text)
     if path.exists():
         return path
-    bundled = SCENARIO_DIR / path.name
-    for candidate in (bundled, bundled.with_name(bundled.name + ".toml")):
-        if candidate.exists():
-            return candidate
+    if path.parent == Path("."):
+        bundled = bundled_scenarios().get(path.stem if path.suffix == ".toml" else path.name)
+        if bundled is not None:
+            return bundled
     return path
 
 
@@ -136,10 +148,10 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(f)
     except FileNotFoundError:
         found = sorted(p.name for p in path.parent.glob("*.toml") if p.name != "pyproject.toml") if path.parent.is_dir() else []
-        bundled = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+        bundled = sorted(bundled_scenarios())
         raise UnknownNameError(f"scenario file {path} not found." + suggest(path.name, found,
                                                                              f"scenarios in {path.parent}")
-                               + f" Bundled scenarios (give the name): {', '.join(bundled)}.")
+                               + f" Bundled scenarios (give the name): {', '.join(bundled) or '(none installed)'}.")
     except tomllib.TOMLDecodeError as e:
         raise CosimError(f"{path}: invalid TOML: {e}") from None
 
@@ -188,8 +200,9 @@ def compose(table: Mapping, folder: Path, where: str, _seen: tuple = ()) -> dict
     table = copy.deepcopy(dict(table))
     check_table(table, where)
     for name, comp in table.get("components", {}).items():
-        if "fmu" in comp:
-            comp["fmu"] = str(_resolve_path(comp["fmu"], folder, f"components.{name}.fmu"))
+        for key in ("fmu", "parameters"):
+            if key in comp:
+                comp[key] = str(_resolve_path(comp[key], folder, f"components.{name}.{key}"))
     for key in ("inputs", "transforms"):  # a csv signal's file is relative to the file that names it
         for ref, chain in table.get(key, {}).items():
             table[key][ref] = signals.check_chain(chain, f"{where}: {key}.{ref}", key == "transforms", folder)
@@ -245,36 +258,76 @@ def load_table(scenario, overrides: Mapping | None = None, assignments=()) -> di
 
 
 def _resolve_path(text, folder: Path, what: str) -> Path:
+    """`text` made absolute against `folder` (the file that names it); it need not exist."""
     if not isinstance(text, (str, os.PathLike)):
         raise CosimError(f"{what} must be a path string, got {text!r}")
-    p = Path(text)
-    if p.is_absolute():
-        return p
-    if (folder / p).exists():
-        return (folder / p).resolve()
-    return (project_root(folder) / p).resolve()
+    p = Path(text).expanduser()
+    return p if p.is_absolute() else (folder / p).resolve()
 
 
-def preset_values(name: str) -> dict:
-    """Start values of the DRC FMU for preset `name`, from ``drc_fmu.control.design``."""
-    from drc_fmu.control import design
+def resolve_fmu(path: Path | str, fmu_dir: Path | str | None = None) -> Path:
+    """The FMU file a component runs: by file name in `fmu_dir` when given; else `path` if it
+    exists, else by file name in :func:`fmu_search_dir` if there; else `path` (whose absence the
+    master reports, naming both places)."""
+    path = Path(path)
+    if fmu_dir is not None:
+        return Path(fmu_dir) / path.name
+    if path.is_file():
+        return path
+    candidate = fmu_search_dir() / path.name
+    return candidate if candidate.is_file() else path
 
+
+def parameter_set(path: Path | str) -> dict:
+    """Start values from an SSP 1.0 parameter set file (``.ssv``): name -> value.
+
+    Read as plain data: Real, Integer and Enumeration values as numbers, Boolean as bool,
+    String as str; anything else is refused with the parameter's name.
+    """
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
     try:
-        return dict(design.preset_start_values(name))
-    except (ValueError, KeyError, FileNotFoundError) as e:
-        raise UnknownNameError(f"unknown preset {name!r}: {e}") from None
+        root = ET.parse(path).getroot()
+    except FileNotFoundError:
+        raise UnknownNameError(f"parameter set file {path} not found") from None
+    except ET.ParseError as e:
+        raise CosimError(f"parameter set {path}: not XML ({e})") from None
+    if root.tag.rpartition("}")[2] != "ParameterSet":
+        raise CosimError(f"parameter set {path}: the root element is {root.tag!r}, not ssv:ParameterSet")
+    kinds = {"Real": float, "Integer": int, "Enumeration": int, "String": str,
+             "Boolean": lambda v: {"true": True, "false": False, "1": True, "0": False}[v]}
+    values: dict = {}
+    for param in root.iter():
+        if param.tag.rpartition("}")[2] != "Parameter":
+            continue
+        name = param.get("name")
+        typed = [c for c in param if c.tag.rpartition("}")[2] in kinds]
+        if not name or len(typed) != 1 or typed[0].get("value") is None:
+            raise CosimError(f"parameter set {path}: parameter {name!r} needs one typed value "
+                             f"(ssv:Real, Integer, Boolean, String or Enumeration with value=...)")
+        kind = typed[0].tag.rpartition("}")[2]
+        try:
+            values[name] = kinds[kind](typed[0].get("value"))
+        except (ValueError, KeyError):
+            raise CosimError(f"parameter set {path}: {name} = {typed[0].get('value')!r} is not a valid "
+                             f"{kind}") from None
+    return values
 
 
-def resolve_presets(comp_name: str, comp: Mapping) -> dict:
-    """The component's start values: its ``preset``'s values, overridden by its explicit ``start``."""
-    start = dict(comp.get("start", {}))
-    if "preset" not in comp:
-        return start
-    try:
-        values = preset_values(comp["preset"])
-    except UnknownNameError as e:
-        raise UnknownNameError(f"components.{comp_name}.preset: {e}") from None
-    return {**{k: _plain(v) for k, v in values.items()}, **start}
+def resolve_presets(comp_name: str, comp: Mapping, fmu: Path | str | None = None) -> dict:
+    """The component's start values: its ``preset``'s, then its ``parameters`` file's, then its ``start``."""
+    values: dict = {}
+    if "preset" in comp:
+        try:
+            found = providers.preset_values(fmu if fmu is not None else comp.get("fmu", ""), comp["preset"])
+        except UnknownNameError as e:
+            raise UnknownNameError(f"components.{comp_name}.preset: {e}") from None
+        values.update({k: _plain(v) for k, v in found.items()})
+    if "parameters" in comp:
+        values.update(parameter_set(comp["parameters"]))
+    values.update(comp.get("start", {}))
+    return values
 
 
 def _plain(value):
@@ -293,7 +346,7 @@ def experiment_from_table(table: Mapping, output_dir: Path | str | None = None,
     output_dir : path, optional
         Folder the ``output`` file name is relative to; None records in memory only.
     fmu_dir : path, optional
-        Look for every component's FMU (by file name) in this folder instead.
+        Look for every component's FMU (by file name) in this folder instead (:func:`resolve_fmu`).
     """
     where = table.get(_BASE, "scenario")
     check_table(table, where)
@@ -307,10 +360,8 @@ def experiment_from_table(table: Mapping, output_dir: Path | str | None = None,
     for name, comp in comps.items():
         if "fmu" not in comp:
             raise CosimError(f"{where}: components.{name} has no 'fmu' path")
-        fmu = Path(comp["fmu"])
-        if fmu_dir is not None:
-            fmu = Path(fmu_dir) / fmu.name
-        specs.append(ComponentSpec(name, fmu, resolve_presets(name, comp)))
+        fmu = resolve_fmu(comp["fmu"], fmu_dir)
+        specs.append(ComponentSpec(name, fmu, resolve_presets(name, comp, fmu)))
     connections = []
     for src, dst in table.get("connections", {}).items():
         for d in [dst] if isinstance(dst, str) else dst:

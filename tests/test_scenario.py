@@ -9,13 +9,11 @@ from pathlib import Path
 import pytest
 
 from drc_cosim.errors import CosimError, UnknownNameError
-from drc_cosim.scenario import (SCENARIO_DIR, deep_merge, experiment_from_table, load_raw, load_scenario, load_table,
-                            parse_assignment)
-
-from drc_cosim.scenario import resolve_presets
+from drc_cosim.scenario import (bundled_scenarios, deep_merge, experiment_from_table, load_raw, load_scenario,
+                                load_table, parse_assignment, resolve_presets)
 from drc_fmu.control.motion import PAPER_MOVE
 
-SCENARIOS = SCENARIO_DIR
+SCENARIOS = Path(__file__).resolve().parents[1] / "drc_fmu" / "paper" / "scenarios"
 
 
 def write(path: Path, text: str) -> Path:
@@ -71,16 +69,112 @@ def test_extends_chain_with_paths_relative_to_the_defining_file(tmp_path):
     assert exp2.components[1].fmu == tmp_path / "elsewhere" / "M.fmu" and exp2.output is None
 
 
-def test_fmu_path_falls_back_to_the_project_folder(tmp_path):
-    write(tmp_path / "pyproject.toml", "[project]\nname = 'x'\n")
+def test_a_missing_fmu_is_looked_up_by_name_in_the_fmu_folder(tmp_path, monkeypatch):
+    """Not next to the scenario: the FMU folder ($DRC_COSIM_FMU_DIR, else ./fmus) by file name."""
     write(tmp_path / "deep" / "er" / "s.toml", """
         step = 1.0
         stop_time = 1.0
         [components.A]
-        fmu = "fmus/X.fmu"
+        fmu = "X.fmu"
         """)
-    exp = load_scenario(tmp_path / "deep" / "er" / "s.toml")
-    assert exp.components[0].fmu == (tmp_path / "fmus" / "X.fmu").resolve()
+    (tmp_path / "fmus").mkdir()
+    (tmp_path / "fmus" / "X.fmu").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("DRC_COSIM_FMU_DIR", raising=False)
+    assert load_scenario(tmp_path / "deep" / "er" / "s.toml").components[0].fmu == Path.cwd() / "fmus" / "X.fmu"
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "X.fmu").write_bytes(b"")
+    monkeypatch.setenv("DRC_COSIM_FMU_DIR", str(tmp_path / "mine"))
+    assert load_scenario(tmp_path / "deep" / "er" / "s.toml").components[0].fmu == tmp_path / "mine" / "X.fmu"
+    monkeypatch.setenv("DRC_COSIM_FMU_DIR", str(tmp_path / "empty"))
+    missing = load_scenario(tmp_path / "deep" / "er" / "s.toml").components[0].fmu
+    assert missing == (tmp_path / "deep" / "er" / "X.fmu").resolve()
+    from drc_cosim.component import check_fmu_path
+    with pytest.raises(UnknownNameError, match=r"X.fmu not found. Not in the FMU folder .*empty either "
+                                               r"\(\$DRC_COSIM_FMU_DIR, else ./fmus\).*drc-cosim build"):
+        check_fmu_path(missing)
+
+
+class FakeEntryPoint:
+    def __init__(self, name, function, value="fake:function"):
+        self.name, self.value, self._function = name, value, function
+
+    def load(self):
+        if isinstance(self._function, Exception):
+            raise self._function
+        return self._function
+
+
+def test_bundled_scenarios_and_presets_come_from_the_providers(tmp_path, monkeypatch):
+    """drc_cosim names no application: scenarios by name and presets by name come from entry points."""
+    import drc_cosim.providers as providers
+
+    write(tmp_path / "app" / "demo.toml", """
+        step = 0.5
+        stop_time = 1.0
+        [components.A]
+        fmu = "A.fmu"
+        preset = "fast"
+        parameters = "a.ssv"
+        start = { x0 = 3.0 }
+        """)
+    (tmp_path / "app" / "a.ssv").write_text(
+        '<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" '
+        'name="a"><ssv:Parameters>'
+        '<ssv:Parameter name="gain"><ssv:Real value="2.5"/></ssv:Parameter>'
+        '<ssv:Parameter name="x0"><ssv:Real value="1.0"/></ssv:Parameter>'
+        '<ssv:Parameter name="on"><ssv:Boolean value="true"/></ssv:Parameter>'
+        '</ssv:Parameters></ssv:ParameterSet>')
+    calls = []
+
+    def presets(fmu, name):
+        calls.append((Path(fmu).name, name))
+        if name != "fast":
+            raise LookupError(f"no preset {name!r}; presets are fast")
+        return {"gain": 9.0, "rate": 4.0}
+
+    groups = {providers.SCENARIOS: [FakeEntryPoint("app", lambda: [tmp_path / "app"])],
+              providers.PRESETS: [FakeEntryPoint("app", presets)]}
+    monkeypatch.setattr(providers, "entry_points", lambda group: groups.get(group, []))
+    assert bundled_scenarios() == {"demo": tmp_path / "app" / "demo.toml"}
+    exp = load_scenario("demo")
+    # preset < parameter set file < explicit start
+    assert exp.components[0].start == {"gain": 2.5, "rate": 4.0, "x0": 3.0, "on": True}
+    assert calls == [("A.fmu", "fast")]
+    with pytest.raises(UnknownNameError, match=r"components.A.preset: unknown preset 'slow': no preset 'slow'; "
+                                               r"presets are fast"):
+        load_scenario("demo", overrides={"components": {"A": {"preset": "slow"}}})
+    with pytest.raises(UnknownNameError, match=r"scenario file .*nope not found.*Bundled scenarios \(give the name\): demo"):
+        load_scenario("nope")
+    groups[providers.PRESETS] = [FakeEntryPoint("broken", ImportError("no module x"), "x:y")]
+    with pytest.raises(CosimError, match=r"drc_cosim.presets provider 'broken' \(x:y\) cannot be loaded: ImportError"):
+        load_scenario("demo")
+    groups[providers.PRESETS] = []
+    with pytest.raises(UnknownNameError, match=r"no preset provider is installed"):
+        load_scenario("demo")
+    (tmp_path / "app" / "bad.ssv").write_text('<ParameterSet><Parameters><Parameter name="g"><Real value="x"/>'
+                                              '</Parameter></Parameters></ParameterSet>')
+    with pytest.raises(CosimError, match=r"bad.ssv: g = 'x' is not a valid Real"):
+        load_raw_demo = load_raw(tmp_path / "app" / "demo.toml")
+        del load_raw_demo["components"]["A"]["preset"]
+        load_raw_demo["components"]["A"]["parameters"] = str(tmp_path / "app" / "bad.ssv")
+        experiment_from_table(load_raw_demo)
+
+
+def test_drc_cosim_imports_nothing_of_the_application():
+    """Every drc_cosim module imports in a fresh interpreter without drc_fmu being imported."""
+    import subprocess
+    import sys
+
+    code = ("import importlib, pkgutil, sys, drc_cosim\n"
+            "names = [m.name for m in pkgutil.iter_modules(drc_cosim.__path__, 'drc_cosim.')]\n"
+            "for name in names: importlib.import_module(name)\n"
+            "bad = sorted(m for m in sys.modules if m == 'drc_fmu' or m.startswith('drc_fmu.'))\n"
+            "print(len(names), bad)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    count, bad = out.stdout.split(" ", 1)
+    assert int(count) >= 20 and bad.strip() == "[]", out.stdout
 
 
 def test_cycles_unknown_keys_and_missing_files_are_reported(tmp_path):
