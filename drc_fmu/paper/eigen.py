@@ -1,5 +1,9 @@
 """Closed-loop eigenvalues of linearized plant + servo + DRC, in the spirit of the paper's Table 2.
 
+The closed loop is assembled from linear blocks by `drc_cosim.linear.connect`, with the
+paper's connection table (`drc_fmu.closed_loop.CONNECTIONS`, the scenario's
+``[connections]``): no step here knows another block's state layout.
+
 Around the paper's linearization angle q_e (``drc_fmu.mechanics.fourbar_params.PAPER_Q_E``)
 with the planned velocity frozen at beta (the cruise speed of each controller's planned
 move, ``MotionLaw.peak_velocity``: 1.75 rad/s for the paper's trapezoid), the DRC adds one
@@ -8,51 +12,86 @@ state tau:
     dtau/dt = -I_cut tau - K(beta) . eps,     eps = C x  (crank and follower strain rows)
     q_ref*  = q_ref(t - tau)  ->  dq_ref* = -beta tau  (small-signal reference deviation)
 
-which feeds the servo's position loop (and, with ``feedforward``, its velocity
-feed-forward d(q_ref*)/dt = -beta dtau/dt, taken unfiltered). The plant + servo part is
-``drc_fmu.plant.servo.closed_loop_matrix`` (state [dx, dx', I, T]); at beta = 0 the gain K is 0
-and tau only adds the eigenvalue -I_cut.
+which feeds the servo's position loop and, with ``feedforward``, its velocity feed-forward
+d(q_ref*)/dt = -beta dtau/dt, taken unfiltered and continuous (the servo's 2 ms derivative
+filter and the 1 kHz sampling are left out, as in the inner-loop eigenvalues of
+``drc_fmu.plant.servo.closed_loop_eigenvalues``). The unfiltered rate is not a proper
+function of q_ref*, so the DRC block offers it as a second output ``q_ref_rate`` and the
+plant block takes it as an input: one wire beyond the paper's table. At beta = 0 the gain K
+is 0 and tau only adds the eigenvalue -I_cut.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from drc_cosim.linear import LinearBlock, connect
 
-def drc_closed_loop_matrix(lin, gains, K, beta: float, I_cut: float, feedforward: bool = True) -> np.ndarray:
-    """Dynamics matrix of plant + servo + DRC, state [dx (n), dx' (n), I, T, tau].
+GAUGES = ("strain_crank", "strain_follower")
+"""The plant outputs the DRC reads (the paper's two gauges)."""
+
+
+def plant_block(lin, gains) -> LinearBlock:
+    """Linearized plant + servo as a LinearBlock (state [dx (n), dx' (n), I, T] of `closed_loop_matrix`).
+
+    Inputs ``q_ref`` [rad] (the reference deviation, through the position gain) and
+    ``q_ref_rate`` [rad/s] (the velocity feed-forward, unfiltered); outputs the gauge strains
+    `GAUGES` [1] on dx.
 
     Parameters
     ----------
     lin : drc_fmu.mechanics.fourbar.Linearization
     gains : drc_fmu.plant.servo.ServoGains
-    K : array (2,)
-        DRC gain K(beta) on [strain_crank, strain_follower] [s per unit strain].
-    beta : float
-        Planned velocity at the operating point [rad/s].
-    I_cut : float
-        High-pass cut-off [rad/s].
     """
     from drc_fmu.plant.servo import closed_loop_matrix
 
-    a_s = closed_loop_matrix(lin, gains)
-    m = a_s.shape[0]
+    a = closed_loop_matrix(lin, gains)
+    m = a.shape[0]
     n = lin.M_EE.shape[0] + 1
     # how a reference deviation r enters the speed error e = Kpp (r - dq) + ff - dq'
     b_e = np.zeros(m)
     b_e[2 * n] = gains.Kpv / gains.Tiv
     b_e[-1] = gains.Kpv / gains.T_current
-    strain = np.asarray(lin.strain_output())[:2]  # (2, n): crank, follower on dx
-    tau_row = np.zeros(m + 1)
-    tau_row[:n] = -np.asarray(K, dtype=float) @ strain
-    tau_row[m] = -I_cut
-    a = np.zeros((m + 1, m + 1))
-    a[:m, :m] = a_s
-    a[:m, m] += b_e * gains.Kpp * (-beta)  # position loop sees r = -beta tau
-    if feedforward and gains.feedforward:
-        a[:m] += np.outer(b_e, -beta * tau_row)  # ff = dr/dt = -beta dtau/dt
-    a[m] = tau_row
-    return a
+    b = np.column_stack([b_e * gains.Kpp, b_e if gains.feedforward else np.zeros(m)])
+    c = np.zeros((2, m))
+    c[:, :n] = np.asarray(lin.strain_output())[:2]  # crank, follower on dx
+    states = [f"dx{i}" for i in range(n)] + [f"dxdot{i}" for i in range(n)] + ["I", "T"]
+    return LinearBlock(a, b, c, states=states, inputs=["q_ref", "q_ref_rate"], outputs=list(GAUGES))
+
+
+def drc_block(K, beta: float, I_cut: float) -> LinearBlock:
+    """The DRC linearized at planned velocity `beta` [rad/s]: state tau [s].
+
+    ``tau' = -I_cut tau - K . eps``; outputs ``q_ref = -beta tau`` [rad] and its rate
+    ``q_ref_rate = -beta tau'`` [rad/s] (feed-through from the strains).
+
+    Parameters
+    ----------
+    K : array (2,)
+        DRC gain K(beta) on `GAUGES` [s per unit strain].
+    beta : float
+        Planned velocity at the operating point [rad/s].
+    I_cut : float
+        High-pass cut-off [rad/s].
+    """
+    K = np.asarray(K, dtype=float).reshape(1, -1)
+    return LinearBlock([[-I_cut]], -K, [[-beta], [beta * I_cut]], np.vstack([np.zeros_like(K), beta * K]),
+                       states=["tau"], inputs=list(GAUGES), outputs=["q_ref", "q_ref_rate"])
+
+
+def closed_loop(lin, gains, K, beta: float, I_cut: float, feedforward: bool = True) -> LinearBlock:
+    """Plant + servo + DRC connected as in the paper's scenario (plus the feed-forward rate wire)."""
+    from drc_fmu.closed_loop import CONNECTIONS
+
+    wiring = dict(CONNECTIONS)
+    if feedforward:
+        wiring["DRC.q_ref_rate"] = "plant.q_ref_rate"
+    return connect({"plant": plant_block(lin, gains), "DRC": drc_block(K, beta, I_cut)}, wiring)
+
+
+def drc_closed_loop_matrix(lin, gains, K, beta: float, I_cut: float, feedforward: bool = True) -> np.ndarray:
+    """Dynamics matrix of plant + servo + DRC, state [dx (n), dx' (n), I, T, tau] (`closed_loop`'s A)."""
+    return np.array(closed_loop(lin, gains, K, beta, I_cut, feedforward).A)
 
 
 def sorted_eigenvalues(a) -> np.ndarray:
@@ -81,13 +120,13 @@ def eigen_report(q_e: float | None = None, controllers=("a", "b", "c"), show: in
     from drc_fmu.control.drc import DelayedReferenceControl
     from drc_fmu.mechanics.fourbar import FourBar
     from drc_fmu.mechanics.fourbar_params import PAPER_Q_E
-    from drc_fmu.plant.servo import ServoGains, closed_loop_matrix
+    from drc_fmu.plant.servo import ServoGains
 
     q_e = PAPER_Q_E if q_e is None else q_e
 
     lin = FourBar().linearize(q_e)
     gains = ServoGains()
-    columns = {"inner loop alone": sorted_eigenvalues(closed_loop_matrix(lin, gains))}
+    columns = {"inner loop alone": sorted_eigenvalues(plant_block(lin, gains).A)}
     info = []
     for name in controllers:
         params = parameter_set(name)
