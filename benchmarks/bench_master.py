@@ -1,17 +1,27 @@
-"""Cost of the co-simulation master per step, next to the FMUs' own doStep cost in the same run.
+"""Cost of the co-simulation master per step, against a minimal hand loop over the same FMUs.
 
-    python benchmarks/bench_master.py [--steps 4000] [--real]
+    python benchmarks/bench_master.py [--steps 4000] [--repeat 3] [--real] [--fmu-dir DIR] [--csv]
 
 Cases (each in this process, one after the other):
 
-1. two test integrators in feedback (doStep is nearly free, so the master dominates);
-2. with ``--real`` (needs fmus/*.fmu, `drc-cosim build`): the paper wiring, DRC "b".
+1. two test integrators in feedback (doStep is nearly free, so the master's own cost shows);
+2. with ``--real`` (needs the FMUs: ``drc-cosim build``): the paper wiring, DRC "b", 12 recorded columns.
 
-For each case: wall time per step with timing off (the figure that matters), then the
-timed run's split: FMU doStep per component, get/set exchange (FMPy + pythonfmu calls),
-CSV writing, and the rest (the master's loop itself); plus a hand-written minimal loop
-over the same FMUs (setReal, doStep, getReal, nothing recorded) as the baseline, and the
-master / baseline ratio.
+For each case, the best of ``--repeat`` runs (the machine is shared: the minimum is the
+figure least disturbed by other load):
+
+- the master's wall time per step, timing off, recording in memory (``--csv``: streaming a
+  CSV too), and its set-up cost per run (instantiate + initialize + free, a 0-step run);
+- a minimal hand loop over the same FMUs: per component one fmi2SetReal, fmi2DoStep and one
+  fmi2GetReal with argument arrays built once, the raw C functions as FMPy loaded them, nothing
+  recorded -- the least a Jacobi loop can do;
+- master / minimal, and the master's own cost per step (master - minimal) as a share of the
+  minimal step (the issue's target: <= 10 % once the plant step is compiled);
+- a timed run's split: doStep per component, get/set, record, rest.
+
+``--callgrind`` counts instructions instead of seconds (valgrind's callgrind on this script
+running one mode for two step counts; the difference divided by the extra steps is the cost
+per step with set-up and interpreter start cancelled): immune to the load of a shared machine.
 """
 
 from __future__ import annotations
@@ -20,6 +30,7 @@ import argparse
 import sys
 import tempfile
 import time
+from ctypes import c_double, c_uint
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,89 +38,184 @@ sys.path.insert(0, str(ROOT / "tests" / "fmus"))
 
 
 def minimal_loop(master, steps: int, h: float) -> float:
-    """Wall time per step of the least a Jacobi loop can do over the master's resolved wiring."""
-    for comp, spec in zip(master.components, master.exp.components):
-        fmu = comp.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        comp.apply_start_values(spec.start)
-    for comp in master.components:
-        comp.fmu.exitInitializationMode()
-    fmus = [c.fmu for c in master.components]
-    reads = [[v.valueReference for v in r] for r in master._reads]
-    inputs = [([vr for vr, _ in ins], [s for _, s in ins]) for ins in master._inputs]
-    vals = [f.getReal(r) for f, r in zip(fmus, reads)]
+    """Wall time per step of a bare Jacobi loop over the master's components and wiring."""
+    from drc_cosim.naming import split_name
+
+    comps = master.components
+    for comp in comps:
+        comp.reset(0.0, steps * h)
+    index = {c.name: i for i, c in enumerate(comps)}
+    # per component: the inputs it is driven with, as (source component, position in its read list)
+    reads = [[] for _ in comps]
+    inputs = [[] for _ in comps]
+    for src, dst in master.exp.connections:
+        (sc, sv), (dc, dv) = split_name(src), split_name(dst)
+        si = index[sc]
+        if sv not in reads[si]:
+            reads[si].append(sv)
+        inputs[index[dc]].append((comps[index[dc]].variable(dv).valueReference, si, reads[si].index(sv)))
+    calls = []
+    for i, comp in enumerate(comps):
+        fmu = comp.fmu
+        rvr = [comp.variable(v).valueReference for v in reads[i]]
+        ivr = [vr for vr, _, _ in inputs[i]]
+        calls.append((fmu.dll.fmi2SetReal, fmu.dll.fmi2DoStep, fmu.dll.fmi2GetReal, fmu.component,
+                      (c_uint * len(ivr))(*ivr), len(ivr), (c_double * len(ivr))(),
+                      (c_uint * len(rvr))(*rvr), len(rvr), (c_double * len(rvr))(),
+                      [(si, ix) for _, si, ix in inputs[i]]))
+    values = []
+    for (_, _, get, c, _, _, _, rvr, nr, rbuf, _) in calls:
+        get(c, rvr, nr, rbuf)
+        values.append(rbuf[:])
     t0 = time.perf_counter()
     for k in range(steps):
-        for f, (vrs, slots) in zip(fmus, inputs):
-            if vrs:
-                f.setReal(vrs, [vals[ci][ix] for ci, ix in slots])
-        for f in fmus:
-            f.doStep(k * h, h)
-        vals = [f.getReal(r) for f, r in zip(fmus, reads)]
+        t = k * h
+        for (set_, _, _, c, ivr, ni, ibuf, _, _, _, src) in calls:
+            if ni:
+                ibuf[:] = [values[si][ix] for si, ix in src]
+                set_(c, ivr, ni, ibuf)
+        for (_, do, _, c, *_rest) in calls:
+            if do(c, t, h, 1) > 1:
+                raise RuntimeError("doStep failed")
+        new = []
+        for (_, _, get, c, _, _, _, rvr, nr, rbuf, _) in calls:
+            get(c, rvr, nr, rbuf)
+            new.append(rbuf[:])
+        values = new
     wall = (time.perf_counter() - t0) / steps
-    for comp in master.components:
+    for comp in comps:
         comp.free()
     return wall
 
 
-def bench(name: str, experiment, steps: int) -> None:
+def bench(name: str, make, steps: int, repeat: int) -> dict:
     from drc_cosim.master import Master
 
-    m = Master(experiment, log_sink=None)
-    plain = m.run()
-    assert plain.completed, plain.failure
-    m = Master(experiment, log_sink=None)
-    t0 = time.perf_counter()
-    plain = m.run()
-    plain_wall = (time.perf_counter() - t0) / plain.steps
-    timed = Master(experiment, log_sink=None).run(timing=True)
-    tm = timed.timing
-    n = tm["steps"]
-    per = {k: 1e6 * v / n for k, v in tm["doStep"].items()}
-    exchange, record = 1e6 * tm["exchange"] / n, 1e6 * tm["record"] / n
-    wall = 1e6 * tm["wall"] / n
-    rest = wall - sum(per.values()) - exchange - record
-    t_plain = 1e6 * plain_wall
-    base = 1e6 * minimal_loop(Master(experiment, log_sink=None), steps, experiment.step)
-    print(f"\n{name}: {steps} steps, {experiment.algorithm}, {len(m.columns)} recorded columns")
-    print(f"  master, timing off       {t_plain:9.1f} us/step   (whole run incl. instantiate: "
-          f"{plain_wall * plain.steps:.3f} s)")
-    print(f"  master, timing on        {wall:9.1f} us/step   (includes instantiate/init)")
-    for k, v in per.items():
-        print(f"    doStep {k:<16} {v:9.1f} us/step")
-    print(f"    get/set exchange       {exchange:9.1f} us/step")
-    print(f"    CSV row                {record:9.1f} us/step")
-    print(f"    rest (loop, set-up)    {rest:9.1f} us/step")
-    print(f"  minimal hand loop        {base:9.1f} us/step   (same FMUs, no recording)")
-    print(f"  master / minimal         {t_plain / base:9.2f}")
-    print(f"  master's own share       {100 * (1 - sum(per.values()) / wall):8.1f} % of the step "
-          f"(all but doStep)")
+    exp = make(steps)
+    Master(exp, log_sink=None).run()   # warm-up: unzip, load the libraries once
+    walls, bases, inits = [], [], []
+    for _ in range(repeat):
+        m = Master(exp, log_sink=None)
+        t0 = time.perf_counter()
+        res = m.run()
+        walls.append(time.perf_counter() - t0)
+        assert res.completed, res.failure
+        bases.append(minimal_loop(Master(exp, log_sink=None), steps, exp.step))
+        zero = make(0)
+        m0 = Master(zero, log_sink=None)
+        t0 = time.perf_counter()
+        m0.run()
+        inits.append(time.perf_counter() - t0)
+    init = min(inits)
+    per_step = (min(walls) - init) / steps
+    base = min(bases)
+    timed = Master(exp, log_sink=None).run(timing=True).timing
+    n = timed["steps"]
+    split = {f"doStep {k}": 1e6 * v / n for k, v in timed["doStep"].items()}
+    split["get/set"] = 1e6 * timed["exchange"] / n
+    split["record"] = 1e6 * timed["record"] / n
+    split["rest"] = 1e6 * (timed["wall"] - init) / n - sum(split.values())
+    own = per_step - base
+    print(f"\n{name}: {steps} steps, {exp.algorithm}, {len(res.columns) - 1} recorded columns, best of {repeat}")
+    print(f"  master per step          {1e6 * per_step:9.2f} us   (set-up per run {1e3 * init:.1f} ms)")
+    print(f"  minimal hand loop        {1e6 * base:9.2f} us")
+    print(f"  master / minimal         {per_step / base:9.3f}")
+    print(f"  master's own cost        {1e6 * own:9.2f} us per step = {100 * own / base:.1f} % of the minimal step")
+    print("  timed run (clock reads included):")
+    for k, v in split.items():
+        print(f"    {k:<22} {v:9.2f} us/step")
+    return {"per_step": per_step, "minimal": base, "init": init, "split": split}
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=4000)
-    p.add_argument("--real", action="store_true", help="also the paper wiring on fmus/*.fmu")
-    p.add_argument("--fmu-dir", help="with --real: take the FMUs from this folder instead of fmus/")
-    args = p.parse_args(argv)
-
+def _experiments(tmp: str, real: bool, fmu_dir, csv: bool):
     from build_test_fmus import build
 
     from drc_cosim.master import ComponentSpec, Experiment
     from drc_cosim.scenario import load_scenario
 
+    import os
+
+    prebuilt = os.environ.get("BENCH_MASTER_INTEGRATOR")  # the callgrind children reuse the parent's build
+    fmu = Path(prebuilt) if prebuilt else build(tmp)["CosimTestIntegrator"]
+    out = Path(tmp) / "loop.csv" if csv else None
+
+    def integrators(steps, h=1e-3):
+        return Experiment([ComponentSpec("A", fmu, {"gain": -1.0, "x0": 1.0}), ComponentSpec("B", fmu)],
+                          [("A.y", "B.u"), ("B.y", "A.u")], h, steps * h, output=out)
+
+    def paper(steps):
+        exp = load_scenario(ROOT / "drc_fmu" / "paper" / "scenarios" / "paper_b.toml",
+                            output_dir=tmp if csv else None, fmu_dir=fmu_dir)
+        exp.stop_time = steps * exp.step
+        return exp
+    cases = {"two test integrators": integrators}
+    if real:
+        cases[f"paper wiring, DRC b ({fmu_dir or 'FMU folder'})"] = paper
+    return cases
+
+
+def _count_one(case: str, mode: str, steps: int, real: bool, fmu_dir, csv: bool) -> None:
+    """One run for callgrind: the master or the minimal loop, `steps` steps."""
+    from drc_cosim.master import Master
+
     with tempfile.TemporaryDirectory() as tmp:
-        fmu = build(tmp)["CosimTestIntegrator"]
-        h = 1e-3
-        exp = Experiment([ComponentSpec("A", fmu, {"gain": -1.0, "x0": 1.0}), ComponentSpec("B", fmu)],
-                         [("A.y", "B.u"), ("B.y", "A.u")], h, args.steps * h, output=Path(tmp) / "loop.csv")
-        bench("two test integrators", exp, args.steps)
-        if args.real:
-            exp = load_scenario(ROOT / "drc_fmu" / "paper" / "scenarios" / "paper_b.toml", output_dir=tmp,
-                                fmu_dir=args.fmu_dir)
-            exp.stop_time = args.steps * exp.step
-            bench(f"paper wiring, DRC b ({args.fmu_dir or 'fmus/'})", exp, args.steps)
+        make = _experiments(tmp, real, fmu_dir, csv)[case]
+        exp = make(steps)
+        if mode == "master":
+            assert Master(exp, log_sink=None).run().completed
+        else:
+            minimal_loop(Master(exp, log_sink=None), steps, exp.step)
+
+
+def callgrind(steps: int, real: bool, fmu_dir, csv: bool) -> None:
+    import re
+    import subprocess
+
+    import os
+
+    from build_test_fmus import build
+
+    keep = tempfile.mkdtemp(prefix="bench_master_")
+    env = dict(os.environ, BENCH_MASTER_INTEGRATOR=str(build(keep)["CosimTestIntegrator"]))
+    cases = list(_experiments(keep, real, fmu_dir, csv))
+    for case in cases:
+        counts = {}
+        for mode in ("minimal", "master"):
+            for n in (steps, 2 * steps):
+                out = Path(tempfile.mkdtemp()) / "cg.out"
+                cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
+                       "--count", case, mode, str(n)] + (["--real"] if real else []) + (
+                       ["--fmu-dir", fmu_dir] if fmu_dir else []) + (["--csv"] if csv else [])
+                subprocess.run(cmd, check=True, capture_output=True, env=env)
+                total = re.search(r"^summary:\s+(\d+)", out.read_text(errors="replace"), re.M)
+                counts[(mode, n)] = int(total.group(1))
+        per = {mode: (counts[(mode, 2 * steps)] - counts[(mode, steps)]) / steps for mode in ("minimal", "master")}
+        print(f"\n{case}: instructions per step (callgrind, {steps} -> {2 * steps} steps)")
+        print(f"  minimal hand loop        {per['minimal']:12.0f}")
+        print(f"  master                   {per['master']:12.0f}")
+        print(f"  master's own cost        {per['master'] - per['minimal']:12.0f} = "
+              f"{100 * (per['master'] - per['minimal']) / per['minimal']:.1f} % of the minimal step")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--real", action="store_true", help="also the paper wiring on the built FMUs")
+    p.add_argument("--fmu-dir", help="with --real: the FMU folder (default: $DRC_COSIM_FMU_DIR, else ./fmus)")
+    p.add_argument("--csv", action="store_true", help="stream each run's CSV to a temporary folder too")
+    p.add_argument("--callgrind", action="store_true", help="count instructions per step instead (valgrind)")
+    p.add_argument("--count", nargs=3, metavar=("CASE", "MODE", "STEPS"), help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.count:
+        _count_one(args.count[0], args.count[1], int(args.count[2]), args.real, args.fmu_dir, args.csv)
+        return 0
+    if args.callgrind:
+        callgrind(max(1, args.steps // 4), args.real, args.fmu_dir, args.csv)
+        return 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for case, make in _experiments(tmp, args.real, args.fmu_dir, args.csv).items():
+            bench(case, make, args.steps, args.repeat)
     return 0
 
 

@@ -28,6 +28,7 @@ from fmpy.fmi2 import fmi2Real, fmi2True, fmi2ValueReference
 
 from .component import Component, LogSink, print_log
 from .errors import CosimError
+from .loop import PortFailure
 
 __all__ = ["FmuBlock"]
 
@@ -220,13 +221,55 @@ class _FmuPort:
         self._set = b._real_call("fmi2SetReal", [b.variable(n).valueReference for n in self.driven], get=False)
         self.read = b._reader(self.reads)
         self._step = b._do_step()
-        setter, do_step, read = self._set, self._step, self.read
+        fmu = b.fmu
+        if fmu.fmiCallLogger is None and all(b.variable(n).type == "Real" for n in self.reads):
+            self.step = self._fused(fmu)
+            return
+        setter, do_step, read, name = self._set, self._step, self.read, self.name
 
         def step(t, h, u):
-            setter(u)
-            do_step(t, h)
-            return read()
+            try:
+                setter(u)
+                do_step(t, h)
+                return read()
+            except Exception as e:  # noqa: BLE001 - attributed to this component by the loop
+                raise PortFailure(name, e) from e
         self.step = step
+
+    def _fused(self, fmu):
+        """One Python frame per step: fmi2SetReal, fmi2DoStep, fmi2GetReal on arrays built once."""
+        b, name = self.block, self.name
+        c = fmu.component
+        set_real, do_step, get_real = fmu.dll.fmi2SetReal, fmu.dll.fmi2DoStep, fmu.dll.fmi2GetReal
+        ins = [b.variable(n).valueReference for n in self.driven]
+        outs = [b.variable(n).valueReference for n in self.reads]
+        ni, no = len(ins), len(outs)
+        ivr, ibuf = (fmi2ValueReference * ni)(*ins), (fmi2Real * ni)()
+        ovr, obuf = (fmi2ValueReference * no)(*outs), (fmi2Real * no)()
+
+        def fail(function, status):
+            raise PortFailure(name, FMICallException(function=function, status=status))
+
+        def step(t, h, u):
+            try:
+                if ni:
+                    ibuf[:] = u
+                    status = set_real(c, ivr, ni, ibuf)
+                    if status > _WARNING:
+                        fail("fmi2SetReal", status)
+                status = do_step(c, t, h, fmi2True)
+                if status > _WARNING:
+                    fail("fmi2DoStep", status)
+                if no:
+                    status = get_real(c, ovr, no, obuf)
+                    if status > _WARNING:
+                        fail("fmi2GetReal", status)
+                return obuf[:]
+            except PortFailure:
+                raise
+            except Exception as e:  # noqa: BLE001 - e.g. a value ctypes cannot convert
+                raise PortFailure(name, e) from e
+        return step
 
     def timed(self, tm: dict):
         name, clock = self.name, time.perf_counter
@@ -234,11 +277,14 @@ class _FmuPort:
 
         def timed_step(t, h, u):
             c0 = clock()
-            self._set(u)
-            c1 = clock()
-            self._step(t, h)
-            c2 = clock()
-            values = self.read()
+            try:
+                self._set(u)
+                c1 = clock()
+                self._step(t, h)
+                c2 = clock()
+                values = self.read()
+            except Exception as e:  # noqa: BLE001
+                raise PortFailure(name, e) from e
             c3 = clock()
             tm["exchange"] += (c1 - c0) + (c3 - c2)
             tm["doStep"][name] += c2 - c1

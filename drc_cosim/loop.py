@@ -70,6 +70,14 @@ class StepError(Exception):
         return f"{who}, {self.function}, after {self.steps} steps: {type(self.error).__name__}: {self.error}"
 
 
+class PortFailure(Exception):
+    """Raised by a port's step: block `name` raised `error` (the loop turns it into a StepError)."""
+
+    def __init__(self, name: str, error: BaseException):
+        super().__init__(name, error)
+        self.name, self.error = name, error
+
+
 def _getter(keys: Sequence) -> Callable:
     """``f(x) -> tuple`` of ``x[key]`` for `keys` (also for one key or none)."""
     if not keys:
@@ -111,16 +119,23 @@ class _PythonPort:
         return list(self._pick_dict(self.block.output()))
 
     def _step_dict(self, t: float, h: float, u) -> tuple:
-        return self._pick_dict(self.block.step(t, h, dict(zip(self.driven, u))))
+        try:
+            return self._pick_dict(self.block.step(t, h, dict(zip(self.driven, u))))
+        except Exception as e:  # noqa: BLE001 - attributed to this block by the loop
+            raise PortFailure(self.name, e) from e
 
     def _step_vector(self, t: float, h: float, u) -> tuple:
-        full = self._full
-        for j, value in zip(self._slots, u):
-            full[j] = value
-        return self._pick(self._vector(t, h, *full).tolist())
+        try:
+            full = self._full
+            for j, value in zip(self._slots, u):
+                full[j] = value
+            return self._pick(self._vector(t, h, *full).tolist())
+        except Exception as e:  # noqa: BLE001
+            raise PortFailure(self.name, e) from e
 
     def timed(self, tm: dict) -> Callable:
         step, clock, key = self.step, time.perf_counter, self.name
+        tm["doStep"].setdefault(key, 0.0)
 
         def timed_step(t, h, u):
             c0 = clock()
@@ -311,6 +326,9 @@ class Loop:
         order = [0] + [1 + col for items in by_port.values() for col, _ in items] + [1 + d[0] for d in derived]
         perm = np.argsort(order)
         terms = [d[1:] for d in derived]
+        if not terms and len(groups) <= 2:  # the usual case, without a Python loop per row
+            (c0, p0), (c1, p1) = (groups + [(0, lambda x: ())] * 2)[:2]
+            return (lambda t, values, row: (t, *p0(values[c0]), *p1(values[c1]))), perm
 
         def record(t, values, row):
             out = [t]
@@ -321,6 +339,57 @@ class Loop:
                 out.append(a * x + (row[ch] if ch is not None else 0.0))
             return out
         return record, perm
+
+    def _jacobi(self, ports, gathers, record, values, row, schedule, pending, chunk, flush, stop) -> None:
+        """The common case at the least cost per step: Jacobi, no timing, no progress callback."""
+        t0, h = self.start_time, self.step
+        steps = [port.step for port in ports]
+        pairs = list(zip(gathers, steps))
+        append = pending.append
+        for k in range(self.n_steps):
+            t = t0 + k * h
+            values = [step(t, h, gather(values, row, t)) for gather, step in pairs]
+            if schedule is not None:
+                row = schedule(k + 1)
+            append(record(t0 + (k + 1) * h, values, row))
+            if len(pending) >= chunk:
+                flush()
+            if stop:
+                raise KeyboardInterrupt
+
+    def _general(self, ports, gathers, record, values, row, schedule, pending, chunk, flush, stop, progress,
+                 progress_every, timing) -> None:
+        """Either order, with optional timing and progress."""
+        t0, h, n = self.start_time, self.step, self.n_steps
+        steps = [port.timed(timing) for port in ports] if timing is not None else [port.step for port in ports]
+        clock = time.perf_counter
+        jacobi = self.algorithm == "jacobi"
+        idx = range(len(ports))
+        for k in range(n):
+            t = t0 + k * h
+            if jacobi:
+                c0 = clock() if timing is not None else 0.0
+                us = [g(values, row, t) for g in gathers]
+                if timing is not None:
+                    timing["exchange"] += clock() - c0
+                values = [steps[i](t, h, us[i]) for i in idx]
+            else:
+                values = list(values)
+                for i in idx:
+                    values[i] = steps[i](t, h, gathers[i](values, row, t))
+            if schedule is not None:
+                row = schedule(k + 1)
+            c0 = clock() if timing is not None else 0.0
+            pending.append(record(t0 + (k + 1) * h, values, row))
+            if len(pending) >= chunk:
+                flush()
+            if timing is not None:
+                timing["record"] += clock() - c0
+                timing["steps"] += 1
+            if progress is not None and (k + 1) % progress_every == 0:
+                progress(k + 1, n)
+            if stop:
+                raise KeyboardInterrupt
 
     def run(self, *, sink: Callable[[np.ndarray], None] | None = None, chunk: int = 256,
             progress: Callable[[int, int], None] | None = None, progress_every: int = 100,
@@ -357,6 +426,7 @@ class Loop:
         ports = [_port(b, self.blocks[b], self._driven[i], self._reads[b]) for i, b in enumerate(self.names)]
         gathers = [self._gather(ops) for ops in self._ops]
         record, perm = self._recorder()
+        identity = bool(np.array_equal(perm, np.arange(len(perm))))
         chunk = max(1, int(chunk))
         width = len(self.columns) + 1
         size = min(n + 1, self.RECORD_BLOCK)
@@ -367,7 +437,9 @@ class Loop:
         def flush() -> None:
             if not pending:
                 return
-            rows = np.array(pending, dtype=float)[:, perm]
+            rows = np.array(pending, dtype=float)
+            if not identity:
+                rows = rows[:, perm]
             pending.clear()
             start = 0
             while start < len(rows):
@@ -399,7 +471,7 @@ class Loop:
                 sched.update(k0=k0, k1=k1, rows=block.tolist())
             return sched["rows"][k - sched["k0"]]
 
-        current, done, phase = None, 0, "reset"
+        current, phase = None, "reset"
         try:
             for i, port in enumerate(ports):
                 current = i
@@ -419,59 +491,27 @@ class Loop:
                     else:
                         x0 = float(source[1](t0))
                     chains[transform[2]].start(x0)
-            has_schedule = bool(chains)
-            row = schedule(0) if has_schedule else []
-            steps = [port.step for port in ports]
-            clock = time.perf_counter
-            if timing is not None:
-                steps = [port.timed(timing) for port in ports]
-                for b in self.names:
-                    timing["doStep"].setdefault(b, 0.0)
+            row = schedule(0) if chains else []
             pending.append(record(t0, values, row))
-            idx = range(len(ports))
-            jacobi = self.algorithm == "jacobi"
-            for k in range(n):
-                t = t0 + k * h
-                if jacobi:
-                    c0 = clock() if timing is not None else 0.0
-                    us = [g(values, row, t) for g in gathers]
-                    if timing is not None:
-                        timing["exchange"] += clock() - c0
-                    new = []
-                    for i in idx:
-                        current = i
-                        new.append(steps[i](t, h, us[i]))
-                    values = new
-                else:
-                    values = list(values)
-                    for i in idx:
-                        u = gathers[i](values, row, t)
-                        current = i
-                        values[i] = steps[i](t, h, u)
-                current = None
-                if has_schedule:
-                    row = schedule(k + 1)
-                c0 = clock() if timing is not None else 0.0
-                pending.append(record(t0 + (k + 1) * h, values, row))
-                done = k + 1
-                if len(pending) >= chunk:
-                    flush()
-                if timing is not None:
-                    timing["record"] += clock() - c0
-                    timing["steps"] += 1
-                if progress is not None and done % progress_every == 0:
-                    progress(done, n)
-                if stop:
-                    raise KeyboardInterrupt
+            if timing is None and progress is None and self.algorithm == "jacobi":
+                self._jacobi(ports, gathers, record, values, row, schedule if chains else None,
+                             pending, chunk, flush, stop)
+            else:
+                self._general(ports, gathers, record, values, row, schedule if chains else None,
+                              pending, chunk, flush, stop, progress, progress_every, timing)
         except (Exception, KeyboardInterrupt) as e:  # noqa: BLE001 - any failure ends the run cleanly
-            name = None if current is None else self.names[current]
-            function = getattr(e, "function", None) or phase
-            failure = StepError(name, done, e, function)
+            if isinstance(e, PortFailure):
+                name, error = e.name, e.error
+            else:
+                name, error = (None if current is None else self.names[current]), e
+            done = max(0, filled[0] + len(pending) - 1)  # rows recorded: t_0 .. t_done
+            function = getattr(error, "function", None) or phase
+            failure = StepError(name, done, error, function)
             try:
                 flush()
             finally:
                 failure.record = result()
-            raise failure from e
+            raise failure from error
         flush()
         return result()
 
