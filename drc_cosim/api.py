@@ -62,11 +62,11 @@ class Run(Results):
     def units(self) -> dict[str, str]:
         """The FMU unit of every recorded signal ("" when the FMU declares none)."""
         if self._units is None:
-            from fmpy import read_model_description
+            from .component import model_description
 
             units = {}
             for spec in self.experiment.components:
-                md = read_model_description(str(spec.fmu), validate=False)
+                md = model_description(spec.fmu)
                 units.update({f"{spec.name}.{v.name}": (v.unit or v.declaredType and v.declaredType.unit or "")
                               if v.type == "Real" else "" for v in md.modelVariables})
             self._units = {c: units.get(c, "") for c in self.columns[1:]}

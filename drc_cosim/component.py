@@ -52,13 +52,11 @@ def check_fmu_path(path: Path) -> Path:
 
 _LOG_ROUTES: dict[bytes, "Component"] = {}
 
-# One unzip folder per FMU file for the life of the process. Kept although the project's FMUs no
-# longer need it to survive a reload (their binary, drc_fmu.fmi.export, loads again from a fresh
-# folder: 20 fmpy.simulate_fmu calls in one process pass, benchmarks/abort_counts.py), because
-# (1) it saves ~43 ms of unzip + delete per instantiation (FlexibleFourBar.fmu, measured), and
-# (2) FMUs built with pythonfmu's own binary (e.g. tests/fmus) still segfault in fmi2Instantiate
-# when loaded again from a new folder once their script cannot run a second time there, and
-# pythonfmu imports an FMU's Python code once per process, from the first folder it was given.
+# One unzip folder per FMU file for the life of the process, because (1) it saves ~43 ms of
+# unzip + delete per instantiation (FlexibleFourBar.fmu, measured), and (2) FMUs built with
+# pythonfmu's own binary segfault in fmi2Instantiate when loaded again from a new folder once
+# their script cannot run a second time there (pythonfmu imports an FMU's Python code once per
+# process, from the first folder it was given).
 _UNZIPPED: dict[tuple[str, int], str] = {}
 
 
@@ -76,6 +74,36 @@ def remove_unzipped() -> None:
     for folder in _UNZIPPED.values():
         shutil.rmtree(folder, ignore_errors=True)
     _UNZIPPED.clear()
+# Parsed (and schema-validated) model descriptions, and loaded FMU libraries, for the life of the
+# process, so that the second run of a scenario in a process (several tests, a sweep) pays neither
+# again: read_model_description with validation is ~45 ms per FMU and FMU2Slave's library load and
+# function table (inspect-based) ~45 ms per instance (measured on the paper's FMUs).
+_DESCRIPTIONS: dict[tuple[str, int, int], object] = {}
+_LIBRARIES: dict[tuple[str, str], list[FMU2Slave]] = {}
+
+
+def model_description(path: Path | str):
+    """FMPy's parsed modelDescription of the FMU at `path` (validated), cached per file version."""
+    path = Path(path).resolve()
+    stat = path.stat()
+    key = (str(path), stat.st_mtime_ns, stat.st_size)
+    if key not in _DESCRIPTIONS:
+        _DESCRIPTIONS[key] = read_model_description(str(path))
+    return _DESCRIPTIONS[key]
+
+
+def _loaded(unzip_dir: str, md) -> FMU2Slave:
+    """An FMU2Slave on the FMU's library, loaded once per unzip folder and reused by later instances."""
+    free = _LIBRARIES.setdefault((unzip_dir, md.coSimulation.modelIdentifier), [])
+    if free:
+        return free.pop()
+    return FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir, modelIdentifier=md.coSimulation.modelIdentifier)
+
+
+def _release(unzip_dir: str, md, fmu: FMU2Slave) -> None:
+    _LIBRARIES.setdefault((unzip_dir, md.coSimulation.modelIdentifier), []).append(fmu)
+
+
 _CALLBACKS: list = []
 
 
@@ -124,7 +152,7 @@ class Component:
     def __init__(self, name: str, fmu_path: Path | str, log_sink: LogSink | None = print_log):
         self.name = name
         self.path = check_fmu_path(Path(fmu_path))
-        self.md = read_model_description(str(self.path))
+        self.md = model_description(self.path)
         if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
             raise CosimError(f"component {name!r}: {self.path} is not an FMI 2.0 co-simulation FMU "
                              f"(fmiVersion {self.md.fmiVersion}, co-simulation "
@@ -172,9 +200,14 @@ class Component:
         self._unzip_dir = unzipped(self.path)
         callbacks = _shared_callbacks()
         _LOG_ROUTES[self.name.encode("utf-8")] = self
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip_dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
-        self.fmu.instantiate(callbacks=callbacks, loggingOn=True)
+        self.fmu = _loaded(self._unzip_dir, self.md)
+        self.fmu.instanceName = self.name
+        try:
+            self.fmu.instantiate(callbacks=callbacks, loggingOn=True)
+        except Exception:
+            _release(self._unzip_dir, self.md, self.fmu)
+            self.fmu = None
+            raise
         if debug_logging:
             categories = [c.name for c in self.md.logCategories or []]
             self.fmu.setDebugLogging(True, categories)
@@ -250,9 +283,11 @@ class Component:
             except Exception:  # noqa: BLE001 - freeing must go on whatever terminate says
                 pass
             try:
-                self.fmu.freeInstance()
+                self.fmu.fmi2FreeInstance(self.fmu.component)
             except Exception:  # noqa: BLE001
                 pass
+            self.fmu.component = None
+            _release(self._unzip_dir, self.md, self.fmu)  # the library stays loaded for the next instance
             self.fmu = None
         if _LOG_ROUTES.get(self.name.encode("utf-8")) is self:
             del _LOG_ROUTES[self.name.encode("utf-8")]

@@ -286,7 +286,7 @@ def run(experiment, output: Path | str | None = None, log_level: str = "warning"
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m drc_cosim.libcosim_run", description=__doc__.splitlines()[0])
-    parser.add_argument("scenario", help="scenario .toml (a path, or a file name in drc_fmu/paper/scenarios)")
+    parser.add_argument("scenario", help="scenario .toml (a path, or a bundled scenario's name)")
     parser.add_argument("--out", default=None, help="results CSV")
     parser.add_argument("--fmu-dir", default=None, help="take the FMUs (by file name) from this folder")
     args = parser.parse_args(argv)
