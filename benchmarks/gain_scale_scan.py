@@ -16,7 +16,7 @@ import argparse
 import sys
 import time
 
-from drc_cosim.metrics import run_metrics
+from drc_fmu.paper.metrics import run_metrics
 from drc_fmu.paper.job import static_strain_tables
 from drc_fmu.closed_loop import simulate
 from drc_fmu.control.design import parameter_set

@@ -61,7 +61,7 @@ PENDING_LABELS = {
     "drc_fmu/mechanics/fourbar_params.py", "tests/test_conformance_drc.py",
     "tests/test_plant_fmu.py", "tests/test_rough_handling.py",
 }
-PENDING_HISTORY = {"docs/design.md", "docs/drc.md", "docs/third-party.md"}
+PENDING_HISTORY = {"docs/drc.md", "docs/third-party.md"}
 
 
 def _offenders(pattern: re.Pattern, paths) -> dict[str, list[str]]:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from drc_cosim import metrics as m
+from drc_fmu.paper import metrics as pm
 
 
 def trapezoid_law(t, q0, q1, t0, T, f):
@@ -88,7 +89,7 @@ def test_run_metrics_on_a_synthetic_run():
     q_grid = np.linspace(-0.1, 0.8, 10)
     eps_grid = 1e-4 * q_grid
     crank = 1e-4 * q + 4e-5 * np.exp(-t) * np.sin(40 * t) * (t > 0.5)
-    res = m.run_metrics(t, q, q_ref, tau, {"crank": (crank, q_grid, eps_grid)}, q_start=0.0, q_end=0.7,
+    res = pm.run_metrics(t, q, q_ref, tau, {"crank": (crank, q_grid, eps_grid)}, q_start=0.0, q_end=0.7,
                         t_start=0.5, torque=-2 * tau)
     assert res["reference_arrival"] == pytest.approx(1.2, abs=2e-3)
     # 1 ms samples: linear interpolation on the parabolic phase errs by ~h^2 q'' / (8 q') ~ 1e-6 s
@@ -129,7 +130,7 @@ def _run(t, arrival, decay_from, amplitude, T=0.1):
 def test_comparison_uses_the_latest_arrival_for_every_run():
     t = np.round(np.arange(0.0, 3.0 + 1e-9, 1e-3), 12)
     fast, slow = _run(t, 1.1, 1.1, 1e-4), _run(t, 1.5, 1.5, 1e-4)
-    rows = m.comparison_metrics([fast, slow], q_start=0.0, q_end=0.7, t_start=0.5, t_motion=0.6)
+    rows = pm.comparison_metrics([fast, slow], q_start=0.0, q_end=0.7, t_start=0.5, t_motion=0.6)
     # the crank is within 1 mrad of 0.7 from 0.7 - 1e-3 on the linear approach
     assert rows[0]["arrival"] == pytest.approx(1.1 - 1e-3 / 0.7 * 0.6, abs=1e-9)
     assert rows[1]["added_time"] == pytest.approx(1.5 - 1e-3 / 0.7 * 1.0 - 1.1, abs=1e-9)
@@ -144,7 +145,7 @@ def test_comparison_uses_the_latest_arrival_for_every_run():
 
 def test_comparison_with_a_fixed_window_and_its_rms():
     t = np.round(np.arange(0.0, 3.0 + 1e-9, 1e-4), 12)
-    (row,) = m.comparison_metrics([_run(t, 1.1, 1.1, 1e-4)], q_start=0.0, q_end=0.7, t_start=0.5,
+    (row,) = pm.comparison_metrics([_run(t, 1.1, 1.1, 1e-4)], q_start=0.0, q_end=0.7, t_start=0.5,
                                   t_motion=0.6, window_start=1.5)
     assert row["window_start"] == 1.5 and row["window_end"] == pytest.approx(3.0)
     assert row["residual_common_crank"] == pytest.approx(1e-4 * math.exp(-4.0), rel=1e-3)
@@ -158,5 +159,5 @@ def test_a_run_that_never_arrives_has_no_common_window():
     stuck = _run(t, 1.1, 1.1, 1e-4)
     stuck["q"] = 0.5 * stuck["q"]
     with pytest.raises(ValueError, match="never settle"):
-        m.comparison_metrics([_run(t, 1.1, 1.1, 1e-4), stuck], q_start=0.0, q_end=0.7, t_start=0.5,
+        pm.comparison_metrics([_run(t, 1.1, 1.1, 1e-4), stuck], q_start=0.0, q_end=0.7, t_start=0.5,
                              t_motion=0.6)

@@ -217,7 +217,7 @@ def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
 
 def test_static_strain_of_the_metrics_comes_from_the_runs_plant(tmp_path):
     from drc_fmu.paper.job import plant_parameters
-    from drc_cosim.scenario import SCENARIO_DIR
+    from drc_fmu.paper import SCENARIO_DIR
 
     scenario = tmp_path / "heavier.toml"
     scenario.write_text(f'extends = "{(SCENARIO_DIR / "paper_b.toml").as_posix()}"\n'

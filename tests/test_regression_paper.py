@@ -61,7 +61,7 @@ def static_tables(params: FourBarParams) -> dict[str, tuple[np.ndarray, np.ndarr
 
 
 def v01_metrics(t, q, q_ref, tau, torque, strains: dict, tables: dict) -> dict[str, float]:
-    """The summary columns of v0.1 (drc_cosim.metrics.run_metrics of that time, per run's own arrival)."""
+    """The summary columns of v0.1 (drc_fmu.paper.metrics.run_metrics of that time, per run's own arrival)."""
     q_start, q_end, t_start = PAPER_MOVE.q_start, PAPER_MOVE.q_end, PAPER_MOVE.t_start
     arrival = m.settle_instant(t, q_ref, q_end, REACH_TOL)
     out = {"rise_time": m.rise_time(t, q, q_start, q_end),

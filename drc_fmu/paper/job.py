@@ -28,7 +28,9 @@ import numpy as np
 from drc_cosim.progress import Reporter, reporter
 from .report import write_summary
 from drc_cosim.runner import run_table
-from drc_cosim.scenario import SCENARIO_DIR, load_raw, resolve_presets
+from drc_cosim.scenario import load_raw, resolve_presets
+
+from . import SCENARIO_DIR
 
 PAPER_FILE = SCENARIO_DIR / "paper.toml"
 GAUGE_INDEX = {"crank": 0, "follower": 1, "coupler": 2}  # order of FourBar.strains
@@ -200,7 +202,7 @@ def run_all(job: dict, out: Path, jobs: int = 2, fmu_dir=None, stop_time=None, q
 
 
 def run_signals(res, job: dict, tables: dict) -> dict:
-    """One run's signals as :func:`drc_cosim.metrics.comparison_metrics` takes them (the job's column names)."""
+    """One run's signals as :func:`drc_fmu.paper.metrics.comparison_metrics` takes them (the job's column names)."""
     sig = job["signals"]
     return {"t": res[sig.get("time", "time")], "q": res[sig["q"]], "q_ref": res[sig["q_ref"]],
             "tau": res[sig["tau"]], "torque": res[sig["torque"]] if "torque" in sig else None,
@@ -208,8 +210,8 @@ def run_signals(res, job: dict, tables: dict) -> dict:
 
 
 def run_metrics_of(res, job: dict, tables: dict, move: dict | None = None) -> dict:
-    """Per-run metrics of one results table (:func:`drc_cosim.metrics.run_metrics`; residual from its own arrival)."""
-    from drc_cosim.metrics import run_metrics
+    """Per-run metrics of one results table (:func:`drc_fmu.paper.metrics.run_metrics`; residual from its own arrival)."""
+    from .metrics import run_metrics
 
     move = job["maneuver"] if move is None else move
     sig = run_signals(res, job, tables)
@@ -227,7 +229,7 @@ def comparison_rows(measured: list[dict], job: dict) -> list[dict]:
     slower method (the inner loop's residual is 61 µε from its own arrival, 34 µε from DRC
     "a"'s). Added time = arrival minus the planned end, so a delay is paid for in the table.
     """
-    from drc_cosim.metrics import comparison_metrics
+    from .metrics import comparison_metrics
 
     move = job["maneuver"]
     return comparison_metrics(measured, q_start=move["q_start"], q_end=move["q_end"], t_start=move["t_start"],

@@ -52,7 +52,7 @@ def _strain(key: str, title: str) -> Column:
 SUMMARY_COLUMNS: list[Column] = [
     _strain("peak_crank", "peak dyn. crank"),
     _strain("peak_follower", "peak dyn. follower"),
-    # residual vibration over ONE window for all runs (drc_cosim.metrics.comparison_metrics); the per-run
+    # residual vibration over ONE window for all runs (drc_fmu.paper.metrics.comparison_metrics); the per-run
     # residual from each run's own arrival (residual_crank, ...) flatters the slower run: summary.csv only
     _strain("residual_common_crank", "residual crank, common window"),
     _strain("residual_common_follower", "residual follower, common window"),

@@ -9,7 +9,7 @@ the static strain of the condition's own plant at the measured angle):
 - ``residual_rms_common_<g>``, ``residual_common_<g>`` (peak), ``decay_<g>`` [1/s], ``logdec_<g>``:
   RMS, peak, decay rate and log decrement (`drc_fmu.study.residual`) of the dynamic strain over the
   condition's residual window, one window for every method under a condition (names as in
-  `drc_cosim.metrics.comparison_metrics`): from the planned end (1.1 s) plus `ADDED_BUDGET`, the largest added
+  `drc_fmu.paper.metrics.comparison_metrics`): from the planned end (1.1 s) plus `ADDED_BUDGET`, the largest added
   time the study admits in a comparison, to `STOP_TIME`; for a pulse after that instant, from the
   pulse's end plus one first-mode period (`Condition.window_start`);
 - ``added_time``: arrival of the crank in the `drc_cosim.metrics.DEFAULT_BAND` (1 mrad) band minus
