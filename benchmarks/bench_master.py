@@ -13,15 +13,17 @@ figure least disturbed by other load):
 - the master's wall time per step, timing off, recording in memory (``--csv``: streaming a
   CSV too), and its set-up cost per run (instantiate + initialize + free, a 0-step run);
 - a minimal hand loop over the same FMUs: per component one fmi2SetReal, fmi2DoStep and one
-  fmi2GetReal with argument arrays built once, the raw C functions as FMPy loaded them, nothing
-  recorded -- the least a Jacobi loop can do;
+  fmi2GetReal of the same variables the master reads (connection sources and recorded columns),
+  argument arrays built once, the raw C functions as FMPy loaded them, nothing kept -- the least
+  a Jacobi loop recording those signals can do;
 - master / minimal, and the master's own cost per step (master - minimal) as a share of the
   minimal step (the issue's target: <= 10 % once the plant step is compiled);
 - a timed run's split: doStep per component, get/set, record, rest.
 
-``--callgrind`` counts instructions instead of seconds (valgrind's callgrind on this script
-running one mode for two step counts; the difference divided by the extra steps is the cost
-per step with set-up and interpreter start cancelled): immune to the load of a shared machine.
+``--callgrind`` counts instructions instead of seconds: valgrind's callgrind on this script,
+collecting only during each run (client requests through a two-function C shim), every case
+and mode run for N and 2N steps after a warm-up in one process; the difference over N is the
+cost per step with set-up cancelled. Immune to the load of a shared machine.
 """
 
 from __future__ import annotations
@@ -38,21 +40,19 @@ sys.path.insert(0, str(ROOT / "tests" / "fmus"))
 
 
 def minimal_loop(master, steps: int, h: float) -> float:
-    """Wall time per step of a bare Jacobi loop over the master's components and wiring."""
+    """Wall time per step of a bare Jacobi loop over the master's components and wiring, reading the
+    same variables the master reads (connection sources and recorded columns), recording nothing."""
     from drc_cosim.naming import split_name
 
     comps = master.components
     for comp in comps:
         comp.reset(0.0, steps * h)
     index = {c.name: i for i, c in enumerate(comps)}
-    # per component: the inputs it is driven with, as (source component, position in its read list)
-    reads = [[] for _ in comps]
+    reads = [list(master.loop._reads[c.name]) for c in comps]   # what the master's loop reads per step
     inputs = [[] for _ in comps]
     for src, dst in master.exp.connections:
         (sc, sv), (dc, dv) = split_name(src), split_name(dst)
         si = index[sc]
-        if sv not in reads[si]:
-            reads[si].append(sv)
         inputs[index[dc]].append((comps[index[dc]].variable(dv).valueReference, si, reads[si].index(sv)))
     calls = []
     for i, comp in enumerate(comps):
@@ -154,47 +154,78 @@ def _experiments(tmp: str, real: bool, fmu_dir, csv: bool):
     return cases
 
 
-def _count_one(case: str, mode: str, steps: int, real: bool, fmu_dir, csv: bool) -> None:
-    """One run for callgrind: the master or the minimal loop, `steps` steps."""
+_SHIM = r"""
+#include <valgrind/callgrind.h>
+void cg_start(void) { CALLGRIND_ZERO_STATS; CALLGRIND_TOGGLE_COLLECT; }
+void cg_stop(void) { CALLGRIND_TOGGLE_COLLECT; CALLGRIND_DUMP_STATS; }
+"""
+
+
+def _shim(folder: Path):
+    """ctypes handle on two callgrind client requests: collect from cg_start() to cg_stop(), then dump."""
+    import ctypes
+    import subprocess
+
+    src, lib = folder / "cg_shim.c", folder / "cg_shim.so"
+    src.write_text(_SHIM)
+    subprocess.run(["cc", "-O1", "-shared", "-fPIC", str(src), "-o", str(lib)], check=True)
+    return ctypes.CDLL(str(lib))
+
+
+def _count_in_process(steps: int, real: bool, fmu_dir, csv: bool, folder: Path) -> None:
+    """Under callgrind (collection off at start): each case and mode run for `steps` and 2 `steps`
+    steps, warmed up first, each run collected alone and dumped (one dump per run, in this order)."""
     from drc_cosim.master import Master
 
+    shim = _shim(folder)
     with tempfile.TemporaryDirectory() as tmp:
-        make = _experiments(tmp, real, fmu_dir, csv)[case]
-        exp = make(steps)
-        if mode == "master":
-            assert Master(exp, log_sink=None).run().completed
-        else:
-            minimal_loop(Master(exp, log_sink=None), steps, exp.step)
+        for case, make in _experiments(tmp, real, fmu_dir, csv).items():
+            for mode in ("minimal", "master"):
+                for n in (0, steps, 2 * steps):   # n = 0: the warm-up, not collected
+                    exp = make(max(n, 1))
+                    m = Master(exp, log_sink=None)
+                    if n:
+                        shim.cg_start()
+                    if mode == "master":
+                        assert m.run().completed
+                    else:
+                        minimal_loop(m, exp.n_steps, exp.step)
+                    if n:
+                        shim.cg_stop()
 
 
 def callgrind(steps: int, real: bool, fmu_dir, csv: bool) -> None:
+    """Instructions per step of the master and of the minimal loop, in one process (see `_count_in_process`)."""
+    import os
     import re
     import subprocess
 
-    import os
-
     from build_test_fmus import build
 
-    keep = tempfile.mkdtemp(prefix="bench_master_")
-    env = dict(os.environ, BENCH_MASTER_INTEGRATOR=str(build(keep)["CosimTestIntegrator"]))
-    cases = list(_experiments(keep, real, fmu_dir, csv))
+    folder = Path(tempfile.mkdtemp(prefix="bench_master_"))
+    # one BLAS thread: OpenBLAS workers spin-wait after every product, instructions that depend on the
+    # scheduling and not on the code (86 M of 93 M "extra" instructions in a 400-step paper run)
+    env = dict(os.environ, BENCH_MASTER_INTEGRATOR=str(build(folder)["CosimTestIntegrator"]),
+               OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    cases = list(_experiments(str(folder), real, fmu_dir, csv))
+    out = folder / "cg.out"
+    cmd = ["valgrind", "--tool=callgrind", "--collect-atstart=no", f"--callgrind-out-file={out}", sys.executable,
+           __file__, "--count", str(steps), str(folder)] + (["--real"] if real else []) + (
+           ["--fmu-dir", fmu_dir] if fmu_dir else []) + (["--csv"] if csv else [])
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    dumps = sorted(folder.glob("cg.out.*"), key=lambda p: int(p.suffix[1:]))
+    totals = [int(re.search(r"^summary:\s+(\d+)", d.read_text(errors="replace"), re.M).group(1)) for d in dumps]
+    it = iter(totals)
     for case in cases:
-        counts = {}
+        per = {}
         for mode in ("minimal", "master"):
-            for n in (steps, 2 * steps):
-                out = Path(tempfile.mkdtemp()) / "cg.out"
-                cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
-                       "--count", case, mode, str(n)] + (["--real"] if real else []) + (
-                       ["--fmu-dir", fmu_dir] if fmu_dir else []) + (["--csv"] if csv else [])
-                subprocess.run(cmd, check=True, capture_output=True, env=env)
-                total = re.search(r"^summary:\s+(\d+)", out.read_text(errors="replace"), re.M)
-                counts[(mode, n)] = int(total.group(1))
-        per = {mode: (counts[(mode, 2 * steps)] - counts[(mode, steps)]) / steps for mode in ("minimal", "master")}
-        print(f"\n{case}: instructions per step (callgrind, {steps} -> {2 * steps} steps)")
+            once, twice = next(it), next(it)
+            per[mode] = (twice - once) / steps
+        own = per["master"] - per["minimal"]
+        print(f"\n{case}: instructions per step (callgrind, one process, {steps} -> {2 * steps} steps)")
         print(f"  minimal hand loop        {per['minimal']:12.0f}")
         print(f"  master                   {per['master']:12.0f}")
-        print(f"  master's own cost        {per['master'] - per['minimal']:12.0f} = "
-              f"{100 * (per['master'] - per['minimal']) / per['minimal']:.1f} % of the minimal step")
+        print(f"  master's own cost        {own:12.0f} = {100 * own / per['minimal']:.1f} % of the minimal step")
 
 
 def main(argv=None) -> int:
@@ -205,10 +236,10 @@ def main(argv=None) -> int:
     p.add_argument("--fmu-dir", help="with --real: the FMU folder (default: $DRC_COSIM_FMU_DIR, else ./fmus)")
     p.add_argument("--csv", action="store_true", help="stream each run's CSV to a temporary folder too")
     p.add_argument("--callgrind", action="store_true", help="count instructions per step instead (valgrind)")
-    p.add_argument("--count", nargs=3, metavar=("CASE", "MODE", "STEPS"), help=argparse.SUPPRESS)
+    p.add_argument("--count", nargs=2, metavar=("STEPS", "FOLDER"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.count:
-        _count_one(args.count[0], args.count[1], int(args.count[2]), args.real, args.fmu_dir, args.csv)
+        _count_in_process(int(args.count[0]), args.real, args.fmu_dir, args.csv, Path(args.count[1]))
         return 0
     if args.callgrind:
         callgrind(max(1, args.steps // 4), args.real, args.fmu_dir, args.csv)
