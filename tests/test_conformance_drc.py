@@ -33,7 +33,7 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 pytestmark = pytest.mark.fmu
 
 INPUTS = ("strain_crank", "strain_follower")
-OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta")
+OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta", "dq", "strain_dyn_crank", "strain_dyn_follower")
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 
 
@@ -320,7 +320,7 @@ class CallSequence(RuleBasedStateMachine):
             return
         self.time = t + h
         if self.recording:
-            self.saved = (*self.saved[:3], (list(self.strains), t, h, self.fmu.outputs()))
+            self.saved = (*self.saved[:3], (list(self.strains), t, h, self.fmu.outputs()), self.saved[4])
             self.recording = False
 
     @precondition(lambda self: not self.errored)
@@ -330,7 +330,7 @@ class CallSequence(RuleBasedStateMachine):
             assert self.fmu.call("freeFMUstate", self.saved[0])[0] == OK
         status, state = self.fmu.call("getFMUstate")
         assert status == OK, self.fmu.messages()
-        self.saved = (state, self.time, self.fmu.outputs(), None)
+        self.saved = (state, self.time, self.fmu.outputs(), None, list(self.strains))
         self.recording = True
 
     @precondition(lambda self: self.saved is not None)
@@ -345,7 +345,8 @@ class CallSequence(RuleBasedStateMachine):
         assert self.fmu.call("setFMUstate", state)[0] == OK, self.fmu.messages()
         if serialize:
             assert self.fmu.call("freeFMUstate", state)[0] == OK
-        self.errored, self.time = False, self.saved[1]
+        # an FMU state holds the input values too: the strains are those of the save again
+        self.errored, self.time, self.strains = False, self.saved[1], list(self.saved[4])
         self.recording = self.saved[3] is None
         assert self.fmu.outputs() == self.saved[2], "restored state gives other outputs"
         replay = self.saved[3]
@@ -380,7 +381,7 @@ def test_random_call_sequences_get_the_right_statuses(md, unzipped):
 
 
 # ------------------------------------------------------------------------------ fuzz findings
-# Found by benchmarks/fuzz (libFuzzer + UBSan/ASan, docs/conformance.md), reported to H9 as strict
+# Found by benchmarks/fuzz (libFuzzer + UBSan/ASan, docs/conformance.md), reported as strict
 # xfail tests, fixed in 566f3b9 (1, 2) and bc7cacb (3); kept as regression tests.
 # 1. drc_step converted the number of sample instants (t + h - t0) / sample_period to int64
 #    without a bound; beyond 2^63 that is undefined behaviour (UBSan: "outside the range of
