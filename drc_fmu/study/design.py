@@ -178,7 +178,11 @@ def compact_study() -> Study:
 
 
 def fixed_study() -> Study:
-    """The goal measured on one correction configuration fixed in advance (about 110 runs).
+    """One correction configuration fixed in advance, on a short duration grid (about 110 runs).
+
+    A quick check, not the goal's measurement: its grid stops at 0.66 s, so under the payload (where
+    the correction arrives about 0.15 s late) families that cannot stretch that far drop out of the
+    comparison and the factors are flattered (docs/comparison.md); the `compact` study is the measurement.
 
     The configuration is the controller's declared correction (`drc_fmu.control.parameters`: gain 20
     µrad/µε on the crank gauge, filter 35 rad/s / 0.7 / high-pass 10 rad/s, cap 0.5 mrad) on a
