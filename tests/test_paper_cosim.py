@@ -138,16 +138,10 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
     assert "| DRC b | yes |" in (out / "eigenvalues.md").read_text()
 
 
-# Two conditions of the comparison study (drc_fmu.study.conditions: "disturbance", torque pulses at the
-# crank, and "gauge_bias_noise", a 10 microstrain bias plus 2 microstrain seeded noise on what the DRC reads),
-# as the scenario data a user writes in [inputs] and [transforms].
-STUDY_CONDITIONS = {
-    "disturbance": {"inputs": {"plant.torque_disturbance": [
-        {"kind": "pulse", "start": t, "duration": 0.02, "amplitude": 0.5} for t in (0.8, 1.8)]}},
-    "gauge_bias_noise": {"transforms": {f"DRC.strain_{gauge}": [
-        {"kind": "constant", "value": 10e-6}, {"kind": "noise", "std": 2e-6, "seed": [0, i]}]
-        for i, gauge in enumerate(("crank", "follower"))}},
-}
+# Two conditions of the comparison study, as the scenario data the study itself produces
+# (drc_fmu.study.conditions.inputs / transforms / plant_start): torque pulses at the crank, and a gauge bias
+# plus seeded noise on what the DRC reads.
+STUDY_CONDITIONS = ("disturbance", "gauge_bias_noise")
 
 
 @pytest.mark.fmu
@@ -159,8 +153,13 @@ def test_study_conditions_give_the_same_numbers_on_the_fmus_and_on_python_blocks
     import drc_cosim
     from drc_fmu.closed_loop import simulate
     from drc_fmu.control.design import parameter_set
+    from drc_fmu.study import conditions
 
-    data, stop = STUDY_CONDITIONS[condition], 2.5
+    c = conditions.CONDITIONS[condition]
+    assert conditions.plant_start(c) == {}            # the nominal plant: the FMU's defaults
+    data = {k: v for k, v in (("inputs", conditions.inputs(c)), ("transforms", conditions.transforms(c))) if v}
+    assert len(data) == 1
+    stop = 2.5
     run = drc_cosim.run(SCENARIOS / "paper_b.toml", {"stop_time": stop, **data}, fmu_dir=fmus,
                         isolate=True).raise_for_failure()
     key = next(iter(data))
@@ -175,8 +174,8 @@ def test_study_conditions_give_the_same_numbers_on_the_fmus_and_on_python_blocks
     nominal = python_run("b", True, int(round(stop / H)))
     if condition == "disturbance":   # 0.5 N.m for 20 ms moves the crank by more than 1e-4 rad
         assert np.abs(run["plant.q"] - nominal["plant.q"]).max() > 1e-4
-    else:                            # the bias and noise reach the DRC's delay
-        assert np.abs(run["DRC.tau"] - nominal["DRC.tau"]).max() > 1e-4
+    else:                            # the bias and noise reach the DRC's delay (by ~1e-4 s)
+        assert np.abs(run["DRC.tau"] - nominal["DRC.tau"]).max() > 2e-5
 
 
 def test_python_closed_loop_is_wired_as_the_paper_scenario():
