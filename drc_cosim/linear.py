@@ -28,6 +28,9 @@ The models are continuous-time: a sampled loop (a controller at the
 communication step h) behaves like this one for frequencies well below
 pi / h; the delay of the step, h/2 on average, costs ``omega h / 2`` rad of
 phase margin at crossover omega (0.3 deg at 10 rad/s for h = 1 ms).
+
+(Over 400 lines: the model, its interconnection and the margins read from it are one topic,
+with one set of sign conventions stated above.)
 """
 
 from __future__ import annotations

@@ -25,6 +25,9 @@ from them in one fmi2SetReal and reads back in one fmi2GetReal per step); for th
 of signals of a control loop that is 3-5x cheaper per value than numpy indexing. Rows are
 collected per chunk and written into a record preallocated in blocks of up to
 `Loop.RECORD_BLOCK` rows.
+
+(Over 400 lines on purpose: the wiring resolution, the record layout and the two stepping loops
+share their index tables; split, the exchange rule would be written in two places.)
 """
 
 from __future__ import annotations

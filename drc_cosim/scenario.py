@@ -47,6 +47,8 @@ providers too. ``drc-cosim show <scenario>`` prints the fully resolved values.
 Checks: every key of a file, of a table given in Python and of a command-line override is
 checked against the keys below, with a "did you mean" for a misspelling, and every value
 against its type, with the key in the message (``stop_time = 'abc': must be a number [s]``).
+
+(Over 400 lines: every scenario key, its check and its resolution live here, once.)
 """
 
 from __future__ import annotations
