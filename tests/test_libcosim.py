@@ -68,6 +68,18 @@ def test_both_masters_drive_an_input_with_the_same_signal_data(probe_fmu):
     assert "FMPy master" in out["refused"]
 
 
+def test_an_fmu_is_a_block_in_the_python_loop(probe_fmu):
+    """FmuBlock in `interconnect` beside a Python block: y_k+1 = y_k + 2 h t_k (Jacobi), the same after a
+    reset (fmi2Reset), and get_state / set_state replay a stretch bit for bit."""
+    out = driver_json("probe_runs", "fmu-block", str(probe_fmu))
+    h = 0.1
+    expected = [h * h * k * (k - 1) for k in range(11)]
+    assert out["y"] == pytest.approx(expected, abs=1e-12)
+    assert out["y_again"] == out["y"]
+    assert out["replayed"] == out["after"] and out["after"][-1] > out["after"][0]
+    assert "set_state needs a state taken by get_state of this instance, got str" in out["refused"]
+
+
 @pytest.fixture(scope="module")
 def paper_runs(fmu_dir):
     return {master: driver_json("paper_run", str(SCENARIO), "--fmu-dir", str(fmu_dir), "--stop", "2.0",

@@ -13,6 +13,10 @@ Commands:
     One probe (gain 2) with ``[inputs] a.u`` = a step to 1 at 0.3 s plus a pulse of 3 from 0.5 s
     for 0.2 s (h = 0.1 s, 1 s) through both masters; then the error libcosim raises for a
     ``[transforms]`` entry. Prints ``{"fmpy": {"y", "u"}, "libcosim": {"y", "u"}, "refused"}``.
+``fmu-block FMU``
+    The probe as a Block (`drc_cosim.fmu_block.FmuBlock`, gain 2) driven by a Python block (y = t)
+    through `interconnect`, twice (the second run resets the FMU with fmi2Reset), then its state
+    saved after 5 steps and restored. Prints ``{"y", "y_again", "after", "replayed", "refused"}``.
 ``ssp-libcosim SSP`` / ``ssp-fmpy SSP``
     The exported SSP run in libcosim (``{"lc_time", "lc_a"}``), or in FMPy's SSP runner with and
     without the bindings (``{"ignored", "bound", "bound_b_u"}``), h = 0.1 s, 1 s.
@@ -77,6 +81,51 @@ def signals(fmu) -> dict:
     return out
 
 
+class _Clock:
+    """A Python block whose output is its time: y = t."""
+
+    inputs, outputs = (), ("y",)
+
+    def reset(self, t0=0.0):
+        self.y = t0
+
+    def output(self):
+        return {"y": self.y}
+
+    def step(self, t, h, inputs):
+        self.y = t + h
+        return {"y": self.y}
+
+    def get_state(self):
+        return self.y
+
+    def set_state(self, state):
+        self.y = state
+
+
+def fmu_block(fmu) -> dict:
+    from drc_cosim.blocks import interconnect
+    from drc_cosim.errors import CosimError
+    from drc_cosim.fmu_block import FmuBlock
+
+    with FmuBlock(fmu, "a", start={"gain": 2.0}) as a:
+        runs = [interconnect({"clock": _Clock(), "a": a}, {"clock.y": "a.u"}, step=0.1, stop_time=1.0,
+                             record=["a.y"])["a.y"].tolist() for _ in range(2)]
+        a.reset(0.0)
+        for k in range(5):
+            a.step(0.1 * k, 0.1, {"u": 1.0})
+        saved = a.get_state()
+        after = [a.step(0.1 * k, 0.1, {"u": float(k)})["y"] for k in range(5, 10)]
+        a.set_state(saved)
+        replayed = [a.step(0.1 * k, 0.1, {"u": float(k)})["y"] for k in range(5, 10)]
+        try:
+            a.set_state("not a state")
+            refused = None
+        except CosimError as e:
+            refused = str(e)
+    return {"y": runs[0], "y_again": runs[1], "after": after, "replayed": replayed, "refused": refused}
+
+
 def ssp_libcosim(path) -> dict:
     from drc_cosim import ssp
 
@@ -92,7 +141,7 @@ def ssp_fmpy(path) -> dict:
     return {"ignored": ignored["a.y"].tolist(), "bound": bound["a.y"].tolist(), "bound_b_u": bound["b.u"].tolist()}
 
 
-COMMANDS = {"chain": chain, "start-values": start_values, "signals": signals, "ssp-libcosim": ssp_libcosim, "ssp-fmpy": ssp_fmpy}
+COMMANDS = {"chain": chain, "start-values": start_values, "signals": signals, "fmu-block": fmu_block, "ssp-libcosim": ssp_libcosim, "ssp-fmpy": ssp_fmpy}
 
 
 def main(argv=None) -> int:
