@@ -80,6 +80,13 @@ def _compare_columns():
     return cols + [("peak_ratio", "peak / alternative's", 1)]
 
 
+def candidates(records, s: design.Study) -> list[dict]:
+    """Records a selection may pick from: the selection set's, without the reference configurations
+    (the paper's presets are reported, never selected)."""
+    refs = [design.with_shaper(m) for m in s.references]
+    return [r for r in records if r["condition"] in s.selection and r["method"] not in refs]
+
+
 def fixed(s: design.Study) -> dict:
     """A study without candidates reports its reference configurations as fixed in advance."""
     if s.feedback:
@@ -108,7 +115,7 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None, c
     records = design.resolve(records, s)
     curves = analysis.Curves(records)
     if selected is None:
-        selected = analysis.select([r for r in records if r["condition"] in s.selection], s.selection, curves)
+        selected = analysis.select(candidates(records, s), s.selection, curves)
         selected.update(fixed(s))
     sel_rows = [{"family": f, "method": v["label"], "feasible": v["feasible"], "candidates": v["candidates"],
                  **v["row"]} for f, v in sorted(selected.items())]
@@ -116,11 +123,14 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None, c
                            ("candidates", "candidates", 1), ("feasible", "within limits", 1)] + _compare_columns(),
                 out / "selection", f"Selection (on {', '.join(s.selection)} only): one configuration per family", command)
     goals, goal_rows = {}, []
-    for f, v in sorted(selected.items()):
-        g = analysis.goal_figures(records, v["label"], s.groups, curves)
-        goals[f] = g
+    chosen = {v["label"] for v in selected.values()}
+    reported = [(f, v["label"]) for f, v in sorted(selected.items())]
+    reported += [("reference", label(m)) for m in s.references if label(m) not in chosen]
+    for f, lab in reported:
+        g = analysis.goal_figures(records, lab, s.groups, curves)
+        goals[f if f != "reference" else lab] = g
         for name, (value, threshold, passed) in g["checks"].items():
-            goal_rows.append({"family": f, "method": v["label"], "check": name, "value": value,
+            goal_rows.append({"family": f, "method": lab, "check": name, "value": value,
                               "threshold": threshold, "passed": passed})
     write_table(goal_rows, [("family", "family", 1), ("method", "configuration", 1), ("check", "check", 1),
                             ("value", "value", 1), ("threshold", "threshold", 1), ("passed", "passed", 1)],
@@ -230,8 +240,7 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
     one = design.stage_one(s)
     records = run_sweep(one, results, **kw)
     curves = analysis.Curves(design.resolve(records, s))
-    selected = analysis.select([r for r in design.resolve(records, s) if r["condition"] in s.selection],
-                               s.selection, curves)
+    selected = analysis.select(candidates(design.resolve(records, s), s), s.selection, curves)
     selected.update(fixed(s))
     two = design.stage_two(s, selected)
     records = records + run_sweep(two, results, **kw)
