@@ -288,42 +288,42 @@ def _preset_dir() -> Path:
 
 
 def cmd_compare(args) -> int:
-    import inspect
+    from drc_fmu.study.compare import run_study
 
-    from drc_fmu.study import compare as study
+    result = run_study(args.study, args.output, study_file=args.study_file,
+                       conditions=tuple(args.conditions.split(",")) if args.conditions else None,
+                       scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time, quiet=args.quiet)
+    for line in result.get("lines") or ():
+        print(line)
+    return EXIT_FAILED if result.get("failed") else 0
 
-    if not hasattr(study, "run_study"):  # the study's library call; until then its old entry point
-        return study.main(argparse.Namespace(out=args.output, study=args.study, conditions=args.conditions,
-                                             scheduler=args.scheduler, workers=args.workers,
-                                             stop_time=args.stop_time, quiet=args.quiet))
-    accepted = inspect.signature(study.run_study).parameters
-    kwargs = dict(scheduler=args.scheduler, workers=args.workers, stop_time=args.stop_time, quiet=args.quiet)
-    for name, value in (("conditions", tuple(args.conditions.split(",")) if args.conditions else None),
-                        ("study_file", args.study_file)):
-        if value is not None:
-            if name not in accepted:
-                raise CosimError(f"compare: --{name.replace('_', '-')} is not supported by this study version")
-            kwargs[name] = value
-    result = study.run_study(args.study, args.output, **kwargs)
-    failed = result.get("failed") or []
-    print(f"compare: {result.get('runs')} runs ({len(failed)} failed); this call ran {result.get('ran')} in "
-          f"{result.get('wall', float('nan')):.1f} s -> {args.output}")
-    if result.get("verdict"):
-        print(result["verdict"])
-    return 0
+
+def cmd_design(args) -> int:
+    from drc_fmu.control.correction_design import design
+
+    result = design(args.model_file, target_zeta=args.target_zeta, base=args.base, postures=args.postures,
+                    zp=args.zp, band=args.band, preset=args.name, directory=args.preset_dir, figure=args.figure,
+                    reporter=None if args.quiet else print)
+    for line in result.lines():
+        print(line)
+    for what, where in (("preset", result.preset), ("figure", result.figure)):
+        if where:
+            print(f"{what} -> {where}")
+    return 0 if result.reached else EXIT_FAILED
 
 
 # -- the parser --------------------------------------------------------------------------------------
 
 def _command(sub, name: str, help: str, example: str, func):
     p = sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
-                       epilog="example:\n  " + example, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog="example:\n  " + example, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       allow_abbrev=False)
     p.set_defaults(func=func)
     return p
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="drc-cosim", description=__doc__.splitlines()[0],
+    p = argparse.ArgumentParser(prog="drc-cosim", description=__doc__.splitlines()[0], allow_abbrev=False,
                                 epilog="example:\n  drc-cosim paper -o results/paper\n\n"
                                        "'drc-cosim COMMAND --help' tells more about each command.",
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -379,7 +379,7 @@ def parser() -> argparse.ArgumentParser:
     _output(e, "Markdown file to write instead of printing")
 
     ref = sub.add_parser("reference", help="record a run as a reference, or compare a run with one",
-                         description="Record a run as a reference, or compare a run with one.")
+                         description="Record a run as a reference, or compare a run with one.", allow_abbrev=False)
     rsub = ref.add_subparsers(dest="reference_command", required=True, metavar="ACTION")
     rr = _command(rsub, "record", "run a scenario and keep its results as a reference folder",
                   "drc-cosim reference record examples/ci/scenario.toml -o examples/ci/reference "
@@ -406,7 +406,8 @@ def parser() -> argparse.ArgumentParser:
     rc.add_argument("--num", type=int, help=f"band samples (default: the reference's, else {BAND['num']})")
 
     ssp = sub.add_parser("ssp", help="SSP 1.0: export a scenario with its FMUs, validate an .ssp, run one in libcosim",
-                         description="SSP 1.0: export a scenario with its FMUs, validate an .ssp, run one in libcosim.")
+                         description="SSP 1.0: export a scenario with its FMUs, validate an .ssp, run one in libcosim.",
+                         allow_abbrev=False)
     ssub = ssp.add_subparsers(dest="ssp_command", required=True, metavar="ACTION")
     se = _command(ssub, "export", "write a scenario and its FMUs as an .ssp archive (start values as parameter "
                   "bindings)", "drc-cosim ssp export paper_b -o paper_b.ssp --set components.plant.start."
@@ -441,6 +442,24 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler")
     t.add_argument("--workers", type=int, help="local Dask workers (default: one per core)")
     _quiet(t, "no progress output")
+
+    g = _command(sub, "design", "design the reference correction dq from the linearized closed loop along the "
+                 "path and under model errors; print damping, margins and sensitivity peaks, write a preset (exit 1 when "
+                 "the target damping is not reached on every selection case)",
+                 "drc-cosim design --name mine --target-zeta 0.2 --figure design.png", cmd_design)
+    g.add_argument("model_file", nargs="?", type=Path,
+                   help="a build-drc model file with modes and servo (default: the paper's four-bar)")
+    g.add_argument("--name", help="write the design as this preset (scenarios name it as preset = \"NAME\")")
+    g.add_argument("--preset-dir", metavar="DIR", help="write the preset here (default: the user's preset folder)")
+    g.add_argument("--target-zeta", type=float, default=0.15,
+                   help="damping ratio wanted on every target mode, in (0, 1) (default: 0.15)")
+    g.add_argument("--base", default="b", help="the paper controller the preset starts from (default: b)")
+    g.add_argument("--postures", type=int, default=5, help="linearization postures along the path (default: 5)")
+    g.add_argument("--zp", type=float, help="the filter's damping ratio (default: chosen by the design)")
+    g.add_argument("--band", type=float, default=2.5,
+                   help="target modes: lightly damped modes up to BAND x the first (default: 2.5)")
+    g.add_argument("--figure", metavar="FILE", help="damping-versus-posture and root-locus figure (PNG or PDF)")
+    _quiet(g, "only the report")
 
     c = _command(sub, "compare", "compare DRC with time-matched open-loop alternatives under model error",
                  "drc-cosim compare -o out/study --study tiny", cmd_compare)

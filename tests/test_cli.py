@@ -36,7 +36,7 @@ def test_show_prints_the_resolved_scenario_with_overrides(capsys):
 
 
 COMMANDS = {"build", "build-drc", "run", "show", "paper", "eigen", "reference record", "reference compare",
-            "ssp export", "ssp validate", "ssp run", "tune", "compare"}
+            "ssp export", "ssp validate", "ssp run", "tune", "compare", "design"}
 
 
 def _commands(parser=None, prefix=""):
@@ -149,3 +149,21 @@ def test_a_crashed_child_process_fails_the_run_and_keeps_its_rows(tmp_path, monk
     assert not result.completed and result.columns == ["time", "A.y"] and result.data.shape == (3, 2)
     assert (result.failure.status, result.failure.step, result.failure.time) == ("crashed", 2, 0.2)
     assert "the process running the FMUs died (signal 11)" in str(result.failure)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--target-zeta", "1.5"], "target_zeta = 1.5 rejected: must be in (0, 1)"),
+    (["--zp", "0"], "zp = 0.0 rejected: must be in (0, inf)"),
+    (["--postures", "0"], "postures = 0 rejected: must be an integer >= 1"),
+])
+def test_design_refuses_a_bad_target_naming_it_and_exits_2(capsys, argv, message):
+    assert cli.main(["design", *argv]) == cli.EXIT_BAD_INPUT
+    assert message in capsys.readouterr().err
+
+
+def test_an_abbreviated_option_is_refused_not_guessed(capsys):
+    # argparse would take --out for --output: an old spelling must not keep working by accident
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["run", "paper_b", "--out", "x"])
+    assert stop.value.code == 2
+    assert "unrecognized arguments: --out" in capsys.readouterr().err

@@ -393,6 +393,10 @@ def design(model_file=None, *, target_zeta: float = 0.15, base: str = "b", postu
         if all(_robust(r) for r in rows):
             best = candidate
             break
+    if best is None:
+        raise ValueError(f"no correction is stable with margins on every selection case (target_zeta = "
+                         f"{target_zeta:g}, {len(candidates)} stable candidates tried): the plant's modes or servo "
+                         "in the model file leave no robust gain; check them, or lower --band")
     _, W, wp, zp, reached = best
     table = [evaluate(c, W, wp, zp, wh, delay, gauges, actuators) for c in cases]
     names = [f"dq_gain_{g}" for g in gauges] if len(actuators) == 1 else \
