@@ -411,7 +411,7 @@ def _peak(f, w: np.ndarray, values: np.ndarray) -> tuple[float, float]:
     return best
 
 
-def margins(loop: LinearBlock, omega=None, points_per_decade: int = 400) -> Margins:
+def margins(loop: LinearBlock, omega=None, points_per_decade: int = 100) -> Margins:
     """Gain and phase margins and sensitivity peaks of a SISO loop transfer.
 
     Parameters
