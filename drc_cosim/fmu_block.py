@@ -213,7 +213,7 @@ class _FmuPort:
     def __init__(self, block: FmuBlock, driven: list[str], reads: list[str]):
         self.block, self.driven, self.reads = block, driven, reads
         self.name = block.name
-        self._timing = None
+        self._fused_parts = None
 
     def start(self, t0: float, stop_time: float) -> None:
         b = self.block
@@ -222,6 +222,7 @@ class _FmuPort:
         self.read = b._reader(self.reads)
         self._step = b._do_step()
         fmu = b.fmu
+        self._fused_parts = None
         if fmu.fmiCallLogger is None and all(b.variable(n).type == "Real" for n in self.reads):
             self.step = self._fused(fmu)
             return
@@ -236,6 +237,37 @@ class _FmuPort:
                 raise PortFailure(name, e) from e
         self.step = step
 
+    def stepper(self, gather):
+        """``f(t, h, values, row) -> list``: the loop's gather and this step in one frame (Jacobi fast path)."""
+        fused = getattr(self, "_fused_parts", None)
+        source = getattr(gather, "source", None)
+        if fused is None or source is None:
+            step = self.step
+            return lambda t, h, values, row: step(t, h, gather(values, row, t))
+        ci, pick = source
+        set_real, do_step, get_real, c, ivr, ni, ibuf, ovr, no, obuf, fail, name = fused
+
+        def step(t, h, values, row):
+            try:
+                if ni:
+                    ibuf[:] = pick(values[ci])
+                    status = set_real(c, ivr, ni, ibuf)
+                    if status > _WARNING:
+                        fail("fmi2SetReal", status)
+                status = do_step(c, t, h, fmi2True)
+                if status > _WARNING:
+                    fail("fmi2DoStep", status)
+                if no:
+                    status = get_real(c, ovr, no, obuf)
+                    if status > _WARNING:
+                        fail("fmi2GetReal", status)
+                return obuf[:]
+            except PortFailure:
+                raise
+            except Exception as e:  # noqa: BLE001 - e.g. a value ctypes cannot convert
+                raise PortFailure(name, e) from e
+        return step
+
     def _fused(self, fmu):
         """One Python frame per step: fmi2SetReal, fmi2DoStep, fmi2GetReal on arrays built once."""
         b, name = self.block, self.name
@@ -249,6 +281,7 @@ class _FmuPort:
 
         def fail(function, status):
             raise PortFailure(name, FMICallException(function=function, status=status))
+        self._fused_parts = (set_real, do_step, get_real, c, ivr, ni, ibuf, ovr, no, obuf, fail, name)
 
         def step(t, h, u):
             try:

@@ -302,7 +302,9 @@ class Loop:
             pairs = [(source[1], source[2]) for source, _ in ops]
             if len({ci for ci, _ in pairs}) <= 1:  # all from one block: one itemgetter
                 ci, pick = (pairs[0][0] if pairs else 0), _getter([ix for _, ix in pairs])
-                return lambda values, row, t: pick(values[ci])
+                gather = lambda values, row, t: pick(values[ci])  # noqa: E731
+                gather.source = (ci, pick)  # a port may inline it (FmuBlock's fused step)
+                return gather
             return lambda values, row, t: [values[ci][ix] for ci, ix in pairs]
 
         def gather(values, row, t):
@@ -343,18 +345,27 @@ class Loop:
             return out
         return record, perm
 
-    def _jacobi(self, ports, gathers, record, values, row, schedule, pending, chunk, flush, stop) -> None:
-        """The common case at the least cost per step: Jacobi, no timing, no progress callback."""
+    def _jacobi(self, ports, gathers, values, row, schedule, pending, chunk, flush, stop) -> None:
+        """The common case at the least cost per step: Jacobi, no timing, no progress callback, the
+        record a flat list of [t, read values...] (`chunk` is in list entries)."""
         t0, h = self.start_time, self.step
-        steps = [port.step for port in ports]
-        pairs = list(zip(gathers, steps))
-        append = pending.append
+        steppers = []
+        for port, gather in zip(ports, gathers):
+            make = getattr(port, "stepper", None)  # gather and step in one frame, when the port can
+            if make is not None:
+                steppers.append(make(gather))
+            else:
+                steppers.append(lambda t, h, values, row, step=port.step, gather=gather:
+                                step(t, h, gather(values, row, t)))
+        append, extend = pending.append, pending.extend
         for k in range(self.n_steps):
             t = t0 + k * h
-            values = [step(t, h, gather(values, row, t)) for gather, step in pairs]
+            values = [step(t, h, values, row) for step in steppers]
             if schedule is not None:
                 row = schedule(k + 1)
-            append(record(t0 + (k + 1) * h, values, row))
+            append(t0 + (k + 1) * h)
+            for v in values:
+                extend(v)
             if len(pending) >= chunk:
                 flush()
             if stop:
@@ -362,7 +373,7 @@ class Loop:
 
     def _general(self, ports, gathers, record, values, row, schedule, pending, chunk, flush, stop, progress,
                  progress_every, timing) -> None:
-        """Either order, with optional timing and progress."""
+        """Either order, with optional timing and progress; `record` None: the flat record of `_jacobi`."""
         t0, h, n = self.start_time, self.step, self.n_steps
         steps = [port.timed(timing) for port in ports] if timing is not None else [port.step for port in ports]
         clock = time.perf_counter
@@ -383,7 +394,12 @@ class Loop:
             if schedule is not None:
                 row = schedule(k + 1)
             c0 = clock() if timing is not None else 0.0
-            pending.append(record(t0 + (k + 1) * h, values, row))
+            if record is None:
+                pending.append(t0 + (k + 1) * h)
+                for v in values:
+                    pending.extend(v)
+            else:
+                pending.append(record(t0 + (k + 1) * h, values, row))
             if len(pending) >= chunk:
                 flush()
             if timing is not None:
@@ -430,19 +446,32 @@ class Loop:
         gathers = [self._gather(ops) for ops in self._ops]
         record, perm = self._recorder()
         identity = bool(np.array_equal(perm, np.arange(len(perm))))
+        # without derived columns a row is [t, every read value] appended flat (no tuple per row); the
+        # recorded columns are picked from it per chunk, vectorized
+        flat = all(rec[0] == "v" for rec in self._record)
+        counts = [len(self._reads[b]) for b in self.names]
+        stride = 1 + sum(counts)
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        pick = [0] + [1 + int(offsets[rec[1]]) + rec[2] for rec in self._record] if flat else None
         chunk = max(1, int(chunk))
         width = len(self.columns) + 1
         size = min(n + 1, self.RECORD_BLOCK)
         blocks: list[np.ndarray] = [np.empty((size, width))]
         filled = [0, 0]  # rows in the record; rows in the last block
-        pending: list[list] = []
+        pending: list = []
+
+        def pending_rows() -> int:
+            return len(pending) // stride if flat else len(pending)
 
         def flush() -> None:
             if not pending:
                 return
-            rows = np.array(pending, dtype=float)
-            if not identity:
-                rows = rows[:, perm]
+            if flat:
+                rows = np.array(pending, dtype=float).reshape(-1, stride)[:, pick]
+            else:
+                rows = np.array(pending, dtype=float)
+                if not identity:
+                    rows = rows[:, perm]
             pending.clear()
             start = 0
             while start < len(rows):
@@ -495,19 +524,25 @@ class Loop:
                         x0 = float(source[1](t0))
                     chains[transform[2]].start(x0)
             row = schedule(0) if chains else []
-            pending.append(record(t0, values, row))
-            if timing is None and progress is None and self.algorithm == "jacobi":
-                self._jacobi(ports, gathers, record, values, row, schedule if chains else None,
-                             pending, chunk, flush, stop)
+            if flat:
+                pending.append(t0)
+                for v in values:
+                    pending.extend(v)
             else:
-                self._general(ports, gathers, record, values, row, schedule if chains else None,
-                              pending, chunk, flush, stop, progress, progress_every, timing)
+                pending.append(record(t0, values, row))
+            if timing is None and progress is None and self.algorithm == "jacobi" and flat:
+                self._jacobi(ports, gathers, values, row, schedule if chains else None,
+                             pending, chunk * stride, flush, stop)
+            else:
+                self._general(ports, gathers, None if flat else record, values, row, schedule if chains else None,
+                              pending, chunk * stride if flat else chunk, flush, stop, progress, progress_every,
+                              timing)
         except (Exception, KeyboardInterrupt) as e:  # noqa: BLE001 - any failure ends the run cleanly
             if isinstance(e, PortFailure):
                 name, error = e.name, e.error
             else:
                 name, error = (None if current is None else self.names[current]), e
-            done = max(0, filled[0] + len(pending) - 1)  # rows recorded: t_0 .. t_done
+            done = max(0, filled[0] + pending_rows() - 1)  # rows recorded: t_0 .. t_done
             function = getattr(error, "function", None) or phase
             failure = StepError(name, done, error, function)
             try:
