@@ -144,7 +144,7 @@ def test_exact_zoh_matches_runge_kutta_of_the_plant_lti():
     from drc_fmu.plant.model import Plant
 
     plant = Plant("linear")
-    zoh = plant._zoh["closed"]
+    zoh = plant._linear._zoh["closed"]
     rng = np.random.default_rng(1)
     z0 = rng.normal(size=zoh.A.shape[0]) * 1e-3
     w = np.array([0.3, 0.1, 1.0, 0.0])

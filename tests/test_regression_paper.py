@@ -1,4 +1,5 @@
-"""The paper's summary table is what it was before the refactor (v0.1), to 1e-12.
+"""The paper's summary table is what it was before the refactor (v0.1): to 1e-12 by the Python model,
+to the integrator's resolution by the compiled step.
 
 `tests/data/paper_summary_v0.1.csv` is the ``summary.csv`` of ``drc-cosim paper`` before the
 architecture refactor: the four runs of the paper (inner loop alone = DRC "b" with
@@ -10,6 +11,14 @@ the FMU path through the master -- with those definitions written out here from 
 low-level metrics (`drc_cosim.metrics`: static_strain, dynamic_strain, peak_abs, rms,
 residual_peak, rise_time, settling_time, settle_instant), so that later changes of the
 default mesh or of the summary's metrics do not move the reference.
+
+The Python model (`Plant(kernel=False)`, the oracle) reproduces it to 1e-12. The compiled step
+(the default) rounds differently, and the quasi-Newton iterations, which stop at a 1e-8 m position
+correction, then take one iteration more or less here and there: the summary moves by up to
+`NEWTON_ATOL` (measured: 1.4e-7 s on tau and the settling time, 4.7e-9 rad on the final error,
+9e-10 on a residual strain, 1.2e-7 N.m on the torque peak). The Python model moves as much when one
+coordinate of its initial state is nudged by one ulp (tests/test_plant_kernel.py), so this is the
+resolution of the integrator, not a difference of the models.
 """
 
 from __future__ import annotations
@@ -44,6 +53,12 @@ RTOL = 1e-12
 ATOL = {"rise_time": 1e-15, "settling_time": 1e-15, "final_error": 1e-15, "peak_tau": 1e-15,
         "peak_torque": 1e-15}
 STRAIN_ATOL = 1e-18
+NEWTON_ATOL = {"rise_time": 1e-6, "settling_time": 1e-6, "final_error": 2e-8, "peak_tau": 1e-6,
+               "peak_torque": 1e-6}
+"""The integrator's resolution [s, s, rad, s, N.m]: 1 us (1e-3 of the step) on times, twice the Newton
+position tolerance on the angle, 1e-6 N.m on the torque; strains `NEWTON_STRAIN_ATOL` (2 nanostrain)."""
+NEWTON_STRAIN_ATOL = 2e-9
+NEWTON_RTOL = 1e-9
 
 
 def baseline() -> dict[str, dict[str, float]]:
@@ -84,11 +99,11 @@ def metrics_of(res: dict, tables: dict) -> dict[str, float]:
                        {g: np.asarray(res[f"plant.strain_{g}"]) for g in ("crank", "follower")}, tables)
 
 
-def assert_matches(name: str, got: dict, want: dict, rtol: float) -> None:
+def assert_matches(name: str, got: dict, want: dict, rtol: float, atol_of=None, strain_atol=STRAIN_ATOL) -> None:
     assert set(got) == set(want), (name, sorted(set(got) ^ set(want)))
     bad = []
     for key, value in want.items():
-        atol = ATOL.get(key, STRAIN_ATOL)
+        atol = (atol_of or ATOL).get(key, strain_atol)
         if not abs(got[key] - value) <= max(atol, rtol * abs(value)):
             bad.append(f"{key}: {got[key]!r} != v0.1 {value!r} (rel {abs(got[key] - value) / abs(value):.2e})")
     assert not bad, f"{name}: " + "; ".join(bad)
@@ -108,10 +123,18 @@ def tables():
 @pytest.mark.parametrize("run", list(RUNS))
 def test_python_closed_loop_reproduces_the_v01_summary(run, tables):
     preset, enabled = RUNS[run]
-    res = simulate(replace(parameter_set(preset), drc_enabled=enabled), Plant(params=PARAMS),
+    res = simulate(replace(parameter_set(preset), drc_enabled=enabled), Plant(params=PARAMS, kernel=False),
                    stop_time=STOP_TIME, h=STEP)
     assert res["time"][-1] == STOP_TIME and res["time"].size == 4001
     assert_matches(run, metrics_of(res, tables), baseline()[run], RTOL)
+
+
+@pytest.mark.parametrize("run", list(RUNS))
+def test_compiled_plant_reproduces_the_v01_summary(run, tables):
+    preset, enabled = RUNS[run]
+    plant = Plant(params=PARAMS, kernel=True)
+    res = simulate(replace(parameter_set(preset), drc_enabled=enabled), plant, stop_time=STOP_TIME, h=STEP)
+    assert_matches(run, metrics_of(res, tables), baseline()[run], NEWTON_RTOL, NEWTON_ATOL, NEWTON_STRAIN_ATOL)
 
 
 def test_baseline_is_the_whole_table():
@@ -143,4 +166,5 @@ def test_fmu_path_reproduces_the_v01_summary(fmu_dir, tmp_path, tables):
         assert proc.returncode == 0, proc.stdout + proc.stderr
         res = read_record(tmp_path / f"{run}.csv")
         assert res["time"][-1] == STOP_TIME
-        assert_matches(run, metrics_of(res, tables), want[run], RTOL)
+        # the FMU's plant runs the compiled step when its package has the kernel
+        assert_matches(run, metrics_of(res, tables), want[run], NEWTON_RTOL, NEWTON_ATOL, NEWTON_STRAIN_ATOL)

@@ -128,6 +128,8 @@ class FourBar:
         lumped[lay.link_nodes[2][0][2], lay.link_nodes[2][0][2]] += p.inertia_D
         m_loc = [fem.frame_mass_local(p.rho_a, L / n) for L, n in zip(lengths, p.elements)]
         k_loc = [fem.frame_stiffness_local(p.EA, p.EI, L / n) for L, n in zip(lengths, p.elements)]
+        self._element_locals = (tuple(m_loc), tuple(k_loc))
+        self._lumped = np.diag(lumped).copy()     # lumped masses and inertias sit on the diagonal
         stack_m = asm.matrix_stack(lay, m_loc, lumped)
         stack_k = asm.matrix_stack(lay, k_loc, np.zeros((n_full, n_full)))
         # the trig fit is exact up to rounding; make M(q), K(q) symmetric bit for bit
@@ -151,6 +153,41 @@ class FourBar:
         self._gauge_block = np.zeros((9, 3 * e))
         for g in range(3):
             self._gauge_block[3 * g:3 * g + 3, g * e:(g + 1) * e] = self._gauge_stack[g]
+
+    def element_structure(self) -> dict:
+        """The model's structure as plain arrays, for the compiled step (`drc_fmu.plant.kernel`).
+
+        The same matrices as the stacks `evaluate` uses, split by element: every element of a
+        link has the same local matrices (uniform mesh) and rotates with the link, so its global
+        mass and stiffness are ``sum_k t_k(phi) C_k`` with ``t = (1, cos phi, sin phi, cos 2phi,
+        sin 2phi)``; `C` are their exact trigonometric coefficients (symmetrized, as the stacks).
+
+        Returns
+        -------
+        dict
+            ``n_full``, ``n_free`` (int); ``nodes`` (3 arrays (n_el + 1, 3) of global DOF indices);
+            ``mass_coef``, ``stiff_coef`` (3 arrays (5, 6, 6)); ``lumped`` (N,) diagonal [kg, kg.m2];
+            ``sensitivity_map`` (N, 9); ``gravity`` (N,) [m/s2]; ``gauges`` (3, 3, e) [1/m];
+            ``gauge_links`` (3 ints); link lengths ``frame``, ``crank``, ``coupler``, ``follower``
+            [m]; ``eta`` [1/s], ``lam`` [s].
+        """
+        lay, p = self._layout, self.params
+
+        def coefficients(local):
+            coef = fem.trig2_coefficients(lambda phi: fem.to_global(local, phi))
+            return np.ascontiguousarray(0.5 * (coef + coef.transpose(0, 2, 1)))
+
+        m_loc, k_loc = self._element_locals
+        return {
+            "n_full": lay.n_full, "n_free": lay.n_free,
+            "nodes": tuple(np.ascontiguousarray(nodes, dtype=np.int32) for nodes in lay.link_nodes),
+            "mass_coef": tuple(coefficients(a) for a in m_loc),
+            "stiff_coef": tuple(coefficients(a) for a in k_loc),
+            "lumped": self._lumped.copy(), "sensitivity_map": np.ascontiguousarray(self._G, dtype=float),
+            "gravity": np.ascontiguousarray(self._g_nod, dtype=float), "gauges": self._gauge_stack.copy(),
+            "gauge_links": self._gauge_links, "frame": p.frame, "crank": p.crank, "coupler": p.coupler,
+            "follower": p.follower, "eta": p.eta, "lam": p.lam,
+        }
 
     # ------------------------------------------------------------------ kinematics
     def kinematics(self, q) -> Kinematics:

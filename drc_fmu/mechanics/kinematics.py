@@ -19,6 +19,50 @@ class AssemblyError(ValueError):
     """The linkage does not assemble (or is at a toggle) at the given crank angle."""
 
 
+MIN_TRANSMISSION_ANGLE = math.radians(10.0)
+"""Smallest transmission angle (between coupler and follower) of the crank range [rad].
+
+The model assembles up to the toggle (transmission angle 0), but approaching it the kinematic
+gains grow without bound: at 10 degrees dphi/dq of the coupler is ~3.8 and d2phi/dq2 ~21
+(1/sin and 1/sin^3 of the angle), the rigid inertia about the crank ~15x its value at the design
+posture, and the coupler and follower forces that carry a crank torque ~6x (1/sin). Below it the
+plant is a different machine (one that jams), and the quasi-Newton step, whose tangent leaves
+out dM/dq x'', needs step halving to converge; linkage design practice keeps well above it."""
+
+
+def crank_range(frame: float, crank: float, coupler: float, follower: float,
+                min_transmission: float = MIN_TRANSMISSION_ANGLE) -> tuple[float, float]:
+    """Crank angles [rad] around q = 0 where the transmission angle stays >= `min_transmission`.
+
+    By the law of cosines ``|BD|^2 = frame^2 + crank^2 + 2 frame crank cos q`` (crank side) and
+    ``|BD|^2 = coupler^2 + follower^2 - 2 coupler follower cos mu`` (mu, the transmission
+    angle), so ``mu`` in ``[min, pi - min]`` is an interval of ``cos q``: the range is
+    ``[-q_max, q_max]``, ``q_max = pi`` when the crank turns fully. With the paper's lengths
+    the linkage toggles at +-2.8705 rad and the range is +-2.7569 rad.
+
+    Returns
+    -------
+    (low, high) : tuple of float
+        ``(-q_max, q_max)`` [rad].
+
+    Raises
+    ------
+    AssemblyError
+        When even q = 0 is outside (the lengths do not make a linkage around q = 0).
+    """
+    a, b = frame * frame + crank * crank, 2.0 * frame * crank
+    closest = coupler * coupler + follower * follower - 2.0 * coupler * follower * math.cos(min_transmission)
+    widest = coupler * coupler + follower * follower + 2.0 * coupler * follower * math.cos(min_transmission)
+    if not closest <= a + b <= widest:
+        raise AssemblyError(
+            f"the linkage (frame={frame}, crank={crank}, coupler={coupler}, follower={follower} m) does not "
+            f"assemble with a transmission angle >= {math.degrees(min_transmission):g} deg at q = 0: |BD| = "
+            f"{frame + crank:.6g} m must lie in [{math.sqrt(closest):.6g}, {math.sqrt(widest):.6g}] m")
+    cos_limit = (closest - a) / b          # |BD| shrinks as |q| grows: the lower bound limits the range
+    q_max = math.pi if cos_limit <= -1.0 else math.acos(cos_limit)
+    return -q_max, q_max
+
+
 @dataclass(frozen=True)
 class Kinematics:
     """ERLS configuration at one crank angle.

@@ -58,6 +58,12 @@ def alpha_parameters(rho_inf: float) -> tuple[float, float, float, float]:
     return alpha_m, alpha_f, gamma, beta
 
 
+REFRESH_REACH = 1.0
+"""Farthest a Newton iterate may be from the step start [m or rad] to refresh the iteration matrix
+there: no step of this mechanism moves a node by a metre or the crank by a radian (its links are
+0.4-0.6 m, its whole range 5.5 rad); an iterate that did has diverged."""
+
+
 class ConvergenceError(RuntimeError):
     """Newton iterations of a step did not converge."""
 
@@ -213,8 +219,14 @@ class GeneralizedAlpha:
             self.stats["iterations"] += iteration
             if size <= tol_acc:
                 break
-            # refresh at the best available estimate of the step end; retry from the old acceleration
-            self._refresh(x, v, h) if np.all(np.isfinite(x)) else self._refresh(self.x, self.v, h)
+            # Refresh at the best estimate of the step end, unless the iterations ran away from
+            # the step start (non-finite, or farther than REFRESH_REACH): a matrix refreshed at such
+            # a point is so large that every later correction is ~0 and the step "converges" on
+            # nonsense; refresh at the step start then. Retry from the old acceleration.
+            if np.all(np.isfinite(x)) and np.abs(x - self.x).max() <= REFRESH_REACH:
+                self._refresh(x, v, h)
+            else:
+                self._refresh(self.x, self.v, h)
         else:
             raise ConvergenceError(f"generalized-alpha Newton did not converge in {limit} iterations "
                                    f"(last position correction {size * dx_dacc:.3e} m, tol {self.tol:.1e} m) "

@@ -10,11 +10,12 @@ the outputs:
 ``model="nonlinear"`` (default)
     the ERLS equations ``M(x) x'' = f(x, x') + b T`` of `drc_fmu.mechanics.fourbar`,
     x = [u; q], integrated by generalized-alpha (`integrators.GeneralizedAlpha`).
+    Stepped by the compiled kernel (`drc_fmu.plant.kernel`: one C call per step)
+    unless ``kernel=False`` or ``DRC_COSIM_NO_KERNEL=1``; the Python path is the
+    oracle the kernel is tested against.
 ``model="linear"``
-    the model linearized at ``q_e`` (paper eq. (2)) in x = [u - u_s; q - q_e],
-    with the current lag, discretized exactly under the held torque command
-    (`integrators.ExactZOH`). Strains are ``strain_static + strain_rows (u - u_s)
-    + dstrain_dq (q - q_e)``.
+    the model linearized at ``q_e`` (paper eq. (2)), discretized exactly
+    (`drc_fmu.plant.linear.LinearCore`).
 
 Time handling: `step` advances by any positive ``dt``, split into
 ``ceil(dt / h)`` equal internal steps; the position loop samples once per
@@ -24,12 +25,16 @@ the internal steps (the "fine interpolation" of a drive fed by a slower
 master), so with ``dt = h`` it is simply held.
 The plant starts in static equilibrium at ``q0`` with the servo integral
 holding the gravity torque, so a constant reference ``q_ref = q0`` keeps it still.
+
+Crank angles (``q_ref``, ``q0``, ``q_e``) are refused outside `crank_range` of the
+linkage's lengths (transmission angle >= 10 deg; with the paper's lengths +-2.7569 rad,
+the toggle being at +-2.8705 rad): see `drc_fmu.mechanics.kinematics.MIN_TRANSMISSION_ANGLE`.
 """
 
 from __future__ import annotations
 
-import copy
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -37,18 +42,32 @@ import numpy as np
 
 from ..mechanics.fourbar import FourBar, FourBarParams
 from ..mechanics.fourbar_params import PAPER_Q_E
-from ..mechanics.kinematics import link_trig
+from ..mechanics.kinematics import AssemblyError, crank_range
 from ..params import Param, check, spec
-from .integrators import DEFAULT_RHO_INF, ConvergenceError, ExactZOH, GeneralizedAlpha
+from . import kernel as _kernel
+from .integrators import DEFAULT_RHO_INF, ConvergenceError, GeneralizedAlpha
+from .linear import LinearCore, linear_block
 from .servo import Servo, ServoGains
 
 MODELS = ("nonlinear", "linear")
+
+
+
+def crank_limits(params: FourBarParams) -> tuple[float, float]:
+    """The crank angles [rad] the plant accepts: `crank_range` of the lengths, rounded inward to 1e-4 rad."""
+    low, high = crank_range(params.frame, params.crank, params.coupler, params.follower)
+    return math.ceil(low * 1e4) / 1e4, math.floor(high * 1e4) / 1e4
+
+
+CRANK_LIMIT = crank_limits(FourBarParams())[1]
+"""Declared bound of the crank angles [rad], 2.7569 with the default (paper) lengths (`crank_limits`)."""
 
 # The plant's signals, declared once: the Block's names and the plant FMU's inputs and outputs
 # (`drc_fmu.fmi.variables.Var.from_param`). Start values of outputs are placeholders: the FMU
 # writes the static equilibrium at initialization.
 INPUT_SIGNALS = (
-    Param("q_ref", 0.0, unit="rad", low=-math.pi, high=math.pi, description="crank position reference"),
+    Param("q_ref", 0.0, unit="rad", low=-CRANK_LIMIT, high=CRANK_LIMIT,
+          description="crank position reference (transmission angle >= 10 deg)"),
     Param("torque_disturbance", 0.0, unit="N.m", description="external torque on the crank"),
 )
 OUTPUT_SIGNALS = (
@@ -63,6 +82,10 @@ OUTPUT_SIGNALS = (
 INPUTS = tuple(p.name for p in INPUT_SIGNALS)
 OUTPUTS = tuple(p.name for p in OUTPUT_SIGNALS)
 
+SERVO_FIELDS = ("drive_integral", "drive_torque", "omega_ff", "q_ref_sampled", "omega_ref")
+"""`get_state` names of the servo's state (`Servo.state` order): [N.m], [N.m], [rad/s], [rad], [rad/s]."""
+_INTEGRATOR_ARRAYS = ("x", "v", "acc", "acc_prev", "a")
+
 
 @dataclass(frozen=True)
 class PlantOptions:
@@ -71,12 +94,16 @@ class PlantOptions:
     The upper bound of ``integration_step`` keeps the position loop a
     digital loop of a drive (it samples at this step) and the
     generalized-alpha step within what its Newton iterations converge on for
-    this mechanism; the paper's test bed runs at 1 ms.
+    this mechanism; the paper's test bed runs at 1 ms. The crank angles are
+    bounded by `CRANK_LIMIT` (the paper's lengths; other lengths are checked
+    against their own `crank_range` when the plant is built).
     """
 
     model: str = spec("nonlinear", choices=MODELS, description="nonlinear ERLS or linearized at q_e")
-    q0: float = spec(0.0, unit="rad", description="initial crank angle (static equilibrium)")
-    q_e: float = spec(PAPER_Q_E, unit="rad", description="linearization point (linear model)")
+    q0: float = spec(0.0, unit="rad", low=-CRANK_LIMIT, high=CRANK_LIMIT,
+                     description="initial crank angle (static equilibrium)")
+    q_e: float = spec(PAPER_Q_E, unit="rad", low=-CRANK_LIMIT, high=CRANK_LIMIT,
+                      description="linearization point (linear model)")
     integration_step: float = spec(1e-3, unit="s", low=0.0, low_open=True, high=0.1,
                                    description="internal step of integrator and position loop")
 
@@ -98,6 +125,27 @@ def _finite(name: str, value) -> float:
     if not math.isfinite(value):
         raise ValueError(f"{name} = {value!r} must be a finite number")
     return value
+
+
+_WARNED: list[str] = []
+
+
+def _use_kernel(kernel: bool | None) -> bool:
+    """Whether a nonlinear plant runs the compiled step (see `Plant`'s ``kernel``)."""
+    if kernel is False or (kernel is None and not _kernel.enabled()):
+        return False
+    try:
+        _kernel.load()
+    except _kernel.native.NativeBuildError as exc:
+        if kernel:
+            raise
+        if not _WARNED:   # once per process: the run goes on, about 10x slower
+            _WARNED.append(str(exc))
+            warnings.warn(f"the compiled plant step is unavailable ({exc}); running the Python model "
+                          f"(set {_kernel.DISABLE_ENV}=1 to choose it and silence this)", RuntimeWarning,
+                          stacklevel=3)
+        return False
+    return True
 
 
 class Plant:
@@ -125,13 +173,19 @@ class Plant:
         Linearization point of the linear model [rad].
     rho_inf : float
         Generalized-alpha spectral radius at infinity (nonlinear model).
+    kernel : bool or None
+        Nonlinear model only. None (default): the compiled step when it loads
+        (compiled once per user on first use), else the Python model with one
+        warning; True: the compiled step or `drc_fmu.native.NativeBuildError`;
+        False: the Python model (the oracle). ``DRC_COSIM_NO_KERNEL=1`` makes
+        None mean False.
 
     Raises
     ------
     ValueError
         Naming the option or parameter outside its declared range
-        (`PlantOptions`, `FourBarParams`, `ServoGains`), or a linkage that
-        does not assemble.
+        (`PlantOptions`, `FourBarParams`, `ServoGains`), a crank angle outside
+        `crank_range`, or a linkage that does not assemble.
     """
 
     inputs = INPUTS
@@ -140,21 +194,25 @@ class Plant:
     def __init__(self, model: str = PlantOptions.model, params: FourBarParams | None = None,
                  servo: ServoGains | None | bool = None, q0: float = PlantOptions.q0,
                  h: float = PlantOptions.integration_step, q_e: float = PlantOptions.q_e,
-                 rho_inf: float = DEFAULT_RHO_INF):
+                 rho_inf: float = DEFAULT_RHO_INF, kernel: bool | None = None):
+        self.params = (params or FourBarParams()).validate()
+        self.q_range = crank_limits(self.params)
         self.options = check(PlantOptions(model=model, q0=q0, q_e=q_e, integration_step=h))
         self.h = float(h)
-        self.q0 = float(q0)
-        self.q_e = float(q_e)
+        self.q0 = self._angle("q0", q0)
+        self.q_e = self._angle("q_e", q_e)
         self.kind = model
-        self.params = (params or FourBarParams()).validate()
         self.model = FourBar(params=self.params)
         self.servo_on = servo is not False
         self.servo = Servo(servo if isinstance(servo, ServoGains) else None)
         self.rho_inf = rho_inf
+        self._out = np.zeros(len(OUTPUTS))
+        self._kernel = None
         if model == "linear":
-            self._build_linear()
+            self._linear = LinearCore(self.model, self.servo, self.servo_on, self.q_e)
         else:
             self._evaluate, self._tangent = nonlinear_system(self.model)
+            self._with_kernel = _use_kernel(kernel)
         self.reset()
 
     @classmethod
@@ -164,62 +222,31 @@ class Plant:
         return cls(options.model, params, servo, q0=options.q0, h=options.integration_step, q_e=options.q_e,
                    **kwargs)
 
-    # --------------------------------------------------------------- set-up
-    def _build_linear(self) -> None:
-        lin = self.model.linearize(self.q_e)
-        self.lin = lin
-        mass, damping, stiffness = lin.matrices()
-        n = mass.shape[0]
-        g = self.servo.gains
-        m_inv_b = np.linalg.solve(mass, np.eye(n)[:, -1])
-        # z = [dx (n), dx' (n), I, T]; w = [omega_ref, external torque, 1, torque limit]
-        a = np.zeros((2 * n + 2, 2 * n + 2))
-        a[:n, n:2 * n] = np.eye(n)
-        a[n:2 * n, :n] = -np.linalg.solve(mass, stiffness)
-        a[n:2 * n, n:2 * n] = -np.linalg.solve(mass, damping)
-        a[n:2 * n, -1] = m_inv_b
-        a[-1, -1] = -1.0 / g.T_current
-        b = np.zeros((2 * n + 2, 4))
-        b[n:2 * n, 1] = m_inv_b
-        b[n:2 * n, 2] = -lin.torque_static * m_inv_b
-        closed, integrating, frozen = a.copy(), a.copy(), a
-        bc, bi, bf = b.copy(), b.copy(), b.copy()
-        ki = g.Kpv / g.Tiv
-        for aa, bb in ((closed, bc), (integrating, bi)):  # I' = Kpv/Tiv (omega_ref - q')
-            aa[-2, 2 * n - 1] = -ki
-            bb[-2, 0] = ki
-        closed[-1, 2 * n - 1] = -g.Kpv / g.T_current  # T_current T' = Kpv e + I - T
-        closed[-1, -2] = 1.0 / g.T_current
-        bc[-1, 0] = g.Kpv / g.T_current
-        for bb in (bi, bf):  # saturated: T_current T' = limit - T
-            bb[-1, 3] = 1.0 / g.T_current
-        self._zoh = {"closed": ExactZOH(closed, bc), "integrating": ExactZOH(integrating, bi),
-                     "frozen": ExactZOH(frozen, bf)}
-        self._n = n
-        self._stiffness = stiffness
-        self._strain_rows = np.asarray(lin.strain_rows, dtype=float)
-        self._dstrain_dq = np.asarray(lin.dstrain_dq, dtype=float)
-        self._strain_static = np.asarray(lin.strain_static, dtype=float)
+    def _angle(self, name: str, value) -> float:
+        """`value` [rad] if it is a crank angle in `q_range`, else ValueError naming it."""
+        value = float(value)
+        low, high = self.q_range
+        if not low <= value <= high:   # also refuses NaN
+            raise ValueError(f"{name} = {value!r} rad rejected: must be in [{low:.6g}, {high:.6g}] rad, where the "
+                             f"transmission angle of the linkage is >= 10 deg (it toggles at "
+                             f"+-{crank_range(*self._lengths(), 0.0)[1]:.6g} rad)")
+        return value
 
-    def _linear_equilibrium(self, q: float) -> tuple[np.ndarray, float]:
-        """Static deviation dx and holding torque of the linear model at crank angle `q`."""
-        k = self._stiffness
-        dq = q - self.q_e
-        du = -np.linalg.solve(k[:-1, :-1], k[:-1, -1] * dq)
-        torque = self.lin.torque_static + float(k[-1, :-1] @ du + k[-1, -1] * dq)
-        return np.append(du, dq), torque
+    def _lengths(self):
+        p = self.params
+        return p.frame, p.crank, p.coupler, p.follower
+
+    @property
+    def uses_kernel(self) -> bool:
+        """True when the nonlinear steps run in the compiled kernel."""
+        return self._kernel is not None
 
     def reset(self, t0: float = 0.0) -> None:
         """Back to rest in static equilibrium at q0 at time `t0` [s], servo holding the gravity torque."""
         self.time = _finite("start time t0", t0)
         q0 = self.q0
         if self.kind == "linear":
-            dx, holding = self._linear_equilibrium(q0)
-            n = self._n
-            self.z = np.zeros(2 * n + 2)
-            self.z[:n] = dx
-            self.z[-2:] = holding if self.servo_on else 0.0
-            self._w = np.array([0.0, 0.0, 1.0, 0.0])
+            holding = self._linear.reset(q0)
         else:
             u_static, holding = self.model.static_equilibrium(q0)
             x = np.append(u_static, q0)
@@ -228,40 +255,131 @@ class Plant:
             self.integrator = GeneralizedAlpha(self._evaluate, self._tangent, x, np.zeros(x.size), self._load,
                                                rho_inf=self.rho_inf)
         self.servo.reset(q0, holding if self.servo_on else 0.0)
+        if self.kind == "nonlinear" and self._with_kernel:
+            if self._kernel is None:
+                self._kernel = _kernel.Kernel(self.model.element_structure(), self.integrator,
+                                              self.servo if self.servo_on else None)
+            k = self._kernel
+            for name, array in zip(_INTEGRATOR_ARRAYS, self.integrator.state()[:5]):
+                k.views[name][:] = array
+            k.servo_view[:] = self.servo.state()
+            k.matrix_h[0] = 0.0
+            k.invalidate()
+            self._out = k.out
         self._q_ref_last = q0            # the held inputs: a step that leaves one out keeps it
         self._disturbance = 0.0
-        self._values = self._outputs()
+        self._write_outputs()
 
     def output(self) -> dict:
-        """The outputs at the current time, by name (a copy)."""
-        return dict(self._values)
+        """The outputs at the current time, by name (a new dict)."""
+        return dict(zip(OUTPUTS, self._out.tolist()))
 
     # ---------------------------------------------------------------- state
     def get_state(self) -> dict:
-        """Deep copy of everything that evolves (for FMU state save/restore and replay)."""
-        core = self.z.copy() if self.kind == "linear" else self.integrator.state()
-        return {"time": self.time, "core": copy.deepcopy(core), "servo": self.servo.state(),
-                "q_ref_last": self._q_ref_last, "disturbance": self._disturbance, "outputs": dict(self._values)}
+        """Everything that evolves, as plain data (floats, float64 arrays, str): save/restore, replay.
 
-    def set_state(self, state: dict) -> None:
-        """Restore a snapshot of `get_state` (bit-exact replay)."""
-        self.time = state["time"]
+        Keys: ``model``, ``time`` [s], ``q_ref_last`` [rad], ``disturbance`` [N.m], ``outputs``
+        (7,), the servo's `SERVO_FIELDS`, and for the nonlinear model the integrator's ``x``,
+        ``v``, ``acc``, ``acc_prev``, ``a`` (n,) and its quasi-Newton matrix
+        ``iteration_matrix`` (n, n) with ``iteration_step`` [s] (0: none yet), for the linear
+        model ``z`` (2 n + 2,). Restoring repeats the run bit for bit.
+        """
+        state = {"model": self.kind, "time": float(self.time), "q_ref_last": float(self._q_ref_last),
+                 "disturbance": float(self._disturbance), "outputs": self._out.copy()}
         if self.kind == "linear":
-            self.z = np.array(state["core"], dtype=float)
+            state["z"] = self._linear.z.copy()
+            servo = self.servo.state()
+        elif self._kernel is not None:
+            k = self._kernel
+            state.update({name: k.views[name].copy() for name in _INTEGRATOR_ARRAYS})
+            state["iteration_step"] = float(k.matrix_h[0])
+            state["iteration_matrix"] = k.matrix.copy()
+            servo = k.servo_view.tolist()
         else:
-            self.integrator.set_state(state["core"])
-        self.servo.set_state(state["servo"])
-        self._q_ref_last = state["q_ref_last"]
-        self._disturbance = state["disturbance"]
-        self._values = dict(state["outputs"])
+            *arrays, matrix, matrix_h, _ = self.integrator.state()
+            state.update(dict(zip(_INTEGRATOR_ARRAYS, arrays)))
+            n = arrays[0].size
+            state["iteration_step"] = 0.0 if matrix is None else float(matrix_h)
+            state["iteration_matrix"] = np.zeros((n, n)) if matrix is None else matrix
+            servo = self.servo.state()
+        state.update({name: float(value) for name, value in zip(SERVO_FIELDS, servo)})
+        return state
+
+    def set_state(self, state: Mapping) -> None:
+        """Restore a `get_state` snapshot; ValueError naming the first field that is missing or wrong."""
+        if not isinstance(state, Mapping):
+            raise ValueError(f"plant state must be a mapping of fields (from Plant.get_state), got {type(state).__name__}")
+        if state.get("model") != self.kind:
+            raise ValueError(f"plant state field 'model' = {state.get('model')!r} does not match this {self.kind!r} plant")
+        n = self.model.n_dof
+        arrays = {"outputs": (len(OUTPUTS),)}
+        if self.kind == "linear":
+            arrays["z"] = (2 * n + 2,)
+        else:
+            arrays.update({name: (n,) for name in _INTEGRATOR_ARRAYS})
+            arrays["iteration_matrix"] = (n, n)
+        scalars = ("time", "q_ref_last", "disturbance", *SERVO_FIELDS,
+                   *(() if self.kind == "linear" else ("iteration_step",)))
+        values = {}
+        for name in scalars:
+            try:
+                values[name] = float(state[name])
+            except KeyError:
+                raise ValueError(f"plant state field {name!r} is missing") from None
+            except (TypeError, ValueError):
+                raise ValueError(f"plant state field {name!r} = {state[name]!r} is not a number") from None
+            if not math.isfinite(values[name]):
+                raise ValueError(f"plant state field {name!r} = {values[name]!r} is not finite")
+        for name, shape in arrays.items():
+            if name not in state:
+                raise ValueError(f"plant state field {name!r} is missing")
+            try:
+                array = np.array(state[name], dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"plant state field {name!r} is not an array of numbers") from None
+            if array.shape != shape:
+                raise ValueError(f"plant state field {name!r} has shape {array.shape}, expected {shape}")
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f"plant state field {name!r} has non-finite entries")
+            values[name] = array
+        if self.kind != "linear" and values["iteration_step"] < 0.0:
+            raise ValueError(f"plant state field 'iteration_step' = {values['iteration_step']!r} s must be >= 0")
+        self._angle("q_ref_last", values["q_ref_last"])
+        servo = tuple(values[name] for name in SERVO_FIELDS)
+        if self.kind == "linear":
+            self._linear.z = values["z"]
+        elif self._kernel is not None:
+            k = self._kernel
+            for name in _INTEGRATOR_ARRAYS:
+                k.views[name][:] = values[name]
+            k.matrix_h[0] = values["iteration_step"]
+            k.matrix[:] = values["iteration_matrix"]
+            k.servo_view[:] = servo
+            k.invalidate()
+        else:
+            step = values["iteration_step"]
+            self.integrator.set_state(tuple(values[name] for name in _INTEGRATOR_ARRAYS) + (
+                values["iteration_matrix"] if step else None, step if step else None, {}))
+        self.servo.set_state(servo)
+        self.time = values["time"]
+        self._q_ref_last = values["q_ref_last"]
+        self._disturbance = values["disturbance"]
+        self._out[:] = values["outputs"]
 
     # ------------------------------------------------------------- stepping
+    @property
+    def z(self) -> np.ndarray:
+        """State ``[dx, dx', I, T]`` of the linear model (the array itself; linear model only)."""
+        return self._linear.z
+
     @property
     def crank(self) -> tuple[float, float]:
         """True crank angle [rad] and speed [rad/s]."""
         if self.kind == "linear":
-            n = self._n
-            return self.q_e + float(self.z[n - 1]), float(self.z[2 * n - 1])
+            return self._linear.crank
+        if self._kernel is not None:
+            x, v = self._kernel.views["x"], self._kernel.views["v"]
+            return float(x[-1]), float(v[-1])
         return float(self.integrator.x[-1]), float(self.integrator.v[-1])
 
     def step(self, t: float, dt: float, inputs: Mapping[str, float]) -> dict:
@@ -278,9 +396,6 @@ class Plant:
             ``torque_disturbance`` (external torque at the crank [N.m]); one
             left out keeps its last value.
         """
-        dt = _finite("step size dt", dt)
-        if not dt > 0.0:
-            raise ValueError(f"step size dt = {dt!r} s must be in (0, inf)")
         if not isinstance(inputs, Mapping):
             raise TypeError(f"inputs must be a mapping by name ({', '.join(INPUTS)}), got {inputs!r}")
         q_ref = inputs.get("q_ref", self._q_ref_last)
@@ -288,49 +403,79 @@ class Plant:
         if len(inputs) != ("q_ref" in inputs) + ("torque_disturbance" in inputs):
             unknown = sorted(set(inputs) - set(INPUTS))
             raise KeyError(f"unknown plant input(s) {', '.join(unknown)}; the inputs are {', '.join(INPUTS)}")
-        q_ref = _finite("q_ref", q_ref)
-        disturbance = _finite("torque_disturbance", disturbance)
+        return dict(zip(OUTPUTS, self.step_vector(t, dt, q_ref, disturbance).tolist()))
+
+    def step_vector(self, t: float, h: float, q_ref: float, torque_disturbance: float) -> np.ndarray:
+        """`step` without dicts: advance from `t` by `h` [s]; return the outputs in `OUTPUTS` order.
+
+        The array (float64, 7) belongs to the plant and is overwritten by the next step; copy
+        it to keep it. `step` and `output` stay consistent with it.
+        """
+        dt = float(h)
+        if not 0.0 < dt < math.inf:
+            raise ValueError(f"step size dt = {dt!r} s must be in (0, inf)")
+        q_ref = float(q_ref)
+        low, high = self.q_range
+        if not low <= q_ref <= high:
+            self._angle("q_ref", q_ref)
+        disturbance = float(torque_disturbance)
+        if not math.isfinite(disturbance):
+            raise ValueError(f"torque_disturbance = {disturbance!r} N.m must be a finite number")
         count = max(1, math.ceil(dt / self.h - 1e-9))
-        h = dt / count
+        k = self._kernel
+        if k is not None:
+            code = k.step(self._q_ref_last, q_ref, disturbance, dt / count, count)
+            if code:
+                self._raise(code)
+        else:
+            self._step_python(q_ref, disturbance, dt / count, count)
+            self._write_outputs()
+        self._q_ref_last = q_ref
+        self._disturbance = disturbance
+        self.time = float(t) + dt
+        return self._out
+
+    def output_vector(self) -> np.ndarray:
+        """The outputs at the current time in `OUTPUTS` order (the array `step_vector` returns)."""
+        return self._out
+
+    def _raise(self, code: int):
+        k = self._kernel
+        info = k.info
+        if code in (_kernel.ASSEMBLY, _kernel.DIVERGED):
+            q = float(info[1])
+            if code == _kernel.ASSEMBLY:
+                self.model.kinematics(q)   # raises the model's own AssemblyError message
+                raise AssemblyError(f"linkage does not assemble at q={q!r} rad")
+            raise ConvergenceError(f"the crank angle diverged (q = {q!r} rad) even at step h / 16")
+        if code == _kernel.CONVERGENCE:
+            raise ConvergenceError(f"generalized-alpha Newton did not converge in {int(info[3])} iterations "
+                                   f"(last position correction {info[1]:.3e} m, tol {self.integrator.tol:.1e} m) "
+                                   f"at step h = {info[2]:g} s")
+        if code == _kernel.SINGULAR:
+            raise np.linalg.LinAlgError("singular generalized-alpha iteration matrix")
+        raise RuntimeError(f"the plant kernel refused the call (code {code})")
+
+    def _step_python(self, q_ref: float, disturbance: float, h: float, count: int) -> None:
+        """The oracle: `count` internal steps of `h` in Python (numpy's warnings kept out: a
+        diverging Newton iteration is a failed step, halved or raised, not a warning)."""
         servo = self.servo
-        linear = self.kind == "linear"
         start = self._q_ref_last
-        for j in range(1, count + 1):
-            # fine interpolation of the reference across the communication step (as drives do)
-            reference = q_ref if j == count else start + (q_ref - start) * (j / count)
-            q, qd = self.crank
-            external = disturbance + servo.ripple(q)
-            if linear:
-                z = self.z
-                w = self._w
-                w[1] = external
-                if self.servo_on:
-                    servo.integral, servo.torque = z[-2], z[-1]
-                    w[0] = servo.sample(reference, servo.measure(q), qd, h)
-                    w[3] = 0.0
-                    new = self._zoh["closed"].step(z, w, h)
-                    limit = servo.gains.torque_limit
-                    if abs(new[-1]) > limit:
-                        w[3] = math.copysign(limit, new[-1])
-                        new = self._zoh["frozen"].step(z, w, h)
-                        if (w[3] > 0.0) != (w[0] - new[2 * self._n - 1] > 0.0):
-                            new = self._zoh["integrating"].step(z, w, h)
-                    self.z = new
-                else:
-                    w[0] = w[3] = 0.0
-                    self.z = self._zoh["frozen"].step(z, w, h)
-            else:
+        with np.errstate(all="ignore"):
+            for j in range(1, count + 1):
+                # fine interpolation of the reference across the communication step (as drives do)
+                reference = q_ref if j == count else start + (q_ref - start) * (j / count)
+                q, qd = self.crank
+                external = disturbance + servo.ripple(q)
+                if self.kind == "linear":
+                    self._linear.advance(reference, external, h)
+                    continue
                 if self.servo_on:
                     servo.sample(reference, servo.measure(q), qd, h)
                 self._load[-1] = external
                 self._advance_nonlinear(h, 0)
-        if linear and self.servo_on:
-            servo.integral, servo.torque = float(self.z[-2]), float(self.z[-1])
-        self._q_ref_last = q_ref
-        self._disturbance = disturbance
-        self.time = float(t) + dt
-        self._values = self._outputs()
-        return self._values
+        if self.kind == "linear":
+            self._linear.sync_servo()
 
     def _advance_nonlinear(self, h: float, depth: int) -> None:
         """One integrator step of `h` with the held speed reference; halve it if Newton fails.
@@ -355,22 +500,32 @@ class Plant:
             self._advance_nonlinear(0.5 * h, depth + 1)
             self._advance_nonlinear(0.5 * h, depth + 1)
 
-    def _outputs(self) -> dict:
+    def _write_outputs(self) -> None:
+        """Fill the output array from the current state."""
+        k = self._kernel
+        if k is not None:
+            if k.outputs():
+                self._raise(int(k.info[0]))
+            return
         q, qd = self.crank
         if self.kind == "linear":
-            n = self._n
-            strains = self._strain_static + self._strain_rows @ (self.z[:n - 1]) + self._dstrain_dq * (q - self.q_e)
-            torque = float(self.z[-1])
-            p = self.params
-            trig = link_trig(q, p.frame, p.crank, p.coupler, p.follower)
-            follower = math.atan2(trig[5], trig[4])
+            s_crank, s_follower, s_coupler, torque, follower = self._linear.outputs()
         else:
             strains, follower = self.model.strains_and_follower_angle(q, self.integrator.x[:-1])
+            s_crank, s_follower, s_coupler = (float(s) for s in strains)
             torque = self.servo.torque if self.servo_on else 0.0
-        return {"q": self.servo.measure(q), "qd": qd, "strain_crank": float(strains[0]),
-                "strain_follower": float(strains[1]), "strain_coupler": float(strains[2]),
-                "motor_torque": torque + (self.servo.ripple(q) if self.servo_on else 0.0),
-                "follower_angle": follower}
+        self._out[:] = (self.servo.measure(q), qd, s_crank, s_follower, s_coupler,
+                        torque + (self.servo.ripple(q) if self.servo_on else 0.0), follower)
+
+    def linear_block(self, q: float | None = None):
+        """Small-signal model (mechanism + servo) about rest at crank angle `q` [rad] (default q_e).
+
+        A `drc_cosim.linear.LinearBlock` with inputs `INPUTS` and outputs `OUTPUTS`
+        (deviations); see `drc_fmu.plant.linear.linear_block` for what it represents.
+        """
+        q = self.q_e if q is None else self._angle("q", q)
+        return linear_block(self.model, self.servo if self.servo_on else None, q, INPUTS, OUTPUTS)
+
 
 def simulate(plant: Plant, q_ref, t_end: float, dt: float = 1e-3, torque_disturbance=0.0) -> dict:
     """Step `plant` from rest to `t_end` [s] with communication step `dt`; return output arrays.
@@ -386,13 +541,11 @@ def simulate(plant: Plant, q_ref, t_end: float, dt: float = 1e-3, torque_disturb
     steps = int(round(t_end / dt))
     times = dt * np.arange(steps + 1)
     reference = q_ref if callable(q_ref) else (lambda t, value=float(q_ref): value)
-    record = {name: np.empty(steps + 1) for name in OUTPUTS}
-    first = plant.output()
-    for name in OUTPUTS:
-        record[name][0] = first[name]
+    record = np.empty((steps + 1, len(OUTPUTS)))
+    record[0] = plant.output_vector()
+    disturbance = float(torque_disturbance)
     for k in range(steps):
-        out = plant.step(times[k], dt, {"q_ref": reference(times[k]), "torque_disturbance": torque_disturbance})
-        for name in OUTPUTS:
-            record[name][k + 1] = out[name]
-    record["t"] = times
-    return record
+        record[k + 1] = plant.step_vector(times[k], dt, reference(times[k]), disturbance)
+    out = {name: record[:, i].copy() for i, name in enumerate(OUTPUTS)}
+    out["t"] = times
+    return out
