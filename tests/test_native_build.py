@@ -44,7 +44,7 @@ ToyArm, U0 = ARM.ToyArm, ARM.U0
 @pytest.fixture(scope="module")
 def example_fmu(tmp_path_factory):
     out = tmp_path_factory.mktemp("build_drc") / "TwoAxisArm.fmu"
-    proc = subprocess.run([shutil.which("drc-cosim"), "build-drc", str(EXAMPLE), "--out", str(out)],
+    proc = subprocess.run([shutil.which("drc-cosim"), "build-drc", str(EXAMPLE), "-o", str(out)],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.strip() == str(out)
@@ -54,9 +54,11 @@ def example_fmu(tmp_path_factory):
 def test_the_example_fmu_has_the_users_names_and_the_files_model(example_fmu):
     md = read_model_description(str(example_fmu), validate=True)
     causal = {c: [v.name for v in md.modelVariables if v.causality == c] for c in ("input", "output")}
-    assert causal["input"] == ["strain_root", "strain_mid", "strain_tip"]
+    assert causal["input"] == ["strain_root", "strain_mid", "strain_tip", "q_meas_shoulder", "q_meas_elbow",
+                               "dq_gate"]
     assert causal["output"] == ["q_ref_shoulder", "q_ref_elbow", "qd_ref_shoulder", "qd_ref_elbow", "tau", "l",
-                                "beta_shoulder", "beta_elbow"]
+                                "beta_shoulder", "beta_elbow", "dq_shoulder", "dq_elbow", "strain_dyn_root",
+                                "strain_dyn_mid", "strain_dyn_tip"]
     starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
     want = start_values(load_model(EXAMPLE))
     assert set(starts) == set(want)
@@ -77,7 +79,7 @@ def test_the_example_fmu_has_the_users_names_and_the_files_model(example_fmu):
 
 def test_planner_mode_build_from_the_module_entry_point(tmp_path):
     out = tmp_path / "ArmPlanner.fmu"
-    proc = subprocess.run([sys.executable, "-m", "drc_fmu.fmi.native_build", str(EXAMPLE), "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu", "build-drc", str(EXAMPLE), "-o", str(out),
                            "--plan", "input", "--history", "300", "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     md = read_model_description(str(out))
@@ -107,7 +109,7 @@ def test_a_bad_model_file_is_refused_naming_the_key(tmp_path, change, text):
     change(data)
     path = tmp_path / "arm.json"
     path.write_text(json.dumps(data))
-    proc = subprocess.run([sys.executable, "-m", "drc_fmu.fmi.native_build", str(path), "--out",
+    proc = subprocess.run([sys.executable, "-m", "drc_fmu", "build-drc", str(path), "-o",
                            str(tmp_path / "Arm.fmu")], capture_output=True, text=True)
     assert proc.returncode == 2 and text in proc.stderr, proc.stderr
     assert not (tmp_path / "Arm.fmu").exists()
@@ -115,7 +117,9 @@ def test_a_bad_model_file_is_refused_naming_the_key(tmp_path, change, text):
 
 def test_npz_model_files_give_the_same_controller(tmp_path):
     data = json.loads(EXAMPLE.read_text())
-    arrays = {k: np.array(v) for k, v in data.items() if not k.startswith("_") and k not in ("parameters", "gains")}
+    arrays = {k: np.array(v) for k, v in data.items()
+              if not k.startswith("_") and k not in ("parameters", "gains", "modes", "servo")}
+    arrays.update({f"{k}.{name}": np.array(v) for k in ("modes", "servo") for name, v in data[k].items()})
     arrays["gains"] = np.array([data["gains"][g] for g in data["gauges"]])
     arrays.update({f"parameters.{k}": np.array(v) for k, v in data["parameters"].items()})
     np.savez(tmp_path / "arm.npz", **arrays)
@@ -203,7 +207,7 @@ def test_planner_mode_from_the_command_line_follows_the_planners_csv(tmp_path):
 
     fmu = tmp_path / "DRCPlanner.fmu"
     inputs = EXAMPLE.with_name("planner_inputs.csv")
-    build = subprocess.run([shutil.which("drc-cosim"), "build-drc", "--plan", "input", "--out", str(fmu)],
+    build = subprocess.run([shutil.which("drc-cosim"), "build-drc", "--plan", "input", "-o", str(fmu)],
                            capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
     out = tmp_path / "planner_replay.csv"
@@ -239,5 +243,37 @@ def test_the_readme_replay_of_the_arm_strains(example_fmu, tmp_path):
     c = DelayedReferenceControl(load_model(EXAMPLE))
     ref = simulate(c, rows[:, 0], rows[:-1, 1:])
     for i, name in enumerate(c.outputs):
-        np.testing.assert_allclose(got[name], ref[:, i], rtol=1e-12, atol=1e-300, err_msg=name)
+        # the dynamic strain is the input minus the maps: FMPy's interpolation of the CSV rows
+        # rounds the input in its last bits, which shows where the strain crosses zero
+        atol = 1e-18 if name.startswith("strain_dyn") else 1e-300
+        np.testing.assert_allclose(got[name], ref[:, i], rtol=1e-12, atol=atol, err_msg=name)
     assert np.max(np.abs(got["tau"])) > 1e-3
+
+
+def test_every_declared_scalar_is_bound_to_the_law_field_of_its_name():
+    """The generated binding: each FMU variable -> the same-named field of DrcParams/DrcInputs/DrcOutputs,
+    so a new declared parameter needs only its field in drc_law.h (the C compiler then checks the name)."""
+    import dataclasses
+
+    from drc_fmu.control.parameters import DRCParameters
+    from drc_fmu.fmi import description
+    from drc_fmu.params import spec
+
+    @dataclasses.dataclass
+    class WithExtra(DRCParameters):
+        strain_bias_gain: float = spec(0.5, low=0.0, description="a parameter a new law could declare")
+
+    params = WithExtra(gauges=("root", "mid", "tip"), actuators=("shoulder", "elbow"), gains=(1.0, 2.0, 3.0),
+                       A_dir=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], C=[[1.0, 0.0], [0.0, 1.0]],
+                       q_start=(0.0, 0.0), q_end=(1.0, 1.0))
+    header = description.config_header(description.drc_spec(params, "X", "{g}"))
+    bindings = header.split("#define FMU_BINDINGS(B)")[1]
+    table = description.drc_variables(params)
+    assert f"B({len(table) - 1}, DrcParams, strain_bias_gain)" in bindings
+    by_name = {v.param.name: v for v in table}
+    for name, line in (("strain_mid", "DrcInputs, strain[1]"), ("q_ref_elbow", "DrcOutputs, q_ref[1]"),
+                       ("tau", "DrcOutputs, tau)"), ("k_tip", "DrcParams, k[2]"),
+                       ("A_dir[2,3]", "DrcParams, A_dir[1][2]"), ("C[1,2]", "DrcParams, C[0][1]"),
+                       ("q_start_elbow", "DrcParams, q_start[1]"), ("profile", "DrcParams, profile)")):
+        assert f"B({by_name[name].vr}, {line}" in bindings, name
+    assert bindings.count("B(") == len(table)

@@ -138,6 +138,46 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
     assert "| DRC b | yes |" in (out / "eigenvalues.md").read_text()
 
 
+# Two conditions of the comparison study, as the scenario data the study itself produces
+# (drc_fmu.study.conditions.inputs / transforms / plant_start): torque pulses at the crank, and a gauge bias
+# plus seeded noise on what the DRC reads.
+STUDY_CONDITIONS = ("disturbance", "gauge_bias_noise")
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("condition", STUDY_CONDITIONS)
+def test_study_conditions_give_the_same_numbers_on_the_fmus_and_on_python_blocks(fmus, condition):
+    """The shipped FMUs under the FMPy master and the Python blocks under `interconnect` meet the same
+    condition from the same data: the same numbers (to the C law's agreement with the Python law, as in
+    test_master_equals_the_python_closed_loop), and the condition did act."""
+    import drc_cosim
+    from drc_fmu.closed_loop import simulate
+    from drc_fmu.control.design import parameter_set
+    from drc_fmu.study import conditions
+
+    c = conditions.CONDITIONS[condition]
+    assert conditions.plant_start(c) == {}            # the nominal plant: the FMU's defaults
+    data = {k: v for k, v in (("inputs", conditions.inputs(c)), ("transforms", conditions.transforms(c))) if v}
+    assert len(data) == 1
+    stop = 2.5
+    run = drc_cosim.run(SCENARIOS / "paper_b.toml", {"stop_time": stop, **data}, fmu_dir=fmus,
+                        isolate=True).raise_for_failure()
+    key = next(iter(data))
+    assert set(run.scenario[key]) == set(data[key])   # the resolved scenario says what drove the run
+    ref = simulate(parameter_set("b"), stop_time=stop, exogenous=data.get("inputs"),
+                   transform=data.get("transforms"), record=run.columns[1:])
+    np.testing.assert_array_equal(run.time, ref["time"])
+    for name in ("DRC.q_ref", "DRC.tau", "plant.q", "plant.motor_torque"):
+        np.testing.assert_allclose(run[name], ref[name], rtol=0, atol=1e-12, err_msg=name)
+    for name in ("plant.strain_crank", "plant.strain_follower"):
+        np.testing.assert_allclose(run[name], ref[name], rtol=0, atol=1e-15, err_msg=name)
+    nominal = python_run("b", True, int(round(stop / H)))
+    if condition == "disturbance":   # 0.5 N.m for 20 ms moves the crank by more than 1e-4 rad
+        assert np.abs(run["plant.q"] - nominal["plant.q"]).max() > 1e-4
+    else:                            # the bias and noise reach the DRC's delay (by ~1e-4 s)
+        assert np.abs(run["DRC.tau"] - nominal["DRC.tau"]).max() > 2e-5
+
+
 def test_python_closed_loop_is_wired_as_the_paper_scenario():
     import tomllib
 
@@ -176,7 +216,7 @@ def test_the_same_scenario_runs_twice_in_one_process(fmus, tmp_path):
 
 def test_static_strain_of_the_metrics_comes_from_the_runs_plant(tmp_path):
     from drc_fmu.paper.job import plant_parameters
-    from drc_cosim.scenario import SCENARIO_DIR
+    from drc_fmu.paper import SCENARIO_DIR
 
     scenario = tmp_path / "heavier.toml"
     scenario.write_text(f'extends = "{(SCENARIO_DIR / "paper_b.toml").as_posix()}"\n'

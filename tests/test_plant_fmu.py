@@ -8,6 +8,7 @@ tests run a few representative ones.
 
 import csv
 import os
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -73,11 +74,13 @@ def test_holds_still_and_state_roll_back(fmu):
     assert out["same"] and out["moved"] > 1e-7
 
 
-def test_an_unset_reference_holds_the_initial_angle(fmu):
-    """Setting only q0: the reference input starts at q0 (not at its declared start 0), so the crank stays."""
+def test_an_unset_reference_is_its_declared_start_and_the_servo_follows_it(fmu):
+    """Setting only q0 = 0.3: q_ref is an input like any other, its value the declared start (0 rad),
+    reported by fmi2GetReal and followed by the servo from the first step (the FMU warns at initialization)."""
     out = drive(fmu, "unset_reference")
-    assert out["q_ref"] == 0.3
-    assert out["q_span"][0] == pytest.approx(0.3, abs=1e-9) and out["q_span"][1] == pytest.approx(0.3, abs=1e-9)
+    assert out["q_ref"] == out["start"] == 0.0
+    assert out["q_span"][1] <= 0.3 and out["q_span"][0] < 0.29
+    assert any("q_ref = 0 rad differs from q0 = 0.3 rad" in m for m in out["warnings"]), out["warnings"]
 
 
 @pytest.mark.parametrize("name, value", [("coupler", 0.1), ("mass_B", -0.1), ("EI", -20.0),
@@ -98,7 +101,18 @@ def test_non_finite_reference_is_refused(fmu, value):
     assert np.all(np.isfinite(out["outputs"]))
 
 
-# ------------------------------------------------------------- third-party hosts (issue 10)
+@pytest.mark.parametrize("h, integration_step", [(1e300, 1e-3), (1e-3, 1e-300), (2000.0, 1e-3)])
+def test_a_step_of_more_than_a_million_internal_steps_is_refused_at_once(fmu, h, integration_step):
+    """A host's doStep(0, 1e300), or an integration_step of 1e-300 s (inside its declared range), would
+    run for ages: refused with fmi2Error naming communicationStepSize, in well under a second."""
+    out = drive(fmu, "huge_step", h=h, integration_step=integration_step)
+    status, messages = out["step"]
+    assert status == ERROR, out
+    assert any("communicationStepSize" in m and "at most 1000000 per fmi2DoStep" in m for m in messages), messages
+    assert out["seconds"] < 1.0 and np.isfinite(out["q"])
+
+
+# ------------------------------------------------------------- third-party hosts
 
 
 def test_user_style_pytest_file_passes_in_one_pytest_process(fmu):
@@ -135,6 +149,23 @@ def test_libcosim_runner_exits_0_every_time(fmu_dir, tmp_path):
     assert codes == [0, 0]
 
 
+def test_a_libcosimpy_script_frees_the_plant_at_interpreter_shutdown_quietly(fmu_dir):
+    """tests/user_style/libcosim_user.py: both FMUs in a libcosimpy execution held by module globals,
+    freed by libcosimpy's __del__ while Python shuts down (libcosim's log at INFO). The plant must
+    free itself without a word (no "[FMI status=fatal] the Python interpreter has been finalized")
+    and the process exit 0."""
+    proc = subprocess.run([sys.executable, str(PROJECT / "tests" / "user_style" / "libcosim_user.py"),
+                           str(fmu_dir / "DelayedReferenceControl.fmu"), str(fmu_dir / "FlexibleFourBar.fmu"), "0.8"],
+                          cwd=PROJECT, capture_output=True, text=True, timeout=600)
+    output = proc.stdout + proc.stderr
+    assert proc.returncode == 0, output
+    # the witness: the execution (and with it every FMU instance) was destroyed during shutdown
+    assert "execution destroyed at interpreter shutdown: done" in proc.stderr, output
+    assert "fatal" not in output.lower() and "[error]" not in output.lower() and "finalized" not in output, output
+    q = float(proc.stdout.split("plant.q = ")[1].split()[0])
+    assert q > 0.1, proc.stdout                       # the DRC's move (starts at 0.5 s) reached the plant
+
+
 def _write_csv(path, header, rows):
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
@@ -155,7 +186,7 @@ def test_fmpy_cli_on_bad_input_exits_1_with_the_reason_on_the_terminal(fmu, tmp_
         args = ("--input-file", str(bad))
     proc = fmpy_cli("simulate", str(fmu), "--stop-time", "0.2", *args)
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert f"[ERROR] [FlexibleFourBar] {reason}" in proc.stdout, proc.stdout
+    assert f"[ERROR] {call}: {reason}" in proc.stdout, proc.stdout
     assert f"{call} failed with status 3 (error)" in proc.stderr, proc.stderr[-1000:]
 
 
@@ -188,6 +219,33 @@ def test_a_c_host_without_python_runs_the_plant_as_fmpy_does(fmu, tmp_path):
     assert np.ptp(run.outputs["q"]) > 0.04                  # the ramp moved the crank
 
 
+@pytest.mark.slow   # ~1-3 min: the interpreter and numpy/scipy start under valgrind, twice
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind (optional external) not installed")
+def test_c_host_under_memcheck_no_invalid_access_no_leak(fmu, tmp_path):
+    """The C host under memcheck: two cycles of a small mesh with a state serialized, restored and
+    replayed, then the error path (a linkage that does not assemble: fmi2ExitInitializationMode
+    fails in the model, the host frees the instance). Only glibc's loader is suppressed
+    (tests/hosts/python.supp says why); an error in the core, the backend or the host fails."""
+    from hosts import EXIT_FMU_STATUS, EXIT_OK, PYTHON_SUPPRESSIONS, compile_host, memcheck, memcheck_problems
+    from hosts import run_host, unzip
+
+    host = compile_host(tmp_path)
+    unzipped = unzip(fmu, tmp_path / "unzipped")
+    small = {"elements_crank": 1, "elements_coupler": 1, "elements_follower": 1}
+    ramp = {"time": [0.0, 0.02, 0.06], "q_ref": [0.0, 0.0, 0.02]}
+    run = run_host(host, unzipped, start_values=small, inputs=ramp, record=["q", "strain_crank"], stop=0.06,
+                   cycles=2, replay=0.03, wrapper=memcheck(tmp_path / "run.log", PYTHON_SUPPRESSIONS),
+                   work_dir=tmp_path, timeout=1800)
+    text = (tmp_path / "run.log").read_text()
+    assert run.returncode == EXIT_OK and not memcheck_problems(text), text[-4000:] + run.stderr
+    assert np.ptp(run.outputs["q"]) > 0                 # the model ran (and moved)
+    bad = run_host(host, unzipped, start_values={**small, "coupler": 0.1}, stop=0.01,
+                   wrapper=memcheck(tmp_path / "bad.log", PYTHON_SUPPRESSIONS), work_dir=tmp_path, timeout=1800)
+    text = (tmp_path / "bad.log").read_text()
+    assert bad.returncode == EXIT_FMU_STATUS and not memcheck_problems(text), text[-4000:] + bad.stderr
+    assert "does not assemble" in bad.stderr, bad.stderr
+
+
 def test_threads_of_a_c_host_run_their_own_instances_at_once(fmu, tmp_path):
     """tests/hosts/fmi2_threads.c: four threads instantiate (concurrently, one unzip folder) and step.
 
@@ -213,8 +271,8 @@ def test_threads_of_a_c_host_run_their_own_instances_at_once(fmu, tmp_path):
 
 
 def test_the_binary_is_the_projects_build_of_the_export_library(fmu, tmp_path):
-    """-z nodelete and libpython named as an auxiliary dependency (drc_fmu.fmi.export: why)."""
-    from drc_fmu.fmi.export import libpython_soname
+    """-z nodelete and libpython named as an auxiliary dependency (drc_fmu.fmi.build.link_flags: why)."""
+    from drc_fmu.fmi.build import libpython_soname
 
     with zipfile.ZipFile(fmu) as z:
         binary = tmp_path / "plant.so"
@@ -223,3 +281,18 @@ def test_the_binary_is_the_projects_build_of_the_export_library(fmu, tmp_path):
     assert "NODELETE" in dynamic
     assert f"Auxiliary library: [{libpython_soname()}]" in dynamic
     assert "NEEDED" in dynamic and "Shared library: [libpython" not in dynamic  # not a hard dependency
+
+
+def test_a_crafted_state_is_refused_and_runs_nothing(fmu, tmp_path):
+    """A pickle payload whose __reduce__ calls os.system (checksum fixed), garbage, a NaN and a
+    truncated payload: fmi2DeSerializeFMUstate refuses each with fmi2Error, no command runs, and
+    the instance still restores a genuine state."""
+    marker = tmp_path / "pwned"
+    out = drive(fmu, "crafted_states", marker=str(marker))
+    for case in ("pickle", "garbage", "nan", "truncated"):
+        status, messages = out[case]
+        assert status == ERROR, (case, out[case])
+        assert any("fmi2DeSerializeFMUstate: state rejected: the model's part is not a state of this FMU" in m
+                   for m in messages), (case, messages)
+    assert out["marker_exists"] is False and not marker.exists()
+    assert out["good_again"][0] == 0

@@ -14,7 +14,7 @@ Search (deterministic: a fixed grid, then a fixed pattern search, no random numb
 2. from the best feasible point, a pattern search in log coordinates: each round tries every
    parameter x/÷ the step factor, moves to the best improvement, halves the log step when none
    improves; `ROUNDS` rounds.
-The result is written as a preset ``drc_fmu/control/data/presets/<name>.json``
+The result is written as a preset ``<name>.json`` in the user's preset folder (`drc_fmu.control.presets`)
 (``{"base": "b", "gain_scale": ..., "psi": ..., "I_cut": ..., "k_follower": ...}``: the
 arguments of `drc_fmu.control.design.parameter_set`), which ``drc-cosim run``/``paper``
 scenarios (``preset = "<name>"``) and the DRC FMU builds accept.
@@ -23,22 +23,24 @@ scenarios (``preset = "<name>"``) and the DRC FMU builds accept.
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import sys
 from pathlib import Path
 
 from .methods import follower_gain, paper_move
-from .runner import finite
+from .runner import GAUGES, finite
 
 GRID = {"gain_scale": (0.24, 0.48, 0.72, 0.96, 1.2, 1.5),
         "psi": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2),
         "I_cut": (0.15, 1.0, 3.0),
         "gauge_ratio": (0.5, 1.0, 2.0)}
+GRIDS = {"full": GRID, "quick": {k: (v[len(v) // 2],) for k, v in GRID.items()}}
+"""Named grids: ``full`` (the default, what the shipped preset was made with: 270 points) and ``quick``
+(the middle of each range and one pattern round: the command tried in a minute, e.g. by the README's
+test; it does not tune)."""
 ROUNDS = 4
+QUICK_ROUNDS = 1
 START_FACTOR = 1.5
 """Pattern search: first multiplicative step of every parameter (then halved in log)."""
-PRESET_DIR = Path(__file__).resolve().parents[2] / "drc_fmu" / "control" / "data" / "presets"
 
 
 def method(gain_scale, psi, I_cut, gauge_ratio, family="drc"):
@@ -53,19 +55,28 @@ def score(record, baseline, objective="peak", budget=0.15, max_tau=0.5) -> float
         return math.inf
     if record["added_time"] > budget or record["peak_tau"] > max_tau:
         return math.inf
-    key = "peak_{}" if objective == "peak" else "residual_common_{}"
-    return max(record[key.format(g)] / baseline[key.format(g)] for g in ("crank", "follower"))
+    key = "peak_{}" if objective == "peak" else "residual_rms_common_{}"
+    return max(record[key.format(g)] / baseline[key.format(g)] for g in GAUGES)
 
 
 def tune(objective="peak", budget=0.15, max_tau=0.5, results=Path("out/tune/runs.jsonl"), scheduler=None,
-         workers=None, quiet=False, grid=None, rounds=ROUNDS, plain=False):
+         workers=None, quiet=False, grid=None, rounds=None, plain=False):
     """Run the search; return (best parameters, its record, the inner-loop record, J).
 
     ``plain=True`` runs every point in this process (no Dask): same results, for small searches.
+    `grid` is a mapping of parameter -> values or the name of one of `GRIDS`; `rounds` of the
+    pattern search default to `ROUNDS` (`QUICK_ROUNDS` for the ``quick`` grid).
     """
     from .sweep import dask_client
 
-    grid = GRID if grid is None else grid
+    if grid is None:
+        grid = GRID
+    elif isinstance(grid, str):
+        if grid not in GRIDS:
+            raise ValueError(f"grid = {grid!r} must be one of {', '.join(GRIDS)} (or a mapping)")
+        rounds = (QUICK_ROUNDS if grid == "quick" else ROUNDS) if rounds is None else rounds
+        grid = GRIDS[grid]
+    rounds = ROUNDS if rounds is None else rounds
     if plain:
         return _search(objective, budget, max_tau, results, None, quiet, grid, rounds)
     with dask_client(scheduler, workers) as client:
@@ -86,7 +97,7 @@ def _search(objective, budget, max_tau, results, client, quiet, grid, rounds):
     scored = [(score(r, baseline, objective, budget, max_tau), r) for r in records[1:]]
     best_j, best = min(scored, key=lambda s: (s[0], s[1]["id"]))
     if not math.isfinite(best_j):
-        raise SystemExit(f"tune: no grid point meets added time <= {budget} s and peak tau <= {max_tau} s")
+        raise ValueError(f"tune: no grid point meets added time <= {budget} s and peak tau <= {max_tau} s")
     names = ("gain_scale", "psi", "I_cut", "gauge_ratio")
     x = [best["method"][n] for n in names]
     step = START_FACTOR
@@ -102,72 +113,26 @@ def _search(objective, budget, max_tau, results, client, quiet, grid, rounds):
 
 
 def write_preset(name: str, params: dict, record: dict, baseline: dict, objective: str, budget: float,
-                 max_tau: float, directory: Path = PRESET_DIR) -> Path:
-    """Write ``<directory>/<name>.json`` in the preset format of `drc_fmu.control.design.parameter_set`."""
-    from drc_fmu.control import design
-
-    if name in design.PAPER_GAINS:
-        raise SystemExit(f"tune: preset name = {name!r} is one of the paper's controllers; choose another")
+                 max_tau: float, directory: Path | None = None) -> Path:
+    """Write ``<directory>/<name>.json`` (default: the user's preset folder, `drc_fmu.control.presets`)
+    in the preset format of `drc_fmu.control.design.parameter_set`."""
+    from drc_fmu.control import design, presets
     k_follower = follower_gain(design.parameter_set("b", gain_scale=params["gain_scale"])) * params["gauge_ratio"]
-    red = {g: 100 * (1 - record[f"peak_{g}"] / baseline[f"peak_{g}"]) for g in ("crank", "follower")}
-    res = {g: 100 * (1 - record[f"residual_common_{g}"] / baseline[f"residual_common_{g}"])
-           for g in ("crank", "follower")}
-    preset = {
-        "_comment": (f"drc-cosim tune --objective {objective} --budget {budget} --max-tau {max_tau}: nominal plant, "
+    red = {g: 100 * (1 - record[f"peak_{g}"] / baseline[f"peak_{g}"]) for g in GAUGES}
+    res = {g: 100 * (1 - record[f"residual_rms_common_{g}"] / baseline[f"residual_rms_common_{g}"])
+           for g in GAUGES}
+    comment = (f"drc-cosim tune --objective {objective} --budget {budget} --max-tau {max_tau}: nominal plant, "
                      f"paper move. Peak dynamic strain -{red['crank']:.1f} % crank / -{red['follower']:.1f} % "
-                     f"follower vs the inner loop alone, common-window residual {-res['crank']:+.1f} % / "
+                     f"follower vs the inner loop alone, RMS residual {-res['crank']:+.1f} % / "
                      f"{-res['follower']:+.1f} %, added time {record['added_time']:.3f} s, peak tau "
                      f"{record['peak_tau']:.3f} s. gauge_ratio {params['gauge_ratio']:.4g} (k_follower / k_crank "
-                     "in magnitude against the paper's 1)."),
+                     "in magnitude against the paper's 1).")
+    preset = {
         "base": "b",
         "gain_scale": round(params["gain_scale"], 6),
         "psi": float(f"{params['psi']:.6g}"),
         "I_cut": round(params["I_cut"], 6),
         "k_follower": float(f"{k_follower:.9g}"),
     }
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"{name}.json"
-    path.write_text(json.dumps(preset, indent=2) + "\n", encoding="utf-8")
-    return path
+    return presets.write(name, preset, directory, comment)
 
-
-def main(args) -> int:
-    params, record, baseline, j = tune(args.objective, args.budget, args.max_tau, Path(args.out) / "runs.jsonl",
-                                       args.scheduler, args.workers, args.quiet)
-    path = write_preset(args.name, params, record, baseline, args.objective, args.budget, args.max_tau,
-                        Path(args.preset_dir) if args.preset_dir else PRESET_DIR)
-    print(f"tune: J = {j:.4f}; gain_scale = {params['gain_scale']:.4g}, psi = {params['psi']:.3g}, "
-          f"I_cut = {params['I_cut']:.4g} rad/s, gauge_ratio = {params['gauge_ratio']:.4g}")
-    for g in ("crank", "follower"):
-        print(f"  {g}: peak {record[f'peak_{g}'] * 1e6:.1f} µε (inner {baseline[f'peak_{g}'] * 1e6:.1f}), "
-              f"residual {record[f'residual_common_{g}'] * 1e6:.2f} µε (inner "
-              f"{baseline[f'residual_common_{g}'] * 1e6:.2f})")
-    print(f"  added time {record['added_time']:.3f} s, peak tau {record['peak_tau']:.3f} s -> {path}")
-    return 0
-
-
-def add_command(subparsers) -> None:
-    """``drc-cosim tune``: DRC parameters for a stated objective, written as a preset file."""
-    p = subparsers.add_parser("tune", help="tune DRC parameters on the nominal model and write a preset",
-                              description=__doc__.splitlines()[0])
-    p.add_argument("--name", default="tuned", help="preset name (file drc_fmu/control/data/presets/<name>.json)")
-    p.add_argument("--objective", choices=("peak", "residual"), default="peak",
-                   help="minimize the peak (default) or the common-window residual dynamic strain")
-    p.add_argument("--budget", type=float, default=0.15, help="largest added motion time [s] (default 0.15)")
-    p.add_argument("--max-tau", type=float, default=0.5, help="largest peak delay tau [s] (default 0.5)")
-    p.add_argument("-o", "--out", default="out/tune", help="folder of the run records (resumable)")
-    p.add_argument("--preset-dir", default=None, help="write the preset here instead of the package data")
-    p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
-    p.add_argument("--workers", type=int, default=None, help="local Dask workers (default: cores)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(func=main)
-
-
-if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m drc_fmu.study.tune")
-    sub = parser.add_subparsers(required=True)
-    add_command(sub)
-    ns = parser.parse_args(["tune", *sys.argv[1:]])
-    raise SystemExit(ns.func(ns))
