@@ -194,7 +194,7 @@ def _count_in_process(steps: int, real: bool, fmu_dir, csv: bool, folder: Path) 
                         shim.cg_stop()
 
 
-def callgrind(steps: int, real: bool, fmu_dir, csv: bool) -> None:
+def callgrind(steps: int, real: bool, fmu_dir, csv: bool) -> dict:
     """Instructions per step of the master and of the minimal loop, in one process (see `_count_in_process`)."""
     import os
     import re
@@ -216,6 +216,7 @@ def callgrind(steps: int, real: bool, fmu_dir, csv: bool) -> None:
     dumps = sorted(folder.glob("cg.out.*"), key=lambda p: int(p.suffix[1:]))
     totals = [int(re.search(r"^summary:\s+(\d+)", d.read_text(errors="replace"), re.M).group(1)) for d in dumps]
     it = iter(totals)
+    results = {}
     for case in cases:
         per = {}
         for mode in ("minimal", "master"):
@@ -226,6 +227,10 @@ def callgrind(steps: int, real: bool, fmu_dir, csv: bool) -> None:
         print(f"  minimal hand loop        {per['minimal']:12.0f}")
         print(f"  master                   {per['master']:12.0f}")
         print(f"  master's own cost        {own:12.0f} = {100 * own / per['minimal']:.1f} % of the minimal step")
+        key = "integrators" if case.startswith("two test integrators") else "paper"
+        results[key] = {"case": case, "minimal": round(per["minimal"]), "master": round(per["master"]),
+                        "own": round(own), "own_percent": round(100 * own / per["minimal"], 1)}
+    return results
 
 
 def main(argv=None) -> int:
@@ -236,13 +241,21 @@ def main(argv=None) -> int:
     p.add_argument("--fmu-dir", help="with --real: the FMU folder (default: $DRC_COSIM_FMU_DIR, else ./fmus)")
     p.add_argument("--csv", action="store_true", help="stream each run's CSV to a temporary folder too")
     p.add_argument("--callgrind", action="store_true", help="count instructions per step instead (valgrind)")
+    p.add_argument("--json", help="with --callgrind: also write the counts to this JSON file (docs/data record)")
     p.add_argument("--count", nargs=2, metavar=("STEPS", "FOLDER"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.count:
         _count_in_process(int(args.count[0]), args.real, args.fmu_dir, args.csv, Path(args.count[1]))
         return 0
     if args.callgrind:
-        callgrind(max(1, args.steps // 4), args.real, args.fmu_dir, args.csv)
+        results = callgrind(max(1, args.steps // 4), args.real, args.fmu_dir, args.csv)
+        if args.json:
+            import json
+
+            command = "python benchmarks/bench_master.py --callgrind --steps %d%s --json %s" % (
+                args.steps, " --real" if args.real else "", args.json)
+            Path(args.json).write_text(json.dumps({"command": command, "unit": "instructions per step",
+                                                   "cases": results}, indent=2) + "\n")
         return 0
     with tempfile.TemporaryDirectory() as tmp:
         for case, make in _experiments(tmp, args.real, args.fmu_dir, args.csv).items():

@@ -20,11 +20,13 @@ it; a recorded driven input holds what its wiring gives at t_k (the source's val
 its transform, or the signal's value), which under Jacobi is exactly what the block is
 given for the step from t_k.
 
-Cost: the values move as Python floats in lists (an FMU port fills its ctypes buffers
-from them in one fmi2SetReal and reads back in one fmi2GetReal per step); for the handful
-of signals of a control loop that is 3-5x cheaper per value than numpy indexing. Rows are
-collected per chunk and written into a record preallocated in blocks of up to
-`Loop.RECORD_BLOCK` rows.
+Cost: the values move as Python floats in lists (for the handful of signals of a control loop
+3-5x cheaper per value than numpy indexing); an FMU port gathers its inputs, calls
+fmi2SetReal, fmi2DoStep and fmi2GetReal on arrays built once, in one Python frame. A record
+row is appended flat, ``[t, every read value]``, and the recorded columns are picked from a
+chunk of rows at once into a record preallocated in blocks of up to `Loop.RECORD_BLOCK` rows.
+What the master adds over a bare hand-written loop is measured by
+``benchmarks/bench_master.py --callgrind`` (docs/design.md §5 quotes it).
 
 (Over 400 lines on purpose: the wiring resolution, the record layout and the two stepping loops
 share their index tables; split, the exchange rule would be written in two places.)
