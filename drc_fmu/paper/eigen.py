@@ -19,6 +19,13 @@ filter and the 1 kHz sampling are left out, as in the inner-loop eigenvalues of
 function of q_ref*, so the DRC block offers it as a second output ``q_ref_rate`` and the
 plant block takes it as an input: one wire beyond the paper's table. At beta = 0 the gain K
 is 0 and tau only adds the eigenvalue -I_cut.
+
+With ``feedforward_filter=True`` the plant is the plant's own small-signal block,
+``Plant.linear_block`` (`drc_fmu.plant.linear`): the feed-forward as the 2 ms filtered
+derivative it is (one more state, pole -1/T_ff), the paper's connection table exactly, one
+wire from the DRC to the plant (so `drc_cosim.linear.loop_transfer` at ``DRC.q_ref`` is the
+whole DRC loop). The filter moves the DRC runs' first mode by a few per cent (DRC "b":
+-7.81 +- 44.9i unfiltered, -8.17 +- 45.2i filtered); the inner loop's poles do not move.
 """
 
 from __future__ import annotations
@@ -59,11 +66,11 @@ def plant_block(lin, gains) -> LinearBlock:
     return LinearBlock(a, b, c, states=states, inputs=["q_ref", "q_ref_rate"], outputs=list(GAUGES))
 
 
-def drc_block(K, beta: float, I_cut: float) -> LinearBlock:
+def drc_block(K, beta: float, I_cut: float, rate: bool = True) -> LinearBlock:
     """The DRC linearized at planned velocity `beta` [rad/s]: state tau [s].
 
-    ``tau' = -I_cut tau - K . eps``; outputs ``q_ref = -beta tau`` [rad] and its rate
-    ``q_ref_rate = -beta tau'`` [rad/s] (feed-through from the strains).
+    ``tau' = -I_cut tau - K . eps``; outputs ``q_ref = -beta tau`` [rad] and, with `rate`, its
+    rate ``q_ref_rate = -beta tau'`` [rad/s] (feed-through from the strains).
 
     Parameters
     ----------
@@ -75,6 +82,8 @@ def drc_block(K, beta: float, I_cut: float) -> LinearBlock:
         High-pass cut-off [rad/s].
     """
     K = np.asarray(K, dtype=float).reshape(1, -1)
+    if not rate:
+        return LinearBlock([[-I_cut]], -K, [[-beta]], states=["tau"], inputs=list(GAUGES), outputs=["q_ref"])
     return LinearBlock([[-I_cut]], -K, [[-beta], [beta * I_cut]], np.vstack([np.zeros_like(K), beta * K]),
                        states=["tau"], inputs=list(GAUGES), outputs=["q_ref", "q_ref_rate"])
 
@@ -87,6 +96,13 @@ def closed_loop(lin, gains, K, beta: float, I_cut: float, feedforward: bool = Tr
     if feedforward:
         wiring["DRC.q_ref_rate"] = "plant.q_ref_rate"
     return connect({"plant": plant_block(lin, gains), "DRC": drc_block(K, beta, I_cut)}, wiring)
+
+
+def filtered_closed_loop(plant, q_e: float, K, beta: float, I_cut: float) -> LinearBlock:
+    """`plant`'s own linear block (`Plant.linear_block(q_e)`, filtered feed-forward) + the DRC, the paper's wiring."""
+    from drc_fmu.closed_loop import CONNECTIONS
+
+    return connect({"plant": plant.linear_block(q_e), "DRC": drc_block(K, beta, I_cut, rate=False)}, CONNECTIONS)
 
 
 def drc_closed_loop_matrix(lin, gains, K, beta: float, I_cut: float, feedforward: bool = True) -> np.ndarray:
@@ -111,10 +127,13 @@ def _unique(eig) -> list[complex]:
     return [z for z in eig if z.imag >= -1e-12 * max(1.0, abs(z.real))]
 
 
-def eigen_report(q_e: float | None = None, controllers=("a", "b", "c"), show: int = 12) -> str:
+def eigen_report(q_e: float | None = None, controllers=("a", "b", "c"), show: int = 12,
+                 feedforward_filter: bool = False) -> str:
     """Markdown report: the inner loop alone and with each DRC controller at cruise speed.
 
-    `q_e` [rad] defaults to the paper's linearization angle, ``PAPER_Q_E``.
+    `q_e` [rad] defaults to the paper's linearization angle, ``PAPER_Q_E``. With
+    `feedforward_filter` the plant is ``Plant().linear_block(q_e)`` (the servo's feed-forward
+    filtered, as it runs; see the module docstring), else the feed-forward is ideal.
     """
     from drc_fmu.control.design import parameter_set
     from drc_fmu.control.drc import DelayedReferenceControl
@@ -126,18 +145,31 @@ def eigen_report(q_e: float | None = None, controllers=("a", "b", "c"), show: in
 
     lin = FourBar().linearize(q_e)
     gains = ServoGains()
-    columns = {"inner loop alone": sorted_eigenvalues(plant_block(lin, gains).A)}
+    plant = None
+    if feedforward_filter:
+        from drc_fmu.plant.model import Plant
+
+        plant = Plant()
+        gains = plant.servo.gains
+    inner = plant.linear_block(q_e).A if plant is not None else plant_block(lin, gains).A
+    columns = {"inner loop alone": sorted_eigenvalues(inner)}
     info = []
     for name in controllers:
         params = parameter_set(name)
         ctrl = DelayedReferenceControl(params)
         beta = float(params.motion_law().peak_velocity)
         K = np.asarray(ctrl.gain(beta), dtype=float)
-        columns[f"DRC {name}"] = sorted_eigenvalues(drc_closed_loop_matrix(lin, gains, K, beta, params.I_cut))
+        if plant is not None:
+            a = filtered_closed_loop(plant, q_e, K, beta, params.I_cut).A
+        else:
+            a = drc_closed_loop_matrix(lin, gains, K, beta, params.I_cut)
+        columns[f"DRC {name}"] = sorted_eigenvalues(a)
         info.append(f"DRC {name}: beta = {beta:.4g} rad/s, K(beta) = [{K[0]:+.4g}, {K[1]:+.4g}] s")
     lines = [f"# Closed-loop eigenvalues at q_e = {q_e} rad (continuous time, 1/s)", "",
              f"Servo: Kpp = {gains.Kpp:g} 1/s, Kpv = {gains.Kpv:g} N m s/rad, Tiv = {gains.Tiv:g} s, "
-             f"T_current = {gains.T_current:g} s; DRC at the cruise speed of the planned move.", ""]
+             f"T_current = {gains.T_current:g} s, velocity feed-forward "
+             + (f"filtered (T_ff = {gains.T_ff:g} s)" if plant is not None else "ideal")
+             + "; DRC at the cruise speed of the planned move.", ""]
     lines += [f"- {s}" for s in info] + [""]
     lines.append("| case | stable | max Re [1/s] | slowest real poles | lowest oscillatory poles |")
     lines.append("|---|---|---|---|---|")
