@@ -59,7 +59,7 @@ PENDING_LABELS = {
     # (remove it here then), so this list only shrinks
     "docs/conformance.md", "docs/third-party.md", "drc_fmu/mechanics/fourbar_params.py",
 }
-PENDING_HISTORY = {"docs/design.md", "docs/third-party.md"}
+PENDING_HISTORY = {"docs/third-party.md"}
 
 
 def _offenders(pattern: re.Pattern, paths) -> dict[str, list[str]]:
