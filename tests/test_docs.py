@@ -57,9 +57,9 @@ TEXT_SUFFIXES = {".py", ".md", ".toml", ".c", ".h", ".txt", ".cfg", ".json", ".y
 PENDING_LABELS = {
     # files that still carry a label, each to be cleaned by its owner; the test fails once a file is clean
     # (remove it here then), so this list only shrinks
-    "docs/conformance.md", "docs/third-party.md", "drc_fmu/mechanics/fourbar_params.py",
+    "drc_fmu/mechanics/fourbar_params.py",
 }
-PENDING_HISTORY = {"docs/third-party.md"}
+PENDING_HISTORY: set[str] = set()
 
 
 def _offenders(pattern: re.Pattern, paths) -> dict[str, list[str]]:

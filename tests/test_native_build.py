@@ -86,7 +86,7 @@ def test_planner_mode_build_from_the_module_entry_point(tmp_path):
     names = {v.name: v for v in md.modelVariables}
     assert [v.name for v in md.modelVariables if v.causality == "input"] == [
         "strain_root", "strain_mid", "strain_tip", "q_plan_shoulder", "q_plan_elbow", "qd_plan_shoulder",
-        "qd_plan_elbow"]
+        "qd_plan_elbow", "q_meas_shoulder", "q_meas_elbow", "dq_gate"]
     assert "q_start_elbow" in names and not {"q_end_elbow", "t_start", "profile"} & set(names)
     with open(Path(extract(str(out), str(tmp_path / "x"))) / "sources" / "drc_config.h") as f:
         config = f.read()
@@ -100,9 +100,9 @@ def test_planner_mode_build_from_the_module_entry_point(tmp_path):
     (lambda d: d.pop("G_dir"), "with r = 2 actuators give G_dir"),
     (lambda d: d.update(gains={"root": 1.0, "mid": 1.0, "toe": 1.0}), "gains must name each gauge"),
     (lambda d: d.update(Mer=[1.0]), "unknown keys Mer"),
-    (lambda d: d["parameters"].update(psi=-1.0), "psi = -1.0 rejected: must be in [0, inf)"),
+    (lambda d: d["parameters"].update(psi=-1.0), "psi = -1.0 rejected: must be in (0, inf)"),
     (lambda d: d["parameters"].update(q_end=[0.8]), "q_end must have shape (2,)"),
-    (lambda d: d.update(actuators=["shoulder", "shoulder"]), "must be distinct names"),
+    (lambda d: d.update(actuators=["shoulder", "shoulder"]), "actuators has duplicate names 'shoulder'"),
 ])
 def test_a_bad_model_file_is_refused_naming_the_key(tmp_path, change, text):
     data = json.loads(EXAMPLE.read_text())

@@ -175,7 +175,7 @@ def _write_csv(path, header, rows):
 
 
 @pytest.mark.parametrize("args, reason, call", [
-    ("input", "q_ref = nan rejected: must be a finite number in [-3.14159, 3.14159]", "fmi2SetReal"),
+    ("input", "q_ref = nan rejected: must be a finite number in [-2.7569, 2.7569]", "fmi2SetReal"),
     (("--start-values", "model", "nonlinar"),
      "model = 'nonlinar' rejected: must be one of 'nonlinear', 'linear'", "fmi2SetString"),
 ], ids=["nan-in-input-csv", "misspelt-enum"])

@@ -12,7 +12,7 @@ Policy for finite but absurd values (1e30):
   accepted, one such sample would set tau ~ 3e28 s and freeze q_ref at q_start).
 - a plant q_ref of 1e30 rad is physically absurd (it would demand a saturated torque and
   drive the linkage through its toggle positions at +-2.87 rad); the plant declares
-  q_ref in [-pi, pi] (modelDescription min/max) and rejects anything outside it.
+  q_ref in [-2.7569, 2.7569] rad (transmission angle >= 10 degrees) (modelDescription min/max) and rejects anything outside it.
 
 Each scenario (tests/drivers/rough_scenarios.py) runs in a fresh interpreter (all Python FMUs
 in one process share one interpreter); the hypothesis test keeps one worker process alive for all
@@ -100,7 +100,7 @@ def test_huge_finite_input_follows_the_documented_policy(model):
     name, fmu, m = model
     lo, hi = declared_range(fmu, m["input"])
     out = drive(fmu, "huge_input", m)
-    # both FMUs declare a range for this input (the DRC |strain| <= 0.01, the plant q_ref in [-pi, pi])
+    # both FMUs declare a range for this input (the DRC |strain| <= 0.01, the plant q_ref in [-2.7569, 2.7569])
     assert hi is not None and hi < 1e30, f"{name} declares no upper bound for {m['input']}"
     status, messages = out["set"]
     assert any(m["input"] in msg and "1e+30" in msg and f"{hi:g}" in msg for msg in messages), messages

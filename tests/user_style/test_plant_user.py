@@ -44,11 +44,14 @@ def test_the_crank_follows_a_reference_ramp():
     assert np.max(np.abs(result["strain_crank"])) > abs(result["strain_crank"][0])  # the move excites the links
 
 
-def test_a_payload_bends_the_follower_more():
+def test_a_payload_bends_the_crank_more():
+    # the payload hangs at the pin C: coupler and follower carry it axially (pinned at both ends),
+    # so it is the crank, held by the servo, that bends more
     light = simulate_fmu(FMU, stop_time=0.2, step_size=STEP, output_interval=STEP)
     heavy = simulate_fmu(FMU, stop_time=0.2, step_size=STEP, output_interval=STEP,
                          start_values={"payload_mass": 0.5})
-    assert abs(heavy["strain_follower"][-1]) > abs(light["strain_follower"][-1])
+    assert abs(heavy["strain_crank"][-1]) > 1.5 * abs(light["strain_crank"][-1])
+    assert abs(heavy["motor_torque"][-1]) > abs(light["motor_torque"][-1])
 
 
 def test_the_same_fmu_path_gives_the_same_result_every_time():
