@@ -35,7 +35,9 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
     from drc_fmu.fmi import build as builder
     assert copy[f"resources/{package}/plant/model.py"] == (builder.PACKAGE_DIR / "plant" / "model.py").read_bytes()
     assert "binaries/linux64/FlexibleFourBar.so" in names and not any(n.startswith("binaries/win64") for n in names)
-    assert not any(n.endswith(".c") for n in names)
+    # the only C in resources is the compiled plant step's source, beside its prebuilt library
+    assert {n for n in names if n.endswith(".c")} == {f"resources/{package}/plant/native/plant_step.c"}
+    assert any(n.startswith(f"resources/{package}/plant/drc_plant-") and n.endswith(".so") for n in names)
     assert "numpy" in requirements and "scipy" in requirements
     assert "Caracciolo" in index and "<td>" in index and "Linux" in index
 
