@@ -1,3 +1,13 @@
+"""Session fixtures shared by the whole suite: the FMUs, built once per test run.
+
+Under pytest-xdist (``-n 2``, the command `.ci/run` runs) every worker is a session of its own;
+the session fixtures that build something build it once per run, in the run's shared base
+folder, under a file lock (:func:`once_per_run`), and the other workers use what the first one
+built.
+"""
+
+import fcntl
+import json
 import sys
 from pathlib import Path
 
@@ -6,23 +16,62 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests import helpers
 
 
-@pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory) -> Path:
-    """Every FMU the project registers (drc_fmu.fmi.build.FMUS), freshly built once per test session.
+def once_per_run(request, name: str, make) -> Path:
+    """``make(folder)`` run once per test run, whatever the number of xdist workers; returns `folder`.
 
-    A registered FMU that cannot be built (its script renamed, a build error) fails every test
-    that needs an FMU, with the reason: nothing the project builds is ever skipped for being missing.
+    The first worker to take the lock makes `folder` (a failure is recorded, and every worker
+    fails with it: a broken build is never retried quietly by the next one); the others wait on
+    the lock and reuse it.
+    """
+    tmp_path_factory = request.getfixturevalue("tmp_path_factory")
+    if not hasattr(request.config, "workerinput"):  # no xdist worker: this session is the run
+        folder = tmp_path_factory.mktemp(name)
+        make(folder)
+        return folder
+    root = tmp_path_factory.getbasetemp().parent   # shared by the workers of this run
+    folder, done = root / name, root / f"{name}.done"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            folder.mkdir(exist_ok=True)
+            try:
+                make(folder)
+                done.write_text(json.dumps({"error": None}))
+            except BaseException as exc:
+                done.write_text(json.dumps({"error": f"{type(exc).__name__}: {exc}"}))
+                raise
+        error = json.loads(done.read_text())["error"]
+    if error:
+        pytest.fail(f"{name} failed in another worker of this run: {error}")
+    return folder
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(request) -> Path:
+    """Every FMU the project registers (drc_fmu.fmi.build.FMUS), freshly built once per test run.
+
+    Exactly what ``drc-cosim build`` writes. Tests only read these files (each unzips or copies
+    what it changes). A registered FMU that cannot be built (its script renamed, a build error)
+    fails every test that needs an FMU, with the reason: nothing the project builds is ever
+    skipped for being missing.
     """
     from drc_fmu.fmi.build import FMUS, build
 
-    out = tmp_path_factory.mktemp("fmus")
-    try:
-        built = build(list(FMUS), out=out, force=True, quiet=True)
-    except Exception as exc:
-        pytest.fail(f"building the FMUs {', '.join(FMUS)} failed: {type(exc).__name__}: {exc}", pytrace=True)
-    missing = [name for name in FMUS if not (out / f"{name}.fmu").is_file()]
-    assert not missing, f"the build reported {built} but did not write {', '.join(missing)} into {out}"
-    return out
+    def make(out: Path) -> None:
+        try:
+            built = build(list(FMUS), out=out, force=True, quiet=True)
+        except Exception as exc:
+            pytest.fail(f"building the FMUs {', '.join(FMUS)} failed: {type(exc).__name__}: {exc}", pytrace=True)
+        missing = [name for name in FMUS if not (out / f"{name}.fmu").is_file()]
+        assert not missing, f"the build reported {built} but did not write {', '.join(missing)} into {out}"
+
+    return once_per_run(request, "fmus", make)
+
+
+@pytest.fixture(scope="session")
+def drc_fmu_file(fmu_dir) -> Path:
+    """The DRC FMU of `fmu_dir` (``drc-cosim build``'s, built by `drc_fmu.fmi.native_build`)."""
+    return fmu_dir / "DelayedReferenceControl.fmu"
 
 
 @pytest.fixture(scope="session")

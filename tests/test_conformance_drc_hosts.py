@@ -40,11 +40,9 @@ STEP = 1e-3
 # ------------------------------------------------------------------------------ fixtures
 
 @pytest.fixture(scope="module")
-def drc_fmu(tmp_path_factory) -> Path:
-    """The DRC FMU, built as ``drc-cosim build`` builds it (a failing build fails the tests)."""
-    from drc_fmu.fmi.native_build import build
-
-    return Path(build(tmp_path_factory.mktemp("drc_fmu"), force=True, quiet=True))
+def drc_fmu(drc_fmu_file) -> Path:
+    """The DRC FMU, built by ``drc-cosim build`` once per test run (a failing build fails the tests)."""
+    return drc_fmu_file
 
 
 @pytest.fixture(scope="module")

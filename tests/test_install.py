@@ -81,7 +81,11 @@ def installed(wheel, tmp_path_factory):
     env.update(HOME=str(home), PATH=f"{root / 'bin'}{os.pathsep}{env.get('PATH', '')}", MPLBACKEND="Agg",
                PIP_CACHE_DIR=os.environ.get("PIP_CACHE_DIR", str(Path.home() / ".cache" / "pip")),
                XDG_CACHE_HOME=str(home / ".cache"), XDG_DATA_HOME=str(home / ".local" / "share"))
-    _run([python, "-m", "pip", "install", "-q", "--disable-pip-version-check", str(wheel), "pytest"], root, env)
+    # --no-compile: byte-compiling every installed module (numpy, scipy, matplotlib, dask, ...) is half
+    # the install's CPU time (50 s -> 25 s measured); the interpreter compiles what a run imports into
+    # __pycache__, which _snapshot leaves out (the interpreter's, not the project's)
+    _run([python, "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check", str(wheel), "pytest"],
+         root, env)
     site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"], root, env)
                 .stdout.strip())
     return python, site, env
@@ -105,7 +109,9 @@ def test_paper_job_and_ci_folder_run_from_an_empty_folder_and_leave_site_package
     work.mkdir()
     version = _run(["drc-cosim", "--version"], work, env).stdout.strip()
     assert version.startswith("drc-cosim ")
-    _run(["drc-cosim", "paper", "-o", "results/paper", "--quiet"], work, env)
+    # 2 s of each run instead of 4: the same job (build, five runs, metrics, figures); the numbers of the
+    # full-length job are the README's, checked by tests/test_readme_commands.py
+    _run(["drc-cosim", "paper", "-o", "results/paper", "--stop-time", "2", "--quiet"], work, env)
     for name in ("fmus/DelayedReferenceControl.fmu", "fmus/FlexibleFourBar.fmu", "results/paper/summary.md",
                  "results/paper/drc_tuned.csv", "results/paper/eigenvalues.md", "results/paper/fig4_crank_angle.png"):
         assert (work / name).is_file(), f"{name} not written in the working folder"

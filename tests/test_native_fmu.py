@@ -1,7 +1,8 @@
 """The native C DRC FMU as a tool chain sees it: metadata, FMI rules, errors, state, reload.
 
 Every test drives the built `.fmu` through FMPy's public API or its command line,
-as a third party would; the FMU is built once per module by `native_build.build`.
+as a third party would; the FMU is the one ``drc-cosim build`` writes (`native_build.build`), built once
+per test run (tests/conftest.py).
 """
 
 import ctypes
@@ -19,7 +20,6 @@ from fmpy.logging import addLoggerProxy
 
 from drc_fmu.control.design import parameter_set, preset_start_values
 from drc_fmu.control.drc import DelayedReferenceControl, simulate
-from drc_fmu.fmi import native_build
 
 pytestmark = pytest.mark.fmu
 
@@ -28,8 +28,9 @@ OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta", "dq", "strain_dyn_crank", "str
 
 
 @pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    return native_build.build(tmp_path_factory.mktemp("native"), force=True, quiet=True)
+def fmu(drc_fmu_file):
+    """The DRC FMU `native_build.build` wrote into the session's FMU folder (tests only read it)."""
+    return drc_fmu_file
 
 
 @pytest.fixture(scope="module")

@@ -99,12 +99,19 @@ def maneuver():
     return reference, t_end, simulate(Plant("nonlinear", params=PAPER_MESH), reference, t_end)
 
 
-@pytest.mark.slow   # ~11 s: the Radau reference (implicit, 16 DOFs + drive) is the expensive part
+@pytest.mark.slow   # ~6 s: the Radau reference (implicit, 16 DOFs + drive) is the expensive part
 def test_peak_strains_within_one_percent_of_radau(maneuver):
     """The integrator against Radau on the same model: on the paper's e = 15 mesh, where Radau is
-    affordable (20 s on the finer default mesh against 3 s here); the mesh does not enter the comparison."""
+    affordable (20 s on the finer default mesh against 3 s here); the mesh does not enter the comparison.
+
+    Radau at rtol 1e-5 and 1e5 x the default absolute tolerances (4.4x cheaper than rtol 1e-9 and
+    100 x): against that tighter solution, measured on this maneuver, every compared peak agrees
+    to 3e-5 relative and q to 2.4e-8 rad, over 300x inside the tolerances asserted here (1e-2,
+    2e-4 rad), so the reference's own error does not weaken the check. The step count is set by
+    the absolute tolerance on the elastic coordinates, hence the scale.
+    """
     reference, t_end, plant = maneuver
-    radau = simulate_reference(reference, t_end, params=PAPER_MESH, atol_scale=100.0)
+    radau = simulate_reference(reference, t_end, params=PAPER_MESH, rtol=1e-5, atol_scale=1e5)
     for gauge in GAUGES:
         peak = np.abs(plant[gauge]).max()
         peak_dynamic = np.abs(plant[gauge] - plant[gauge][0]).max()

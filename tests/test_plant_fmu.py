@@ -225,7 +225,12 @@ def test_c_host_under_memcheck_no_invalid_access_no_leak(fmu, tmp_path):
     """The C host under memcheck: two cycles of a small mesh with a state serialized, restored and
     replayed, then the error path (a linkage that does not assemble: fmi2ExitInitializationMode
     fails in the model, the host frees the instance). Only glibc's loader is suppressed
-    (tests/hosts/python.supp says why); an error in the core, the backend or the host fails."""
+    (tests/hosts/python.supp says why); an error in the core, the backend or the host fails.
+
+    The two hosts are independent processes and run at once (each spends most of its ~40 s
+    starting Python and importing numpy and scipy under valgrind): one per core."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from hosts import EXIT_FMU_STATUS, EXIT_OK, PYTHON_SUPPRESSIONS, compile_host, memcheck, memcheck_problems
     from hosts import run_host, unzip
 
@@ -233,14 +238,20 @@ def test_c_host_under_memcheck_no_invalid_access_no_leak(fmu, tmp_path):
     unzipped = unzip(fmu, tmp_path / "unzipped")
     small = {"elements_crank": 1, "elements_coupler": 1, "elements_follower": 1}
     ramp = {"time": [0.0, 0.02, 0.06], "q_ref": [0.0, 0.0, 0.02]}
-    run = run_host(host, unzipped, start_values=small, inputs=ramp, record=["q", "strain_crank"], stop=0.06,
-                   cycles=2, replay=0.03, wrapper=memcheck(tmp_path / "run.log", PYTHON_SUPPRESSIONS),
-                   work_dir=tmp_path, timeout=1800)
+    for name in ("good", "bad"):
+        (tmp_path / name).mkdir()
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        good = pool.submit(run_host, host, unzipped, start_values=small, inputs=ramp, record=["q", "strain_crank"],
+                           stop=0.06, cycles=2, replay=0.03,
+                           wrapper=memcheck(tmp_path / "run.log", PYTHON_SUPPRESSIONS),
+                           work_dir=tmp_path / "good", timeout=1800)
+        failing = pool.submit(run_host, host, unzipped, start_values={**small, "coupler": 0.1}, stop=0.01,
+                              wrapper=memcheck(tmp_path / "bad.log", PYTHON_SUPPRESSIONS),
+                              work_dir=tmp_path / "bad", timeout=1800)
+        run, bad = good.result(), failing.result()
     text = (tmp_path / "run.log").read_text()
     assert run.returncode == EXIT_OK and not memcheck_problems(text), text[-4000:] + run.stderr
     assert np.ptp(run.outputs["q"]) > 0                 # the model ran (and moved)
-    bad = run_host(host, unzipped, start_values={**small, "coupler": 0.1}, stop=0.01,
-                   wrapper=memcheck(tmp_path / "bad.log", PYTHON_SUPPRESSIONS), work_dir=tmp_path, timeout=1800)
     text = (tmp_path / "bad.log").read_text()
     assert bad.returncode == EXIT_FMU_STATUS and not memcheck_problems(text), text[-4000:] + bad.stderr
     assert "does not assemble" in bad.stderr, bad.stderr

@@ -49,7 +49,10 @@ def clean_env() -> dict:
 
 
 def pip_install(python, *packages):
-    proc = subprocess.run([str(python), "-m", "pip", "install", "-q", "--disable-pip-version-check", *packages],
+    # --no-compile: byte-compiling every installed module is about half of pip's CPU time; the
+    # interpreter compiles what the runs import
+    proc = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check",
+                           *packages],
                           capture_output=True, text=True, env=clean_env(), cwd=python.parent, timeout=900)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 

@@ -255,10 +255,18 @@ def _copy_tree(dest: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def work(tmp_path_factory):
-    """A copy of the working tree with the FMUs built in it, and the environment commands run in."""
+def work(tmp_path_factory, fmu_dir):
+    """A copy of the working tree with the FMUs built in it, and the environment commands run in.
+
+    The session's FMUs (the same build of the same sources) are copied into ``fmus/`` first, so
+    ``drc-cosim build`` there finds them up to date (its content-hash check) instead of compiling
+    both again; a source that differs from the session's rebuilds as before.
+    """
     root = tmp_path_factory.mktemp("readme")
     _copy_tree(root)
+    (root / "fmus").mkdir(exist_ok=True)
+    for fmu in fmu_dir.glob("*.fmu"):
+        shutil.copy2(fmu, root / "fmus" / fmu.name)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
                MPLBACKEND="Agg", DRC_COSIM_PRESETS=str(root / ".presets"))  # tune writes there, not into ~
     proc = subprocess.run("drc-cosim build", shell=True, cwd=root, env=env, capture_output=True, text=True,

@@ -319,7 +319,8 @@ def build_python_fmu(source: str | Path, fmu: Path, model: str | None = None, fo
                           else path.name).encode() + b"\0" + path.read_bytes())
     for path in (*CORE_SOURCES, PYTHON_BACKEND):
         digest.update(path.read_bytes())
-    digest.update(" ".join(python_compile_command(Path("S"), Path("O"))).encode())
+    # the command without this package's location: the same sources in another checkout are the same FMU
+    digest.update(" ".join(python_compile_command(Path("S"), Path("O"))).replace(str(FMI_DIR), "FMI_DIR").encode())
     alias = embedded_package_name(digest.hexdigest()) if in_package else PACKAGE
     cls = _load_class(source, model)
     spec = python_spec(cls, model, "")
