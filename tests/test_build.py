@@ -14,11 +14,13 @@ PYTHON_FMUS = [m for m, source in FMUS.items() if source != "native"]
 
 
 def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
+    # an FMU run in this process by an earlier test (the suite's order) may have loaded one already
+    loaded = {k for k in sys.modules if k.startswith("drc_fmu_")}
     first = build(tmp_path / "one", force=True, only=PYTHON_FMUS)
     second = build(tmp_path / "two", force=True, only=PYTHON_FMUS)
     assert [p.name for p in first] == [p.name for p in second] == [f"{m}.fmu" for m in PYTHON_FMUS]
     assert built_guid(first[0]) == built_guid(second[0])          # same content, same GUID
-    assert not any(k.startswith("drc_fmu_") for k in sys.modules)  # the build imports no embedded copy
+    assert {k for k in sys.modules if k.startswith("drc_fmu_")} == loaded  # the build imports no embedded copy
     with zipfile.ZipFile(second[0]) as z:
         names = set(z.namelist())
         index = z.read("documentation/index.html").decode()
