@@ -20,6 +20,9 @@ why); it is built for Linux only: the plant FMU is a Linux FMU (no win64 binary)
 
 Staleness is by content: an FMU's GUID is a hash of everything that goes into it, and a build
 whose GUID equals the one of the FMU already there is skipped.
+
+Length: the package closure, the compiler and link rules, the zip layout and both FMUs' entry
+points belong to one builder (one place decides what goes into an FMU).
 """
 
 from __future__ import annotations
@@ -96,8 +99,9 @@ def _module_name(path: Path) -> str:
 def package_files(module: str, absolute_ok: bool = False) -> list[Path]:
     """Every file of this package that `module` imports, directly or not (read from the sources).
 
-    Package ``__init__`` files on the way and the data files (``*.json``) of each package a
-    module is taken from are included. With `absolute_ok` false an ``import drc_fmu...``
+    Package ``__init__`` files on the way, the data files (``*.json``) of each package a
+    module is taken from and the C sources of a module with a compiled kernel
+    (:func:`kernel_modules`) are included. With `absolute_ok` false an ``import drc_fmu...``
     statement is a BuildError naming its file and line: the embedded copy lives under another
     top-level name, so the package's modules must import each other relatively.
     """
@@ -135,7 +139,24 @@ def package_files(module: str, absolute_ok: bool = False) -> list[Path]:
     files = set(seen.values())
     for path in list(files):
         files.update(p for p in path.parent.glob("*.json"))
+    for name in kernel_modules(seen):
+        files.update(Path(p).resolve() for p in importlib.import_module(name).SOURCES)
     return sorted(files)
+
+
+def kernel_modules(modules: dict[str, Path]) -> list[str]:
+    """The modules (name -> file) that ship a compiled C kernel: those defining ``SOURCES`` and
+    ``compile_library(out_dir)`` at top level (the contract of ``drc_fmu.plant.kernel``), read
+    from their text; an FMU embeds their sources and the library compiled next to the module."""
+    found = []
+    for name, path in sorted(modules.items()):
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+        assigned = {t.id for n in tree.body if isinstance(n, (ast.Assign, ast.AnnAssign))
+                    for t in (n.targets if isinstance(n, ast.Assign) else [n.target]) if isinstance(t, ast.Name)}
+        if "compile_library" in functions and "SOURCES" in assigned:
+            found.append(name)
+    return found
 
 
 def embedded_package_name(digest: str) -> str:
@@ -314,6 +335,10 @@ def build_python_fmu(source: str | Path, fmu: Path, model: str | None = None, fo
             target = resources / alias / path.relative_to(PACKAGE_DIR)
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(path, target)
+        for name in kernel_modules({_module_name(p): p for p in files if p.suffix == ".py"}):
+            # prebuilt next to the module, where its load() looks first: nothing compiles at run time
+            kernel = importlib.import_module(name)
+            kernel.compile_library(resources / alias / Path(kernel.__file__).resolve().parent.relative_to(PACKAGE_DIR))
         if in_package:
             module = alias + source[len(PACKAGE):]
         else:
@@ -357,13 +382,14 @@ def _python_binary(spec: describe.FmuSpec, cache: Path) -> Path:
     return target
 
 
-def python_sources(model: str, guid: str, folder: Path) -> dict:
-    """What compiles the binary of the project's Python FMU `model` elsewhere (the fuzzer's sanitizer build).
+def python_sources(model: str, guid: str, folder: Path, source: str | Path | None = None) -> dict:
+    """What compiles the binary of a Python FMU elsewhere (the fuzzer's sanitizer build).
 
     A Python FMU ships no ``sources/`` (its binary needs CPython's headers and libpython, which a
     source-FMU importer does not have), so a tool that compiles the core itself gets them here:
-    ``fmu_config.h`` of `model`'s variable table with `guid` (the GUID of the built FMU it stands
-    for) is written into `folder`.
+    ``fmu_config.h`` of the variable table of class `model` (from `source`: a module of this
+    package or a script file; default the project's FMU of that name, `FMUS`) with `guid` (the
+    GUID of the built FMU it stands for) is written into `folder`.
 
     Returns
     -------
@@ -371,7 +397,7 @@ def python_sources(model: str, guid: str, folder: Path) -> dict:
         ``sources`` (C files), ``include`` (folders), ``defines`` (``-D`` flags), ``libs``
         (linker flags of libpython, to link it directly) and ``n_vars`` (of the table).
     """
-    cls = _load_class(FMUS[model], model)
+    cls = _load_class(FMUS[model] if source is None else source, model)
     spec = python_spec(cls, model, guid)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
