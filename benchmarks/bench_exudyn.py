@@ -33,6 +33,9 @@ Crank strain error: max over the 1 ms samples of |strain - reference| / max |ref
 rest| (the strain change the move causes; and the RMS ratio). Times are process CPU time of the stepping only (model building, Exudyn's static
 solve and assembly excluded), best of ``--repeat``, in this one process. Without exudyn the
 project's side runs and the script says so (exit 0); ``pip install exudyn==1.13.6`` to compare.
+
+One file of ~430 lines on purpose: the Exudyn model, the project's run and the comparison are read
+together when a figure is questioned, and the script runs without the package installed.
 """
 
 from __future__ import annotations
@@ -177,7 +180,7 @@ class ExudynFourBar:
         # The constraint acts on the nodal displacements d (reference slope (1, 0) along the crank at q = 0):
         # tan(q) d_x' - d_y' = -tan(q); factor and offset are set once per step to the angle at the step's end.
         self.angle = crank_angle
-        self.slope = mbs.AddObject(CoordinateConstraint(markerNumbers=[coordinate(a_node, 3), coordinate(a_node, 2)],
+        self.slope_object = mbs.AddObject(CoordinateConstraint(markerNumbers=[coordinate(a_node, 3), coordinate(a_node, 2)],
                                                         factor1=0.0, offset=0.0))
         # the crank gauge: surface strain on the +y face = -half thickness * curvature (bending, as the ERLS rows)
         gauge = p.gauge_crank * p.crank
@@ -186,7 +189,6 @@ class ExudynFourBar:
         self.gauge_local = gauge - index * p.crank / elements
         self.sensor = mbs.AddSensor(SensorBody(bodyNumber=self.gauge_element, localPosition=[self.gauge_local, 0.0, 0.0],
                                                outputVariableType=exu.OutputVariableType.CurvatureLocal, storeInternal=True))
-        self.slope_object = self.slope
 
         self._dynamic = False
 
