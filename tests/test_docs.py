@@ -54,11 +54,8 @@ LABELS = re.compile(r"\bH\d{1,2}\b|\b[Ii]ssues? #?\d+|\bW-[A-Z]{3,}\b|\b[Ww]orks
 HISTORY = re.compile(r"\bfirst version\b|\bv0\.\d|\bversion 0\.\d|\b[Uu]ntil issue\b|\bno longer\b|\bretired\b")
 """History in a doc (what the project used to be): it belongs in CHANGELOG.md."""
 TEXT_SUFFIXES = {".py", ".md", ".toml", ".c", ".h", ".txt", ".cfg", ".json", ".yml", ".yaml", ".sh", ".html", ""}
-PENDING_LABELS = {
-    # files that still carry a label, each to be cleaned by its owner; the test fails once a file is clean
-    # (remove it here then), so this list only shrinks
-    "drc_fmu/mechanics/fourbar_params.py",
-}
+PENDING_LABELS: set[str] = set()
+"""Files that still carry a label (the test fails once a file is clean: remove it here then)."""
 PENDING_HISTORY: set[str] = set()
 
 

@@ -71,7 +71,7 @@ class FourBarParams:
     gravity: float = _non_negative(9.81, "m/s2", "gravitational acceleration along -y")
     # (1, 2, 7): an odd follower count keeps its mid-span gauge inside an element; on the paper's move
     # both gauges are within 1.1 % of a converged (6, 8, 21) mesh (dynamic and static strain), for
-    # ~12 % more wall time than (1, 2, 2) (docs/comparison.md, 'Gauge accuracy'; H11).
+    # ~12 % more wall time than (1, 2, 2) (docs/plant-dynamics.md, 'Gauge accuracy').
     elements: tuple = spec((1, 2, 7), low=1, high=MAX_ELEMENTS_PER_LINK, entries=("crank", "coupler", "follower"),
                            description="frame elements on the link")
     gauge_crank: float = _fraction(0.1, "crank gauge position, fraction of the length from A")
