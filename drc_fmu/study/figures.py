@@ -50,6 +50,10 @@ def pareto_figure(records, condition: str, out: Path, highlight=()) -> Path:
     fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
     rs = [r for r in records if r["condition"] == condition and usable(r)]
     t_plan = paper_move().t_motion
+    floor = None
+    if rs:   # both peak panels draw the same floor: evaluated once (each point is a quasi-static solve per law)
+        xs = np.linspace(min(r["added_time"] for r in rs), max(r["added_time"] for r in rs), 12)
+        floor = floor_curve(xs, t_planned=t_plan) * UE
     for ax, k in zip(axes.flat, METRICS):
         for fam in OPEN_LOOP + FEEDBACK:
             pts = [(r["added_time"], r[k] * UE) for r in rs if r["family"] == fam]
@@ -64,10 +68,8 @@ def pareto_figure(records, condition: str, out: Path, highlight=()) -> Path:
             if r["label"] in highlight or r["method"].get("preset"):
                 ax.annotate(r["method"].get("preset") or r["family"], (r["added_time"], r[k] * UE), fontsize=6,
                             color="darkred", xytext=(3, 3), textcoords="offset points")
-        if k in PEAK and rs:
-            xs = np.linspace(min(r["added_time"] for r in rs), max(r["added_time"] for r in rs), 12)
-            fl = floor_curve(xs, t_planned=t_plan)[:, PEAK.index(k)] * UE
-            ax.plot(xs, fl, ":", color="black", lw=1.5, label="quasi-static floor")
+        if k in PEAK and floor is not None:
+            ax.plot(xs, floor[:, PEAK.index(k)], ":", color="black", lw=1.5, label="quasi-static floor")
         ax.set_ylabel(f"{SHORT[k]} [µε]")
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
