@@ -156,12 +156,14 @@ COMPACT_T_GRID = (0.48, 0.54, 0.6, 0.66, 0.72)
 
 
 def compact_study() -> Study:
-    """The default study's conditions, sets and goal with fewer runs (about 250): the strongest
-    baselines of the default study (the nominal ZVD and EI, the robust SI, SI on the cycloidal law) and
-    the trapezoid on a duration grid that brackets the correction's added time, compared only where
-    the goal compares (the servo conditions check the correction's limits), and the correction on the
-    cycloidal law with the gains 10 and 20 µrad/µε. For a machine where the default study does not fit
-    the time at hand."""
+    """The default study's conditions, sets and goal with fewer runs (about 250): five of the default
+    study's baselines (the nominal ZVD and EI, the robust SI, SI on the cycloidal law) and the trapezoid
+    on a duration grid that brackets the correction's added time, compared only where the goal
+    compares (the servo conditions check the correction's limits), and the correction on the cycloidal
+    law with the gains 10 and 20 µrad/µε. For a machine where the default study does not fit the time
+    at hand, as a check, not the measurement: it lacks the nominal shapers on the smooth laws, and
+    ZVD on the cycloidal law alone lowers the correction's model-error factors from 3.4x / 0.75x to
+    2.0x / 0.47x (`drc_fmu.study.alternatives`, docs/comparison.md)."""
     s = default_study()
     from dataclasses import replace
 
