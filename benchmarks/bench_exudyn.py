@@ -116,7 +116,7 @@ class ExudynFourBar:
     """The four-bar in Exudyn: ANCF Cable2D links, crank angle prescribed at A (see the module docstring)."""
 
     def __init__(self, elements: int, crank_angle, h: float, seconds: float, sparse: bool = False,
-                 tolerance: float = 1e-8):
+                 tolerance: float = 1e-8, params: FourBarParams = PARAMS):
         import exudyn as exu
         from exudyn.itemInterface import (CoordinateConstraint, LoadMassProportional, MarkerBodyMass,
                                           MarkerNodeCoordinate, MarkerNodePosition, MassPoint2D, NodePoint2D,
@@ -124,10 +124,10 @@ class ExudynFourBar:
                                           RevoluteJoint2D, SensorBody)
 
         self.exu, self.h, self.seconds = exu, h, seconds
-        p = PARAMS
+        p = params
         self.sc = exu.SystemContainer()
         mbs = self.mbs = self.sc.AddSystem()
-        kin = FourBar(params=PARAMS).kinematics(0.0)
+        kin = FourBar(params=params).kinematics(0.0)
         D = np.array([-p.frame, 0.0])
         links = ((np.zeros(2), p.crank, kin.phi[0]), (kin.B, p.coupler, kin.phi[1]), (D, p.follower, kin.phi[2]))
         ground = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
@@ -299,6 +299,31 @@ def exudyn_run(elements: int, angle, h: float, seconds: float, repeat: int, spar
     return np.array([strain[keep][index[keep] == k][-1] for k in range(int(round(seconds / STEP)) + 1)]), best, model
 
 
+def first_modes(elements: int = 16, n: int = 2) -> dict:
+    """Lowest natural frequencies [rad/s] at q = 0, crank clamped: Exudyn about its gravity-loaded static
+    state and about the unloaded one, and the ERLS model at (6, 8, 21) (`FourBar.clamped_crank_frequencies`).
+
+    They tell a difference of mass or stiffness (all three differ) from the geometric stiffness of the
+    links' axial forces, which the geometrically exact cable has and the ERLS model, linear about the rigid
+    linkage, has not (only the gravity-loaded Exudyn differs).
+    """
+    import dataclasses
+
+    def exudyn_modes(params, loaded: bool) -> list:
+        model = ExudynFourBar(elements, lambda t: 0.0, STEP, STEP, True, 1e-7, params)
+        model._prescribe(0.0)
+        if loaded:
+            model._initial()
+        values = model.mbs.ComputeODE2Eigenvalues(useAbsoluteValues=True)[0]
+        return [round(float(w), 3) for w in np.sort(np.sqrt(np.abs(np.asarray(values))))[:n]]
+
+    erls = FourBar(params=FourBarParams(**{**PARAMS.__dict__, "elements": (6, 8, 21)}))
+    return {"exudyn_gravity_loaded": exudyn_modes(PARAMS, True),
+            "exudyn_unloaded": exudyn_modes(dataclasses.replace(PARAMS, gravity=0.0), False),
+            "erls_6_8_21": [round(float(w), 3) for w in erls.clamped_crank_frequencies(0.0, n)],
+            "exudyn_elements_per_link": elements}
+
+
 def static_crank_strain_erls(mesh) -> float:
     """The ERLS model's crank gauge strain in the static equilibrium at q = 0 (gravity, servo holding)."""
     model = FourBar(params=FourBarParams(**{**PARAMS.__dict__, "elements": mesh}))
@@ -375,6 +400,9 @@ def main(argv=None):
         "resolution_vs_half": _errors(half_strain, ref_strain)["max_error_of_peak"],
         "static_crank_strain": ref_static, "erls_6_8_21_static_crank_strain": fine_static,
         "model_form_static_difference": round(abs(fine_static - ref_static) / abs(ref_static), 5)}
+    modes = record["reference"]["first_modes_rad_s"] = first_modes()
+    print(f"first two modes at q = 0 [rad/s]: Exudyn gravity-loaded {modes['exudyn_gravity_loaded']}, unloaded "
+          f"{modes['exudyn_unloaded']}; ERLS (6,8,21) {modes['erls_6_8_21']}")
     r = record["reference"]
     print(f"reference: Exudyn {fine}/link at {STEP / factor * 1e3:g} ms (against {fine // 2}/link at "
           f"{STEP / 2 * 1e3:g} ms: {r['resolution_vs_half'] * 100:.3f} % of peak); peak crank strain "
