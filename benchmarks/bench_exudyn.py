@@ -90,9 +90,9 @@ def strain_error(strain: np.ndarray, reference: np.ndarray) -> dict:
 
 # -- the project ------------------------------------------------------------------------------------
 
-def run_project(seconds: float, repeat: int, mesh=PROJECT_MESH) -> tuple[dict, float]:
+def run_project(seconds: float, repeat: int, mesh=PROJECT_MESH, params: FourBarParams = PARAMS) -> tuple[dict, float]:
     """Crank angle, speed and strain at the 1 ms instants (from t = 0); CPU seconds per plant step."""
-    plant = Plant(params=FourBarParams(**{**PARAMS.__dict__, "elements": tuple(mesh)}), kernel=True)
+    plant = Plant(params=FourBarParams(**{**params.__dict__, "elements": tuple(mesh)}), kernel=True)
     steps = int(round(seconds / STEP))
     refs = [reference_angle(k * STEP) for k in range(1, steps + 1)]
     best, record = math.inf, None
@@ -116,14 +116,14 @@ class ExudynFourBar:
     """The four-bar in Exudyn: ANCF Cable2D links, crank angle prescribed at A (see the module docstring)."""
 
     def __init__(self, elements: int, crank_angle, h: float, seconds: float, sparse: bool = False,
-                 tolerance: float = 1e-8, params: FourBarParams = PARAMS):
+                 tolerance: float = 1e-8, params: FourBarParams = PARAMS, absolute_tolerance: float | None = None):
         import exudyn as exu
         from exudyn.itemInterface import (CoordinateConstraint, LoadMassProportional, MarkerBodyMass,
                                           MarkerNodeCoordinate, MarkerNodePosition, MassPoint2D, NodePoint2D,
                                           NodePoint2DSlope1, NodePointGround, ObjectANCFCable2D,
                                           RevoluteJoint2D, SensorBody)
 
-        self.exu, self.h, self.seconds = exu, h, seconds
+        self.exu, self.h, self.seconds, self.loaded = exu, h, seconds, params.gravity > 0.0
         p = params
         self.sc = exu.SystemContainer()
         mbs = self.mbs = self.sc.AddSystem()
@@ -216,6 +216,8 @@ class ExudynFourBar:
         s.timeIntegration.adaptiveStep = False
         s.timeIntegration.automaticStepSize = False
         s.timeIntegration.newton.relativeTolerance = tolerance
+        if absolute_tolerance is not None:   # without gravity the residual has no load to be relative to
+            s.timeIntegration.newton.absoluteTolerance = absolute_tolerance
         s.solution.file.write = False
         s.solution.sensors.writePeriod = h
         s.show.computationTime = False
@@ -241,6 +243,8 @@ class ExudynFourBar:
                                           configuration=exu.ConfigurationType.Initial)
         mbs.systemData.SetODE2Coordinates_t(mbs.systemData.GetODE2Coordinates_t(exu.ConfigurationType.Initial) * 0.0,
                                             configuration=exu.ConfigurationType.Initial)
+        if not self.loaded:   # the unloaded reference configuration is the rest state
+            return
         if not exu.SolveStatic(mbs, self.static_settings):
             raise RuntimeError("Exudyn's static solve failed")
         current = mbs.systemData.GetSystemState(exu.ConfigurationType.Current)
@@ -284,10 +288,11 @@ def crank_angle_of(reference: dict):
     return angle
 
 
-def exudyn_run(elements: int, angle, h: float, seconds: float, repeat: int, sparse: bool, tolerance: float = 1e-8):
+def exudyn_run(elements: int, angle, h: float, seconds: float, repeat: int, sparse: bool, tolerance: float = 1e-8,
+               **model_options):
     """Crank strain at the 1 ms instants and CPU seconds per step of Exudyn at `elements` per link, step `h`
     (Newton relative `tolerance`: Exudyn's default 1e-8; the fine meshes stall at rounding there and use 1e-7)."""
-    model = ExudynFourBar(elements, angle, h, seconds, sparse, tolerance)
+    model = ExudynFourBar(elements, angle, h, seconds, sparse, tolerance, **model_options)
     best, strain = math.inf, None
     for _ in range(repeat):
         times, values, cost = model.run()
@@ -322,6 +327,21 @@ def first_modes(elements: int = 16, n: int = 2) -> dict:
             "exudyn_unloaded": exudyn_modes(dataclasses.replace(PARAMS, gravity=0.0), False),
             "erls_6_8_21": [round(float(w), 3) for w in erls.clamped_crank_frequencies(0.0, n)],
             "exudyn_elements_per_link": elements}
+
+
+def without_gravity(seconds: float, meshes, fine: int) -> dict:
+    """The project's crank strain error against the converged Exudyn model with g = 0 on both sides: what
+    is left of the gap when the links carry no gravity axial force (and no gravity prestress)."""
+    import dataclasses
+
+    params = dataclasses.replace(PARAMS, gravity=0.0)
+    out = {"newton": "relative 1e-7, absolute 1e-6 N (no load to be relative to)"}
+    for mesh in meshes:
+        run, _ = run_project(seconds, 1, mesh, params)
+        reference, _, _ = exudyn_run(fine, crank_angle_of(run), STEP / 4, seconds, 1, True, 1e-7, params=params,
+                                     absolute_tolerance=1e-6)
+        out[",".join(map(str, mesh))] = _errors(run["strain_crank"], reference)
+    return out
 
 
 def static_crank_strain_erls(mesh) -> float:
@@ -403,6 +423,9 @@ def main(argv=None):
     modes = record["reference"]["first_modes_rad_s"] = first_modes()
     print(f"first two modes at q = 0 [rad/s]: Exudyn gravity-loaded {modes['exudyn_gravity_loaded']}, unloaded "
           f"{modes['exudyn_unloaded']}; ERLS (6,8,21) {modes['erls_6_8_21']}")
+    free = record["reference"]["without_gravity"] = without_gravity(args.seconds, (PROJECT_MESH, meshes[-1]), fine)
+    print("without gravity on both sides, project crank strain error: " + ", ".join(
+        f"{key} {value['max_error_of_peak'] * 100:.2f} %" for key, value in free.items() if key != "newton"))
     r = record["reference"]
     print(f"reference: Exudyn {fine}/link at {STEP / factor * 1e3:g} ms (against {fine // 2}/link at "
           f"{STEP / 2 * 1e3:g} ms: {r['resolution_vs_half'] * 100:.3f} % of peak); peak crank strain "
