@@ -74,7 +74,7 @@ def wheel(tmp_path_factory) -> Path:
 def installed(wheel, tmp_path_factory):
     """(python of a fresh venv with the wheel installed, its site-packages, the environment to run in)."""
     root = tmp_path_factory.mktemp("venv")
-    venv.create(root, with_pip=True)
+    venv.create(root, with_pip=False)   # this process's pip installs into it (--python): ensurepip costs 10 s
     python = root / "bin" / "python"
     home = tmp_path_factory.mktemp("home")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV", "DRC_COSIM"))}
@@ -84,8 +84,8 @@ def installed(wheel, tmp_path_factory):
     # --no-compile: byte-compiling every installed module (numpy, scipy, matplotlib, dask, ...) is half
     # the install's CPU time (50 s -> 25 s measured); the interpreter compiles what a run imports into
     # __pycache__, which _snapshot leaves out (the interpreter's, not the project's)
-    _run([python, "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check", str(wheel), "pytest"],
-         root, env)
+    _run([sys.executable, "-m", "pip", "--python", python, "install", "-q", "--no-compile",
+          "--disable-pip-version-check", str(wheel), "pytest"], root, env)
     site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"], root, env)
                 .stdout.strip())
     return python, site, env

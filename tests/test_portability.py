@@ -49,10 +49,11 @@ def clean_env() -> dict:
 
 
 def pip_install(python, *packages):
-    # --no-compile: byte-compiling every installed module is about half of pip's CPU time; the
-    # interpreter compiles what the runs import
-    proc = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check",
-                           *packages],
+    """This process's pip installs into the venv of `python` (``--python``: the venv needs no pip of its
+    own, and ensurepip costs 10 s). --no-compile: byte-compiling every installed module is about half of
+    pip's CPU time; the interpreter compiles what the runs import."""
+    proc = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-compile",
+                           "--disable-pip-version-check", *packages],
                           capture_output=True, text=True, env=clean_env(), cwd=python.parent, timeout=900)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
@@ -63,7 +64,7 @@ def fmpy_python(tmp_path_factory):
     import fmpy
 
     venv = tmp_path_factory.mktemp("clean_venv")
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, env=clean_env(), cwd=venv)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, env=clean_env(), cwd=venv)
     python = venv / "bin" / "python"
     pip_install(python, f"fmpy=={fmpy.__version__}")
     return python
