@@ -48,6 +48,10 @@ STEP_RTOL = 1e-10
 condition number, 1e6-1e7, times the rounding of the residual)."""
 VIOLENT_RTOL = 1e-9
 """One violent step (see `test_a_violent_step_from_the_same_state_agrees_with_the_oracle`): seen up to 2e-11."""
+NEWTON_RTOL = 1e-8
+"""Two converged Newton solutions of one step that iterated differently: the position tolerance is
+1e-8 m (rad), so outputs agree to ~1e-8 of their scale (seen: 3e-12 in the case hypothesis found,
+mesh (1, 2, 2), q0 = 0, steps of 0.7, 0.7 and 1 ms after 5 ms of the move: 21 against 39 iterations)."""
 ACC_RTOL = 1e-7
 """The step-end accelerations of the stiff modes come straight out of the iteration matrix, so the
 same rounding shows there at up to ~2e-8 relative (and in the positions they give at 1e-16)."""
@@ -148,8 +152,17 @@ def one_step_agreement(case, rtol, acc_rtol, same_path=True):
         before = newton_counts(oracle), newton_counts(compiled)
         want, got = oracle.step(t, dt, inputs), compiled.step(t, dt, inputs)
         paths = [tuple(a - b for a, b in zip(newton_counts(p), c)) for p, c in zip((oracle, compiled), before)]
+        if paths[0] != paths[1] and same_path and paths[0][0] == paths[1][0]:
+            # the same internal steps, but a slowly converging one (~10 iterations on a matrix from
+            # another step length) refreshed its matrix at another iteration in one of the two: a
+            # threshold met within rounding. Both converged: the same answer to the Newton resolution.
+            for name in OUTPUTS:
+                scale = max(abs(want[name]), FLOORS[name])
+                assert abs(want[name] - got[name]) <= NEWTON_RTOL * scale, (name, paths, want[name], got[name])
+            t += dt
+            continue
         if paths[0] != paths[1]:
-            assert not same_path, f"the Newton iterations took different paths {paths}"
+            assert not same_path, f"the integrators took different internal steps {paths}"
             for name in ("q", "follower_angle"):   # a released or saturated crank, h against h/2
                 assert abs(want[name] - got[name]) <= 1e-2, (name, paths)
             t += dt
