@@ -247,6 +247,8 @@ class _FmuPort:
         ci, pick = source
         set_real, do_step, get_real, c, ivr, ni, ibuf, ovr, no, obuf, fail, name = fused
 
+        # `_fused`'s step with the gather inlined, written out again on purpose: calling that step
+        # from here would add a Python frame to every FMU step of every run (benchmarks/bench_master.py)
         def step(t, h, values, row):
             try:
                 if ni:
