@@ -249,6 +249,21 @@ void drc_history_undo(DrcLaw *law, const DrcHistoryUndo *undo)
 }
 #endif
 
+#if !DRC_PLAN_INPUT
+/* One joint's value of the built-in plan's law `f` at l, through the shaper: sum_k a_k f(l - t_k)
+ * (summed in pulse order, as BuiltinPlan does), or f(l) when the plan is not shaped. */
+static double shaped(const DrcLaw *law, int i, double l, double (*f)(const DrcLaw *, int, double))
+{
+    double sum = 0.0;
+    int k;
+    if (!law->pulses)
+        return f(law, i, l);
+    for (k = 0; k < law->pulses; k++)
+        sum += law->pulse_a[k] * f(law, i, l - law->pulse_t[k]);
+    return sum;
+}
+#endif
+
 /* beta of every joint at l: returns 0, or 1 (planner mode, before the buffer). The built-in
  * plan's shaper: beta = sum_k a_k beta_law(l - t_k) (BuiltinPlan.beta). */
 int drc_plan_beta(const DrcLaw *law, double l, double *beta, char *msg, size_t len)
@@ -256,18 +271,11 @@ int drc_plan_beta(const DrcLaw *law, double l, double *beta, char *msg, size_t l
 #if DRC_PLAN_INPUT
     return plan_sample(law, l, NULL, beta, msg, len);
 #else
-    int i, k;
+    int i;
     (void)msg;
     (void)len;
-    for (i = 0; i < DRC_R; i++) {
-        if (!law->pulses) {
-            beta[i] = joint_beta(law, i, l);
-            continue;
-        }
-        beta[i] = 0.0;
-        for (k = 0; k < law->pulses; k++)
-            beta[i] += law->pulse_a[k] * joint_beta(law, i, l - law->pulse_t[k]);
-    }
+    for (i = 0; i < DRC_R; i++)
+        beta[i] = shaped(law, i, l, joint_beta);
     return 0;
 #endif
 }
@@ -302,18 +310,11 @@ int drc_plan_accel(const DrcLaw *law, double l, double *acc, char *msg, size_t l
 #if DRC_PLAN_INPUT
     return plan_accel(law, l, acc, msg, len);
 #else
-    int i, k;
+    int i;
     (void)msg;
     (void)len;
-    for (i = 0; i < DRC_R; i++) {
-        if (!law->pulses) {
-            acc[i] = joint_accel(law, i, l);
-            continue;
-        }
-        acc[i] = 0.0;
-        for (k = 0; k < law->pulses; k++)
-            acc[i] += law->pulse_a[k] * joint_accel(law, i, l - law->pulse_t[k]);
-    }
+    for (i = 0; i < DRC_R; i++)
+        acc[i] = shaped(law, i, l, joint_accel);
     return 0;
 #endif
 }
