@@ -76,6 +76,54 @@ def frame_stiffness_local(ea: float, ei: float, length: float) -> np.ndarray:
     return K
 
 
+def bending_geometric_local(length: float) -> np.ndarray:
+    """Geometric (initial-stress) stiffness of the Hermite bending interpolation, per unit axial force.
+
+    ``G = integral of N_w'^T N_w' dx`` over the element, so that a constant axial force
+    ``P`` (tension positive) adds ``1/2 P W^T G W`` to the strain energy: the work of the axial force on
+    the shortening of the chord that a transverse deflection causes (second-order, von Karman strain
+    ``a' + 1/2 w'^2``).
+
+    Parameters
+    ----------
+    length : float
+        Element length [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        (4, 4) matrix [1/m, 1, m] for the bending DOFs ``(v1, th1, v2, th2)``.
+    """
+    L = length
+    return np.array([
+        [36.0, 3.0 * L, -36.0, 3.0 * L],
+        [3.0 * L, 4.0 * L * L, -3.0 * L, -L * L],
+        [-36.0, -3.0 * L, 36.0, -3.0 * L],
+        [3.0 * L, -L * L, -3.0 * L, 4.0 * L * L],
+    ]) / (30.0 * L)
+
+
+def frame_geometric_local(axial_force: float, length: float) -> np.ndarray:
+    """6x6 geometric stiffness of a frame element under a constant axial force, local coordinates.
+
+    Parameters
+    ----------
+    axial_force : float
+        Axial force P [N], tension positive (compression lowers the bending stiffness).
+    length : float
+        Element length [m].
+
+    Returns
+    -------
+    numpy.ndarray
+        (6, 6) ``P G`` on ``(v1, th1, v2, th2)``, zero on the axial DOFs; added to
+        `frame_stiffness_local` it is the linearized (buckling) stiffness.
+    """
+    K = np.zeros((6, 6))
+    K[np.ix_([1, 2, 4, 5], [1, 2, 4, 5])] = axial_force * bending_geometric_local(length)
+    return K
+
+
 def rotation(phi: float) -> np.ndarray:
     """Global-to-local transformation ``Lambda`` (6x6) of a frame element.
 

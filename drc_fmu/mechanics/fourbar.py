@@ -5,10 +5,12 @@ on the free DOFs, in global axes [m, rad]; ``q`` the crank angle [rad].  The
 Lagrangian is
 
     T   = 1/2 v^T M(q) v,            v = E u' + S(q) q'
-    V   = 1/2 u^T K_ff(q) u + V_rig(q) - f_g(q)^T E u,   f_g = M(q) g_nod
+    V   = 1/2 u^T K_ff(q) u + V_G(q, u) + V_rig(q) - f_g(q)^T E u,   f_g = M(q) g_nod
 
 with Rayleigh damping ``-(eta M + lam K) E u'`` applied by virtual work and the
-motor torque acting on ``q``.  Lagrange's equations give
+motor torque acting on ``q``.  ``V_G`` is the links' geometric stiffness (the
+axial force's effect on bending, cubic in u; `drc_fmu.mechanics.geometric`),
+present when ``FourBarParams.geometric_stiffness`` is true.  Lagrange's equations give
 
     M_gen(q) x'' = f(x, x') + b * torque,   b = (0, ..., 0, 1).
 
@@ -28,6 +30,7 @@ import scipy.linalg
 
 from . import fem
 from . import fourbar_assembly as asm
+from .geometric import GeometricStiffness
 from .fourbar_params import PAPER_Q_E, FourBarParams
 from .kinematics import AssemblyError, Kinematics, link_trig, solve
 
@@ -144,6 +147,9 @@ class FourBar:
         self._stack_k_full = stack_k.reshape(asm.N_COEF, -1)
         self._stack_m_ee = stack_m[:, :e, :e].reshape(asm.N_COEF, -1)
         self._G = lay.sensitivity_map
+        # None skips the term entirely: geometric_stiffness=False is the earlier model bit for bit
+        self._geo = (GeometricStiffness(lay.link_nodes, lengths, p.EA, n_full, e)
+                     if p.geometric_stiffness else None)
         gauges = ((0, p.gauge_crank), (2, p.gauge_follower), (1, p.gauge_coupler))
         self._gauge_links = tuple(g[0] for g in gauges)
         self._gauge_stack = np.stack([
@@ -169,7 +175,8 @@ class FourBar:
             ``mass_coef``, ``stiff_coef`` (3 arrays (5, 6, 6)); ``lumped`` (N,) diagonal [kg, kg.m2];
             ``sensitivity_map`` (N, 9); ``gravity`` (N,) [m/s2]; ``gauges`` (3, 3, e) [1/m];
             ``gauge_links`` (3 ints); link lengths ``frame``, ``crank``, ``coupler``, ``follower``
-            [m]; ``eta`` [1/s], ``lam`` [s].
+            [m]; ``eta`` [1/s], ``lam`` [s]; ``geometric`` (bool, `FourBarParams.geometric_stiffness`),
+            ``EA`` [N] and ``element_lengths`` (3,) [m] for the geometric stiffness.
         """
         lay, p = self._layout, self.params
 
@@ -187,6 +194,8 @@ class FourBar:
             "gravity": np.ascontiguousarray(self._g_nod, dtype=float), "gauges": self._gauge_stack.copy(),
             "gauge_links": self._gauge_links, "frame": p.frame, "crank": p.crank, "coupler": p.coupler,
             "follower": p.follower, "eta": p.eta, "lam": p.lam,
+            "geometric": bool(p.geometric_stiffness), "EA": p.EA,
+            "element_lengths": tuple(L / n for L, n in zip((p.crank, p.coupler, p.follower), p.elements)),
         }
 
     # ------------------------------------------------------------------ kinematics
@@ -269,7 +278,8 @@ class FourBar:
         """
         e, n, ee = self.n_elastic, self._layout.n_full, self._ee
         p = self.params
-        rows, z = asm.configuration(link_trig(q, *self._geom), 2)
+        trig = link_trig(q, *self._geom)
+        rows, z = asm.configuration(trig, 2)
         mm = (rows @ self._stack_m).reshape(2 * n, n)     # [M; M']
         kg = rows @ self._stack_kg                        # K_ff, M g and their q-derivatives
         M, Mp = mm[:n], mm[n:]
@@ -293,6 +303,10 @@ class FourBar:
         f[:e] = fg[:e] - Y[:e] - kg[0, :ee].reshape(e, e) @ (u + p.lam * ud)
         f[e] = (S @ (fg - Y) + 0.5 * (v @ (Mp @ v))
                 + u @ (kg[1, ee:ee + e] - 0.5 * (kg[1, :ee].reshape(e, e) @ u)))
+        if self._geo is not None:
+            grad, dphi = self._geo.gradient(trig[0:6:2], trig[1:6:2], u)
+            f[:e] -= grad
+            f[e] -= dphi[0] + dphi[1] * trig[6] + dphi[2] * trig[7]
         return m_gen, f
 
     def tangent(self, q, qd, u, ud) -> tuple[np.ndarray, np.ndarray]:
@@ -337,7 +351,20 @@ class FourBar:
         kt[:e, e] = kt[e, :e] + p.lam * (Kp @ ud) + p.eta * mpeud[:e]
         kt[e, e] = -(Sp @ (fg - p.eta * meud) + S @ (mpg - p.eta * mpeud)
                      + u @ (mppg[:e] - 0.5 * (Kpp @ u)))
+        if self._geo is not None:
+            kuu, kuq, kqq = self._geometric_tangent(q, u)
+            kt[:e, :e] += kuu
+            kt[e, :e] += kuq
+            kt[:e, e] += kuq
+            kt[e, e] += kqq
         return ct, kt
+
+    def _geometric_tangent(self, q, u):
+        """Hessian of V_G in x = [u; q]: (e, e), (e,) u-q column, q-q entry (chain rule through phi(q))."""
+        c1, s1, c2, s2, c3, s3, w2, w3, a2, a3 = link_trig(q, *self._geom)[:10]
+        kuu, kuphi, kpp, dphi = self._geo.hessian((c1, c2, c3), (s1, s2, s3), u)
+        w, a = np.array([1.0, w2, w3]), np.array([0.0, a2, a3])
+        return kuu, kuphi @ w, float(kpp @ (w * w) + dphi @ a)
 
     def energy(self, q, qd, u, ud) -> float:
         """Kinetic + elastic + gravity potential energy [J] (consistent with f).
@@ -356,7 +383,8 @@ class FourBar:
         by = p.crank * s1
         v_rig = p.gravity * (m1 * 0.5 * by + m2 * (by + 0.5 * (cy - by)) + m3 * 0.5 * cy
                              + p.mass_B * by + (p.mass_C + p.payload_mass) * cy)
-        return float(0.5 * v @ mm @ v + 0.5 * u @ kk[0] @ u + v_rig - mg[0][:e] @ u)
+        v_g = self._geo.energy((c1, c2, c3), (s1, s2, s3), u) if self._geo is not None else 0.0
+        return float(0.5 * v @ mm @ v + 0.5 * u @ kk[0] @ u + v_rig - mg[0][:e] @ u + v_g)
 
     # ------------------------------------------------------------------ outputs
     def _strain_rows(self, c, s):
@@ -389,18 +417,53 @@ class FourBar:
     def static_equilibrium(self, q) -> tuple[np.ndarray, float]:
         """Static deflection under gravity and the holding torque at ``q``.
 
+        Linear (one solve) without geometric stiffness; with it the elastic equations are
+        nonlinear in u and are solved by Newton from the linear deflection, to rounding (until
+        the correction stops shrinking, below `STATIC_FLOOR` of the deflection; about five
+        iterations).
+
         Returns
         -------
         (u_static, torque) : (numpy.ndarray (e,), float)
             Elastic displacements [m, rad] and motor torque [N m] with f + b torque = 0.
+
+        Raises
+        ------
+        RuntimeError
+            Newton did not converge (an axial load beyond the links' buckling load).
         """
         e = self.n_elastic
-        c, s, w, a = self._trig(float(q))
+        q = float(q)
+        c, s, w, a = self._trig(q)
         _, kk, mg = self._matrices(asm.trig_rows(c, s, w, a, 2))
         u_s = scipy.linalg.solve(kk[0], mg[0][:e], assume_a="pos")
         S = self._s_pair(c, s, w, a)[:, 0]
         f_q = S @ mg[0] - 0.5 * (u_s @ kk[1] @ u_s) + mg[1][:e] @ u_s
+        if self._geo is None:
+            return u_s, float(-f_q)
+        previous = size = np.inf
+        for _ in range(self.STATIC_MAX_ITER):
+            grad, _ = self._geo.gradient(c, s, u_s)
+            kuu, _, _, _ = self._geo.hessian(c, s, u_s)
+            du = np.linalg.solve(kk[0] + kuu, kk[0] @ u_s + grad - mg[0][:e])
+            u_s = u_s - du
+            size, floor = np.abs(du).max(), self.STATIC_FLOOR * np.abs(u_s).max()
+            if size <= floor and size >= previous:      # stopped shrinking: rounding
+                break
+            previous = size
+        else:
+            if not size <= floor:
+                raise RuntimeError(f"static equilibrium at q = {q!r} rad: Newton did not converge "
+                                   f"(last correction {size:.3g} m; a load beyond the links' buckling load?)")
+        _, dphi = self._geo.gradient(c, s, u_s)
+        f_q = (S @ mg[0] - 0.5 * (u_s @ kk[1] @ u_s) + mg[1][:e] @ u_s
+               - (dphi[0] + dphi[1] * w[1] + dphi[2] * w[2]))
         return u_s, float(-f_q)
+
+    STATIC_FLOOR = 1e-9
+    """`static_equilibrium` iterates until its Newton correction, below this fraction of the deflection,
+    stops shrinking (the rounding floor: ~1e-11 of the deflection, the tangent's condition number 1e7)."""
+    STATIC_MAX_ITER = 30
 
     def linearize(self, q=PAPER_Q_E) -> Linearization:
         """Exact linearization about the static equilibrium at ``q`` [rad]."""
@@ -419,12 +482,19 @@ class FourBar:
             u_static=u_s, torque_static=torque, strain_static=rows @ u_s)
 
     def clamped_crank_frequencies(self, q=PAPER_Q_E, n=6) -> np.ndarray:
-        """Lowest ``n`` natural frequencies [rad/s] with q held: eig(K_EE, M_EE)."""
+        """Lowest ``n`` natural frequencies [rad/s] with q held: eig(K_EE, M_EE).
+
+        With geometric stiffness, K_EE is the tangent stiffness at the static equilibrium under
+        gravity (the loaded structure's frequencies); without, the linear K_ff(q).
+        """
         if not 1 <= int(n) <= self.n_elastic:
             raise ValueError(f"n must be in [1, {self.n_elastic}], got {n!r}")
         e = self.n_elastic
         c, s, w, a = self._trig(float(q))
         mm, kk, _ = self._matrices(asm.trig_rows(c, s, w, a, 1))
-        lam = scipy.linalg.eigh(kk[0], mm[:e, :e], eigvals_only=True,
+        stiffness = kk[0]
+        if self._geo is not None:
+            stiffness = stiffness + self._geo.hessian(c, s, self.static_equilibrium(q)[0])[0]
+        lam = scipy.linalg.eigh(stiffness, mm[:e, :e], eigvals_only=True,
                                 subset_by_index=[0, int(n) - 1])
         return np.sqrt(np.abs(lam))

@@ -36,7 +36,7 @@ STEM = "drc_plant"
 FLAGS = ("-ftree-vectorize", "-fvect-cost-model=cheap", "-funroll-loops")
 """Beyond `drc_fmu.native.CFLAGS`: vectorize the element products and the substitutions (no
 reassociation: the results are those of the scalar code); about 25 % fewer instructions per step."""
-ABI = 1
+ABI = 2
 LEVELS = 5            # h and four halvings (Plant's step halving down to h / 16)
 DRIVE_N = 12
 INFO = 8
@@ -55,11 +55,14 @@ class Model(ctypes.Structure):
     _fields_ = [
         ("n_full", ctypes.c_int32), ("n_free", ctypes.c_int32), ("n_elements", ctypes.c_int32 * 3),
         ("gauge_links", ctypes.c_int32 * 3), ("servo_on", ctypes.c_int32), ("feedforward", ctypes.c_int32),
-        ("max_iter", ctypes.c_int32), ("pad", ctypes.c_int32), ("term_start", ((ctypes.c_int32 * 6) * 2) * 3),
+        ("max_iter", ctypes.c_int32), ("geometric", ctypes.c_int32), ("term_start", ((ctypes.c_int32 * 6) * 2) * 3),
         ("nodes", _ip * 3), ("term_entry", (_ip * 2) * 3), ("term_value", (_dp * 2) * 3),
         ("lumped", _dp), ("sens_index", _ip), ("sens_value", _dp), ("gravity", _dp), ("gauges", _dp),
         *((name, ctypes.c_double) for name in (
-            "frame", "crank", "coupler", "follower", "eta", "lam", "alpha_m", "alpha_f", "gamma", "beta",
+            "frame", "crank", "coupler", "follower", "eta", "lam", "EA")),
+        ("element_length", ctypes.c_double * 3),
+        *((name, ctypes.c_double) for name in (
+            "alpha_m", "alpha_f", "gamma", "beta",
             "tol", "refresh_ratio", "extrapolate", "refresh_reach", "Kpp", "T_ff", "torque_limit", "count",
             "ripple_amplitude", "ripple_periods")),
         ("drive", (ctypes.c_double * DRIVE_N) * LEVELS),
@@ -203,6 +206,9 @@ class Kernel:
         m.gauges = _pointer(held(s["gauges"]))
         for name in ("frame", "crank", "coupler", "follower", "eta", "lam"):
             setattr(m, name, float(s[name]))
+        m.geometric = bool(s["geometric"])
+        m.EA = float(s["EA"])
+        m.element_length[:] = [float(v) for v in s["element_lengths"]]
         g = integrator
         m.alpha_m, m.alpha_f, m.gamma, m.beta = g.alpha_m, g.alpha_f, g.gamma, g.beta
         m.tol, m.refresh_ratio, m.extrapolate, m.max_iter = g.tol, g.refresh_ratio, g.extrapolate, g.max_iter

@@ -36,6 +36,7 @@ typedef struct {
     double *S, *Sp, *w, *y1, *vv, *av, *bv, *uu, *p0, *p1, *p2, *p3, *p4;  /* N */
     double *links;      /* 3 links x 6 (M0 M1 M2 K0 K1 K2) x 36 */
     double *mee, *mpee, *kee;   /* e x e (refresh) */
+    double *gee, *gq;   /* geometric stiffness (refresh): d2V_G/du2 (e x e), d2V_G/du dq (N) */
     double *t0, *t1, *t2, *t3, *t4, *t5, *t6, *t7;  /* N (refresh) */
     double *lu[2];      /* n x n */
 } Work;
@@ -55,6 +56,7 @@ static size_t layout(int32_t N, int32_t e, double *base, Work *wk) {
     TAKE(wk->p4, N);
     TAKE(wk->links, 3 * 6 * E36);
     TAKE(wk->mee, (size_t)e * e); TAKE(wk->mpee, (size_t)e * e); TAKE(wk->kee, (size_t)e * e);
+    TAKE(wk->gee, (size_t)e * e); TAKE(wk->gq, N);
     TAKE(wk->t0, N); TAKE(wk->t1, N); TAKE(wk->t2, N); TAKE(wk->t3, N); TAKE(wk->t4, N);
     TAKE(wk->t5, N); TAKE(wk->t6, N); TAKE(wk->t7, N);
     TAKE(wk->lu[0], n * n); TAKE(wk->lu[1], n * n);
@@ -242,6 +244,118 @@ static void assemble_ee(const DrcPlantModel *m, const double *links, int which, 
     }
 }
 
+/* ------------------------------------------------------------------ geometric stiffness */
+
+/* GeometricStiffness (drc_fmu/mechanics/geometric.py) for one element of a link at angle (c, s):
+ * b (6) its global nodal displacements; adds dV/db (global) to grad, dV/dphi to *dphi; with hess,
+ * also the global Hessian d2V/db2 (6 x 6) into hess, d2V/db dphi (6) into mixed and d2V/dphi2
+ * into *hpp. Local DOFs d = (a1, w1, th1, a2, w2, th2) = Lambda b; W = (w1, th1, w2, th2). */
+static void geometric_element(double c, double s, double L, double ea_l, const double *b, double *grad,
+                              double *dphi, double *hess, double *mixed, double *hpp) {
+    double d[6];
+    for (int o = 0; o < 6; o += 3) {
+        d[o] = c * b[o] + s * b[o + 1];
+        d[o + 1] = c * b[o + 1] - s * b[o];
+        d[o + 2] = b[o + 2];
+    }
+    static const int wp[4] = {1, 2, 4, 5};
+    double inv = 1.0 / (30.0 * L), LL = L * L;
+    double G[4][4] = {{36.0, 3.0 * L, -36.0, 3.0 * L}, {3.0 * L, 4.0 * LL, -3.0 * L, -LL},
+                      {-36.0, -3.0 * L, 36.0, -3.0 * L}, {3.0 * L, -LL, -3.0 * L, 4.0 * LL}};
+    for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j) G[i][j] *= inv;
+    double W[4] = {d[1], d[2], d[4], d[5]}, GW[4], wgw = 0.0;
+    for (int i = 0; i < 4; ++i) {
+        double sum = 0.0;
+        for (int j = 0; j < 4; ++j) sum += G[i][j] * W[j];
+        GW[i] = sum;
+        wgw += W[i] * sum;
+    }
+    double N = ea_l * (d[3] - d[0] + 0.5 * wgw);   /* axial force from the element's mean strain [N] */
+    double g[6];
+    g[3] = 0.5 * ea_l * wgw;
+    g[0] = -g[3];
+    for (int i = 0; i < 4; ++i) g[wp[i]] = N * GW[i];
+    for (int o = 0; o < 6; o += 3) {
+        grad[o] += c * g[o] - s * g[o + 1];
+        grad[o + 1] += s * g[o] + c * g[o + 1];
+        grad[o + 2] += g[o + 2];
+    }
+    *dphi += g[0] * d[1] - g[1] * d[0] + g[3] * d[4] - g[4] * d[3];
+    if (!hess) return;
+    double H[6][6] = {{0.0}};
+    for (int i = 0; i < 4; ++i) {
+        for (int j = 0; j < 4; ++j) H[wp[i]][wp[j]] = N * G[i][j] + ea_l * GW[i] * GW[j];
+        double cross = ea_l * GW[i];
+        H[3][wp[i]] = H[wp[i]][3] = cross;
+        H[0][wp[i]] = H[wp[i]][0] = -cross;
+    }
+    /* J d per node (w, -a, 0); J^T g per node (-g_w, g_a, 0) */
+    double jd[6] = {d[1], -d[0], 0.0, d[4], -d[3], 0.0}, loc[6], hjd[6];
+    double pp = 0.0;
+    for (int i = 0; i < 6; ++i) {
+        double sum = 0.0;
+        for (int j = 0; j < 6; ++j) sum += H[i][j] * jd[j];
+        hjd[i] = sum;
+        pp += jd[i] * sum;
+    }
+    pp -= g[0] * d[0] + g[1] * d[1] + g[3] * d[3] + g[4] * d[4];   /* g . J J d */
+    *hpp += pp;
+    loc[0] = -g[1] + hjd[0]; loc[1] = g[0] + hjd[1]; loc[2] = hjd[2];
+    loc[3] = -g[4] + hjd[3]; loc[4] = g[3] + hjd[4]; loc[5] = hjd[5];
+    for (int o = 0; o < 6; o += 3) {
+        mixed[o] = c * loc[o] - s * loc[o + 1];
+        mixed[o + 1] = s * loc[o] + c * loc[o + 1];
+        mixed[o + 2] = loc[o + 2];
+    }
+    /* Lambda^T H Lambda: HL = H Lambda by columns, then rows */
+    double HL[6][6];
+    for (int i = 0; i < 6; ++i)
+        for (int o = 0; o < 6; o += 3) {
+            HL[i][o] = H[i][o] * c - H[i][o + 1] * s;
+            HL[i][o + 1] = H[i][o] * s + H[i][o + 1] * c;
+            HL[i][o + 2] = H[i][o + 2];
+        }
+    for (int j = 0; j < 6; ++j)
+        for (int o = 0; o < 6; o += 3) {
+            hess[6 * o + j] = c * HL[o][j] - s * HL[o + 1][j];
+            hess[6 * (o + 1) + j] = s * HL[o][j] + c * HL[o + 1][j];
+            hess[6 * (o + 2) + j] = HL[o + 2][j];
+        }
+}
+
+/* The geometric stiffness over every element: res[free] -= dV/du, returns dV/dq (FourBar.evaluate);
+ * with the tangent (refresh), also gee += d2V/du2, gq += d2V/du dq, *kqq += d2V/dq2 (FourBar.tangent) */
+static double geometric_terms(const DrcPlantModel *m, const Trig *t, const double *uu, double *res, double *gee,
+                              double *gq, double *kqq) {
+    int32_t e = m->n_free;
+    double dq = 0.0, qq = 0.0;
+    for (int l = 0; l < 3; ++l) {
+        const int32_t *nodes = m->nodes[l];
+        double L = m->element_length[l], ea_l = m->EA / L, c = t->c[l], s = t->s[l];
+        double dphi = 0.0, hpp = 0.0, wl = t->w[l];
+        for (int32_t k = 0; k < m->n_elements[l]; ++k) {
+            const int32_t *idx = nodes + 3 * k;
+            double b[6], grad[6] = {0.0}, hess[36], mixed[6];
+            for (int j = 0; j < 6; ++j) b[j] = uu[idx[j]];
+            geometric_element(c, s, L, ea_l, b, grad, &dphi, gee ? hess : NULL, mixed, &hpp);
+            for (int i = 0; i < 6; ++i) {
+                int32_t r = idx[i];
+                if (r >= e) continue;
+                if (res) res[r] -= grad[i];
+                if (!gee) continue;
+                gq[r] += wl * mixed[i];
+                for (int j = 0; j < 6; ++j)
+                    if (idx[j] < e) gee[(size_t)r * e + idx[j]] += hess[6 * i + j];
+            }
+        }
+        dq += dphi * wl;
+        qq += hpp * (wl * wl) + dphi * t->a[l];
+    }
+    if (kqq) *kqq = qq;
+    return dq;
+}
+
 /* --------------------------------------------------------------------------- the model */
 
 /* FourBar.evaluate with the Newton residual: res = f + load - M_gen acc at x, v (n each) */
@@ -278,6 +392,7 @@ static int32_t residual(const DrcPlantModel *m, Work *wk, const double *x, const
     }
     for (int32_t i = 0; i < e; ++i) uq += wk->uu[i] * (wk->p2[i] - 0.5 * wk->p4[i]);
     res[e] = sq + 0.5 * vq + uq + load_q;
+    if (m->geometric) res[e] -= geometric_terms(m, &t, wk->uu, res, NULL, NULL, NULL);
     return DRC_PLANT_OK;
 }
 
@@ -320,6 +435,12 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
     for (int32_t i = 0; i < e; ++i) wk->mee[(size_t)i * e + i] += m->lumped[i];
     assemble_ee(m, wk->links, 1, wk->mpee);
     assemble_ee(m, wk->links, 3, wk->kee);
+    double kqq = 0.0, *gee = wk->gee, *gq = wk->gq;
+    if (m->geometric) {
+        memset(gee, 0, ee * sizeof(double));
+        memset(gq, 0, (size_t)N * sizeof(double));
+        geometric_terms(m, &t, uu, NULL, gee, gq, &kqq);
+    }
 
     double am = m->alpha_m, af = m->alpha_f;
     double scale = (1.0 - af) / (1.0 - am);
@@ -329,7 +450,8 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
         for (int32_t j = 0; j < e; ++j) {
             size_t k = (size_t)i * e + j;
             double ct = (qd * wk->mpee[k] + eta * wk->mee[k]) + lam * wk->kee[k];
-            matrix[(size_t)i * n + j] = wk->mee[k] + cg * ct + cb * wk->kee[k];
+            double kt = m->geometric ? wk->kee[k] + gee[k] : wk->kee[k];
+            matrix[(size_t)i * n + j] = wk->mee[k] + cg * ct + cb * kt;
         }
     }
     double kt_last = 0.0, sms = 0.0, ct_last = 0.0;
@@ -342,6 +464,7 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
         double ct_row = qd * mps[i] - mpv[i] + eta * ms[i];
         double kt_row = kpu[i] - mpg[i];
         double kt_col = kt_row + lam * kpud[i] + eta * mpeud;
+        if (m->geometric) { kt_row += gq[i]; kt_col += gq[i]; }
         matrix[(size_t)i * n + e] = ms[i] + cg * ct_col + cb * kt_col;
         matrix[(size_t)e * n + i] = ms[i] + cg * ct_row + cb * kt_row;
     }
@@ -353,6 +476,7 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
     }
     for (int32_t i = 0; i < e; ++i) c += uu[i] * (mppg[i] - 0.5 * kppu[i]);
     kt_last = -(a + b + c);
+    if (m->geometric) kt_last += kqq;
     matrix[(size_t)e * n + e] = sms + cg * ct_last + cb * kt_last;
     *state_h = h;
     drc_plant_invalidate(wk->base);

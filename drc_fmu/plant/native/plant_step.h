@@ -16,7 +16,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define DRC_PLANT_ABI 1
+#define DRC_PLANT_ABI 2
 
 /* halvings of a step whose Newton iterations fail: h, h/2, ..., h/16 */
 #define DRC_PLANT_LEVELS 5
@@ -49,7 +49,7 @@ typedef struct {
     int32_t servo_on;            /* 0: no motor torque (free motion) */
     int32_t feedforward;         /* velocity feed-forward on */
     int32_t max_iter;            /* Newton iterations before a refresh */
-    int32_t pad;
+    int32_t geometric;           /* 1: the links' geometric stiffness (FourBarParams.geometric_stiffness) */
     /* The element matrix of a link in global axes (6 x 6, the same for its elements) is
      * sum_j t_j(phi) C_j, t = (1, cos phi, sin phi, cos 2phi, sin 2phi). Per link, for mass (0)
      * and stiffness (1), the non-zero entries of the C_j: entries term_start[j] .. term_start[j+1]-1
@@ -65,6 +65,8 @@ typedef struct {
     const double *gauges;        /* 3 gauges x 3 rows (1, cos, sin) x e: strain = rows(phi) . u */
     double frame, crank, coupler, follower;   /* link lengths [m] */
     double eta, lam;             /* Rayleigh damping [1/s], [s] */
+    double EA;                   /* axial stiffness [N] (geometric stiffness) */
+    double element_length[3];    /* per link [m] (geometric stiffness) */
     double alpha_m, alpha_f, gamma, beta;     /* generalized-alpha coefficients */
     double tol, refresh_ratio, extrapolate;   /* Newton: position tolerance [m], refresh ratio, predictor */
     double refresh_reach;        /* farthest iterate from the step start to refresh at [m or rad] */

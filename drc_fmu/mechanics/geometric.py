@@ -1,0 +1,169 @@
+"""Geometric stiffness of the links: the axial force's effect on their bending (second-order strain).
+
+The elastic energy of the ERLS model is quadratic in the elastic displacements (linear elasticity
+about the rigid linkage). A link under axial force is stiffer in bending when pulled and softer when
+pushed; that effect enters through the second-order (von Karman) axial strain
+``eps = a' + 1/2 w'^2``. Keeping the cubic term of the strain energy and dropping the quartic one
+gives, per element,
+
+    V_e = 1/2 N_e W_e^T G_e W_e,    N_e = EA (a2 - a1) / L_e,
+
+with ``G_e`` the Hermite geometric matrix (`drc_fmu.mechanics.fem.bending_geometric_local`), ``W_e =
+(w1, th1, w2, th2)`` the element's transverse displacements and rotations and ``a1, a2`` its axial
+displacements, all in the link's local axes: ``d = Lambda(phi) b_e`` with ``b_e`` the element's slice
+of the full nodal vector (global axes; zeros on the constrained DOFs). The axial force is the
+element's own (``N_e`` from its axial displacement), so gravity and inertial axial loads both act.
+``V_G`` is cubic in u and depends on q through the link angles phi(q).
+
+Derivatives (``g = dV/dd``, ``H = d2V/dd2`` per element, ``J`` the per-node map ``(a, w, th) ->
+(w, -a, 0)`` with ``dLambda/dphi = J Lambda``):
+
+    dV/dW = N G W,   dV/da2 = -dV/da1 = (EA/L) 1/2 W^T G W,   dV/db = Lambda^T g
+    dV/dphi = g . J d
+    d2V/db2 = Lambda^T H Lambda,   d2V/db dphi = Lambda^T (J^T g + H J d)
+    d2V/dphi2 = (J d)^T H (J d) + g . (J J d)
+
+with ``H`` = ``N G`` on W-W, ``+-(EA/L) G W`` on a2-W / a1-W and 0 on a-a. `FourBar` applies the
+chain rule through phi(q) (``dphi/dq``, ``d2phi/dq2``). The compiled step (``drc_fmu/plant/native``)
+evaluates the same terms element by element.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import fem
+
+W_POS = np.array([1, 2, 4, 5])      # (w1, th1, w2, th2) within the local DOFs (a1, w1, th1, a2, w2, th2)
+
+
+class GeometricStiffness:
+    """The links' geometric-stiffness energy, its gradient and Hessian, all elements at once.
+
+    Parameters
+    ----------
+    link_nodes : sequence of numpy.ndarray
+        Per link, (n_el + 1, 3) global indices of its nodes (`fourbar_assembly.Layout.link_nodes`).
+    lengths : sequence of float
+        Link lengths (crank, coupler, follower) [m].
+    ea : float
+        Axial stiffness E A [N].
+    n_full, n_free : int
+        Size of the full nodal vector and number of free DOFs.
+    """
+
+    def __init__(self, link_nodes, lengths, ea: float, n_full: int, n_free: int):
+        idx, link, ea_l, g = [], [], [], []
+        for l, (nodes, length) in enumerate(zip(link_nodes, lengths)):
+            n_el = len(nodes) - 1
+            le = length / n_el
+            for k in range(n_el):
+                idx.append(np.concatenate([nodes[k], nodes[k + 1]]))
+                link.append(l)
+                ea_l.append(ea / le)
+                g.append(fem.bending_geometric_local(le))
+        self.idx = np.array(idx, dtype=int)            # (m, 6) global DOFs of each element
+        self.link = np.array(link, dtype=int)          # (m,) link of each element
+        self.ea_l = np.array(ea_l)                     # (m,) EA / L_e [N/m]
+        self.g = np.array(g)                           # (m, 4, 4)
+        self.n_full, self.n_free = n_full, n_free
+
+    def _local(self, c, s, u):
+        """Per element: cos, sin, local DOFs d (m, 6), W (m, 4), G W, W^T G W, N."""
+        b = np.zeros(self.n_full)
+        b[:self.n_free] = u
+        B = b[self.idx]
+        ce, se = np.asarray(c)[self.link][:, None], np.asarray(s)[self.link][:, None]
+        x, y = B[:, [0, 3]], B[:, [1, 4]]
+        d = np.empty_like(B)
+        d[:, [0, 3]] = ce * x + se * y
+        d[:, [1, 4]] = ce * y - se * x
+        d[:, [2, 5]] = B[:, [2, 5]]
+        W = d[:, W_POS]
+        GW = np.einsum("mij,mj->mi", self.g, W)
+        wgw = np.einsum("mi,mi->m", W, GW)
+        N = self.ea_l * (d[:, 3] - d[:, 0] + 0.5 * wgw)      # from the element's mean strain
+        return ce, se, d, GW, wgw, N
+
+    @staticmethod
+    def _grad_local(ea_l, GW, wgw, N):
+        """g = dV/dd (m, 6)."""
+        g = np.zeros((len(N), 6))
+        g[:, 3] = 0.5 * ea_l * wgw
+        g[:, 0] = -g[:, 3]
+        g[:, W_POS] = N[:, None] * GW
+        return g
+
+    @staticmethod
+    def _to_global(ce, se, loc):
+        """Lambda^T applied to local (m, 6) vectors."""
+        out = np.empty_like(loc)
+        a, w = loc[:, [0, 3]], loc[:, [1, 4]]
+        out[:, [0, 3]] = ce * a - se * w
+        out[:, [1, 4]] = se * a + ce * w
+        out[:, [2, 5]] = loc[:, [2, 5]]
+        return out
+
+    @staticmethod
+    def _j(d):
+        """J d per node: (a, w, th) -> (w, -a, 0)."""
+        out = np.zeros_like(d)
+        out[:, [0, 3]] = d[:, [1, 4]]
+        out[:, [1, 4]] = -d[:, [0, 3]]
+        return out
+
+    def energy(self, c, s, u) -> float:
+        """V_G [J] at link cos/sin ``c, s`` (3 each) and free displacements ``u`` (e,)."""
+        *_, wgw, N = self._local(c, s, u)
+        # 1/2 (EA/L) ((a2 - a1) + s)^2 - 1/2 (EA/L) (a2 - a1)^2, s = W^T G W / 2
+        return float(0.5 * (N @ wgw) - 0.125 * (self.ea_l @ (wgw * wgw)))
+
+    def gradient(self, c, s, u) -> tuple[np.ndarray, np.ndarray]:
+        """(dV/du (e,), dV/dphi (3,)) [N or N.m, N.m/rad]."""
+        ce, se, d, GW, wgw, N = self._local(c, s, u)
+        g = self._grad_local(self.ea_l, GW, wgw, N)
+        grad = np.bincount(self.idx.ravel(), weights=self._to_global(ce, se, g).ravel(),
+                           minlength=self.n_full)[:self.n_free]
+        dphi = np.bincount(self.link, weights=np.einsum("mi,mi->m", g, self._j(d)), minlength=3)
+        return grad, dphi
+
+    def hessian(self, c, s, u):
+        """Second derivatives and the phi-gradient.
+
+        Returns
+        -------
+        (H_uu, H_uphi, H_phiphi, dV_dphi)
+            (e, e), (e, 3), (3,), (3,): d2V/du2, d2V/du dphi_l, d2V/dphi_l2, dV/dphi_l.
+        """
+        ce, se, d, GW, wgw, N = self._local(c, s, u)
+        m = len(N)
+        g = self._grad_local(self.ea_l, GW, wgw, N)
+        H = np.zeros((m, 6, 6))
+        cross = self.ea_l[:, None] * GW
+        H[:, W_POS[:, None], W_POS[None, :]] = N[:, None, None] * self.g + cross[:, :, None] * GW[:, None, :]
+        H[:, 3, W_POS] = cross
+        H[:, W_POS, 3] = cross
+        H[:, 0, W_POS] = -cross
+        H[:, W_POS, 0] = -cross
+        lam = np.zeros((m, 6, 6))
+        for o in (0, 3):
+            lam[:, o, o] = lam[:, o + 1, o + 1] = ce[:, 0]
+            lam[:, o, o + 1] = se[:, 0]
+            lam[:, o + 1, o] = -se[:, 0]
+            lam[:, o + 2, o + 2] = 1.0
+        kb = np.einsum("mji,mjk,mkl->mil", lam, H, lam)
+        n, e = self.n_full, self.n_free
+        full = np.zeros((n, n))
+        np.add.at(full, (self.idx[:, :, None], self.idx[:, None, :]), kb)
+        jd = self._j(d)
+        jtg = np.zeros_like(g)                       # J^T g per node: (-g_w, g_a, 0)
+        jtg[:, [0, 3]] = -g[:, [1, 4]]
+        jtg[:, [1, 4]] = g[:, [0, 3]]
+        hjd = np.einsum("mij,mj->mi", H, jd)
+        mixed = self._to_global(ce, se, jtg + hjd)
+        h_uphi = np.zeros((n, 3))
+        np.add.at(h_uphi, (self.idx, self.link[:, None]), mixed)
+        h_pp = np.bincount(self.link, weights=np.einsum("mi,mi->m", jd, hjd)
+                           + np.einsum("mi,mi->m", g, self._j(jd)), minlength=3)
+        dphi = np.bincount(self.link, weights=np.einsum("mi,mi->m", g, jd), minlength=3)
+        return full[:e, :e], h_uphi[:e], h_pp, dphi
