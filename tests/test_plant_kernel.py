@@ -77,7 +77,7 @@ def states(draw):
     """A mesh and a plausible state: crank angle in the working range, elastic displacements and
     rates of the size a violent move produces, accelerations up to those of the stiff modes."""
     mesh = draw(MESHES)
-    plant = Plant(params=FourBarParams(elements=mesh), kernel=True)
+    plant = Plant(params=FourBarParams(elements=mesh, geometric_stiffness=draw(st.booleans())), kernel=True)
     n = plant.model.n_dof
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     x = plant.get_state()["x"].copy()
@@ -103,6 +103,41 @@ def test_model_evaluation_agrees_with_the_python_model(case, load, h):
     assert relative(matrix, k.iteration_matrix(x, v, h)) < 1e-12
 
 
+@SETTINGS
+@given(mesh=MESHES, seed=st.integers(0, 2**32 - 1), q=st.floats(-2.5, 2.5), scale=st.floats(-6, -3))
+def test_the_geometric_stiffness_terms_agree_on_their_own_scale(mesh, seed, q, scale):
+    """The geometric terms are small beside the largest entries of the residual and the iteration
+    matrix (1e-4 of them at the paper's deflections), so `test_model_evaluation_agrees_with_the_python_model`
+    cannot see a wrong one: here the difference between the model with and without them, kernel
+    against oracle, relative to that difference itself."""
+    rng = np.random.default_rng(seed)
+    pair = [Plant(params=FourBarParams(elements=mesh, geometric_stiffness=flag), kernel=True) for flag in (True, False)]
+    n = pair[0].model.n_dof
+    x = pair[0].get_state()["x"].copy()
+    x[:-1] += rng.normal(size=n - 1) * 10.0 ** scale
+    x[-1] = q
+    v, acc = rng.normal(size=n), rng.normal(size=n) * 100.0
+    oracle, kernel_, mats, kmats = [], [], [], []
+    for plant in pair:
+        mass, force = plant.model.evaluate(x[-1], v[-1], x[:-1], v[:-1])
+        oracle.append(force - mass @ acc)
+        kernel_.append(plant._kernel.residual(x, v, acc))
+        _, stiffness = plant.model.tangent(x[-1], v[-1], x[:-1], v[:-1])
+        mats.append(stiffness)
+        kmats.append(plant._kernel.iteration_matrix(x, v, 1e-3))
+    want = oracle[0] - oracle[1]
+    assert np.abs(want).max() > 0.0
+    # the residuals differ by the geometric force alone; rounding of the whole residual (1e-16 of it)
+    # shows in the difference at ~1e-16 * |residual| / |difference|
+    floor = 1e-14 * np.abs(oracle[0]).max()
+    assert np.abs((kernel_[0] - kernel_[1]) - want).max() <= 1e-9 * np.abs(want).max() + floor
+    integ = pair[0].integrator
+    cb = 1e-6 * integ.beta * (1.0 - integ.alpha_f) / (1.0 - integ.alpha_m)
+    want = cb * (mats[0] - mats[1])
+    floor = 1e-14 * np.abs(kmats[0]).max()
+    assert np.abs((kmats[0] - kmats[1]) - want).max() <= 1e-9 * np.abs(want).max() + floor
+
+
 @st.composite
 def step_cases(draw, violent=False):
     """Servo options, meshes, a state in motion and a few communication steps (lengths that split
@@ -112,6 +147,7 @@ def step_cases(draw, violent=False):
     jumps of up to 0.3 rad per step into a torque limit near the gravity load (2.5 N.m),
     or no servo at all (the crank released from its holding torque, whipping at ~6e3 rad/s^2)."""
     mesh = draw(MESHES if violent else WORKING_MESHES)
+    geometric = draw(st.booleans())
     gains = ServoGains(feedforward=draw(st.booleans()), encoder_lines=draw(st.sampled_from([0, 20000, 500])),
                        ripple_amplitude=draw(st.sampled_from([0.0, 0.05])), ripple_periods=6.0,
                        torque_limit=draw(st.sampled_from([10.0, 2.5] if violent else [10.0])))
@@ -123,7 +159,7 @@ def step_cases(draw, violent=False):
                           min_size=1, max_size=3))
     steps = [(dt, offset * fraction, torque) for dt, fraction, torque in steps]
     warm = draw(st.integers(0, 15))
-    return mesh, servo, q0, steps, warm
+    return (mesh, geometric), servo, q0, steps, warm
 
 
 def newton_counts(plant: Plant) -> tuple[int, int, int]:
@@ -138,8 +174,9 @@ def one_step_agreement(case, rtol, acc_rtol, same_path=True):
     """Step oracle and kernel from the same state; compare to `rtol` when both took the same Newton
     path (iterations, refreshes, halvings); a violent step may not (`same_path=False`), and then
     agrees to the integrator's accuracy only (a halved step is another discretization)."""
-    mesh, servo, q0, steps, warm = case
-    oracle, compiled = plant_pair(params=FourBarParams(elements=mesh), servo=servo, q0=q0)
+    (mesh, geometric), servo, q0, steps, warm = case
+    oracle, compiled = plant_pair(params=FourBarParams(elements=mesh, geometric_stiffness=geometric), servo=servo,
+                                  q0=q0)
     law = MotionLaw(q_start=q0, q_end=q0 + 0.5, t_start=0.0, t_motion=0.2)
     for k in range(warm):   # a state in motion, with an iteration matrix
         oracle.step(k * 1e-3, 1e-3, {"q_ref": law.at(k * 1e-3)[0]})

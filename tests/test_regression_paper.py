@@ -109,7 +109,8 @@ def assert_matches(name: str, got: dict, want: dict, rtol: float, atol_of=None, 
     assert not bad, f"{name}: " + "; ".join(bad)
 
 
-PARAMS = FourBarParams(elements=PAPER_ELEMENTS)
+PARAMS = FourBarParams(elements=PAPER_ELEMENTS, geometric_stiffness=False)
+"""v0.1's plant: its mesh and no geometric stiffness (linear elasticity about the rigid linkage)."""
 
 
 @pytest.fixture(scope="module")
@@ -155,9 +156,11 @@ def read_record(path: Path) -> dict[str, np.ndarray]:
 
 @pytest.mark.fmu
 def test_fmu_path_reproduces_the_v01_summary(fmu_dir, tmp_path, tables):
-    """The four paper scenarios through the FMPy master and both FMUs, the plant mesh set to (1, 2, 2)."""
+    """The four paper scenarios through the FMPy master and both FMUs, the plant set to v0.1's: mesh
+    (1, 2, 2), no geometric stiffness."""
     mesh = [f"--set=components.plant.start.elements_{link}={n}"
             for link, n in zip(("crank", "coupler", "follower"), PAPER_ELEMENTS)]
+    mesh.append("--set=components.plant.start.geometric_stiffness=false")
     want = baseline()
     for run in RUNS:
         scenario = SCENARIOS / f"paper_{run.removeprefix('drc_')}.toml"
