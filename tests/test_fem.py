@@ -130,3 +130,48 @@ def test_hermite_curvature_exact_for_cubic():
 def test_straight_beam_rejects_empty_mesh():
     with pytest.raises(ValueError, match="n_elements"):
         fem.straight_beam(0, L, EA, EI, RHO_A)
+
+
+def _column(n_el):
+    """Pinned-pinned column, bending DOFs: (K, G per unit axial force, M), the end deflections removed."""
+    K, M = _bending(n_el)
+    le = L / n_el
+    G = np.zeros_like(K)
+    for k in range(n_el):
+        idx = slice(2 * k, 2 * k + 4)
+        G[idx, idx] += fem.bending_geometric_local(le)
+    keep = [i for i in range(K.shape[0]) if i not in (0, 2 * n_el)]
+    sub = np.ix_(keep, keep)
+    return K[sub], G[sub], M[sub]
+
+
+def test_pinned_pinned_buckling_load_converges_to_euler():
+    """K - P G singular at P = pi^2 EI / L^2 (Euler): the geometric matrix against independent theory."""
+    euler = np.pi**2 * EI / L**2
+
+    def buckling(n):
+        K, G, _ = _column(n)
+        return scipy.linalg.eigh(K, G, eigvals_only=True, subset_by_index=[0, 0])[0]
+
+    errs = [abs(buckling(n) / euler - 1.0) for n in (1, 2, 4, 8, 16)]
+    assert all(b < a for a, b in zip(errs, errs[1:])), errs
+    assert errs[-1] < 5e-6, errs   # O(h^4): 3.3e-5 at 8 elements
+    # conforming elements: the discrete buckling load bounds Euler's from above
+    assert buckling(4) >= euler * (1.0 - 1e-12)
+
+
+@pytest.mark.parametrize("load", [-2.0, -0.5, 0.3, 0.6, 0.9])
+def test_first_bending_frequency_under_axial_load(load):
+    """Pinned-pinned column under a compression P = load * P_cr (tension when negative): the first mode
+    shape sin(pi x / L) is that of the unloaded beam, so w1^2(P) = w0^2 (1 - P / P_cr) exactly."""
+    euler = np.pi**2 * EI / L**2
+    w0 = np.pi**2 * np.sqrt(EI / (RHO_A * L**4))
+    K, G, M = _column(16)
+    P = load * euler
+    w1 = np.sqrt(scipy.linalg.eigh(K - P * G, M, eigvals_only=True, subset_by_index=[0, 0])[0])
+    exact = w0 * np.sqrt(1.0 - load)
+    assert w1 == pytest.approx(exact, rel=2e-4 / (1.0 - load))
+    # the frame element's 6 x 6 form carries the same matrix on its bending DOFs, none on the axial ones
+    ke = fem.frame_geometric_local(P, L / 16)
+    assert np.all(ke[[0, 3], :] == 0.0) and np.all(ke[:, [0, 3]] == 0.0)
+    np.testing.assert_array_equal(ke[np.ix_([1, 2, 4, 5], [1, 2, 4, 5])], P * fem.bending_geometric_local(L / 16))

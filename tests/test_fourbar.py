@@ -9,9 +9,10 @@ from drc_fmu.mechanics.fourbar_params import PAPER_ELEMENTS, PAPER_Q_E
 Q_TEST = [0.0, PAPER_Q_E, 0.7, 1.4]
 
 
-@pytest.fixture(scope="module")
-def fb():
-    return FourBar(elements=PAPER_ELEMENTS)   # the paper's e = 15 mesh: the counts below are its
+@pytest.fixture(scope="module", params=[True, False], ids=["geometric", "linear"])
+def fb(request):
+    # the paper's e = 15 mesh (the counts below are its), with and without geometric stiffness
+    return FourBar(elements=PAPER_ELEMENTS, geometric_stiffness=request.param)
 
 
 def _random_state(model, rng, scale_u=1e-4, scale_ud=5e-2):
@@ -176,14 +177,46 @@ def test_energy_rate_equals_damping_and_motor_power(fb, seed):
     assert abs(de_dt - power) < 1e-9 * scale
 
 
-def test_clamped_crank_frequencies_converge_under_refinement():
+@pytest.mark.parametrize("geometric", [False, True])
+def test_clamped_crank_frequencies_converge_under_refinement(geometric):
     meshes = [(1, 2, 2), (2, 4, 4), (4, 8, 8), (8, 16, 16)]
-    freqs = np.array([FourBar(elements=m).clamped_crank_frequencies(PAPER_Q_E, 6) for m in meshes])
-    # nested conforming meshes: Rayleigh-Ritz, frequencies never rise
-    assert np.all(np.diff(freqs, axis=0) <= 1e-9 * freqs[:-1])
+    freqs = np.array([FourBar(elements=m, geometric_stiffness=geometric).clamped_crank_frequencies(PAPER_Q_E, 6)
+                      for m in meshes])
+    if not geometric:
+        # nested conforming meshes: Rayleigh-Ritz, frequencies never rise (the loaded structure's
+        # stiffness depends on its mesh-dependent static deflection: no such bound, first mode +2e-3 rad/s)
+        assert np.all(np.diff(freqs, axis=0) <= 1e-9 * freqs[:-1])
     changes = np.abs(np.diff(freqs, axis=0)) / freqs[1:]
     assert np.all(changes[-1] < 5e-3)
     assert np.all(changes.max(axis=1)[1:] < changes.max(axis=1)[:-1])
+
+
+def test_geometric_stiffness_acts_through_the_axial_forces_alone():
+    """Without gravity the structure at rest carries no axial force: the loaded and the linear model have the
+    same modes. With gravity the links' axial forces lower the first mode at q = 0 by a few 1e-3 (a
+    geometrically exact model of the same links, Exudyn ANCF, finds -0.23 %: benchmarks/bench_exudyn.py);
+    the model is then stiffer or softer than the linear one mode by mode, not uniformly scaled."""
+    kw = dict(elements=(2, 4, 8))
+    free = [FourBar(gravity=0.0, geometric_stiffness=g, **kw).clamped_crank_frequencies(0.0, 4) for g in (True, False)]
+    np.testing.assert_allclose(free[0], free[1], rtol=1e-13)
+    loaded, linear = (FourBar(geometric_stiffness=g, **kw).clamped_crank_frequencies(0.0, 4) for g in (True, False))
+    assert -5e-3 < loaded[0] / linear[0] - 1.0 < -1e-3
+    assert np.any(loaded[1:] > linear[1:])
+
+
+@pytest.mark.parametrize("q", [0.0, PAPER_Q_E])
+def test_geometric_static_deflection_is_a_small_correction(q):
+    """Newton's static deflection changes the linear one by ~1e-3 of itself (second-order strain), and its
+    residual vanishes to rounding."""
+    loaded, linear = FourBar(), FourBar(geometric_stiffness=False)
+    u, torque = loaded.static_equilibrium(q)
+    u0, torque0 = linear.static_equilibrium(q)
+    change = np.abs(u - u0).max() / np.abs(u0).max()
+    assert 1e-4 < change < 1e-2
+    assert torque == pytest.approx(torque0, rel=1e-3)
+    _, f = loaded.evaluate(q, 0.0, u, np.zeros_like(u))
+    _, f0 = loaded.evaluate(q, 0.0, u0, np.zeros_like(u))
+    assert np.abs(f[:-1]).max() < 1e-8 * np.abs(f0[:-1]).max()
 
 
 def _imposed_bending(fb, link, kappa, q):
