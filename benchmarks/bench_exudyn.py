@@ -308,9 +308,9 @@ def first_modes(elements: int = 16, n: int = 2) -> dict:
     """Lowest natural frequencies [rad/s] at q = 0, crank clamped: Exudyn about its gravity-loaded static
     state and about the unloaded one, and the ERLS model at (6, 8, 21) (`FourBar.clamped_crank_frequencies`).
 
-    They tell a difference of mass or stiffness (all three differ) from the geometric stiffness of the
-    links' axial forces, which the geometrically exact cable has and the ERLS model, linear about the rigid
-    linkage, has not (only the gravity-loaded Exudyn differs).
+    They tell a difference of mass or stiffness (all would differ) from the geometric stiffness of the
+    links' axial forces, which the geometrically exact cable has and the ERLS model has with
+    ``geometric_stiffness`` (its figures are then about its own loaded static state) and lacks without.
     """
     import dataclasses
 
@@ -322,10 +322,16 @@ def first_modes(elements: int = 16, n: int = 2) -> dict:
         values = model.mbs.ComputeODE2Eigenvalues(useAbsoluteValues=True)[0]
         return [round(float(w), 3) for w in np.sort(np.sqrt(np.abs(np.asarray(values))))[:n]]
 
-    erls = FourBar(params=FourBarParams(**{**PARAMS.__dict__, "elements": (6, 8, 21)}))
+    def erls(mesh, geometric):
+        model = FourBar(params=FourBarParams(**{**PARAMS.__dict__, "elements": mesh,
+                                                "geometric_stiffness": geometric}))
+        return [round(float(w), 3) for w in model.clamped_crank_frequencies(0.0, n)]
+
     return {"exudyn_gravity_loaded": exudyn_modes(PARAMS, True),
             "exudyn_unloaded": exudyn_modes(dataclasses.replace(PARAMS, gravity=0.0), False),
-            "erls_6_8_21": [round(float(w), 3) for w in erls.clamped_crank_frequencies(0.0, n)],
+            "erls_6_8_21": erls((6, 8, 21), True), "erls_1_2_7": erls(PROJECT_MESH, True),
+            "erls_6_8_21_without_geometric_stiffness": erls((6, 8, 21), False),
+            "erls_1_2_7_without_geometric_stiffness": erls(PROJECT_MESH, False),
             "exudyn_elements_per_link": elements}
 
 
@@ -344,9 +350,9 @@ def without_gravity(seconds: float, meshes, fine: int) -> dict:
     return out
 
 
-def static_crank_strain_erls(mesh) -> float:
+def static_crank_strain_erls(mesh, params: FourBarParams = PARAMS) -> float:
     """The ERLS model's crank gauge strain in the static equilibrium at q = 0 (gravity, servo holding)."""
-    model = FourBar(params=FourBarParams(**{**PARAMS.__dict__, "elements": mesh}))
+    model = FourBar(params=FourBarParams(**{**params.__dict__, "elements": mesh}))
     u, _ = model.static_equilibrium(0.0)
     return float(model.strains(0.0, u)[0])
 
@@ -370,19 +376,27 @@ def main(argv=None):
           f"{load_start[0]:.1f} on {os.cpu_count()} cores")
     record = {"command": "python benchmarks/bench_exudyn.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "move": {"q_end_rad": LAW.q_end, "t_motion_s": LAW.t_motion, "seconds": args.seconds, "step_s": STEP},
-              "params": "FourBarParams() with eta = 0, inertia_D = 0",
+              "params": "FourBarParams() with eta = 0, inertia_D = 0 (geometric_stiffness true unless said)",
               "error": "max |strain - reference| / max |reference - reference at rest| (RMS likewise)"}
     meshes = [tuple(int(n) for n in text.split(",")) for text in args.project_meshes]
     if PROJECT_MESH not in meshes:
         meshes.insert(0, PROJECT_MESH)
-    runs, project = {}, {}
+    import dataclasses
+
+    linear_params = dataclasses.replace(PARAMS, geometric_stiffness=False)
+    runs, project, linear_runs, linear = {}, {}, {}, {}
     for mesh in meshes:
         runs[mesh], cost = run_project(args.seconds, args.repeat, mesh)
         key = ",".join(map(str, mesh))
         project[key] = {"us_per_step": round(cost * 1e6, 2), "x_real_time": round(STEP / cost, 1),
                         "static_crank_strain": static_crank_strain_erls(mesh)}
         print(f"project {key:8s} servo-driven crank: {cost * 1e6:8.2f} us/step ({STEP / cost:.0f}x real time)")
+        linear_runs[mesh], cost = run_project(args.seconds, args.repeat, mesh, linear_params)
+        linear[key] = {"us_per_step": round(cost * 1e6, 2), "x_real_time": round(STEP / cost, 1),
+                       "static_crank_strain": static_crank_strain_erls(mesh, linear_params)}
+        print(f"project {key:8s} without geometric stiffness: {cost * 1e6:8.2f} us/step")
     record["project"] = project
+    record["project_without_geometric_stiffness"] = linear
     try:
         import exudyn
     except ImportError:
@@ -400,6 +414,10 @@ def main(argv=None):
         project[key].update(_errors(runs[mesh]["strain_crank"], references[mesh]))
         print(f"project {key:8s} crank strain error {project[key]['max_error_of_peak'] * 100:6.2f} % of peak "
               f"(RMS {project[key]['rms_error_of_rms'] * 100:.2f} %)")
+        own, _, _ = exudyn_run(fine, crank_angle_of(linear_runs[mesh]), STEP / factor, args.seconds, 1, True, 1e-7)
+        linear[key].update(_errors(linear_runs[mesh]["strain_crank"], own))
+        print(f"project {key:8s} without geometric stiffness: {linear[key]['max_error_of_peak'] * 100:6.2f} % "
+              f"of peak (RMS {linear[key]['rms_error_of_rms'] * 100:.2f} %)")
     # the other reading: the project against its own finest mesh (its own model converged in space)
     finest = meshes[-1]
     for mesh in meshes[:-1]:
@@ -422,7 +440,10 @@ def main(argv=None):
         "model_form_static_difference": round(abs(fine_static - ref_static) / abs(ref_static), 5)}
     modes = record["reference"]["first_modes_rad_s"] = first_modes()
     print(f"first two modes at q = 0 [rad/s]: Exudyn gravity-loaded {modes['exudyn_gravity_loaded']}, unloaded "
-          f"{modes['exudyn_unloaded']}; ERLS (6,8,21) {modes['erls_6_8_21']}")
+          f"{modes['exudyn_unloaded']}; ERLS (6,8,21) {modes['erls_6_8_21']} (without geometric stiffness "
+          f"{modes['erls_6_8_21_without_geometric_stiffness']}), (1,2,7) {modes['erls_1_2_7']}")
+    record["reference"]["loaded_first_mode_difference"] = round(
+        modes["erls_6_8_21"][0] / modes["exudyn_gravity_loaded"][0] - 1.0, 6)
     free = record["reference"]["without_gravity"] = without_gravity(args.seconds, (PROJECT_MESH, meshes[-1]), fine)
     print("without gravity on both sides, project crank strain error: " + ", ".join(
         f"{key} {value['max_error_of_peak'] * 100:.2f} %" for key, value in free.items() if key != "newton"))
@@ -463,6 +484,14 @@ def main(argv=None):
         record["target"]["at_equal_accuracy"] = {
             "exudyn_elements_per_link": int(cheapest),
             "speedup": round(exudyn_record[cheapest]["us_per_step"] / ours["us_per_step"], 1)}
+    # the coarsest project mesh at Exudyn's accuracy, and the speed ratio there
+    met = [m for m in meshes if project[",".join(map(str, m))]["max_error_of_peak"] <= theirs["max_error_of_peak"]]
+    if met:
+        key = ",".join(map(str, met[0]))
+        record["target"]["accuracy_met_at_mesh"] = {
+            "mesh": key, "speedup": round(theirs["us_per_step"] / project[key]["us_per_step"], 1)}
+    else:
+        record["target"]["accuracy_met_at_mesh"] = None
     t = record["target"]
     print(f"target: (1,2,7) {speedup:.1f}x faster than Exudyn {args.elements}/link (>= 10: {t['speed']}), error "
           f"{ours['max_error_of_peak'] * 100:.2f} % vs {theirs['max_error_of_peak'] * 100:.2f} % ({t['accuracy']}): "
@@ -471,6 +500,11 @@ def main(argv=None):
         e = t["at_equal_accuracy"]
         print(f"at equal accuracy: Exudyn needs {e['exudyn_elements_per_link']}/link for the (1,2,7) error: "
               f"(1,2,7) is {e['speedup']:.1f}x faster")
+    if t["accuracy_met_at_mesh"]:
+        print(f"Exudyn {args.elements}/link's accuracy met from mesh {t['accuracy_met_at_mesh']['mesh']}, "
+              f"{t['accuracy_met_at_mesh']['speedup']:.1f}x faster there")
+    else:
+        print(f"no project mesh reaches Exudyn {args.elements}/link's accuracy")
     _write(args, record, load_start)
 
 

@@ -7,7 +7,10 @@ on the paper's mesh (no servo, gravity stiffness K_RR only), and the imaginary
 parts of the paper's Table 2 (closed loop with servo and DRC "b", so only
 roughly comparable).
 
-Usage: python benchmarks/plant_frequencies.py [--q ANGLE]
+With the default plant (geometric stiffness on) the clamped-crank stiffness is the tangent at the
+gravity-loaded static equilibrium; ``--without-geometric-stiffness`` gives the linear model's.
+
+Usage: python benchmarks/plant_frequencies.py [--q ANGLE] [--without-geometric-stiffness]
 """
 
 import argparse
@@ -32,11 +35,13 @@ def free_crank_frequencies(model, q, n=6):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--q", type=float, default=PAPER_Q_E)
+    ap.add_argument("--without-geometric-stiffness", action="store_true")
     args = ap.parse_args()
-    table = {m: FourBar(elements=m).clamped_crank_frequencies(args.q, 6) for m in MESHES}
-    free, lam = free_crank_frequencies(FourBar(elements=PAPER_ELEMENTS), args.q)
+    geometric = not args.without_geometric_stiffness
+    table = {m: FourBar(elements=m, geometric_stiffness=geometric).clamped_crank_frequencies(args.q, 6) for m in MESHES}
+    free, lam = free_crank_frequencies(FourBar(elements=PAPER_ELEMENTS, geometric_stiffness=geometric), args.q)
     head = " ".join(f"{'/'.join(map(str, m)):>10s}" for m in MESHES)
-    print(f"clamped-crank frequencies at q = {args.q} rad [rad/s]")
+    print(f"clamped-crank frequencies at q = {args.q} rad [rad/s], geometric stiffness {'on' if geometric else 'off'}")
     print(f"mode {head} {'paper T2':>10s} {'1/2/2 / T2':>10s} {'free crank':>10s}")
     for i in range(6):
         row = " ".join(f"{table[m][i]:10.1f}" for m in MESHES)

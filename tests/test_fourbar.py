@@ -159,7 +159,7 @@ def _power_balance(model, seed, torque):
     v = S * qd
     v[:e] += ud
     damping_force = -(p.eta * M[:, :e] + p.lam * K[:, :e]) @ ud
-    power = damping_force @ v + torque * qd
+    power = damping_force @ v + torque * qd + model.geometric_damping_force(q, u, ud) @ ud
     return de_dt, power, np.abs(grad_x * xd).sum() + np.abs(xd * f).sum()
 
 

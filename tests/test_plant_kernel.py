@@ -13,8 +13,9 @@ Three levels of agreement, each with its reason:
   falls below 1e-8 m, so two implementations whose roundings differ take, once in a while, one
   iteration more or less, and the runs then differ at that resolution. The oracle itself does
   the same when one coordinate of its initial state moves by one ulp (measured below). Runs are
-  compared to 1e-4 of each output's peak (worst seen: 2e-5, coupler strain on the (1, 2, 2) mesh),
-  which is 100x below the integrator's accuracy against the Radau reference (1 %).
+  compared to 1e-4 of each output's peak, or 3x the oracle's own spread when one coordinate of its
+  initial state moves by one ulp (the coupler strain on the (1, 2, 2) mesh: 2.3e-4 of its 1e-5 peak
+  for both), far below the integrator's accuracy against the Radau reference (1 %).
 """
 
 from __future__ import annotations
@@ -122,8 +123,10 @@ def test_the_geometric_stiffness_terms_agree_on_their_own_scale(mesh, seed, q, s
         mass, force = plant.model.evaluate(x[-1], v[-1], x[:-1], v[:-1])
         oracle.append(force - mass @ acc)
         kernel_.append(plant._kernel.residual(x, v, acc))
-        _, stiffness = plant.model.tangent(x[-1], v[-1], x[:-1], v[:-1])
-        mats.append(stiffness)
+        damping, stiffness = plant.model.tangent(x[-1], v[-1], x[:-1], v[:-1])
+        integ = plant.integrator
+        scale = (1.0 - integ.alpha_f) / (1.0 - integ.alpha_m)
+        mats.append(mass + (1e-3 * integ.gamma * scale) * damping + (1e-6 * integ.beta * scale) * stiffness)
         kmats.append(plant._kernel.iteration_matrix(x, v, 1e-3))
     want = oracle[0] - oracle[1]
     assert np.abs(want).max() > 0.0
@@ -131,9 +134,7 @@ def test_the_geometric_stiffness_terms_agree_on_their_own_scale(mesh, seed, q, s
     # shows in the difference at ~1e-16 * |residual| / |difference|
     floor = 1e-14 * np.abs(oracle[0]).max()
     assert np.abs((kernel_[0] - kernel_[1]) - want).max() <= 1e-9 * np.abs(want).max() + floor
-    integ = pair[0].integrator
-    cb = 1e-6 * integ.beta * (1.0 - integ.alpha_f) / (1.0 - integ.alpha_m)
-    want = cb * (mats[0] - mats[1])
+    want = mats[0] - mats[1]
     floor = 1e-14 * np.abs(kmats[0]).max()
     assert np.abs((kmats[0] - kmats[1]) - want).max() <= 1e-9 * np.abs(want).max() + floor
 
@@ -250,9 +251,12 @@ def paper_runs():
 
 @pytest.mark.parametrize("mesh", [PAPER_ELEMENTS, (1, 2, 7)])
 def test_paper_move_agrees_to_the_newton_resolution(paper_runs, mesh):
-    oracle, compiled, _ = paper_runs[mesh]
+    oracle, compiled, nudged = paper_runs[mesh]
     for name in OUTPUTS:
-        assert relative(oracle[name], compiled[name]) < 1e-4, name
+        # or within 3x the oracle's own spread under a one-ulp nudge: the coupler gauge (peak 1e-5) reads
+        # the Newton resolution at 2.3e-4 of its peak on (1, 2, 2) with geometric stiffness, kernel and nudged
+        # oracle alike
+        assert relative(oracle[name], compiled[name]) < max(1e-4, 3.0 * relative(oracle[name], nudged[name])), name
 
 
 def test_the_oracle_itself_is_reproducible_only_to_its_newton_resolution(paper_runs):

@@ -306,6 +306,8 @@ class FourBar:
         if self._geo is not None:
             grad, dphi = self._geo.gradient(trig[0:6:2], trig[1:6:2], u)
             f[:e] -= grad
+            if p.lam != 0.0:
+                f[:e] -= p.lam * self._geo.damping(trig[0:6:2], trig[1:6:2], u, ud)[0]
             f[e] -= dphi[0] + dphi[1] * trig[6] + dphi[2] * trig[7]
         return m_gen, f
 
@@ -313,7 +315,8 @@ class FourBar:
         """Damping and stiffness tangents ``C_t = -df/dx'``, ``K_t = -df/dx``.
 
         ``C_t`` is exact, and so are the u-columns of ``K_t``.  The q-column of
-        ``K_t`` neglects the parts of df/dq that are proportional to ``q'``
+        ``K_t`` neglects the parts of df/dq that are proportional to ``q'`` or,
+        from the geometric damping, to ``u'``
         (they would need d3r/dq3; they are O(m q'^2) against stiffnesses of
         O(1e3 N/m) and up) and the term ``1/2 u'^T E^T M'' E u'``, so it is
         exact at rest, where `linearize` uses it.  Neither matrix contains
@@ -353,6 +356,11 @@ class FourBar:
                      + u @ (mppg[:e] - 0.5 * (Kpp @ u)))
         if self._geo is not None:
             kuu, kuq, kqq = self._geometric_tangent(q, u)
+            if p.lam != 0.0:
+                c1, s1, c2, s2, c3, s3 = link_trig(q, *self._geom)[:6]
+                _, d_uu, kd_uu = self._geo.damping((c1, c2, c3), (s1, s2, s3), u, ud)
+                ct[:e, :e] += p.lam * d_uu
+                kuu = kuu + p.lam * kd_uu
             kt[:e, :e] += kuu
             kt[e, :e] += kuq
             kt[:e, e] += kuq
@@ -365,6 +373,17 @@ class FourBar:
         kuu, kuphi, kpp, dphi = self._geo.hessian((c1, c2, c3), (s1, s2, s3), u)
         w, a = np.array([1.0, w2, w3]), np.array([0.0, a2, a3])
         return kuu, kuphi @ w, float(kpp @ (w * w) + dphi @ a)
+
+    def geometric_damping_force(self, q, u, ud) -> np.ndarray:
+        """(e,) damping force on u of the second-order axial strain rate [N, N m] (part of ``f``).
+
+        ``-lam D(u) u'`` (`drc_fmu.mechanics.geometric.GeometricStiffness.damping`); zero without
+        geometric stiffness or stiffness-proportional damping. Its power is ``force . u'``.
+        """
+        if self._geo is None or self.params.lam == 0.0:
+            return np.zeros(self.n_elastic)
+        c1, s1, c2, s2, c3, s3 = link_trig(q, *self._geom)[:6]
+        return -self.params.lam * self._geo.damping((c1, c2, c3), (s1, s2, s3), u, ud)[0]
 
     def energy(self, q, qd, u, ud) -> float:
         """Kinetic + elastic + gravity potential energy [J] (consistent with f).

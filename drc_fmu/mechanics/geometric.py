@@ -127,6 +127,71 @@ class GeometricStiffness:
         dphi = np.bincount(self.link, weights=np.einsum("mi,mi->m", g, self._j(d)), minlength=3)
         return grad, dphi
 
+    def damping(self, c, s, u, ud):
+        """The stiffness-proportional damping of the second-order axial strain rate (per unit ``lam``).
+
+        Rayleigh damping ``lam K u'`` damps the linear axial strain rate ``(a2' - a1') / L``; with the
+        second-order strain the element's axial strain rate is ``(a2' - a1' + W^T G W') / L``, and a
+        bending vibration moves the axial DOFs to keep the strain (not the linear part) constant, so
+        ``lam K u'`` alone would dissipate energy where the material is not strained (measured: 4x the
+        residual vibration's decay rate). This adds the rest of ``1/2 lam EA L eps'^2``: a force
+        ``D(u) u'`` with ``D`` the geometric Hessian without its ``N G`` part (symmetric; indefinite
+        alone, ``K + D`` is >= 0: the dissipation is a square).
+
+        Returns
+        -------
+        (force, D_uu, K_uu)
+            (e,) the damping force ``D(u) u'`` [N, N.m per s of lam]; (e, e) its u'-Jacobian ``D``
+            and its u-Jacobian (not symmetric).
+        """
+        ce, se, d, GW, wgw, N = self._local(c, s, u)
+        bd = np.zeros(self.n_full)
+        bd[:self.n_free] = ud
+        Bd = bd[self.idx]
+        dd = np.empty_like(Bd)
+        dd[:, [0, 3]] = ce * Bd[:, [0, 3]] + se * Bd[:, [1, 4]]
+        dd[:, [1, 4]] = ce * Bd[:, [1, 4]] - se * Bd[:, [0, 3]]
+        dd[:, [2, 5]] = Bd[:, [2, 5]]
+        Wd = dd[:, W_POS]
+        GWd = np.einsum("mij,mj->mi", self.g, Wd)
+        sdot = np.einsum("mi,mi->m", GW, Wd)
+        rate = self.ea_l * (dd[:, 3] - dd[:, 0] + sdot)
+        m = len(N)
+        F = np.zeros((m, 6))
+        F[:, 3] = self.ea_l * sdot
+        F[:, 0] = -F[:, 3]
+        F[:, W_POS] = rate[:, None] * GW
+        D = np.zeros((m, 6, 6))
+        cross = self.ea_l[:, None] * GW
+        D[:, W_POS[:, None], W_POS[None, :]] = cross[:, :, None] * GW[:, None, :]
+        D[:, 3, W_POS] = D[:, W_POS, 3] = cross
+        D[:, 0, W_POS] = D[:, W_POS, 0] = -cross
+        Kd = np.zeros((m, 6, 6))
+        crossd = self.ea_l[:, None] * GWd
+        Kd[:, 3, W_POS] = crossd
+        Kd[:, 0, W_POS] = -crossd
+        Kd[:, W_POS[:, None], W_POS[None, :]] = rate[:, None, None] * self.g + cross[:, :, None] * GWd[:, None, :]
+        lam = self._rotations(ce, se)
+        n, e = self.n_full, self.n_free
+        force = np.bincount(self.idx.ravel(), weights=self._to_global(ce, se, F).ravel(), minlength=n)[:e]
+        mats = []
+        for A in (D, Kd):
+            full = np.zeros((n, n))
+            np.add.at(full, (self.idx[:, :, None], self.idx[:, None, :]), np.einsum("mji,mjk,mkl->mil", lam, A, lam))
+            mats.append(full[:e, :e])
+        return force, mats[0], mats[1]
+
+    @staticmethod
+    def _rotations(ce, se):
+        """Lambda per element (m, 6, 6)."""
+        lam = np.zeros((len(ce), 6, 6))
+        for o in (0, 3):
+            lam[:, o, o] = lam[:, o + 1, o + 1] = ce[:, 0]
+            lam[:, o, o + 1] = se[:, 0]
+            lam[:, o + 1, o] = -se[:, 0]
+            lam[:, o + 2, o + 2] = 1.0
+        return lam
+
     def hessian(self, c, s, u):
         """Second derivatives and the phi-gradient.
 
@@ -145,12 +210,7 @@ class GeometricStiffness:
         H[:, W_POS, 3] = cross
         H[:, 0, W_POS] = -cross
         H[:, W_POS, 0] = -cross
-        lam = np.zeros((m, 6, 6))
-        for o in (0, 3):
-            lam[:, o, o] = lam[:, o + 1, o + 1] = ce[:, 0]
-            lam[:, o, o + 1] = se[:, 0]
-            lam[:, o + 1, o] = -se[:, 0]
-            lam[:, o + 2, o + 2] = 1.0
+        lam = self._rotations(ce, se)
         kb = np.einsum("mji,mjk,mkl->mil", lam, H, lam)
         n, e = self.n_full, self.n_free
         full = np.zeros((n, n))

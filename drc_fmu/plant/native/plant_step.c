@@ -36,7 +36,7 @@ typedef struct {
     double *S, *Sp, *w, *y1, *vv, *av, *bv, *uu, *p0, *p1, *p2, *p3, *p4;  /* N */
     double *links;      /* 3 links x 6 (M0 M1 M2 K0 K1 K2) x 36 */
     double *mee, *mpee, *kee;   /* e x e (refresh) */
-    double *gee, *gq;   /* geometric stiffness (refresh): d2V_G/du2 (e x e), d2V_G/du dq (N) */
+    double *gee, *gc, *gq;   /* geometric stiffness and damping (refresh): e x e, e x e, N */
     double *t0, *t1, *t2, *t3, *t4, *t5, *t6, *t7;  /* N (refresh) */
     double *lu[2];      /* n x n */
 } Work;
@@ -56,7 +56,7 @@ static size_t layout(int32_t N, int32_t e, double *base, Work *wk) {
     TAKE(wk->p4, N);
     TAKE(wk->links, 3 * 6 * E36);
     TAKE(wk->mee, (size_t)e * e); TAKE(wk->mpee, (size_t)e * e); TAKE(wk->kee, (size_t)e * e);
-    TAKE(wk->gee, (size_t)e * e); TAKE(wk->gq, N);
+    TAKE(wk->gee, (size_t)e * e); TAKE(wk->gc, (size_t)e * e); TAKE(wk->gq, N);
     TAKE(wk->t0, N); TAKE(wk->t1, N); TAKE(wk->t2, N); TAKE(wk->t3, N); TAKE(wk->t4, N);
     TAKE(wk->t5, N); TAKE(wk->t6, N); TAKE(wk->t7, N);
     TAKE(wk->lu[0], n * n); TAKE(wk->lu[1], n * n);
@@ -246,24 +246,51 @@ static void assemble_ee(const DrcPlantModel *m, const double *links, int which, 
 
 /* ------------------------------------------------------------------ geometric stiffness */
 
+/* local = Lambda(phi) global for one element's six DOFs */
+static void to_local(double c, double s, const double *b, double *d) {
+    for (int o = 0; o < 6; o += 3) {
+        d[o] = c * b[o] + s * b[o + 1];
+        d[o + 1] = c * b[o + 1] - s * b[o];
+        d[o + 2] = b[o + 2];
+    }
+}
+
+/* fem.bending_geometric_local: the Hermite geometric matrix of an element of length L [1/m, 1, m] */
+static void geometric_matrix(double L, double G[4][4]) {
+    double inv = 1.0 / (30.0 * L), LL = L * L;
+    double g[4][4] = {{36.0, 3.0 * L, -36.0, 3.0 * L}, {3.0 * L, 4.0 * LL, -3.0 * L, -LL},
+                      {-36.0, -3.0 * L, 36.0, -3.0 * L}, {3.0 * L, -LL, -3.0 * L, 4.0 * LL}};
+    for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j) G[i][j] = g[i][j] * inv;
+}
+
+/* out = Lambda^T H Lambda (6 x 6, row-major): H Lambda by columns, then Lambda^T by rows */
+static void rotate6(double H[6][6], double c, double s, double *out) {
+    double HL[6][6];
+    for (int i = 0; i < 6; ++i)
+        for (int o = 0; o < 6; o += 3) {
+            HL[i][o] = H[i][o] * c - H[i][o + 1] * s;
+            HL[i][o + 1] = H[i][o] * s + H[i][o + 1] * c;
+            HL[i][o + 2] = H[i][o + 2];
+        }
+    for (int j = 0; j < 6; ++j)
+        for (int o = 0; o < 6; o += 3) {
+            out[6 * o + j] = c * HL[o][j] - s * HL[o + 1][j];
+            out[6 * (o + 1) + j] = s * HL[o][j] + c * HL[o + 1][j];
+            out[6 * (o + 2) + j] = HL[o + 2][j];
+        }
+}
+
 /* GeometricStiffness (drc_fmu/mechanics/geometric.py) for one element of a link at angle (c, s):
  * b (6) its global nodal displacements; adds dV/db (global) to grad, dV/dphi to *dphi; with hess,
  * also the global Hessian d2V/db2 (6 x 6) into hess, d2V/db dphi (6) into mixed and d2V/dphi2
  * into *hpp. Local DOFs d = (a1, w1, th1, a2, w2, th2) = Lambda b; W = (w1, th1, w2, th2). */
 static void geometric_element(double c, double s, double L, double ea_l, const double *b, double *grad,
                               double *dphi, double *hess, double *mixed, double *hpp) {
-    double d[6];
-    for (int o = 0; o < 6; o += 3) {
-        d[o] = c * b[o] + s * b[o + 1];
-        d[o + 1] = c * b[o + 1] - s * b[o];
-        d[o + 2] = b[o + 2];
-    }
+    double d[6], G[4][4];
+    to_local(c, s, b, d);
+    geometric_matrix(L, G);
     static const int wp[4] = {1, 2, 4, 5};
-    double inv = 1.0 / (30.0 * L), LL = L * L;
-    double G[4][4] = {{36.0, 3.0 * L, -36.0, 3.0 * L}, {3.0 * L, 4.0 * LL, -3.0 * L, -LL},
-                      {-36.0, -3.0 * L, 36.0, -3.0 * L}, {3.0 * L, -LL, -3.0 * L, 4.0 * LL}};
-    for (int i = 0; i < 4; ++i)
-        for (int j = 0; j < 4; ++j) G[i][j] *= inv;
     double W[4] = {d[1], d[2], d[4], d[5]}, GW[4], wgw = 0.0;
     for (int i = 0; i < 4; ++i) {
         double sum = 0.0;
@@ -308,45 +335,85 @@ static void geometric_element(double c, double s, double L, double ea_l, const d
         mixed[o + 1] = s * loc[o] + c * loc[o + 1];
         mixed[o + 2] = loc[o + 2];
     }
-    /* Lambda^T H Lambda: HL = H Lambda by columns, then rows */
-    double HL[6][6];
-    for (int i = 0; i < 6; ++i)
-        for (int o = 0; o < 6; o += 3) {
-            HL[i][o] = H[i][o] * c - H[i][o + 1] * s;
-            HL[i][o + 1] = H[i][o] * s + H[i][o + 1] * c;
-            HL[i][o + 2] = H[i][o + 2];
-        }
-    for (int j = 0; j < 6; ++j)
-        for (int o = 0; o < 6; o += 3) {
-            hess[6 * o + j] = c * HL[o][j] - s * HL[o + 1][j];
-            hess[6 * (o + 1) + j] = s * HL[o][j] + c * HL[o + 1][j];
-            hess[6 * (o + 2) + j] = HL[o + 2][j];
-        }
+    rotate6(H, c, s, hess);
 }
 
-/* The geometric stiffness over every element: res[free] -= dV/du, returns dV/dq (FourBar.evaluate);
- * with the tangent (refresh), also gee += d2V/du2, gq += d2V/du dq, *kqq += d2V/dq2 (FourBar.tangent) */
-static double geometric_terms(const DrcPlantModel *m, const Trig *t, const double *uu, double *res, double *gee,
-                              double *gq, double *kqq) {
+/* GeometricStiffness.damping for one element: the second-order axial strain rate's share of the
+ * stiffness-proportional damping, times lam: force (6, global) += lam D d', and with cmat, kmat
+ * the global lam D (its d'-Jacobian) and lam dD/dd d' (its d-Jacobian), 6 x 6 each */
+static void geometric_damping_element(double c, double s, double L, double ea_l, double lam, const double *b,
+                                      const double *bd, double *force, double *cmat, double *kmat) {
+    double d[6], dd[6];
+    to_local(c, s, b, d);
+    to_local(c, s, bd, dd);
+    double G[4][4], W[4] = {d[1], d[2], d[4], d[5]}, Wd[4] = {dd[1], dd[2], dd[4], dd[5]}, GW[4], GWd[4];
+    geometric_matrix(L, G);
+    double sdot = 0.0;
+    for (int i = 0; i < 4; ++i) {
+        double sum = 0.0, sumd = 0.0;
+        for (int j = 0; j < 4; ++j) { sum += G[i][j] * W[j]; sumd += G[i][j] * Wd[j]; }
+        GW[i] = sum;
+        GWd[i] = sumd;
+    }
+    for (int i = 0; i < 4; ++i) sdot += GW[i] * Wd[i];
+    double rate = ea_l * (dd[3] - dd[0] + sdot);
+    static const int wp[4] = {1, 2, 4, 5};
+    double F[6];
+    F[3] = ea_l * sdot;
+    F[0] = -F[3];
+    F[2] = F[5] = 0.0;
+    for (int i = 0; i < 4; ++i) F[wp[i]] = rate * GW[i];
+    for (int o = 0; o < 6; o += 3) {
+        force[o] += lam * (c * F[o] - s * F[o + 1]);
+        force[o + 1] += lam * (s * F[o] + c * F[o + 1]);
+        force[o + 2] += lam * F[o + 2];
+    }
+    if (!cmat) return;
+    double D[6][6] = {{0.0}}, K[6][6] = {{0.0}};
+    for (int i = 0; i < 4; ++i) {
+        double cross = ea_l * GW[i], crossd = ea_l * GWd[i];
+        for (int j = 0; j < 4; ++j) {
+            D[wp[i]][wp[j]] = lam * (cross * GW[j]);
+            K[wp[i]][wp[j]] = lam * (rate * G[i][j] + cross * GWd[j]);
+        }
+        D[3][wp[i]] = D[wp[i]][3] = lam * cross;
+        D[0][wp[i]] = D[wp[i]][0] = -(lam * cross);
+        K[3][wp[i]] = lam * crossd;
+        K[0][wp[i]] = -(lam * crossd);
+    }
+    rotate6(D, c, s, cmat);
+    rotate6(K, c, s, kmat);
+}
+
+/* The geometric stiffness over every element: res[free] -= dV/du + lam D(u) u' (u' = v[0..e-1]), returns
+ * dV/dq (FourBar.evaluate); with the tangent (refresh), also gee += d2V/du2 + lam dD/du u',
+ * gc += lam D, gq += d2V/du dq, *kqq += d2V/dq2 (FourBar.tangent) */
+static double geometric_terms(const DrcPlantModel *m, const Trig *t, const double *uu, const double *v, double *res,
+                              double *gee, double *gc, double *gq, double *kqq) {
     int32_t e = m->n_free;
-    double dq = 0.0, qq = 0.0;
+    double dq = 0.0, qq = 0.0, lam = m->lam;
     for (int l = 0; l < 3; ++l) {
         const int32_t *nodes = m->nodes[l];
         double L = m->element_length[l], ea_l = m->EA / L, c = t->c[l], s = t->s[l];
         double dphi = 0.0, hpp = 0.0, wl = t->w[l];
         for (int32_t k = 0; k < m->n_elements[l]; ++k) {
             const int32_t *idx = nodes + 3 * k;
-            double b[6], grad[6] = {0.0}, hess[36], mixed[6];
-            for (int j = 0; j < 6; ++j) b[j] = uu[idx[j]];
+            double b[6], bd[6], grad[6] = {0.0}, hess[36], mixed[6], damp[6] = {0.0}, cmat[36], kmat[36];
+            for (int j = 0; j < 6; ++j) { b[j] = uu[idx[j]]; bd[j] = idx[j] < e ? v[idx[j]] : 0.0; }
             geometric_element(c, s, L, ea_l, b, grad, &dphi, gee ? hess : NULL, mixed, &hpp);
+            if (lam != 0.0) geometric_damping_element(c, s, L, ea_l, lam, b, bd, damp, gee ? cmat : NULL, kmat);
             for (int i = 0; i < 6; ++i) {
                 int32_t r = idx[i];
                 if (r >= e) continue;
-                if (res) res[r] -= grad[i];
+                if (res) res[r] -= grad[i] + damp[i];
                 if (!gee) continue;
                 gq[r] += wl * mixed[i];
-                for (int j = 0; j < 6; ++j)
-                    if (idx[j] < e) gee[(size_t)r * e + idx[j]] += hess[6 * i + j];
+                for (int j = 0; j < 6; ++j) {
+                    int32_t col = idx[j];
+                    if (col >= e) continue;
+                    gee[(size_t)r * e + col] += lam != 0.0 ? hess[6 * i + j] + kmat[6 * i + j] : hess[6 * i + j];
+                    if (lam != 0.0) gc[(size_t)r * e + col] += cmat[6 * i + j];
+                }
             }
         }
         dq += dphi * wl;
@@ -392,7 +459,7 @@ static int32_t residual(const DrcPlantModel *m, Work *wk, const double *x, const
     }
     for (int32_t i = 0; i < e; ++i) uq += wk->uu[i] * (wk->p2[i] - 0.5 * wk->p4[i]);
     res[e] = sq + 0.5 * vq + uq + load_q;
-    if (m->geometric) res[e] -= geometric_terms(m, &t, wk->uu, res, NULL, NULL, NULL);
+    if (m->geometric) res[e] -= geometric_terms(m, &t, wk->uu, v, res, NULL, NULL, NULL, NULL);
     return DRC_PLANT_OK;
 }
 
@@ -435,11 +502,12 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
     for (int32_t i = 0; i < e; ++i) wk->mee[(size_t)i * e + i] += m->lumped[i];
     assemble_ee(m, wk->links, 1, wk->mpee);
     assemble_ee(m, wk->links, 3, wk->kee);
-    double kqq = 0.0, *gee = wk->gee, *gq = wk->gq;
+    double kqq = 0.0, *gee = wk->gee, *gc = wk->gc, *gq = wk->gq;
     if (m->geometric) {
         memset(gee, 0, ee * sizeof(double));
+        memset(gc, 0, ee * sizeof(double));
         memset(gq, 0, (size_t)N * sizeof(double));
-        geometric_terms(m, &t, uu, NULL, gee, gq, &kqq);
+        geometric_terms(m, &t, uu, v, NULL, gee, gc, gq, &kqq);
     }
 
     double am = m->alpha_m, af = m->alpha_f;
@@ -450,7 +518,8 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
         for (int32_t j = 0; j < e; ++j) {
             size_t k = (size_t)i * e + j;
             double ct = (qd * wk->mpee[k] + eta * wk->mee[k]) + lam * wk->kee[k];
-            double kt = m->geometric ? wk->kee[k] + gee[k] : wk->kee[k];
+            double kt = wk->kee[k];
+            if (m->geometric) { ct += gc[k]; kt += gee[k]; }
             matrix[(size_t)i * n + j] = wk->mee[k] + cg * ct + cb * kt;
         }
     }
