@@ -83,12 +83,13 @@ def time_plant(mesh, kernel: bool, vector: bool, refs, repeat: int, model: str =
     return per_step(run, len(refs), repeat)
 
 
-def callgrind_instructions(mesh, steps: int) -> float:
-    """Instructions per step in the compiled step (libffi's call into it, inclusive), by callgrind."""
+def callgrind_instructions(mesh, steps: int, geometric: bool = True) -> float:
+    """Instructions per step in the compiled step (libffi's call into it, inclusive), by callgrind;
+    ``geometric=False``: the plant without geometric stiffness (what the term costs)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "callgrind.out"
         cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
-               "--driver", ",".join(map(str, mesh)), str(steps)]
+               "--driver", ",".join(map(str, mesh)), str(steps), "vector", "", "1" if geometric else "0"]
         subprocess.run(cmd, check=True, capture_output=True)
         text = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out)],
                               check=True, capture_output=True, text=True).stdout
@@ -109,15 +110,17 @@ def total_instructions(mesh, mode: str, steps: tuple[int, int] = (200, 700), fmu
     return (counts[1] - counts[0]) / (steps[1] - steps[0])
 
 
-def driver(mesh: str, steps: int, mode: str = "vector", fmu: str = "") -> None:
+def driver(mesh: str, steps: int, mode: str = "vector", fmu: str = "", geometric: str = "1") -> None:
     """What --callgrind runs: `steps` steps of the move (``vector``: compiled step_vector, ``dict``:
-    compiled step, ``python``: the oracle's step, ``fmu``: the plant FMU at `fmu` through FMPy)."""
+    compiled step, ``python``: the oracle's step, ``fmu``: the plant FMU at `fmu` through FMPy);
+    ``geometric`` "0": without geometric stiffness."""
     elements = tuple(int(n) for n in mesh.split(","))
     refs = references(steps * STEP)
     if mode == "fmu":
         fmu_steps(Path(fmu), elements, refs)
         return
-    plant = Plant(params=FourBarParams(elements=elements), kernel=mode != "python")
+    plant = Plant(params=FourBarParams(elements=elements, geometric_stiffness=geometric != "0"),
+                  kernel=mode != "python")
     if mode == "vector":
         for k, q in enumerate(refs):
             plant.step_vector(k * STEP, STEP, q, 0.0)
@@ -254,11 +257,14 @@ def main(argv=None):
             c_step = callgrind_instructions(mesh, 1500)
             modes = ("python", "dict", "vector") + (("fmu",) if args.fmu else ())
             counts = {mode: total_instructions(mesh, mode, fmu=args.fmu) for mode in modes}
-            entry["instructions_per_step"] = {"c_step": round(c_step), **{
+            c_linear = callgrind_instructions(mesh, 1500, geometric=False)
+            entry["instructions_per_step"] = {"c_step": round(c_step),
+                                              "c_step_without_geometric_stiffness": round(c_linear), **{
                 {"dict": "kernel", "vector": "kernel_vector", "fmu": "fmu_fmpy"}.get(m, m): round(c)
                 for m, c in counts.items()}}
             entry["instructions_per_step"]["python_ratio"] = _round(counts["python"] / counts["vector"])
-            print(f"{text:9s} instructions per step: C step {c_step:.0f}; whole call: " + ", ".join(
+            print(f"{text:9s} instructions per step: C step {c_step:.0f} ({c_linear:.0f} without geometric "
+                  "stiffness); whole call: " + ", ".join(
                 f"{m} {c:.0f}" for m, c in counts.items()) + f" (python/vector {counts['python'] / counts['vector']:.1f})")
     linear = time_plant((1, 2, 7), None, True, refs, args.repeat, model="linear")
     print(f"{'1,2,7':9s} {'linear vector':15s} {linear * 1e6:9.2f} {STEP / linear:12.1f}")
