@@ -281,16 +281,18 @@ static void rotate6(double H[6][6], double c, double s, double *out) {
         }
 }
 
-/* GeometricStiffness (drc_fmu/mechanics/geometric.py) for one element of a link at angle (c, s):
- * b (6) its global nodal displacements; adds dV/db (global) to grad, dV/dphi to *dphi; with hess,
- * also the global Hessian d2V/db2 (6 x 6) into hess, d2V/db dphi (6) into mixed and d2V/dphi2
- * into *hpp. Local DOFs d = (a1, w1, th1, a2, w2, th2) = Lambda b; W = (w1, th1, w2, th2). */
-static void geometric_element(double c, double s, double L, double ea_l, const double *b, double *grad,
-                              double *dphi, double *hess, double *mixed, double *hpp) {
-    double d[6], G[4][4];
-    to_local(c, s, b, d);
-    geometric_matrix(L, G);
+/* GeometricStiffness (drc_fmu/mechanics/geometric.py) for one element of a link at angle (c, s), G its
+ * geometric matrix, b and bd (6) its global nodal displacements and velocities: adds dV/db + lam D bd
+ * (global; the damping of the second-order axial strain rate when lam != 0) to force and dV/dphi to
+ * *dphi; with hess, also d2V/db2 + lam dD/db bd into hess, lam D into cmat (6 x 6 each), d2V/db dphi
+ * (6) into mixed and d2V/dphi2 into *hpp. Local DOFs d = (a1, w1, th1, a2, w2, th2) = Lambda b,
+ * W = (w1, th1, w2, th2). One pass: the local displacements and G W serve every term. */
+static void geometric_element(const double G[4][4], double c, double s, double ea_l, double lam, const double *b,
+                              const double *bd, double *force, double *dphi, double *hess, double *cmat,
+                              double *mixed, double *hpp) {
     static const int wp[4] = {1, 2, 4, 5};
+    double d[6];
+    to_local(c, s, b, d);
     double W[4] = {d[1], d[2], d[4], d[5]}, GW[4], wgw = 0.0;
     for (int i = 0; i < 4; ++i) {
         double sum = 0.0;
@@ -299,21 +301,38 @@ static void geometric_element(double c, double s, double L, double ea_l, const d
         wgw += W[i] * sum;
     }
     double N = ea_l * (d[3] - d[0] + 0.5 * wgw);   /* axial force from the element's mean strain [N] */
-    double g[6];
+    double g[6], t[6];
     g[3] = 0.5 * ea_l * wgw;
     g[0] = -g[3];
     for (int i = 0; i < 4; ++i) g[wp[i]] = N * GW[i];
-    for (int o = 0; o < 6; o += 3) {
-        grad[o] += c * g[o] - s * g[o + 1];
-        grad[o + 1] += s * g[o] + c * g[o + 1];
-        grad[o + 2] += g[o + 2];
-    }
     *dphi += g[0] * d[1] - g[1] * d[0] + g[3] * d[4] - g[4] * d[3];
+    memcpy(t, g, sizeof t);
+    double GWd[4] = {0.0, 0.0, 0.0, 0.0}, rate = 0.0;
+    if (lam != 0.0) {
+        double dd[6];
+        to_local(c, s, bd, dd);
+        double Wd[4] = {dd[1], dd[2], dd[4], dd[5]}, sdot = 0.0;
+        for (int i = 0; i < 4; ++i) {
+            double sum = 0.0;
+            for (int j = 0; j < 4; ++j) sum += G[i][j] * Wd[j];
+            GWd[i] = sum;
+            sdot += GW[i] * Wd[i];
+        }
+        rate = ea_l * (dd[3] - dd[0] + sdot);
+        t[3] += lam * (ea_l * sdot);
+        t[0] -= lam * (ea_l * sdot);
+        for (int i = 0; i < 4; ++i) t[wp[i]] += lam * (rate * GW[i]);
+    }
+    for (int o = 0; o < 6; o += 3) {
+        force[o] += c * t[o] - s * t[o + 1];
+        force[o + 1] += s * t[o] + c * t[o + 1];
+        force[o + 2] += t[o + 2];
+    }
     if (!hess) return;
     double H[6][6] = {{0.0}};
     for (int i = 0; i < 4; ++i) {
-        for (int j = 0; j < 4; ++j) H[wp[i]][wp[j]] = N * G[i][j] + ea_l * GW[i] * GW[j];
         double cross = ea_l * GW[i];
+        for (int j = 0; j < 4; ++j) H[wp[i]][wp[j]] = N * G[i][j] + cross * GW[j];
         H[3][wp[i]] = H[wp[i]][3] = cross;
         H[0][wp[i]] = H[wp[i]][0] = -cross;
     }
@@ -335,54 +354,25 @@ static void geometric_element(double c, double s, double L, double ea_l, const d
         mixed[o + 1] = s * loc[o] + c * loc[o + 1];
         mixed[o + 2] = loc[o + 2];
     }
-    rotate6(H, c, s, hess);
-}
-
-/* GeometricStiffness.damping for one element: the second-order axial strain rate's share of the
- * stiffness-proportional damping, times lam: force (6, global) += lam D d', and with cmat, kmat
- * the global lam D (its d'-Jacobian) and lam dD/dd d' (its d-Jacobian), 6 x 6 each */
-static void geometric_damping_element(double c, double s, double L, double ea_l, double lam, const double *b,
-                                      const double *bd, double *force, double *cmat, double *kmat) {
-    double d[6], dd[6];
-    to_local(c, s, b, d);
-    to_local(c, s, bd, dd);
-    double G[4][4], W[4] = {d[1], d[2], d[4], d[5]}, Wd[4] = {dd[1], dd[2], dd[4], dd[5]}, GW[4], GWd[4];
-    geometric_matrix(L, G);
-    double sdot = 0.0;
-    for (int i = 0; i < 4; ++i) {
-        double sum = 0.0, sumd = 0.0;
-        for (int j = 0; j < 4; ++j) { sum += G[i][j] * W[j]; sumd += G[i][j] * Wd[j]; }
-        GW[i] = sum;
-        GWd[i] = sumd;
+    if (lam == 0.0) {
+        rotate6(H, c, s, hess);
+        memset(cmat, 0, 36 * sizeof(double));
+        return;
     }
-    for (int i = 0; i < 4; ++i) sdot += GW[i] * Wd[i];
-    double rate = ea_l * (dd[3] - dd[0] + sdot);
-    static const int wp[4] = {1, 2, 4, 5};
-    double F[6];
-    F[3] = ea_l * sdot;
-    F[0] = -F[3];
-    F[2] = F[5] = 0.0;
-    for (int i = 0; i < 4; ++i) F[wp[i]] = rate * GW[i];
-    for (int o = 0; o < 6; o += 3) {
-        force[o] += lam * (c * F[o] - s * F[o + 1]);
-        force[o + 1] += lam * (s * F[o] + c * F[o + 1]);
-        force[o + 2] += lam * F[o + 2];
-    }
-    if (!cmat) return;
-    double D[6][6] = {{0.0}}, K[6][6] = {{0.0}};
+    double D[6][6] = {{0.0}};
     for (int i = 0; i < 4; ++i) {
         double cross = ea_l * GW[i], crossd = ea_l * GWd[i];
         for (int j = 0; j < 4; ++j) {
             D[wp[i]][wp[j]] = lam * (cross * GW[j]);
-            K[wp[i]][wp[j]] = lam * (rate * G[i][j] + cross * GWd[j]);
+            H[wp[i]][wp[j]] += lam * (rate * G[i][j] + cross * GWd[j]);
         }
         D[3][wp[i]] = D[wp[i]][3] = lam * cross;
         D[0][wp[i]] = D[wp[i]][0] = -(lam * cross);
-        K[3][wp[i]] = lam * crossd;
-        K[0][wp[i]] = -(lam * crossd);
+        H[3][wp[i]] += lam * crossd;
+        H[0][wp[i]] -= lam * crossd;
     }
+    rotate6(H, c, s, hess);
     rotate6(D, c, s, cmat);
-    rotate6(K, c, s, kmat);
 }
 
 /* The geometric stiffness over every element: res[free] -= dV/du + lam D(u) u' (u' = v[0..e-1]), returns
@@ -395,24 +385,24 @@ static double geometric_terms(const DrcPlantModel *m, const Trig *t, const doubl
     for (int l = 0; l < 3; ++l) {
         const int32_t *nodes = m->nodes[l];
         double L = m->element_length[l], ea_l = m->EA / L, c = t->c[l], s = t->s[l];
-        double dphi = 0.0, hpp = 0.0, wl = t->w[l];
+        double dphi = 0.0, hpp = 0.0, wl = t->w[l], G[4][4];
+        geometric_matrix(L, G);
         for (int32_t k = 0; k < m->n_elements[l]; ++k) {
             const int32_t *idx = nodes + 3 * k;
-            double b[6], bd[6], grad[6] = {0.0}, hess[36], mixed[6], damp[6] = {0.0}, cmat[36], kmat[36];
+            double b[6], bd[6], force[6] = {0.0}, hess[36], mixed[6], cmat[36];
             for (int j = 0; j < 6; ++j) { b[j] = uu[idx[j]]; bd[j] = idx[j] < e ? v[idx[j]] : 0.0; }
-            geometric_element(c, s, L, ea_l, b, grad, &dphi, gee ? hess : NULL, mixed, &hpp);
-            if (lam != 0.0) geometric_damping_element(c, s, L, ea_l, lam, b, bd, damp, gee ? cmat : NULL, kmat);
+            geometric_element(G, c, s, ea_l, lam, b, bd, force, &dphi, gee ? hess : NULL, cmat, mixed, &hpp);
             for (int i = 0; i < 6; ++i) {
                 int32_t r = idx[i];
                 if (r >= e) continue;
-                if (res) res[r] -= grad[i] + damp[i];
+                if (res) res[r] -= force[i];
                 if (!gee) continue;
                 gq[r] += wl * mixed[i];
                 for (int j = 0; j < 6; ++j) {
                     int32_t col = idx[j];
                     if (col >= e) continue;
-                    gee[(size_t)r * e + col] += lam != 0.0 ? hess[6 * i + j] + kmat[6 * i + j] : hess[6 * i + j];
-                    if (lam != 0.0) gc[(size_t)r * e + col] += cmat[6 * i + j];
+                    gee[(size_t)r * e + col] += hess[6 * i + j];
+                    gc[(size_t)r * e + col] += cmat[6 * i + j];
                 }
             }
         }
