@@ -79,10 +79,9 @@ class FourBarParams:
     gauge_coupler: float = _fraction(0.5, "coupler gauge position, fraction of the length from B")
     # False is the model of earlier releases (linear elasticity about the rigid linkage), kept bit for bit
     geometric_stiffness: bool = spec(True, description=(
-        "geometric (stress) stiffness of the links: each element's axial force N = EA (a2 - a1) / L, "
-        "from gravity and inertia, changes its bending stiffness by N G (tension stiffens, compression "
-        "softens; second-order strain a' + w'^2 / 2, cubic energy term); false: linear elasticity about "
-        "the rigid linkage"))
+        "geometric (stress) stiffness of the links: each element's axial force, from gravity and inertia, "
+        "changes its bending stiffness (tension stiffens, compression softens), from the second-order axial "
+        "strain (a2 - a1)/L + mean(w'^2)/2; false: linear elasticity about the rigid linkage (earlier releases)"))
 
     # ---- derived section properties -------------------------------------
     @property
