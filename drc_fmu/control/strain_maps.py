@@ -38,6 +38,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 
 DEFAULT_POINTS = 201
 """Grid points of a derived table (the four-bar's: 0.026 rad spacing over its range)."""
@@ -257,17 +258,66 @@ def assembly_range(model, q_from: float = 0.0, step: float = 0.01, limit: float 
 
 
 def quasi_static_strain(model, q: float, qdd: float = 0.0, qd: float = 0.0, gauges=(0, 1)) -> np.ndarray:
-    """The model's own quasi-static strain at the gauges [1]: u from K u = f_e(q, qd, 0) - M_ER qdd.
+    """The model's own quasi-static strain at the gauges [1]: u from f_e(q, qd, u) = M_ER qdd, u' = u'' = 0.
 
     The reference the maps are checked against (and derived from): exact for the model's
-    elastic equations with u' = u'' = 0 (`FourBar.evaluate`, `FourBar.tangent`).
+    elastic equations with u' = u'' = 0 (`FourBar.evaluate`, `FourBar.tangent`). They are linear
+    in u without geometric stiffness (one solve); with it (`FourBarParams.geometric_stiffness`) the
+    axial forces make them cubic (`quasi_static_deflection`).
+    """
+    return model.strains(q, quasi_static_deflection(model, q, qdd, qd))[list(gauges)]
+
+
+def quasi_static_deflection(model, q: float, qdd: float = 0.0, qd: float = 0.0) -> np.ndarray:
+    """Elastic deflection u [m, rad] with f_e(q, qd, u) = M_ER(q) qdd and u' = u'' = 0.
+
+    Without geometric stiffness one solve with K(q). With it, Newton iterations from the linear
+    deflection with the tangent stiffness of each iterate (a fixed matrix does not do: the follower
+    root's rotation is soft enough that a per-mille change of the stiffness moves it by tens of
+    per cent), to rounding (`QUASI_STATIC_RTOL`).
     """
     e = model.n_elastic
     zero = np.zeros(e)
     m_gen, f = model.evaluate(q, qd, zero, zero)
+    load = m_gen[:e, e] * qdd
     _, kt = model.tangent(q, 0.0, zero, zero)
-    u = np.linalg.solve(kt[:e, :e], f[:e] - m_gen[:e, e] * qdd)
-    return model.strains(q, u)[list(gauges)]
+    u = np.linalg.solve(kt[:e, :e], f[:e] - load)
+    if not model.params.geometric_stiffness:
+        return u
+    for _ in range(QUASI_STATIC_MAX_ITER):
+        _, f = model.evaluate(q, qd, u, zero)
+        _, kt = model.tangent(q, 0.0, u, zero)
+        du = np.linalg.solve(kt[:e, :e], f[:e] - load)
+        u = u + du
+        if np.abs(du).max() <= QUASI_STATIC_RTOL * np.abs(u).max():
+            return u
+    raise RuntimeError(f"quasi-static deflection at q = {q!r} rad did not converge in "
+                       f"{QUASI_STATIC_MAX_ITER} Newton iterations (an axial load near the links' buckling load?)")
+
+
+def _loaded_sensitivities(model, q: float):
+    """All gauges' static strain at q and their strain per unit qdd and per unit qd^2 about it [1].
+
+    The two rates are the loaded structure's (tangent stiffness at the static deflection): exact
+    without geometric stiffness, where the strain is linear in the loads, and the first-order terms
+    with it (the quasi-static strain of the paper move, 8.7 rad/s^2 and 1.75 rad/s at most, is within
+    the maps' interpolation error of them: docs/data/strain_maps.json)."""
+    e = model.n_elastic
+    zero = np.zeros(e)
+    u0 = quasi_static_deflection(model, q)
+    m_gen, f0 = model.evaluate(q, 0.0, u0, zero)
+    _, f1 = model.evaluate(q, 1.0, u0, zero)             # f_e is quadratic in qd at u' = 0
+    _, kt = model.tangent(q, 0.0, u0, zero)
+    du = scipy.linalg.solve(kt[:e, :e], np.column_stack([-m_gen[:e, e], f1[:e] - f0[:e]]))
+    rows = model.strain_rows(q)
+    return rows @ u0, rows @ du[:, 0], rows @ du[:, 1]
+
+
+QUASI_STATIC_RTOL = 1e-9
+"""`quasi_static_deflection` stops after a Newton correction below this fraction of the largest
+deflection component; Newton converges quadratically, so what is left is rounding (~1e-11 of it: the
+tangent's condition number is ~1e7, which is why the rule cannot ask for less)."""
+QUASI_STATIC_MAX_ITER = 20
 
 
 def four_bar_maps(params=None, points: int = DEFAULT_POINTS, x_range=None, gauges=(0, 1)) -> StrainMaps:
@@ -289,10 +339,10 @@ def four_bar_maps(params=None, points: int = DEFAULT_POINTS, x_range=None, gauge
     grid = np.linspace(lo, hi, int(points))
     static, accel, speed2 = [], [], []
     for q in grid:
-        s0 = quasi_static_strain(model, q, 0.0, 0.0, gauges)
-        static.append(s0)
-        accel.append(quasi_static_strain(model, q, 1.0, 0.0, gauges) - s0)
-        speed2.append(quasi_static_strain(model, q, 0.0, 1.0, gauges) - s0)
+        s0, a0, b0 = _loaded_sensitivities(model, q)
+        static.append(s0[list(gauges)])
+        accel.append(a0[list(gauges)])
+        speed2.append(b0[list(gauges)])
     return StrainMaps(lo, hi, np.array(static), np.array(accel)[:, :, None], np.array(speed2)[:, :, None],
                       f"four-bar model, {int(points)} postures over [{lo:.4g}, {hi:.4g}] rad")
 
