@@ -304,10 +304,8 @@ class FourBar:
         f[e] = (S @ (fg - Y) + 0.5 * (v @ (Mp @ v))
                 + u @ (kg[1, ee:ee + e] - 0.5 * (kg[1, :ee].reshape(e, e) @ u)))
         if self._geo is not None:
-            grad, dphi = self._geo.gradient(trig[0:6:2], trig[1:6:2], u)
-            f[:e] -= grad
-            if p.lam != 0.0:
-                f[:e] -= p.lam * self._geo.damping(trig[0:6:2], trig[1:6:2], u, ud)[0]
+            force, dphi = self._geo.forces(trig[0:6:2], trig[1:6:2], u, ud, p.lam)
+            f[:e] -= force
             f[e] -= dphi[0] + dphi[1] * trig[6] + dphi[2] * trig[7]
         return m_gen, f
 
@@ -383,7 +381,7 @@ class FourBar:
         if self._geo is None or self.params.lam == 0.0:
             return np.zeros(self.n_elastic)
         c1, s1, c2, s2, c3, s3 = link_trig(q, *self._geom)[:6]
-        return -self.params.lam * self._geo.damping((c1, c2, c3), (s1, s2, s3), u, ud)[0]
+        return -self.params.lam * self._geo.damping((c1, c2, c3), (s1, s2, s3), u, ud, jacobians=False)[0]
 
     def energy(self, q, qd, u, ud) -> float:
         """Kinetic + elastic + gravity potential energy [J] (consistent with f).

@@ -67,42 +67,50 @@ class GeometricStiffness:
         self.ea_l = np.array(ea_l)                     # (m,) EA / L_e [N/m]
         self.g = np.array(g)                           # (m, 4, 4)
         self.n_full, self.n_free = n_full, n_free
+        m = len(link)
+        # scatter indices for np.bincount (far faster than np.add.at): vectors, (N, N) matrices, (N, 3)
+        self._flat = self.idx.ravel()
+        self._flat_mat = (self.idx[:, :, None] * n_full + self.idx[:, None, :]).ravel()
+        self._flat_link = (self.idx * 3 + self.link[:, None]).ravel()
+        self._m = m
 
     def _local(self, c, s, u):
-        """Per element: cos, sin, local DOFs d (m, 6), W (m, 4), G W, W^T G W, N."""
+        """Per element: Lambda (m, 6, 6), local DOFs d (m, 6), W (m, 4), G W, W^T G W, N."""
         b = np.zeros(self.n_full)
         b[:self.n_free] = u
-        B = b[self.idx]
-        ce, se = np.asarray(c)[self.link][:, None], np.asarray(s)[self.link][:, None]
-        x, y = B[:, [0, 3]], B[:, [1, 4]]
-        d = np.empty_like(B)
-        d[:, [0, 3]] = ce * x + se * y
-        d[:, [1, 4]] = ce * y - se * x
-        d[:, [2, 5]] = B[:, [2, 5]]
+        ce, se = np.asarray(c)[self.link], np.asarray(s)[self.link]
+        lam = np.zeros((self._m, 6, 6))
+        for o in (0, 3):
+            lam[:, o, o] = lam[:, o + 1, o + 1] = ce
+            lam[:, o, o + 1] = se
+            lam[:, o + 1, o] = -se
+            lam[:, o + 2, o + 2] = 1.0
+        d = (lam @ b[self.idx][:, :, None])[:, :, 0]
         W = d[:, W_POS]
-        GW = np.einsum("mij,mj->mi", self.g, W)
-        wgw = np.einsum("mi,mi->m", W, GW)
+        GW = (self.g @ W[:, :, None])[:, :, 0]
+        wgw = (W * GW).sum(axis=1)
         N = self.ea_l * (d[:, 3] - d[:, 0] + 0.5 * wgw)      # from the element's mean strain
-        return ce, se, d, GW, wgw, N
+        return lam, d, W, GW, wgw, N
 
-    @staticmethod
-    def _grad_local(ea_l, GW, wgw, N):
+    def _grad_local(self, GW, wgw, N):
         """g = dV/dd (m, 6)."""
-        g = np.zeros((len(N), 6))
-        g[:, 3] = 0.5 * ea_l * wgw
+        g = np.zeros((self._m, 6))
+        g[:, 3] = 0.5 * self.ea_l * wgw
         g[:, 0] = -g[:, 3]
         g[:, W_POS] = N[:, None] * GW
         return g
 
-    @staticmethod
-    def _to_global(ce, se, loc):
-        """Lambda^T applied to local (m, 6) vectors."""
-        out = np.empty_like(loc)
-        a, w = loc[:, [0, 3]], loc[:, [1, 4]]
-        out[:, [0, 3]] = ce * a - se * w
-        out[:, [1, 4]] = se * a + ce * w
-        out[:, [2, 5]] = loc[:, [2, 5]]
-        return out
+    def _vector(self, lam, loc):
+        """(e,) assembled Lambda^T applied to local (m, 6) vectors."""
+        glob = (loc[:, None, :] @ lam)[:, 0, :]
+        return np.bincount(self._flat, weights=glob.ravel(), minlength=self.n_full)[:self.n_free]
+
+    def _matrix(self, lam, loc):
+        """(e, e) assembled Lambda^T A Lambda of local (m, 6, 6) matrices."""
+        glob = lam.transpose(0, 2, 1) @ loc @ lam
+        n = self.n_full
+        return np.bincount(self._flat_mat, weights=glob.ravel(), minlength=n * n).reshape(n, n)[
+            :self.n_free, :self.n_free]
 
     @staticmethod
     def _j(d):
@@ -120,14 +128,51 @@ class GeometricStiffness:
 
     def gradient(self, c, s, u) -> tuple[np.ndarray, np.ndarray]:
         """(dV/du (e,), dV/dphi (3,)) [N or N.m, N.m/rad]."""
-        ce, se, d, GW, wgw, N = self._local(c, s, u)
-        g = self._grad_local(self.ea_l, GW, wgw, N)
-        grad = np.bincount(self.idx.ravel(), weights=self._to_global(ce, se, g).ravel(),
-                           minlength=self.n_full)[:self.n_free]
-        dphi = np.bincount(self.link, weights=np.einsum("mi,mi->m", g, self._j(d)), minlength=3)
-        return grad, dphi
+        lam, d, W, GW, wgw, N = self._local(c, s, u)
+        g = self._grad_local(GW, wgw, N)
+        dphi = np.bincount(self.link, weights=(g * self._j(d)).sum(axis=1), minlength=3)
+        return self._vector(lam, g), dphi
 
-    def damping(self, c, s, u, ud):
+    _SIGN = np.array([-1.0, 1.0])
+
+    def forces(self, c, s, u, ud, lam: float) -> tuple[np.ndarray, np.ndarray]:
+        """``dV/du + lam D(u) u'`` (e,) and ``dV/dphi`` (3,): what `FourBar.evaluate` needs, in few
+        numpy operations (the same terms as `gradient` and `damping`, evaluated together)."""
+        m, n = self._m, self.n_full
+        b = np.zeros(n)
+        b[:self.n_free] = u
+        B = b[self.idx].reshape(m, 2, 3)
+        ce, se = np.asarray(c)[self.link][:, None], np.asarray(s)[self.link][:, None]
+        a = ce * B[:, :, 0] + se * B[:, :, 1]
+        W3 = np.empty((m, 2, 2))
+        W3[:, :, 0] = ce * B[:, :, 1] - se * B[:, :, 0]
+        W3[:, :, 1] = B[:, :, 2]
+        W = W3.reshape(m, 4)
+        GW = np.einsum("mij,mj->mi", self.g, W)
+        wgw = np.einsum("mi,mi->m", W, GW)
+        N = self.ea_l * (a[:, 1] - a[:, 0] + 0.5 * wgw)
+        ga = (0.5 * self.ea_l * wgw)[:, None] * self._SIGN
+        gW = (N[:, None] * GW).reshape(m, 2, 2)
+        dphi = np.bincount(self.link, weights=(ga * W3[:, :, 0] - gW[:, :, 0] * a).sum(axis=1), minlength=3)
+        if lam != 0.0:
+            bd = np.zeros(n)
+            bd[:self.n_free] = ud
+            Bd = bd[self.idx].reshape(m, 2, 3)
+            ad = ce * Bd[:, :, 0] + se * Bd[:, :, 1]
+            Wd = np.empty((m, 2, 2))
+            Wd[:, :, 0] = ce * Bd[:, :, 1] - se * Bd[:, :, 0]
+            Wd[:, :, 1] = Bd[:, :, 2]
+            sdot = np.einsum("mi,mi->m", GW, Wd.reshape(m, 4))
+            rate = self.ea_l * (ad[:, 1] - ad[:, 0] + sdot)
+            ga = ga + (lam * self.ea_l * sdot)[:, None] * self._SIGN
+            gW = gW + (lam * rate[:, None] * GW).reshape(m, 2, 2)
+        out = np.empty((m, 2, 3))
+        out[:, :, 0] = ce * ga - se * gW[:, :, 0]
+        out[:, :, 1] = se * ga + ce * gW[:, :, 0]
+        out[:, :, 2] = gW[:, :, 1]
+        return np.bincount(self._flat, weights=out.ravel(), minlength=n)[:self.n_free], dphi
+
+    def damping(self, c, s, u, ud, jacobians: bool = True):
         """The stiffness-proportional damping of the second-order axial strain rate (per unit ``lam``).
 
         Rayleigh damping ``lam K u'`` damps the linear axial strain rate ``(a2' - a1') / L``; with the
@@ -142,55 +187,34 @@ class GeometricStiffness:
         -------
         (force, D_uu, K_uu)
             (e,) the damping force ``D(u) u'`` [N, N.m per s of lam]; (e, e) its u'-Jacobian ``D``
-            and its u-Jacobian (not symmetric).
+            and its u-Jacobian (not symmetric); both None when ``jacobians`` is false.
         """
-        ce, se, d, GW, wgw, N = self._local(c, s, u)
+        lam, d, W, GW, wgw, N = self._local(c, s, u)
         bd = np.zeros(self.n_full)
         bd[:self.n_free] = ud
-        Bd = bd[self.idx]
-        dd = np.empty_like(Bd)
-        dd[:, [0, 3]] = ce * Bd[:, [0, 3]] + se * Bd[:, [1, 4]]
-        dd[:, [1, 4]] = ce * Bd[:, [1, 4]] - se * Bd[:, [0, 3]]
-        dd[:, [2, 5]] = Bd[:, [2, 5]]
+        dd = (lam @ bd[self.idx][:, :, None])[:, :, 0]
         Wd = dd[:, W_POS]
-        GWd = np.einsum("mij,mj->mi", self.g, Wd)
-        sdot = np.einsum("mi,mi->m", GW, Wd)
+        sdot = (GW * Wd).sum(axis=1)
         rate = self.ea_l * (dd[:, 3] - dd[:, 0] + sdot)
-        m = len(N)
-        F = np.zeros((m, 6))
+        F = np.zeros((self._m, 6))
         F[:, 3] = self.ea_l * sdot
         F[:, 0] = -F[:, 3]
         F[:, W_POS] = rate[:, None] * GW
-        D = np.zeros((m, 6, 6))
+        force = self._vector(lam, F)
+        if not jacobians:
+            return force, None, None
+        GWd = (self.g @ Wd[:, :, None])[:, :, 0]
         cross = self.ea_l[:, None] * GW
+        D = np.zeros((self._m, 6, 6))
         D[:, W_POS[:, None], W_POS[None, :]] = cross[:, :, None] * GW[:, None, :]
         D[:, 3, W_POS] = D[:, W_POS, 3] = cross
         D[:, 0, W_POS] = D[:, W_POS, 0] = -cross
-        Kd = np.zeros((m, 6, 6))
+        Kd = np.zeros((self._m, 6, 6))
         crossd = self.ea_l[:, None] * GWd
         Kd[:, 3, W_POS] = crossd
         Kd[:, 0, W_POS] = -crossd
         Kd[:, W_POS[:, None], W_POS[None, :]] = rate[:, None, None] * self.g + cross[:, :, None] * GWd[:, None, :]
-        lam = self._rotations(ce, se)
-        n, e = self.n_full, self.n_free
-        force = np.bincount(self.idx.ravel(), weights=self._to_global(ce, se, F).ravel(), minlength=n)[:e]
-        mats = []
-        for A in (D, Kd):
-            full = np.zeros((n, n))
-            np.add.at(full, (self.idx[:, :, None], self.idx[:, None, :]), np.einsum("mji,mjk,mkl->mil", lam, A, lam))
-            mats.append(full[:e, :e])
-        return force, mats[0], mats[1]
-
-    @staticmethod
-    def _rotations(ce, se):
-        """Lambda per element (m, 6, 6)."""
-        lam = np.zeros((len(ce), 6, 6))
-        for o in (0, 3):
-            lam[:, o, o] = lam[:, o + 1, o + 1] = ce[:, 0]
-            lam[:, o, o + 1] = se[:, 0]
-            lam[:, o + 1, o] = -se[:, 0]
-            lam[:, o + 2, o + 2] = 1.0
-        return lam
+        return force, self._matrix(lam, D), self._matrix(lam, Kd)
 
     def hessian(self, c, s, u):
         """Second derivatives and the phi-gradient.
@@ -200,30 +224,21 @@ class GeometricStiffness:
         (H_uu, H_uphi, H_phiphi, dV_dphi)
             (e, e), (e, 3), (3,), (3,): d2V/du2, d2V/du dphi_l, d2V/dphi_l2, dV/dphi_l.
         """
-        ce, se, d, GW, wgw, N = self._local(c, s, u)
-        m = len(N)
-        g = self._grad_local(self.ea_l, GW, wgw, N)
-        H = np.zeros((m, 6, 6))
+        lam, d, W, GW, wgw, N = self._local(c, s, u)
+        g = self._grad_local(GW, wgw, N)
+        H = np.zeros((self._m, 6, 6))
         cross = self.ea_l[:, None] * GW
         H[:, W_POS[:, None], W_POS[None, :]] = N[:, None, None] * self.g + cross[:, :, None] * GW[:, None, :]
-        H[:, 3, W_POS] = cross
-        H[:, W_POS, 3] = cross
-        H[:, 0, W_POS] = -cross
-        H[:, W_POS, 0] = -cross
-        lam = self._rotations(ce, se)
-        kb = np.einsum("mji,mjk,mkl->mil", lam, H, lam)
-        n, e = self.n_full, self.n_free
-        full = np.zeros((n, n))
-        np.add.at(full, (self.idx[:, :, None], self.idx[:, None, :]), kb)
+        H[:, 3, W_POS] = H[:, W_POS, 3] = cross
+        H[:, 0, W_POS] = H[:, W_POS, 0] = -cross
         jd = self._j(d)
         jtg = np.zeros_like(g)                       # J^T g per node: (-g_w, g_a, 0)
         jtg[:, [0, 3]] = -g[:, [1, 4]]
         jtg[:, [1, 4]] = g[:, [0, 3]]
-        hjd = np.einsum("mij,mj->mi", H, jd)
-        mixed = self._to_global(ce, se, jtg + hjd)
-        h_uphi = np.zeros((n, 3))
-        np.add.at(h_uphi, (self.idx, self.link[:, None]), mixed)
-        h_pp = np.bincount(self.link, weights=np.einsum("mi,mi->m", jd, hjd)
-                           + np.einsum("mi,mi->m", g, self._j(jd)), minlength=3)
-        dphi = np.bincount(self.link, weights=np.einsum("mi,mi->m", g, jd), minlength=3)
-        return full[:e, :e], h_uphi[:e], h_pp, dphi
+        hjd = (H @ jd[:, :, None])[:, :, 0]
+        mixed = ((jtg + hjd)[:, None, :] @ lam)[:, 0, :]
+        n, e = self.n_full, self.n_free
+        h_uphi = np.bincount(self._flat_link, weights=mixed.ravel(), minlength=3 * n).reshape(n, 3)[:e]
+        h_pp = np.bincount(self.link, weights=(jd * hjd).sum(axis=1) + (g * self._j(jd)).sum(axis=1), minlength=3)
+        dphi = np.bincount(self.link, weights=(g * jd).sum(axis=1), minlength=3)
+        return self._matrix(lam, H), h_uphi, h_pp, dphi
