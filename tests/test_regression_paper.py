@@ -138,6 +138,23 @@ def test_compiled_plant_reproduces_the_v01_summary(run, tables):
     assert_matches(run, metrics_of(res, tables), baseline()[run], NEWTON_RTOL, NEWTON_ATOL, NEWTON_STRAIN_ATOL)
 
 
+def test_geometric_stiffness_moves_the_v01_summary_by_a_few_percent():
+    """The default plant (geometric stiffness on) against v0.1's, each with its own static strain tables: the
+    links' axial forces shift the first mode by -0.4 % at the paper's posture; in the inner loop's run
+    (measured) the crank's peak strain moves by +0.3 %, the follower's by -1.0 %, the crank's residual
+    vibration (a phase-sensitive figure) by +3 %: a different model, far outside the Newton resolution
+    (1e-9) at which the flag off reproduces v0.1 above."""
+    params = replace(PARAMS, geometric_stiffness=True)
+    preset, enabled = RUNS["inner"]
+    res = simulate(replace(parameter_set(preset), drc_enabled=enabled), Plant(params=params, kernel=True),
+                   stop_time=STOP_TIME, h=STEP)
+    got, want = metrics_of(res, static_tables(params)), baseline()["inner"]
+    change = {key: got[key] / want[key] - 1.0 for key in ("peak_crank", "peak_follower", "residual_crank")}
+    assert 1e-3 < change["peak_crank"] < 1e-2, change
+    assert -2e-2 < change["peak_follower"] < -5e-3, change
+    assert 1e-2 < change["residual_crank"] < 6e-2, change
+
+
 def test_baseline_is_the_whole_table():
     """The reference itself: four runs, every column, and what the paper claims (DRC lowers the peaks)."""
     rows = baseline()
