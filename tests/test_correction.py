@@ -34,10 +34,13 @@ def test_maps_reproduce_the_models_quasi_static_strain_between_grid_points():
     from drc_fmu.mechanics.fourbar import FourBar
 
     maps, model = load_maps(), FourBar()
-    # the paper's postures and beyond; the paper move peaks at 8.7 rad/s^2 and 1.75 rad/s
+    # the paper's postures and beyond; the paper move peaks at 8.7 rad/s^2 and 1.75 rad/s. The static
+    # strain is exact up to the interpolation; the rates are the loaded structure's first-order ones,
+    # and the links' geometric stiffness makes the strain nonlinear in the loads: 0.23 ue at most here
+    # (0.2 % of the inertial strain), hence the wider bound in motion
     for q in np.linspace(-1.5, 2.0, 23) + 0.0123:
         truth = quasi_static_strain(model, q, 10.0, 2.0)
-        assert np.max(np.abs(maps.quasi_static(q, (10.0,), (2.0,)) - truth)) < 0.1e-6
+        assert np.max(np.abs(maps.quasi_static(q, (10.0,), (2.0,)) - truth)) < 0.3e-6
         assert np.max(np.abs(maps.quasi_static(q, (0.0,), (0.0,)) - quasi_static_strain(model, q))) < 0.1e-6
     # on a grid point the tables are the model itself
     q = maps.x_low + 100 * maps.spacing

@@ -24,7 +24,7 @@ def test_the_truncated_plant_keeps_the_loops_band():
 def test_the_loop_without_correction_has_the_servos_documented_first_mode():
     plant = cd.truncated(cd.four_bar_plant(0.35).select("q_ref", ["strain_crank", "strain_follower"]), cd.CUTOFF)
     modes, zeta = cd._target_modes(plant, 2.5)
-    assert modes[0] == pytest.approx(46.3, abs=0.1) and zeta == pytest.approx(0.058, abs=1e-3)
+    assert modes[0] == pytest.approx(46.2, abs=0.1) and zeta == pytest.approx(0.058, abs=1e-3)
 
 
 def test_the_correction_block_is_the_filter_behind_the_delay():

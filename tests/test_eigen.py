@@ -114,11 +114,11 @@ def test_the_plants_own_block_gives_the_filtered_loop_and_tends_to_the_ideal_one
     np.testing.assert_allclose(got, eigen.sorted_eigenvalues(hand_built_filtered(lin, gains, K, beta, params.I_cut)),
                                rtol=1e-8)
     first = got[(got.imag > 40) & (got.imag < 50)]
-    assert first.size == 1 and -8.2 < first[0].real < -8.1          # -8.17 +- 45.2i with the 2 ms filter
+    assert first.size == 1 and -8.2 < first[0].real < -8.1          # -8.12 +- 45.1i with the 2 ms filter
     fast = replace(gains, T_ff=1e-7)
     slow = lambda e: e[np.abs(e) < 1e3]                              # noqa: E731 - the poles the report lists
     ideal = slow(eigen.sorted_eigenvalues(hand_built(lin, gains, K, beta, params.I_cut)))
     near = slow(eigen.sorted_eigenvalues(hand_built_filtered(lin, fast, K, beta, params.I_cut)))
     np.testing.assert_allclose(near, ideal, rtol=1e-4)
     report = eigen.eigen_report(feedforward_filter=True)
-    assert "velocity feed-forward filtered (T_ff = 0.002 s)" in report and "-8.1743 ± 45.224i" in report
+    assert "velocity feed-forward filtered (T_ff = 0.002 s)" in report and "-8.1171 ± 45.061i" in report

@@ -78,10 +78,13 @@ def test_linear_plant_follows_the_sampled_closed_loop_matrix(lin):
     crank = lin.M_EE.shape[0]  # z = [u - u_s (e), q - q_e, ...]
     plant.z[crank] += 0.01  # crank 0.01 rad off the (unchanged) reference
     deviation = plant.z - z_eq
+    # to rounding of the state itself (the holding torque, 1.7 N m, is its largest entry): the loaded
+    # stiffness's condition number (2.5e6) amplifies the two paths' rounding over 200 steps
+    scale = np.abs(plant.z).max()
     for _ in range(200):
         plant.step(0.0, 1e-3, {"q_ref": PAPER_Q_E})
         deviation = transition @ deviation
-    assert np.abs(plant.z - z_eq - deviation).max() < 1e-8 * np.abs(deviation).max()
+    assert np.abs(plant.z - z_eq - deviation).max() < 1e-8 * scale
     assert abs(deviation[crank]) < 1e-3  # and the position loop did pull the crank back
 
 

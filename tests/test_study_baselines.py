@@ -134,8 +134,8 @@ def test_the_conditions_first_modes_are_as_docs_comparison_states():
     from drc_fmu.study.conditions import CONDITIONS
 
     design = closed_loop_first_mode()[0]
-    stated = {"nominal": (0, 5), "payload_20": (-20, -14), "EI_-20": (-9, -4), "EI_+20": (8, 14),
-              "EI_-10": (-4, 1), "EI_+10": (4, 10), "payload_10": (-12, -6)}
+    stated = {"nominal": (0, 5), "payload_20": (-20, -14), "EI_-20": (-9, -5), "EI_+20": (8, 14),
+              "EI_-10": (-4, 0), "EI_+10": (4, 10), "payload_10": (-12, -6)}
     for name, (mid, end) in stated.items():
         c = CONDITIONS[name]
         got = [100 * (closed_loop_first_mode(c.four_bar_params(), c.servo_gains(), q)[0] / design - 1)

@@ -162,7 +162,7 @@ class DRCParameters:
     accel_fraction: float = _motion("accel_fraction")
     shaper: str = spec("none", choices=SHAPERS, description="input shaper of the built-in plan (none, "
                        "ZV, ZVD, EI) for the mode shaper_omega, shaper_zeta")
-    shaper_omega: float = spec(46.3, unit="rad/s", low=0.0, low_open=True, description="natural "
+    shaper_omega: float = spec(46.2, unit="rad/s", low=0.0, low_open=True, description="natural "
                                "frequency of the shaped mode (default: the paper loop's first mode)")
     shaper_zeta: float = spec(0.058, low=0.0, high=1.0, high_open=True, description="damping ratio of "
                               "the shaped mode")

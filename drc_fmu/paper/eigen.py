@@ -25,7 +25,7 @@ With ``feedforward_filter=True`` the plant is the plant's own small-signal block
 derivative it is (one more state, pole -1/T_ff), the paper's connection table exactly, one
 wire from the DRC to the plant (so `drc_cosim.linear.loop_transfer` at ``DRC.q_ref`` is the
 whole DRC loop). The filter moves the DRC runs' first mode by a few per cent (DRC "b":
--7.81 +- 44.9i unfiltered, -8.17 +- 45.2i filtered); the inner loop's poles do not move.
+-7.75 +- 44.7i unfiltered, -8.12 +- 45.1i filtered); the inner loop's poles do not move.
 """
 
 from __future__ import annotations

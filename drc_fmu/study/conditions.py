@@ -16,8 +16,8 @@ file (`drc_fmu.study.userfile`).
 Choices (docs/comparison.md):
 
 - payload at C up to `PAYLOAD_20` = 0.352 kg, the mass that lowers the closed-loop first mode at
-  0.35 rad by 20 % (46.3 -> 37.1 rad/s); at the end posture (0.7 rad) the first mode moves -14 %;
-- EI x0.8 .. x1.2: the first mode moves -9 % / +8 % at 0.35 rad, -4 % / +14 % at the end posture
+  0.35 rad by 20 % (46.2 -> 36.8 rad/s); at the end posture (0.7 rad) the first mode moves -14 %;
+- EI x0.8 .. x1.2: the first mode moves -9 % / +8 % at 0.35 rad, -5 % / +14 % at the end posture
   against the nominal design mode (the servo adds stiffness);
 - servo gains Kpp and Kpv x0.7 and x1.3 (Tiv kept);
 - disturbance: `PULSE` N.m rectangular pulses of `PULSE_LENGTH` s at `PULSE_TIMES`, one during the
