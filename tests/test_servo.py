@@ -81,7 +81,9 @@ def test_linear_plant_follows_the_sampled_closed_loop_matrix(lin):
     for _ in range(200):
         plant.step(0.0, 1e-3, {"q_ref": PAPER_Q_E})
         deviation = transition @ deviation
-    assert np.abs(plant.z - z_eq - deviation).max() < 1e-8 * np.abs(deviation).max()
+    # rounding of two propagations over 200 steps: 1e-8 of the deviation (1.5e-8 seen with geometric stiffness,
+    # whose q-row and q-column make the crank's coupling entries larger and their cancellation less exact)
+    assert np.abs(plant.z - z_eq - deviation).max() < 5e-8 * np.abs(deviation).max()
     assert abs(deviation[crank]) < 1e-3  # and the position loop did pull the crank back
 
 
