@@ -42,10 +42,16 @@ def test_maps_reproduce_the_models_quasi_static_strain_between_grid_points():
         truth = quasi_static_strain(model, q, 10.0, 2.0)
         assert np.max(np.abs(maps.quasi_static(q, (10.0,), (2.0,)) - truth)) < 0.3e-6
         assert np.max(np.abs(maps.quasi_static(q, (0.0,), (0.0,)) - quasi_static_strain(model, q))) < 0.1e-6
-    # on a grid point the tables are the model itself
+    # on a grid point the static table is the model itself, and the rates are its derivatives in the loads
+    # (a load of 0.01 leaves 1e-6 of nonlinearity; the loaded structure's rates differ from the unloaded
+    # one's by ~0.3 %, so the bound tells them apart)
     q = maps.x_low + 100 * maps.spacing
-    np.testing.assert_allclose(maps.quasi_static(q, (3.0,), (-1.0,)), quasi_static_strain(model, q, 3.0, -1.0),
-                               rtol=1e-9, atol=1e-15)
+    rest = quasi_static_strain(model, q)
+    np.testing.assert_allclose(maps.quasi_static(q, (0.0,), (0.0,)), rest, rtol=1e-9, atol=1e-15)
+    for qdd, qd in ((1.0, 0.0), (0.0, 1.0)):
+        rate = (quasi_static_strain(model, q, 1e-2 * qdd, 0.1 * qd) - rest) / 1e-2
+        table = np.asarray(maps.quasi_static(q, (qdd,), (qd,))) - np.asarray(maps.quasi_static(q, (0.0,), (0.0,)))
+        np.testing.assert_allclose(table, rate, rtol=1e-5)
 
 
 def test_maps_hold_their_end_values_outside_the_grid_and_refuse_bad_tables():
