@@ -15,6 +15,11 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests import helpers
 
+# --suite-record PATH: every test's wall and CPU seconds, the record the README's slowest-tests table quotes
+from suite_record import (pytest_addoption, pytest_configure, pytest_runtest_call,  # noqa: E402,F401 (hooks)
+                          pytest_runtest_makereport, pytest_runtest_setup, pytest_runtest_teardown,
+                          pytest_sessionfinish)
+
 
 def once_per_run(request, name: str, make) -> Path:
     """``make(folder)`` run once per test run, whatever the number of xdist workers; returns `folder`.
