@@ -16,9 +16,10 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests import helpers
 
 # --suite-record PATH: every test's wall and CPU seconds, the record the README's slowest-tests table quotes
-from suite_record import (pytest_addoption, pytest_configure, pytest_runtest_call,  # noqa: E402,F401 (hooks)
-                          pytest_runtest_makereport, pytest_runtest_setup, pytest_runtest_teardown,
-                          pytest_sessionfinish)
+# and the order the files run in under xdist (longest first, by that record)
+from suite_record import (pytest_addoption, pytest_collection_modifyitems,  # noqa: E402,F401 (hooks)
+                          pytest_configure, pytest_runtest_call, pytest_runtest_makereport, pytest_runtest_setup,
+                          pytest_runtest_teardown, pytest_sessionfinish)
 
 
 def once_per_run(request, name: str, make) -> Path:
@@ -87,3 +88,25 @@ def export_cache(fmu_dir) -> Path:
     ``cache``, so the library (about 1 s of cc) is compiled once per session.
     """
     return fmu_dir / ".build"
+
+
+@pytest.fixture(scope="session")
+def tiny_study(request) -> Path:
+    """Folder of the tiny comparison study (17 closed-loop runs on a two-worker Dask LocalCluster), run
+    once per test run: ``drc_fmu.study.compare.run_study("tiny", folder, workers=2)``, the call behind
+    ``drc-cosim compare -o folder --study tiny``.
+
+    Its runs are deterministic, and ``runs.jsonl`` is resumed by the next call on the same study, so
+    tests/test_study.py checks these runs' numbers and tests/test_readme_commands.py runs the README's
+    ``drc-cosim compare`` on a copy of this ``runs.jsonl``: the command, its analysis, tables and
+    figures run there, the 17 simulations once. ``result.json`` holds what ``run_study`` returned
+    (the counts and the selection). Tests only read the folder (each copies what it changes).
+    """
+    def make(out: Path) -> None:
+        from drc_fmu.study.compare import run_study
+
+        result = run_study("tiny", out, workers=2, quiet=True)
+        (out / "result.json").write_text(json.dumps({k: result[k] for k in ("runs", "ran", "failed", "selected")},
+                                                    default=str), encoding="utf-8")
+
+    return once_per_run(request, "tiny_study", make)

@@ -7,8 +7,9 @@ commands ran, by ``tests/test_readme_commands.py``) or a committed record under 
 written by the command that measured it (checked in the quick subset, ``tests/test_docs.py``).
 
 1. **Table**: ``<!-- check: PATH -->`` (or ``PATH#N`` for the N-th table of a Markdown file,
-   1-based) right before a Markdown table. The table must match the one in PATH (a ``.md``
-   file's table or a ``.csv`` file with a header line): each row by its first cell, each column by
+   1-based; ``PATH#KEY`` for the list of rows at a dotted key of a JSON file) right before a
+   Markdown table. The table must match the one in PATH (a ``.md`` file's table, a ``.csv`` file
+   with a header line, or a JSON list of objects whose keys are the header): each row by its first cell, each column by
    its header text, numbers to the digits the doc prints. The doc may show fewer rows and columns.
 2. **Value**: ``<!-- value: PATH KEY... [scale=F] -->`` right before a number, e.g.
    ``peak tau <!-- value: results/paper/summary.csv drc_b peak_tau -->0.148 s``. KEY is a
@@ -107,7 +108,7 @@ class TableMarker:
     doc: str
     line: int                      # 1-based line of the marker
     path: str                      # the source, without '#N'
-    index: int                     # which table of a Markdown source (1-based)
+    index: int | str               # which table of a Markdown source (1-based), or the key of a JSON one
     rows: list[list[str]]          # header first
     row_lines: list[int] = field(default_factory=list)   # 0-based lines of the data rows (header first)
 
@@ -136,9 +137,9 @@ def cells(row: str) -> list[str]:
     return [c.strip() for c in row.strip().strip("|").split("|")]
 
 
-def _split_source(spec: str) -> tuple[str, int]:
+def _split_source(spec: str) -> tuple[str, int | str]:
     path, _, index = spec.partition("#")
-    return path, int(index) if index else 1
+    return path, (int(index) if index.isdigit() else index) if index else 1
 
 
 def parse_value_args(args: str) -> tuple[str, list[str], float, int]:
@@ -235,12 +236,24 @@ def _record_lines(text: str) -> list[str]:
     return lines
 
 
-def source_table(root: Path, path: str, index: int = 1) -> list[list[str]]:
-    """The table (header first) in `path`: the `index`-th Markdown table, or a CSV file."""
+def source_table(root: Path, path: str, index: int | str = 1) -> list[list[str]]:
+    """The table (header first) in `path`: the `index`-th Markdown table, a CSV file, or in a JSON file
+    the list of rows (objects with the same keys, the header) at the dotted key `index`."""
     file = root / path
     if not file.is_file():
         raise FileNotFoundError(path)
     text = file.read_text(encoding="utf-8")
+    if file.suffix == ".json":
+        node = json.loads(text)
+        for key in str(index).split("."):
+            try:
+                node = node[int(key)] if isinstance(node, list) else node[key]
+            except (KeyError, IndexError, ValueError, TypeError):
+                raise KeyError(f"{path}: no {index}") from None
+        if not (isinstance(node, list) and node and all(isinstance(r, dict) for r in node)):
+            raise ValueError(f"{path}: {index} is not a list of rows (objects)")
+        header = list(node[0])
+        return [header] + [[str(r.get(h, "")) for h in header] for r in node]
     if file.suffix == ".csv":
         return [row for row in csv.reader(io.StringIO("\n".join(_record_lines(text)))) if row]
     tables = markdown_tables(text)

@@ -152,6 +152,8 @@ def _cpu_model() -> str:
 
 
 def pytest_configure(config):
+    if getattr(config.option, "dist", "no") == "loadfile":
+        config.option.loadscopereorder = False   # keep the collection order (pytest_collection_modifyitems)
     path = config.getoption("suite_record", None)
     if path and not hasattr(config, "workerinput"):   # the controller, or a run without xdist
         config.pluginmanager.register(Recorder(config, Path(path)), "suite_record")
@@ -161,3 +163,25 @@ def pytest_sessionfinish(session):
     config = session.config
     if _enabled(config) and hasattr(config, "workerinput"):
         config.workeroutput["cpu_seconds"] = _cpu()
+
+
+# -- the order files run in: longest first, by the committed record ------------------------------------
+
+RECORD = Path(__file__).resolve().parents[1] / "docs" / "data" / "suite_durations.json"
+"""The record of the last full run (``--suite-record``), whose per-file wall seconds order the files."""
+
+
+def pytest_collection_modifyitems(session, config, items):
+    # Under `-n 2 --dist loadfile` each file runs whole on one worker, and a worker takes the next file
+    # when it is free: the longest files go first, so that no long file starts last and runs alone at the
+    # end (longest-processing-time-first). xdist's own order (most tests first) is switched off for that
+    # (pytest_configure). Files the record does not know go after the known ones, in collection order;
+    # the order of the tests within a file is kept (module fixtures, the README's steps in order).
+    try:
+        walls = {k: v["wall"] for k, v in json.loads(RECORD.read_text(encoding="utf-8"))["files"].items()}
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    position = {}
+    for i, item in enumerate(items):
+        position.setdefault(item.nodeid.split("::")[0], i)
+    items.sort(key=lambda item: (-walls.get(item.nodeid.split("::")[0], -1.0), position[item.nodeid.split("::")[0]]))

@@ -118,7 +118,10 @@ def root(tmp_path):
     (tmp_path / "out" / "summary.csv").write_text("run,peak_tau,peak_crank\ninner,0.0,0.00015027\ndrc_b,0.14812,"
                                                   "9.81e-05\n", encoding="utf-8")
     (tmp_path / "out" / "r.json").write_text(json.dumps({"command": "x --y", "runs": {"b": {"tau": 0.1481}},
-                                                         "list": [1.0, 2.25]}), encoding="utf-8")
+                                                         "list": [1.0, 2.25],
+                                                         "rows": [{"rank": "1", "test": "t_a", "s": "94"},
+                                                                  {"rank": "2", "test": "t_b", "s": "9"}]}),
+                                             encoding="utf-8")
     (tmp_path / "out" / "eig.md").write_text("<!-- command: drc-cosim eigen -->\n| a | b |\n|---|---|\n| 1 | 2 |\n",
                                              encoding="utf-8")
     return tmp_path
@@ -135,6 +138,13 @@ def test_table_marker_checks_rows_columns_and_digits(root):
         assert problem.startswith("d.md:1")
     csv_table = "<!-- check: out/summary.csv -->\n| run | peak_tau |\n|---|---|\n| drc_b | 0.148 |\n"
     assert check_text(csv_table, "d.md", root) == []
+    # a JSON list of rows: the keys are the header (a run record's "slowest tests" table)
+    json_table = "<!-- check: out/r.json#rows -->\n| rank | test | s |\n|---|---|---|\n| 1 | t_a | 94 |\n| 2 | t_b | 9 |\n"
+    assert check_text(json_table, "d.md", root) == []
+    (problem,) = check_text(json_table.replace("t_b", "t_c"), "d.md", root)
+    assert "2 / test" in problem
+    (problem,) = check_text(json_table.replace("#rows", "#runs"), "d.md", root)
+    assert "not a list of rows" in problem
 
 
 def test_value_marker_reads_csv_markdown_and_json_with_scale(root):

@@ -219,42 +219,45 @@ def test_a_c_host_without_python_runs_the_plant_as_fmpy_does(fmu, tmp_path):
     assert np.ptp(run.outputs["q"]) > 0.04                  # the ramp moved the crank
 
 
-@pytest.mark.slow   # ~1-3 min: the interpreter and numpy/scipy start under valgrind, twice
+@pytest.mark.slow   # ~1 min: the interpreter and numpy/scipy start under valgrind
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind (optional external) not installed")
 def test_c_host_under_memcheck_no_invalid_access_no_leak(fmu, tmp_path):
-    """The C host under memcheck: two cycles of a small mesh with a state serialized, restored and
-    replayed, then the error path (a linkage that does not assemble: fmi2ExitInitializationMode
-    fails in the model, the host frees the instance). Only glibc's loader is suppressed
+    """The C host under memcheck: first the error path (a linkage that does not assemble:
+    fmi2ExitInitializationMode fails in the model, the host frees the instance), then two cycles of
+    a small mesh with a state serialized, restored and replayed. Only glibc's loader is suppressed
     (tests/hosts/python.supp says why); an error in the core, the backend or the host fails.
 
-    The two hosts are independent processes and run at once (each spends most of its ~40 s
-    starting Python and importing numpy and scipy under valgrind): one per core."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from hosts import EXIT_FMU_STATUS, EXIT_OK, PYTHON_SUPPRESSIONS, compile_host, memcheck, memcheck_problems
-    from hosts import run_host, unzip
+    Both paths run in one host process (``--fail-first``): most of a run under valgrind is the
+    interpreter starting and importing numpy and scipy, once per process. The refused instance is
+    the first, so the interpreter starts inside it, as in a process that runs only the error path;
+    the cycles after it are the normal path, the second of which was already an instance after a
+    freed one. Leaks and invalid accesses of both paths are in the one log."""
+    from hosts import EXIT_OK, PYTHON_SUPPRESSIONS, compile_host, memcheck, memcheck_problems, run_host, unzip
 
     host = compile_host(tmp_path)
     unzipped = unzip(fmu, tmp_path / "unzipped")
     small = {"elements_crank": 1, "elements_coupler": 1, "elements_follower": 1}
     ramp = {"time": [0.0, 0.02, 0.06], "q_ref": [0.0, 0.0, 0.02]}
-    for name in ("good", "bad"):
-        (tmp_path / name).mkdir()
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        good = pool.submit(run_host, host, unzipped, start_values=small, inputs=ramp, record=["q", "strain_crank"],
-                           stop=0.06, cycles=2, replay=0.03,
-                           wrapper=memcheck(tmp_path / "run.log", PYTHON_SUPPRESSIONS),
-                           work_dir=tmp_path / "good", timeout=1800)
-        failing = pool.submit(run_host, host, unzipped, start_values={**small, "coupler": 0.1}, stop=0.01,
-                              wrapper=memcheck(tmp_path / "bad.log", PYTHON_SUPPRESSIONS),
-                              work_dir=tmp_path / "bad", timeout=1800)
-        run, bad = good.result(), failing.result()
+    run = run_host(host, unzipped, start_values=small, inputs=ramp, record=["q", "strain_crank"], stop=0.06,
+                   cycles=2, replay=0.03, fail_first={"coupler": 0.1},
+                   wrapper=memcheck(tmp_path / "run.log", PYTHON_SUPPRESSIONS), work_dir=tmp_path, timeout=1800)
     text = (tmp_path / "run.log").read_text()
     assert run.returncode == EXIT_OK and not memcheck_problems(text), text[-4000:] + run.stderr
     assert np.ptp(run.outputs["q"]) > 0                 # the model ran (and moved)
-    text = (tmp_path / "bad.log").read_text()
-    assert bad.returncode == EXIT_FMU_STATUS and not memcheck_problems(text), text[-4000:] + bad.stderr
-    assert "does not assemble" in bad.stderr, bad.stderr
+    # the refused instance: the model's reason, and the call that failed with fmi2Error
+    assert "does not assemble" in run.stderr, run.stderr
+    assert "fmi2ExitInitializationMode returned fmi2Error at t = 0 (--fail-first)" in run.stderr, run.stderr
+
+
+def test_the_hosts_fail_first_instance_must_be_refused(fmu, tmp_path):
+    """``--fail-first`` (the memcheck test's error path) with start values the FMU accepts: the host says
+    so and exits 5, so the memcheck run cannot pass on an error path that was not taken."""
+    from hosts import EXIT_MISMATCH, compile_host, run_host, unzip
+
+    unzipped = unzip(fmu, tmp_path / "unzipped")
+    run = run_host(compile_host(tmp_path), unzipped, stop=0.01, fail_first={"elements_crank": 1}, work_dir=tmp_path)
+    assert run.returncode == EXIT_MISMATCH, run.stderr
+    assert "the --fail-first instance initialized without an error" in run.stderr, run.stderr
 
 
 def test_without_a_resource_location_instantiation_fails_with_the_reason(fmu, tmp_path):

@@ -66,7 +66,7 @@ TIMEOUT = 600.0
 
 # -- substitutions: what the test runs instead of a README command, and why -----------------------
 
-def _check_install(args: str, cwd: Path) -> list[str]:
+def _check_install(args: str, cwd: Path, env: dict) -> list[str]:
     """Instead of ``pip install [-e] '.[extras]'``: every requirement it names is already installed.
 
     Installing would change the environment the rest of the suite runs in, and CI ran exactly this
@@ -100,18 +100,32 @@ def _check_install(args: str, cwd: Path) -> list[str]:
     return problems
 
 
+def _compare_on_the_shared_runs(args: str, cwd: Path, env: dict) -> str:
+    """Instead of ``drc-cosim compare ARGS``: the same command on the tiny study, its -o folder holding
+    a copy of the runs of the tiny study this test run already ran (``env["DRC_TEST_TINY_STUDY"]``, the
+    ``runs.jsonl`` of conftest's ``tiny_study``, which `test_readme_step` puts there)."""
+    out = cwd / (written_paths("drc-cosim compare" + args) or ["out/study"])[0]
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(Path(env["DRC_TEST_TINY_STUDY"]), out / "runs.jsonl")
+    return f"drc-cosim compare{args} --study tiny"
+
+
 SUBSTITUTIONS = [
-    # (regex on one command of an && chain, replacement: a shell command template or a check function
-    #  returning a list of problems, reason)
+    # (regex on one command of an && chain, replacement: a shell command template, or a function of (args,
+    #  working copy) returning the command to run instead or, for a check, a list of problems; reason)
     (r"^python3? -m pip install (?P<args>.+)$", _check_install,
      "installing would change the environment under test; CI ran it; checked: what it installs is installed"),
-    (r"^python3? -m pytest(?!\s+examples/)(?P<args>.*)$", r"python3 -m pytest --collect-only -q -p no:cacheprovider\g<args>",
+    (r"^python3? -m pytest(?!\s+examples/)(?P<args>.*)$",
+     r"python3 -m pytest --collect-only -q -p no:cacheprovider --assert=plain\g<args>",
      "the suite cannot run itself from inside itself; CI runs it; checked: it collects (a user's folder such as "
-     "examples/ci runs as written)"),
+     "examples/ci runs as written). Collecting runs no assert, so they are not rewritten (--assert=plain: half "
+     "the collection's CPU time); the suite's own run rewrites them"),
     (r"^drc-cosim tune\b(?P<args>.*)$", r"drc-cosim tune\g<args> --quick",
      "the full search takes minutes on 2 shared cores; --quick runs the same code from one grid point"),
-    (r"^drc-cosim compare\b(?P<args>.*)$", r"drc-cosim compare\g<args> --study tiny --stop-time 2",
-     "the default study takes up to 10 min on 2 cores; the tiny one runs the same code and writes the same files"),
+    (r"^drc-cosim compare\b(?P<args>.*)$", _compare_on_the_shared_runs,
+     "the default study takes up to 10 min on 2 cores; the tiny one runs the same code and writes the same files. Its "
+     "17 runs are deterministic and run once per test run (tests/conftest.py tiny_study, whose numbers test_study "
+     "checks): the command resumes them from a copy of their runs.jsonl and runs its analysis, tables and figures"),
 ]
 
 
@@ -282,8 +296,11 @@ def _run(part: str, root: Path, env: dict) -> tuple[str, str]:
         m = re.match(pattern, part)
         if m:
             if callable(replacement):
-                problems = replacement(m.group("args"), root)
-                assert not problems, f"{part!r} ({reason}):\n  " + "\n  ".join(problems)
+                done = replacement(m.group("args"), root, env)
+                if isinstance(done, str):   # the command to run instead
+                    part = done
+                    break
+                assert not done, f"{part!r} ({reason}):\n  " + "\n  ".join(done)
                 return "", f"checked: {part}"
             part = m.expand(replacement)
             break
@@ -357,8 +374,10 @@ def test_readme_has_commands_to_check():
 @pytest.mark.fmu  # builds FMUs and runs the commands as subprocesses
 @pytest.mark.slow
 @pytest.mark.parametrize("step", CHECKED, ids=[_step_id(s) for s in CHECKED])
-def test_readme_step(step, work):
+def test_readme_step(step, work, request):
     root, env = work
+    if isinstance(step, Block) and step.lang == "bash" and re.search(r"^\s*drc-cosim compare\b", step.text, re.M):
+        env = dict(env, DRC_TEST_TINY_STUDY=str(request.getfixturevalue("tiny_study") / "runs.jsonl"))
     if not isinstance(step, Block):
         problems = docs_markers.check(step, root)
         assert not problems, "\n".join(problems)

@@ -1,8 +1,9 @@
 """The comparison study on a handful of runs: its results, its resumption, its Dask path.
 
 The default study (thousands of runs) is not run here: `drc-cosim compare` runs it. These tests
-run the tiny study (17 runs, two stages) once on a two-worker LocalCluster and check what
-a physicist would expect of its numbers, then that an interrupted results file is resumed
+read the tiny study (17 runs, two stages), run once per test run on a two-worker LocalCluster
+(tests/conftest.py ``tiny_study``, shared with the README's ``compare`` step), and check what a
+physicist would expect of its numbers, then that an interrupted results file is resumed
 without re-running what it holds, and that the sweep's plain-Python plant is the plant FMU.
 """
 
@@ -21,13 +22,10 @@ pytestmark = pytest.mark.fmu   # Dask worker processes, and an FMU in the last t
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    from drc_fmu.study.compare import run_study
-
-    out = tmp_path_factory.mktemp("study")
-    result = run_study("tiny", out, workers=2, quiet=True)
-    records = read_records(out / "runs.jsonl")
-    return out, result, {(r["label"], r["condition"]): r for r in records}
+def tiny(tiny_study):
+    result = json.loads((tiny_study / "result.json").read_text())
+    records = read_records(tiny_study / "runs.jsonl")
+    return tiny_study, result, {(r["label"], r["condition"]): r for r in records}
 
 
 def test_tiny_study_results_are_physical(tiny):
@@ -81,13 +79,19 @@ def test_interrupted_sweep_resumes_only_the_missing_runs(tiny, tmp_path):
     assert len(read_records(partial)) == len(points)
 
 
-def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys):
+def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys, tmp_path):
+    import shutil
+
     from drc_fmu.cli import main
 
-    out, _, rec = tiny
+    shared, result, rec = tiny
+    out = tmp_path / "study"   # the shared folder is only read: the command resumes a copy of its runs
+    out.mkdir()
+    shutil.copy2(shared / "runs.jsonl", out / "runs.jsonl")
     assert main(["compare", "-o", str(out), "--study", "tiny", "--workers", "1", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert f"compare: {len(rec)} runs (0 failed); this call ran 0" in text
+    assert result["ran"] == len(rec) and result["failed"] == []   # the shared run ran them all
     # one report condition and no noise or pulse conditions: the verdict must not pass for the goal's
     assert "PARTIAL study (no model_noisy, initial_vibration, disturbance, noise_floor" in text
     assert "headline (best on the selection set nominal): drc " in text

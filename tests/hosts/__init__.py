@@ -139,6 +139,7 @@ def _write_inputs(model: Model, inputs, path: Path) -> Path:
 def run_host(host: Path, fmu_dir: Path, *, start_values: Mapping[str, object] | None = None,
              inputs=None, record: Sequence[str] = (), start: float = 0.0, stop: float = 1.0,
              step: float = 1e-3, cycles: int = 1, replay: float | None = None,
+             fail_first: Mapping[str, object] | None = None,
              debug_logging: bool = False, wrapper: Sequence[str] = (), work_dir: Path | None = None,
              timeout: float = 600.0) -> HostRun:
     """Run ``fmi2_host`` on the unzipped FMU ``fmu_dir``, everything addressed by variable name.
@@ -161,6 +162,9 @@ def run_host(host: Path, fmu_dir: Path, *, start_values: Mapping[str, object] | 
         Instantiate/.../free cycles in the one process (each must reproduce the first).
     replay : float, optional
         Get and serialize the state at this time [s], run on, restore and re-run; must match.
+    fail_first : mapping, optional
+        Start values by name (after `start_values`) of one instance before the cycles that the FMU
+        must refuse by fmi2ExitInitializationMode (``--fail-first``); it is freed and the cycles run.
     debug_logging : bool
         ``loggingOn`` at instantiation.
     wrapper : sequence of str
@@ -191,6 +195,9 @@ def run_host(host: Path, fmu_dir: Path, *, start_values: Mapping[str, object] | 
         args += ["--record", ",".join(str(model.vr(n)) for n in record), "--output", str(out_csv)]
     if replay is not None:
         args += ["--replay", repr(replay)]
+    for name, value in (fail_first or {}).items():
+        args += ["--fail-first", _set_argument(model.variables[name] if name in model.variables
+                                               else _unknown(model, name), value)]
     if debug_logging:
         args.append("--debug-logging")
     proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout)

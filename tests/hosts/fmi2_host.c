@@ -42,6 +42,14 @@
  *                      fmi2SerializeFMUstate, run to --stop, fmi2DeSerializeFMUstate, fmi2SetFMUstate,
  *                      run from T to --stop again; the replayed trajectory must equal the first
  *                      run's bit for bit (else exit 5). Output rows are those of the first run.
+ *   --fail-first VR=VALUE
+ *                      before the cycles, one instance with the start values and then this one
+ *                      (typed like --set; repeatable) that the FMU must refuse: a call up to
+ *                      fmi2ExitInitializationMode returns fmi2Discard or fmi2Error (printed on
+ *                      stderr like any failed call), the instance is freed, and the cycles run in
+ *                      the same process. Exit 5 when every call succeeds, 2 after fmi2Fatal. One
+ *                      process then checks an error path and the normal one, e.g. under valgrind,
+ *                      whose start-up of the FMU's interpreter is most of such a run's time.
  *   --debug-logging    instantiate with loggingOn = fmi2True (default fmi2False)
  *   --quiet            do not print the summary line on stdout
  *
@@ -60,7 +68,7 @@
  *
  * Build: gcc -std=c99 -Wall -Wextra -Werror -O2 fmi2_host.c -o fmi2_host -ldl
  *
- * One file of about 550 lines on purpose: a test (or a user) compiles it with one command and
+ * One file of about 600 lines on purpose: a test (or a user) compiles it with one command and
  * nothing else, like the Reference FMUs' fmusim; it is a program, not a library.
  */
 #define _POSIX_C_SOURCE 200809L
@@ -142,8 +150,8 @@ typedef struct {
 
 typedef struct {
     const char *fmu_dir, *model_identifier, *guid, *input_path, *output_path;
-    StartValue *starts;
-    size_t n_starts;
+    StartValue *starts, *failing;
+    size_t n_starts, n_failing;
     fmi2ValueReference *record;
     size_t n_record;
     double start, stop, step, replay_at;
@@ -263,6 +271,7 @@ static Options parse_options(int argc, char **argv) {
     o.model_identifier = argv[2];
     o.guid = argv[3];
     o.starts = calloc((size_t)argc, sizeof *o.starts);
+    o.failing = calloc((size_t)argc, sizeof *o.failing);
     for (int i = 4; i < argc; ++i) {
         const char *a = argv[i];
         int has_value = i + 1 < argc;
@@ -276,6 +285,7 @@ static Options parse_options(int argc, char **argv) {
         else if (!strcmp(a, "--step")) o.step = parse_double(VALUE(), a);
         else if (!strcmp(a, "--cycles")) o.cycles = parse_long(VALUE(), a);
         else if (!strcmp(a, "--replay")) { o.replay = 1; o.replay_at = parse_double(VALUE(), a); }
+        else if (!strcmp(a, "--fail-first")) o.failing[o.n_failing++] = parse_start(VALUE());
         else if (!strcmp(a, "--debug-logging")) o.debug_logging = 1;
         else if (!strcmp(a, "--quiet")) o.quiet = 1;
         else die(EXIT_USAGE, "unknown option '%s'", a);
@@ -407,15 +417,20 @@ static void check(Run *run, fmi2Status s, const char *call) {
     exit(EXIT_FMU_STATUS);
 }
 
+static fmi2Status set_start(Run *run, const StartValue *sv, const char **call) {
+    switch (sv->type) {
+    case 'r': *call = "fmi2SetReal (start value)"; return run->api->setReal(run->c, &sv->vr, 1, &sv->real);
+    case 'i': *call = "fmi2SetInteger (start value)"; return run->api->setInteger(run->c, &sv->vr, 1, &sv->integer);
+    case 'b': *call = "fmi2SetBoolean (start value)"; return run->api->setBoolean(run->c, &sv->vr, 1, &sv->boolean);
+    default: *call = "fmi2SetString (start value)"; return run->api->setString(run->c, &sv->vr, 1, &sv->string);
+    }
+}
+
 static void set_starts(Run *run, const Options *o) {
+    const char *call;
     for (size_t k = 0; k < o->n_starts; ++k) {
-        const StartValue *sv = &o->starts[k];
-        switch (sv->type) {
-        case 'r': check(run, run->api->setReal(run->c, &sv->vr, 1, &sv->real), "fmi2SetReal (start value)"); break;
-        case 'i': check(run, run->api->setInteger(run->c, &sv->vr, 1, &sv->integer), "fmi2SetInteger (start value)"); break;
-        case 'b': check(run, run->api->setBoolean(run->c, &sv->vr, 1, &sv->boolean), "fmi2SetBoolean (start value)"); break;
-        default: check(run, run->api->setString(run->c, &sv->vr, 1, &sv->string), "fmi2SetString (start value)"); break;
-        }
+        fmi2Status s = set_start(run, &o->starts[k], &call);
+        check(run, s, call);
     }
 }
 
@@ -507,6 +522,30 @@ static void cycle(const Fmi2Api *api, const Options *o, InputTable *in, double *
     api->freeInstance(run.c);
 }
 
+/* --fail-first: an instance the FMU must refuse by fmi2ExitInitializationMode; freed, and the host goes on. */
+static void failing_instance(const Fmi2Api *api, const Options *o) {
+    char location[4200];
+    snprintf(location, sizeof location, "file://%s/resources", o->fmu_dir);
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    Run run = {api, NULL, o->start};
+    run.c = api->instantiate(o->model_identifier, fmi2CoSimulation, o->guid, location, &callbacks,
+                             0, o->debug_logging);
+    if (!run.c) die(EXIT_FMU_STATUS, "fmi2Instantiate returned NULL (see the FMU's messages above)");
+    const char *call = "fmi2SetupExperiment";
+    fmi2Status s = api->setupExperiment(run.c, 0, 0.0, o->start, 1, o->stop);
+    for (size_t k = 0; s <= fmi2Warning && k < o->n_starts + o->n_failing; ++k)
+        s = set_start(&run, k < o->n_starts ? &o->starts[k] : &o->failing[k - o->n_starts], &call);
+    if (s <= fmi2Warning) { call = "fmi2EnterInitializationMode"; s = api->enterInitializationMode(run.c); }
+    if (s <= fmi2Warning) { call = "fmi2ExitInitializationMode"; s = api->exitInitializationMode(run.c); }
+    if (s <= fmi2Warning) {
+        api->freeInstance(run.c);
+        die(EXIT_MISMATCH, "the --fail-first instance initialized without an error");
+    }
+    fprintf(stderr, "fmi2_host: %s returned %s at t = %.17g (--fail-first)\n", call, status_name(s), run.time);
+    if (s == fmi2Fatal) exit(EXIT_FMU_STATUS);   /* nothing more may be called */
+    api->freeInstance(run.c);
+}
+
 static void write_output(const Options *o, const double *rows, size_t steps) {
     FILE *f = fopen(o->output_path, "w");
     if (!f) die(EXIT_IO, "cannot write output '%s': %s", o->output_path, strerror(errno));
@@ -531,6 +570,7 @@ int main(int argc, char **argv) {
     double *rows = calloc(cells ? cells : 1, sizeof *rows);
     double *first = calloc(cells ? cells : 1, sizeof *first);
     double *u = calloc(in.cols ? in.cols : 1, sizeof *u);
+    if (o.n_failing) failing_instance(&api, &o);
     for (long n = 0; n < o.cycles; ++n) {
         cycle(&api, &o, &in, u, rows, steps);
         if (n == 0) {
@@ -550,6 +590,7 @@ int main(int argc, char **argv) {
     free(in.time);
     free(in.values);
     free(o.starts);
+    free(o.failing);
     free(o.record);
     dlclose(lib);
     return 0;
