@@ -1,6 +1,6 @@
 """What a test run costs, test by test: wall and CPU seconds, written as a record the README quotes.
 
-``python -m pytest -n 2 --dist loadfile --suite-record docs/data/suite_durations.json`` writes, after
+``python -m pytest -n 2 --dist loadfile --suite-record=docs/data/suite_durations.json`` writes, after
 the run, one JSON file: the command, the machine (cores, CPU model) and its load average before and
 after, the run's wall and CPU seconds, every test file's total on its worker, and the slowest
 tests. The README's table of the slowest tests and its figures for the suite are markers on that
@@ -39,9 +39,11 @@ def _enabled(config) -> bool:
 
 
 def pytest_addoption(parser):
+    # give it as --suite-record=PATH: before the conftest that defines the option is loaded, pytest takes a
+    # separate existing PATH for a test path and then looks for conftests there, not under testpaths
     parser.addoption("--suite-record", metavar="PATH", default=None,
                      help="write every test's wall and CPU seconds and the run's totals to PATH (JSON), e.g. "
-                          "docs/data/suite_durations.json")
+                          "--suite-record=docs/data/suite_durations.json")
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -119,7 +121,7 @@ class Recorder:
                 args.append(a)
             skip = a == "--suite-record"
         record = {
-            "command": "python -m pytest " + " ".join(map(str, args)) + f" --suite-record {self.path.as_posix()}",
+            "command": "python -m pytest " + " ".join(map(str, args)) + f" --suite-record={self.path.as_posix()}",
             "machine": {"cores": os.cpu_count(), "cpu": _cpu_model(), "python": platform.python_version()},
             "load_average_before": round(self.load_before[0], 2),
             "load_average_after": round(os.getloadavg()[0], 2),
