@@ -34,7 +34,7 @@ rest| (the strain change the move causes; and the RMS ratio). Times are process 
 solve and assembly excluded), best of ``--repeat``, in this one process. Without exudyn the
 project's side runs and the script says so (exit 0); ``pip install exudyn==1.13.6`` to compare.
 
-One file of ~430 lines on purpose: the Exudyn model, the project's run and the comparison are read
+One file of ~520 lines on purpose: the Exudyn model, the project's run and the comparison are read
 together when a figure is questioned, and the script runs without the package installed.
 """
 

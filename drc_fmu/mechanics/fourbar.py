@@ -9,13 +9,17 @@ Lagrangian is
 
 with Rayleigh damping ``-(eta M + lam K) E u'`` applied by virtual work and the
 motor torque acting on ``q``.  ``V_G`` is the links' geometric stiffness (the
-axial force's effect on bending, cubic in u; `drc_fmu.mechanics.geometric`),
-present when ``FourBarParams.geometric_stiffness`` is true.  Lagrange's equations give
+axial force's effect on bending, cubic and quartic in u; `drc_fmu.mechanics.geometric`),
+present when ``FourBarParams.geometric_stiffness`` is true, with its share of the
+stiffness-proportional damping.  Lagrange's equations give
 
     M_gen(q) x'' = f(x, x') + b * torque,   b = (0, ..., 0, 1).
 
 `evaluate` returns ``(M_gen, f)``; ``f`` excludes the torque.  See
 docs/plant-model.md for the derivation and what is neglected.
+
+Over 400 lines because evaluate, tangent, energy and the static solve are one model: each
+term appears in all of them, and they are checked against each other (the tests).
 """
 
 from __future__ import annotations
