@@ -16,7 +16,10 @@ that arrives later can only use a longer plan. :func:`floor_curve` gives it agai
 Pareto figures draw the lowest floor of the study's laws at each added time.
 
 The crank is taken to follow the plan exactly (the servo's few-ms lag is neglected), on the
-nominal plant or the condition's (`params`).
+nominal plant or the condition's (`params`). The elastic equations are solved linearly, with the
+unloaded stiffness K_ff: the links' geometric stiffness (`FourBarParams.geometric_stiffness`) moves
+the quasi-static strain by a few per mille (`drc_fmu.control.strain_maps.quasi_static_deflection`
+solves it exactly) at four times the cost, and the floor is a reference line on the figures.
 """
 
 from __future__ import annotations
