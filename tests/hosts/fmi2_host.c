@@ -497,15 +497,22 @@ static void replay(Run *run, const Options *o, InputTable *in, double *u, double
     }
 }
 
-static void cycle(const Fmi2Api *api, const Options *o, InputTable *in, double *u,
-                  double *rows, size_t steps) {
+/* One instance of the FMU in o->fmu_dir; the host exits when the FMU refuses to instantiate. */
+static Run instantiate_run(const Fmi2Api *api, const Options *o) {
     char location[4200];
     snprintf(location, sizeof location, "file://%s/resources", o->fmu_dir);
-    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    /* static: the FMU keeps the pointer to the callbacks for the instance's lifetime */
+    static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     Run run = {api, NULL, o->start};
     run.c = api->instantiate(o->model_identifier, fmi2CoSimulation, o->guid, location, &callbacks,
                              0, o->debug_logging);
     if (!run.c) die(EXIT_FMU_STATUS, "fmi2Instantiate returned NULL (see the FMU's messages above)");
+    return run;
+}
+
+static void cycle(const Fmi2Api *api, const Options *o, InputTable *in, double *u,
+                  double *rows, size_t steps) {
+    Run run = instantiate_run(api, o);
     check(&run, api->setupExperiment(run.c, 0, 0.0, o->start, 1, o->stop), "fmi2SetupExperiment");
     set_starts(&run, o);
     check(&run, api->enterInitializationMode(run.c), "fmi2EnterInitializationMode");
@@ -524,13 +531,7 @@ static void cycle(const Fmi2Api *api, const Options *o, InputTable *in, double *
 
 /* --fail-first: an instance the FMU must refuse by fmi2ExitInitializationMode; freed, and the host goes on. */
 static void failing_instance(const Fmi2Api *api, const Options *o) {
-    char location[4200];
-    snprintf(location, sizeof location, "file://%s/resources", o->fmu_dir);
-    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    Run run = {api, NULL, o->start};
-    run.c = api->instantiate(o->model_identifier, fmi2CoSimulation, o->guid, location, &callbacks,
-                             0, o->debug_logging);
-    if (!run.c) die(EXIT_FMU_STATUS, "fmi2Instantiate returned NULL (see the FMU's messages above)");
+    Run run = instantiate_run(api, o);
     const char *call = "fmi2SetupExperiment";
     fmi2Status s = api->setupExperiment(run.c, 0, 0.0, o->start, 1, o->stop);
     for (size_t k = 0; s <= fmi2Warning && k < o->n_starts + o->n_failing; ++k)
