@@ -17,6 +17,8 @@ doStep, getReal per step). ``--callgrind`` runs the compiled step under ``valgri
 and prints the instructions per step spent in the C library and in the whole call (Python and C,
 from two runs of different lengths), a measure that neighbours on the machine do not change.
 ``--reference-seconds`` > 0 adds the scipy Radau reference (rtol 1e-9) over that much of the move.
+Always: the cost of building a plant (``Plant(params, servo)``, two ``reset()``, the first step) with
+the per-parameter cache (`drc_fmu.plant.prepared`) empty and served from it.
 ``--cold`` measures the cold start in fresh processes: compiling the kernel library, and the first
 ``Plant()`` + first step with an empty and with a warm library cache; with ``--fmu``, also the FMU's
 instantiate-to-first-step time. ``--json FILE`` writes everything measured as a record (the one
@@ -81,6 +83,29 @@ def time_plant(mesh, kernel: bool, vector: bool, refs, repeat: int, model: str =
                 step(k * STEP, STEP, {"q_ref": q})
 
     return per_step(run, len(refs), repeat)
+
+
+def construction(repeat: int) -> dict:
+    """CPU seconds of ``Plant(params, servo)`` + two ``reset()`` (what a study run pays before its
+    first step) with the per-parameter cache empty (`drc_fmu.plant.prepared.clear`: what every run
+    paid before the cache) and served from it, best of `repeat`, and their ratio."""
+    from drc_fmu.plant import prepared
+    from drc_fmu.plant.servo import ServoGains
+
+    def build(cold: bool):
+        if cold:
+            prepared.clear()
+        start = time.process_time()
+        plant = Plant(params=FourBarParams(), servo=ServoGains())
+        plant.reset()
+        plant.reset()
+        plant.step_vector(0.0, STEP, 0.0, 0.0)   # the first step makes the drive's coefficients
+        return time.process_time() - start
+
+    build(True)   # imports, the kernel library
+    cold = min(build(True) for _ in range(repeat))
+    warm = min(build(False) for _ in range(repeat))
+    return {"empty_cache_ms": _round(cold * 1e3), "cached_ms": _round(warm * 1e3), "ratio": _round(cold / warm)}
 
 
 def callgrind_instructions(mesh, steps: int, geometric: bool = True) -> float:
@@ -266,12 +291,15 @@ def main(argv=None):
             print(f"{text:9s} instructions per step: C step {c_step:.0f} ({c_linear:.0f} without geometric "
                   "stiffness); whole call: " + ", ".join(
                 f"{m} {c:.0f}" for m, c in counts.items()) + f" (python/vector {counts['python'] / counts['vector']:.1f})")
+    built = construction(max(args.repeat, 5))
+    print(f"Plant(params, servo) + 2 reset() + first step: {built['empty_cache_ms']} ms with the parameter cache "
+          f"empty, {built['cached_ms']} ms served from it ({built['ratio']}x)")
     linear = time_plant((1, 2, 7), None, True, refs, args.repeat, model="linear")
     print(f"{'1,2,7':9s} {'linear vector':15s} {linear * 1e6:9.2f} {STEP / linear:12.1f}")
     record = {"command": "python benchmarks/bench_plant.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "simulated_seconds": args.seconds, "steps": len(refs), "repeat": args.repeat,
               "timing": "process CPU time per 1 ms step, best of repeat; ratios within this run",
-              "meshes": meshes,
+              "meshes": meshes, "construction_1_2_7": built,
               "linear_1_2_7": {"us_per_step": _round(linear * 1e6), "x_real_time": _round(STEP / linear)}}
     if args.reference_seconds > 0:
         from drc_fmu.plant.reference import simulate_reference

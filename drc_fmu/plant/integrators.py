@@ -96,10 +96,14 @@ class GeneralizedAlpha:
     extrapolate : float
         Newton predictor ``x''_{n+1} = x''_n + extrapolate (x''_n - x''_{n-1})``
         (1: linear extrapolation, 0: constant acceleration).
+    acc : array_like, optional
+        The initial acceleration (n,) when the caller has it already (the consistent one under
+        `load`, as `reset` computes it: `drc_fmu.plant.prepared.static_state`); saves one model
+        evaluation and solve.
     """
 
     def __init__(self, evaluate: Callable, tangent: Callable, x, v, load, *, rho_inf=DEFAULT_RHO_INF,
-                 tol=1e-8, max_iter=6, refresh_ratio=0.1, extrapolate=1.0):
+                 tol=1e-8, max_iter=6, refresh_ratio=0.1, extrapolate=1.0, acc=None):
         self.evaluate = evaluate
         self.tangent = tangent
         self.alpha_m, self.alpha_f, self.gamma, self.beta = alpha_parameters(rho_inf)
@@ -113,14 +117,16 @@ class GeneralizedAlpha:
         self._inverses = {}
         self._coefficients = {}
         self.stats = {"steps": 0, "iterations": 0, "refreshes": 0}
-        self.reset(x, v, load)
+        self.reset(x, v, load, acc)
 
-    def reset(self, x, v, load) -> None:
-        """Restart from (x, v) with the consistent acceleration under `load`."""
+    def reset(self, x, v, load, acc=None) -> None:
+        """Restart from (x, v) with the consistent acceleration under `load` (or `acc` if given)."""
         self.x = np.array(x, dtype=float)
         self.v = np.array(v, dtype=float)
-        mass, force = self.evaluate(self.x, self.v)
-        self.acc = np.linalg.solve(mass, force + load)
+        if acc is None:
+            mass, force = self.evaluate(self.x, self.v)
+            acc = np.linalg.solve(mass, force + load)
+        self.acc = np.array(acc, dtype=float)
         self.acc_prev = self.acc.copy()
         self.a = self.acc.copy()
 

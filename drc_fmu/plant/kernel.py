@@ -36,7 +36,7 @@ STEM = "drc_plant"
 FLAGS = ("-ftree-vectorize", "-fvect-cost-model=cheap", "-funroll-loops")
 """Beyond `drc_fmu.native.CFLAGS`: vectorize the element products and the substitutions (no
 reassociation: the results are those of the scalar code); about 25 % fewer instructions per step."""
-ABI = 2
+ABI = 3
 LEVELS = 5            # h and four halvings (Plant's step halving down to h / 16)
 DRIVE_N = 12
 INFO = 8
@@ -158,57 +158,70 @@ def _pointer(array: np.ndarray, kind=_dp):
     return array.ctypes.data_as(kind)
 
 
+def model_tables(structure: dict) -> tuple[Model, list]:
+    """The structure part of a `Model` (`FourBar.element_structure` as C tables) and the arrays it
+    points into (keep them alive as long as the struct or a copy of it): the same for every plant
+    of equal parameters (`drc_fmu.plant.prepared.kernel_tables` caches it)."""
+    s = structure
+    keep = []
+
+    def held(array, dtype=np.float64):
+        array = np.array(array, dtype=dtype, order="C")   # a copy: the C side reads it for the struct's life
+        array.setflags(write=False)
+        keep.append(array)
+        return array
+
+    m = Model()
+    m.n_full, m.n_free = int(s["n_full"]), int(s["n_free"])
+    for link in range(3):
+        nodes = held(s["nodes"][link], np.int32)
+        m.n_elements[link] = nodes.shape[0] - 1
+        m.nodes[link] = _pointer(nodes, _ip)
+        for kind, name in enumerate(("mass_coef", "stiff_coef")):
+            start, entry, value = sparse_terms(s[name][link])
+            m.term_start[link][kind][:] = start.tolist()
+            m.term_entry[link][kind] = _pointer(held(entry, np.int32), _ip)
+            m.term_value[link][kind] = _pointer(held(value))
+        m.gauge_links[link] = int(s["gauge_links"][link])
+    m.lumped = _pointer(held(s["lumped"]))
+    index, value = sparse_rows(np.asarray(s["sensitivity_map"], dtype=float))
+    m.sens_index = _pointer(held(index, np.int32), _ip)
+    m.sens_value = _pointer(held(value))
+    m.gravity = _pointer(held(s["gravity"]))
+    m.gauges = _pointer(held(s["gauges"]))
+    for name in ("frame", "crank", "coupler", "follower", "eta", "lam"):
+        setattr(m, name, float(s[name]))
+    m.geometric = bool(s["geometric"])
+    m.EA = float(s["EA"])
+    m.element_length[:] = [float(v) for v in s["element_lengths"]]
+    return m, keep
+
+
 class Kernel:
     """One plant's compiled step: the structure as C data and the work arrays, built once.
 
     Parameters
     ----------
-    structure : dict
-        `drc_fmu.mechanics.fourbar.FourBar.element_structure`.
+    structure : dict or None
+        `drc_fmu.mechanics.fourbar.FourBar.element_structure` (None when `tables` is given).
     integrator : GeneralizedAlpha
         Source of the integrator's coefficients and Newton settings.
     servo : Servo or None
         The servo (None: no motor torque).
     lib : ctypes.CDLL, optional
         `load()` by default.
+    tables : (Model, list), optional
+        `model_tables(structure)`, when the caller has them (cached per parameters).
     """
 
-    def __init__(self, structure: dict, integrator, servo, lib=None):
+    def __init__(self, structure: dict, integrator, servo, lib=None, tables=None):
         self.lib = lib = lib or load()
         self.servo = servo
-        s = structure
-        e, N = int(s["n_free"]), int(s["n_full"])
+        template, keep = tables if tables is not None else model_tables(structure)
+        e, N = int(template.n_free), int(template.n_full)
         self.n_free, self.n = e, e + 1
-        keep = []   # the arrays the C struct points into live as long as the kernel
-
-        def held(array, dtype=np.float64):
-            array = np.ascontiguousarray(array, dtype=dtype)
-            keep.append(array)
-            return array
-
-        m = self.model = Model()
-        m.n_full, m.n_free = N, e
-        for link in range(3):
-            nodes = held(s["nodes"][link], np.int32)
-            m.n_elements[link] = nodes.shape[0] - 1
-            m.nodes[link] = _pointer(nodes, _ip)
-            for kind, name in enumerate(("mass_coef", "stiff_coef")):
-                start, entry, value = sparse_terms(s[name][link])
-                m.term_start[link][kind][:] = start.tolist()
-                m.term_entry[link][kind] = _pointer(held(entry, np.int32), _ip)
-                m.term_value[link][kind] = _pointer(held(value))
-            m.gauge_links[link] = int(s["gauge_links"][link])
-        m.lumped = _pointer(held(s["lumped"]))
-        index, value = sparse_rows(np.asarray(s["sensitivity_map"], dtype=float))
-        m.sens_index = _pointer(held(index, np.int32), _ip)
-        m.sens_value = _pointer(held(value))
-        m.gravity = _pointer(held(s["gravity"]))
-        m.gauges = _pointer(held(s["gauges"]))
-        for name in ("frame", "crank", "coupler", "follower", "eta", "lam"):
-            setattr(m, name, float(s[name]))
-        m.geometric = bool(s["geometric"])
-        m.EA = float(s["EA"])
-        m.element_length[:] = [float(v) for v in s["element_lengths"]]
+        # a copy of the template: its pointers go into `keep`, which this kernel holds
+        m = self.model = Model.from_buffer_copy(template)
         g = integrator
         m.alpha_m, m.alpha_f, m.gamma, m.beta = g.alpha_m, g.alpha_f, g.gamma, g.beta
         m.tol, m.refresh_ratio, m.extrapolate, m.max_iter = g.tol, g.refresh_ratio, g.extrapolate, g.max_iter
@@ -219,7 +232,7 @@ class Kernel:
             m.feedforward = bool(gains.feedforward)
             m.Kpp, m.T_ff, m.torque_limit = gains.Kpp, gains.T_ff, gains.torque_limit
             m.count, m.ripple_amplitude, m.ripple_periods = servo.count, gains.ripple_amplitude, gains.ripple_periods
-        self._keep = keep
+        self._keep = (template, keep)
         self.state = np.zeros(lib.drc_plant_state_size(e))
         self.work = np.zeros(lib.drc_plant_work_size(N, e))
         self.iwork = np.zeros(lib.drc_plant_iwork_size(N, e), dtype=np.int32)
@@ -267,6 +280,21 @@ class Kernel:
             call.h = h
         call.count = count
         call.q_ref_start = q_start
+        call.q_ref_end = q_end
+        call.disturbance = disturbance
+        return self._step(self._call)
+
+    def set_split(self, h: float, count: int) -> None:
+        """The internal step `h` [s] and the internal steps per communication step of `advance`."""
+        if h != self.h:
+            self.set_step(h)
+            self.call.h = h
+        self.call.count = count
+
+    def advance(self, q_end: float, disturbance: float) -> int:
+        """`step` from the last reference (``call.q_ref_start``, which the C step moves on to `q_end`
+        when it succeeds) with the split of `set_split`: two fields set per call."""
+        call = self.call
         call.q_ref_end = q_end
         call.disturbance = disturbance
         return self._step(self._call)

@@ -45,6 +45,7 @@ from ..mechanics.fourbar_params import PAPER_Q_E
 from ..mechanics.kinematics import AssemblyError, crank_range
 from ..params import Param, check, spec
 from . import kernel as _kernel
+from . import prepared
 from .integrators import DEFAULT_RHO_INF, ConvergenceError, GeneralizedAlpha
 from .linear import LinearCore, linear_block
 from .servo import Servo, ServoGains
@@ -195,19 +196,24 @@ class Plant:
                  servo: ServoGains | None | bool = None, q0: float = PlantOptions.q0,
                  h: float = PlantOptions.integration_step, q_e: float = PlantOptions.q_e,
                  rho_inf: float = DEFAULT_RHO_INF, kernel: bool | None = None):
-        self.params = (params or FourBarParams()).validate()
+        params = params or FourBarParams()
+        self._key = prepared.value_key(params)   # the key of what is prepared once per values
+        self.params = prepared.validated(params, self._key)
         self.q_range = crank_limits(self.params)
         self.options = check(PlantOptions(model=model, q0=q0, q_e=q_e, integration_step=h))
         self.h = float(h)
         self.q0 = self._angle("q0", q0)
         self.q_e = self._angle("q_e", q_e)
         self.kind = model
-        self.model = FourBar(params=self.params)
+        # shared by every plant of equal parameter values, read-only (drc_fmu.plant.prepared)
+        self.model = prepared.four_bar(self.params, self._key)
         self.servo_on = servo is not False
         self.servo = Servo(servo if isinstance(servo, ServoGains) else None)
         self.rho_inf = rho_inf
         self._out = np.zeros(len(OUTPUTS))
         self._kernel = None
+        self._q_low, self._q_high = self.q_range
+        self._split_h = None      # the last step length step_vector split (`_split`)
         if model == "linear":
             self._linear = LinearCore(self.model, self.servo, self.servo_on, self.q_e)
         else:
@@ -248,23 +254,25 @@ class Plant:
         if self.kind == "linear":
             holding = self._linear.reset(q0)
         else:
-            u_static, holding = self.model.static_equilibrium(q0)
-            x = np.append(u_static, q0)
+            x, holding, acc = prepared.static_state(self.model, q0, self.servo_on, self._key)
             self._load = np.zeros(x.size)
             self._load[-1] = holding if self.servo_on else 0.0
             self.integrator = GeneralizedAlpha(self._evaluate, self._tangent, x, np.zeros(x.size), self._load,
-                                               rho_inf=self.rho_inf)
+                                               rho_inf=self.rho_inf, acc=acc)
         self.servo.reset(q0, holding if self.servo_on else 0.0)
         if self.kind == "nonlinear" and self._with_kernel:
             if self._kernel is None:
-                self._kernel = _kernel.Kernel(self.model.element_structure(), self.integrator,
-                                              self.servo if self.servo_on else None)
+                structure = self.model.element_structure
+                tables = prepared.kernel_tables(self.model, lambda: _kernel.model_tables(structure()), self._key)
+                self._kernel = _kernel.Kernel(None, self.integrator, self.servo if self.servo_on else None,
+                                              tables=tables)
             k = self._kernel
             for name, array in zip(_INTEGRATOR_ARRAYS, self.integrator.state()[:5]):
                 k.views[name][:] = array
             k.servo_view[:] = self.servo.state()
             k.matrix_h[0] = 0.0
             k.invalidate()
+            k.call.q_ref_start = q0
             self._out = k.out
         self._q_ref_last = q0            # the held inputs: a step that leaves one out keeps it
         self._disturbance = 0.0
@@ -356,6 +364,7 @@ class Plant:
             k.matrix[:] = values["iteration_matrix"]
             k.servo_view[:] = servo
             k.invalidate()
+            k.call.q_ref_start = values["q_ref_last"]
         else:
             step = values["iteration_step"]
             self.integrator.set_state(tuple(values[name] for name in _INTEGRATOR_ARRAYS) + (
@@ -411,29 +420,37 @@ class Plant:
         The array (float64, 7) belongs to the plant and is overwritten by the next step; copy
         it to keep it. `step` and `output` stay consistent with it.
         """
-        dt = float(h)
-        if not 0.0 < dt < math.inf:
-            raise ValueError(f"step size dt = {dt!r} s must be in (0, inf)")
+        if h != self._split_h:   # a new step length: checked and split into internal steps once
+            self._split(h)
         q_ref = float(q_ref)
-        low, high = self.q_range
-        if not low <= q_ref <= high:
+        if not self._q_low <= q_ref <= self._q_high:   # also NaN
             self._angle("q_ref", q_ref)
         disturbance = float(torque_disturbance)
         if not math.isfinite(disturbance):
             raise ValueError(f"torque_disturbance = {disturbance!r} N.m must be a finite number")
-        count = max(1, math.ceil(dt / self.h - 1e-9))
         k = self._kernel
         if k is not None:
-            code = k.step(self._q_ref_last, q_ref, disturbance, dt / count, count)
+            code = k.advance(q_ref, disturbance)
             if code:
                 self._raise(code)
         else:
-            self._step_python(q_ref, disturbance, dt / count, count)
+            self._step_python(q_ref, disturbance, self._sub_h, self._count)
             self._write_outputs()
         self._q_ref_last = q_ref
         self._disturbance = disturbance
-        self.time = float(t) + dt
+        self.time = float(t) + self._dt
         return self._out
+
+    def _split(self, h) -> None:
+        """Check the step length `h` [s] and split it into ``ceil(h / self.h)`` internal steps."""
+        dt = float(h)
+        if not 0.0 < dt < math.inf:
+            raise ValueError(f"step size dt = {dt!r} s must be in (0, inf)")
+        count = max(1, math.ceil(dt / self.h - 1e-9))
+        self._dt, self._count, self._sub_h = dt, count, dt / count
+        if self._kernel is not None:
+            self._kernel.set_split(dt / count, count)
+        self._split_h = h
 
     def output_vector(self) -> np.ndarray:
         """The outputs at the current time in `OUTPUTS` order (the array `step_vector` returns)."""

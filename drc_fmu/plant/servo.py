@@ -60,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import check, spec
+from . import prepared
 
 SPEED_BANDWIDTH = 160.0
 """Speed-loop crossover of the default design [rad/s]: 3x the first clamped-crank mode (~52 rad/s)."""
@@ -158,7 +159,7 @@ class Servo:
     """
 
     def __init__(self, gains: ServoGains | None = None):
-        self.gains = (gains or ServoGains()).validate()
+        self.gains = prepared.validated(gains or ServoGains())
         g = self.gains
         self.count = (2.0 * math.pi / (4 * g.encoder_lines)) if g.encoder_lines else 0.0
         self._coefficients: dict[float, DriveCoefficients] = {}
@@ -180,11 +181,13 @@ class Servo:
         (self.integral, self.torque, self.omega_ff, self.q_ref_prev, self.omega_ref) = state
 
     def coefficients(self, h: float) -> DriveCoefficients:
+        """The drive's `DriveCoefficients` for step `h` [s] (shared by servos of equal gains)."""
         found = self._coefficients.get(h)
         if found is None:
             if len(self._coefficients) > 16:
                 self._coefficients.clear()
-            found = self._coefficients[h] = DriveCoefficients(self.gains, h)
+            gains = self.gains
+            found = self._coefficients[h] = prepared.drive_coefficients(gains, h, lambda: DriveCoefficients(gains, h))
         return found
 
     # ------------------------------------------------------------ sampling

@@ -830,5 +830,7 @@ int32_t drc_plant_step(DrcPlantCall *call) {
             return code;
         }
     }
-    return drc_plant_outputs(m, state, work, call->out, info);
+    int32_t code = drc_plant_outputs(m, state, work, call->out, info);
+    if (!code) call->q_ref_start = q_ref_end;   /* the next step starts from this one's reference */
+    return code;
 }

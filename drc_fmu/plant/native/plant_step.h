@@ -16,7 +16,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define DRC_PLANT_ABI 2
+#define DRC_PLANT_ABI 3
 
 /* halvings of a step whose Newton iterations fail: h, h/2, ..., h/16 */
 #define DRC_PLANT_LEVELS 5
@@ -93,7 +93,8 @@ void drc_plant_invalidate(double *work);
 /* One communication step of `count` internal steps of length h [s]: the position reference goes
  * linearly from q_ref_start to q_ref_end across them (held when count == 1), the disturbance
  * torque [N.m] is held. out[7] = q (encoder), qd, strain crank, follower, coupler, motor torque,
- * follower angle. Returns a DRC_PLANT_* code; the state is then advanced up to the failure.
+ * follower angle. Returns a DRC_PLANT_* code; the state is then advanced up to the failure. On
+ * success q_ref_start becomes q_ref_end (the caller sets only the new reference of the next step).
  * One struct argument: a ctypes call with one pointer costs a fraction of one with eleven. */
 typedef struct {
     const DrcPlantModel *model;
