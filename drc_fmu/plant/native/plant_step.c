@@ -29,16 +29,24 @@ int32_t drc_plant_abi(void) { return DRC_PLANT_ABI; }
  * then the vectors and matrices below */
 enum { W_META = 8 };
 
+/* the inverse iteration matrix is stored in blocks of INV_B rows, column by column within a block
+ * ([block][column][row in block], rows beyond n zero), so that applying it keeps a block of the
+ * result in registers (inv_apply) */
+enum { INV_B = 8 };
+static size_t inv_size(int32_t n) { return (size_t)((n + INV_B - 1) / INV_B) * INV_B * (size_t)n; }
+
 typedef struct {
     double *base;       /* the work array (its first W_META entries: the factorization cache keys) */
     double fail_q;      /* crank angle of the last kinematics failure [rad] */
-    double *x, *v, *acc, *corr, *xk, *vk, *ak, *pred, *xs, *vs;   /* n */
+    double *x, *v, *acc, *corr, *sol, *xk, *vk, *ak, *pred, *xs, *vs;   /* n */
+    double *scratch;    /* n x n: lu_inverse's row operations */
     double *S, *Sp, *w, *y1, *vv, *av, *bv, *uu, *p0, *p1, *p2, *p3, *p4;  /* N */
     double *links;      /* 3 links x 6 (M0 M1 M2 K0 K1 K2) x 36 */
     double *mee, *mpee, *kee;   /* e x e (refresh) */
     double *gee, *gc, *gq;   /* geometric stiffness and damping (refresh): e x e, e x e, N */
     double *t0, *t1, *t2, *t3, *t4, *t5, *t6, *t7;  /* N (refresh) */
-    double *lu[2];      /* n x n */
+    double *lu;         /* n x n: the factorization's scratch */
+    double *inv[2];     /* the two cached inverses, in row blocks of INV_B (inv_apply) */
 } Work;
 
 static size_t layout(int32_t N, int32_t e, double *base, Work *wk) {
@@ -49,7 +57,7 @@ static size_t layout(int32_t N, int32_t e, double *base, Work *wk) {
     if (!b) wk = &dummy;
     wk->base = b;
     wk->fail_q = 0.0;
-    TAKE(wk->x, n); TAKE(wk->v, n); TAKE(wk->acc, n); TAKE(wk->corr, n); TAKE(wk->xk, n);
+    TAKE(wk->x, n); TAKE(wk->v, n); TAKE(wk->acc, n); TAKE(wk->corr, n); TAKE(wk->sol, n); TAKE(wk->xk, n);
     TAKE(wk->vk, n); TAKE(wk->ak, n); TAKE(wk->pred, n); TAKE(wk->xs, n); TAKE(wk->vs, n);
     TAKE(wk->S, N); TAKE(wk->Sp, N); TAKE(wk->w, N); TAKE(wk->y1, N); TAKE(wk->vv, N); TAKE(wk->av, N);
     TAKE(wk->bv, N); TAKE(wk->uu, N); TAKE(wk->p0, N); TAKE(wk->p1, N); TAKE(wk->p2, N); TAKE(wk->p3, N);
@@ -59,7 +67,8 @@ static size_t layout(int32_t N, int32_t e, double *base, Work *wk) {
     TAKE(wk->gee, (size_t)e * e); TAKE(wk->gc, (size_t)e * e); TAKE(wk->gq, N);
     TAKE(wk->t0, N); TAKE(wk->t1, N); TAKE(wk->t2, N); TAKE(wk->t3, N); TAKE(wk->t4, N);
     TAKE(wk->t5, N); TAKE(wk->t6, N); TAKE(wk->t7, N);
-    TAKE(wk->lu[0], n * n); TAKE(wk->lu[1], n * n);
+    TAKE(wk->lu, n * n); TAKE(wk->scratch, n * n);
+    TAKE(wk->inv[0], inv_size(n)); TAKE(wk->inv[1], inv_size(n));
 #undef TAKE
     return off;
 }
@@ -569,54 +578,74 @@ static int lu_factor(double *a, int32_t *piv, int32_t n) {
     return 1;
 }
 
-/* Solve with the factors of lu_factor stored transposed (t[j][i] = LU[i][j], see factor_for):
- * both substitutions then run down columns, whose inner loops vectorize; each b[i] still receives
- * its terms in the order of the row-oriented algorithm (forward) or its reverse (backward). */
-static void lu_solve(const double *t, const int32_t *piv, int32_t n, double *b) {
-    for (int32_t k = 0; k < n; ++k) {
-        int32_t p = piv[k];
-        if (p != k) { double tmp = b[k]; b[k] = b[p]; b[p] = tmp; }
-    }
-    for (int32_t j = 0; j < n; ++j) {
-        const double *column = t + (size_t)j * n;
-        double bj = b[j];
-        for (int32_t i = j + 1; i < n; ++i) b[i] -= column[i] * bj;
-    }
-    for (int32_t j = n - 1; j >= 0; --j) {
-        const double *column = t + (size_t)j * n;
-        double bj = b[j] / column[j];
-        b[j] = bj;
-        for (int32_t i = 0; i < j; ++i) b[i] -= column[i] * bj;
-    }
-}
-
-static void transpose(double *a, int32_t n) {
-    for (int32_t i = 0; i < n; ++i)
-        for (int32_t j = i + 1; j < n; ++j) {
-            double tmp = a[(size_t)i * n + j]; a[(size_t)i * n + j] = a[(size_t)j * n + i]; a[(size_t)j * n + i] = tmp;
+/* The inverse of a matrix factorized by lu_factor (a = its factors, row-major; P a0 = L U) into the
+ * blocked layout of inv_apply: X = U^-1 L^-1 P by row operations on the permuted identity (each a
+ * contiguous row of n: the inner loops vectorize). `x` is n x n scratch. */
+static void lu_inverse(const double *a, const int32_t *piv, int32_t n, double *x, double *blocked) {
+    memset(x, 0, (size_t)n * n * sizeof(double));
+    int32_t perm[n];
+    for (int32_t i = 0; i < n; ++i) perm[i] = i;
+    for (int32_t k = 0; k < n; ++k) { int32_t t = perm[k]; perm[k] = perm[piv[k]]; perm[piv[k]] = t; }
+    for (int32_t i = 0; i < n; ++i) x[(size_t)i * n + perm[i]] = 1.0;
+    for (int32_t k = 0; k < n; ++k) {   /* L^-1: unit lower triangular */
+        const double *xk = x + (size_t)k * n;
+        for (int32_t i = k + 1; i < n; ++i) {
+            double f = a[(size_t)i * n + k];
+            if (f == 0.0) continue;
+            double *xi = x + (size_t)i * n;
+            for (int32_t j = 0; j < n; ++j) xi[j] -= f * xk[j];
         }
+    }
+    for (int32_t k = n - 1; k >= 0; --k) {   /* U^-1 */
+        double *xk = x + (size_t)k * n, d = a[(size_t)k * n + k];
+        for (int32_t j = 0; j < n; ++j) xk[j] /= d;
+        for (int32_t i = 0; i < k; ++i) {
+            double f = a[(size_t)i * n + k];
+            if (f == 0.0) continue;
+            double *xi = x + (size_t)i * n;
+            for (int32_t j = 0; j < n; ++j) xi[j] -= f * xk[j];
+        }
+    }
+    memset(blocked, 0, inv_size(n) * sizeof(double));
+    for (int32_t i = 0; i < n; ++i)
+        for (int32_t j = 0; j < n; ++j)
+            blocked[((size_t)(i / INV_B) * n + j) * INV_B + i % INV_B] = x[(size_t)i * n + j];
 }
 
-/* GeneralizedAlpha._inverse_for: the factorized iteration matrix with the drive's slope on the
- * crank; two slots (the slope is the drive's d or 0 when the torque saturates) */
+/* y = X f for X in the blocked layout of lu_inverse (y and f n, distinct): each y[i] sums
+ * X[i][j] f[j] in the order j = 0..n-1, as a dot product would, with INV_B of them at a time */
+static void inv_apply(const double *blocked, int32_t n, const double *f, double *y) {
+    for (int32_t b = 0; b * INV_B < n; ++b) {
+        const double *p = blocked + (size_t)b * n * INV_B;
+        double acc[INV_B] = {0.0};
+        for (int32_t j = 0; j < n; ++j) {
+            double fj = f[j];
+            for (int r = 0; r < INV_B; ++r) acc[r] += p[(size_t)j * INV_B + r] * fj;
+        }
+        int32_t rows = n - b * INV_B < INV_B ? n - b * INV_B : INV_B;
+        for (int r = 0; r < rows; ++r) y[b * INV_B + r] = acc[r];
+    }
+}
+
+/* GeneralizedAlpha._inverse_for: the inverse iteration matrix with the drive's slope on the crank
+ * (blocked, for inv_apply); two slots (the slope is the drive's d or 0 when the torque saturates) */
 static const double *factor_for(const DrcPlantModel *m, double *work, Work *wk, int32_t *iwork, const double *state_h,
-                                const double *matrix, double slope, const int32_t **piv) {
+                                const double *matrix, double slope) {
     int32_t n = m->n_free + 1;
     for (int s = 0; s < 2; ++s)
-        if (work[2 * s] != 0.0 && work[2 * s + 1] == slope) { *piv = iwork + s * n; return wk->lu[s]; }
+        if (work[2 * s] != 0.0 && work[2 * s + 1] == slope) return wk->inv[s];
     int s = (int)work[4];
     work[4] = 1 - s;
-    double *a = wk->lu[s];
+    double *a = wk->lu;
     memcpy(a, matrix, (size_t)n * n * sizeof(double));
     double scale = (1.0 - m->alpha_f) / (1.0 - m->alpha_m);
     a[(size_t)n * n - 1] += *state_h * m->gamma * scale * slope;
     work[2 * s] = 0.0;
-    if (!lu_factor(a, iwork + s * n, n)) return NULL;
-    transpose(a, n);
+    if (!lu_factor(a, iwork, n)) return NULL;
+    lu_inverse(a, iwork, n, wk->scratch, wk->inv[s]);
     work[2 * s] = 1.0;
     work[2 * s + 1] = slope;
-    *piv = iwork + s * n;
-    return a;
+    return wk->inv[s];
 }
 
 /* ---------------------------------------------------------------------------- the servo */
@@ -694,10 +723,10 @@ static int32_t alpha_step(const DrcPlantModel *m, double *state, double *work, W
             if ((code = residual(m, wk, x, v, acc, load_q, wk->corr))) return code;
             double slope = 0.0;
             if (m->servo_on) wk->corr[e] += end_torque(m, &drive, v[e], &slope);
-            const int32_t *piv;
-            const double *lu = factor_for(m, work, wk, iwork, state_h, matrix, slope, &piv);
-            if (!lu) return DRC_PLANT_SINGULAR;
-            lu_solve(lu, piv, n, wk->corr);
+            const double *inverse = factor_for(m, work, wk, iwork, state_h, matrix, slope);
+            if (!inverse) return DRC_PLANT_SINGULAR;
+            inv_apply(inverse, n, wk->corr, wk->sol);
+            memcpy(wk->corr, wk->sol, (size_t)n * sizeof(double));
             size = 0.0;
             for (int32_t i = 0; i < n; ++i) {
                 acc[i] += wk->corr[i];
