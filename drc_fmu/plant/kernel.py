@@ -36,7 +36,7 @@ STEM = "drc_plant"
 FLAGS = ("-ftree-vectorize", "-fvect-cost-model=cheap", "-funroll-loops")
 """Beyond `drc_fmu.native.CFLAGS`: vectorize the element products and the substitutions (no
 reassociation: the results are those of the scalar code); about 25 % fewer instructions per step."""
-ABI = 3
+ABI = 4
 LEVELS = 5            # h and four halvings (Plant's step halving down to h / 16)
 DRIVE_N = 12
 INFO = 8
@@ -83,13 +83,20 @@ TERM_RTOL = 1e-14
 noise of exact zeros (a frame element's matrix has 44 non-zero coefficients of 180) and are left out."""
 
 
+UPPER = (np.arange(6)[:, None] <= np.arange(6)[None, :]).ravel()
+"""Row + column entries on or above the diagonal of a 6 x 6 matrix."""
+
+
 def sparse_terms(coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(start, entry, value): the non-zero entries of (5, 6, 6) coefficients C_j, by harmonic j.
+    """(start, entry, value): the non-zero entries on and above the diagonal of symmetric (5, 6, 6)
+    coefficients C_j, by harmonic j (the C step mirrors the rest: the element matrices are symmetric).
 
     ``entry[start[j]:start[j + 1]]`` (6 row + column) and ``value[...]`` are those of C_j.
     """
     flat = np.asarray(coef, dtype=float).reshape(5, 36)
-    keep = np.abs(flat) > TERM_RTOL * np.abs(flat).max()
+    if not np.array_equal(coef, np.transpose(coef, (0, 2, 1))):
+        raise ValueError("element matrix coefficients must be symmetric")
+    keep = (np.abs(flat) > TERM_RTOL * np.abs(flat).max()) & UPPER
     start = np.concatenate([[0], np.cumsum(keep.sum(axis=1))]).astype(np.int32)
     entry = np.concatenate([np.flatnonzero(row) for row in keep]).astype(np.int32)
     return start, entry, flat[keep].copy()

@@ -40,7 +40,7 @@ typedef struct {
     double fail_q;      /* crank angle of the last kinematics failure [rad] */
     double *x, *v, *acc, *corr, *sol, *xk, *vk, *ak, *pred, *xs, *vs;   /* n */
     double *scratch;    /* n x n: lu_inverse's row operations */
-    double *S, *Sp, *w, *y1, *vv, *av, *bv, *uu, *p0, *p1, *p2, *p3, *p4;  /* N */
+    double *S, *Sp, *ud, *vv, *av, *bv, *uu, *p0, *p1, *p2, *p3, *p4;  /* N (ud, uu: u', u zero-padded) */
     double *links;      /* 3 links x 6 (M0 M1 M2 K0 K1 K2) x 36 */
     double *mee, *mpee, *kee;   /* e x e (refresh) */
     double *gee, *gc, *gq;   /* geometric stiffness and damping (refresh): e x e, e x e, N */
@@ -59,7 +59,7 @@ static size_t layout(int32_t N, int32_t e, double *base, Work *wk) {
     wk->fail_q = 0.0;
     TAKE(wk->x, n); TAKE(wk->v, n); TAKE(wk->acc, n); TAKE(wk->corr, n); TAKE(wk->sol, n); TAKE(wk->xk, n);
     TAKE(wk->vk, n); TAKE(wk->ak, n); TAKE(wk->pred, n); TAKE(wk->xs, n); TAKE(wk->vs, n);
-    TAKE(wk->S, N); TAKE(wk->Sp, N); TAKE(wk->w, N); TAKE(wk->y1, N); TAKE(wk->vv, N); TAKE(wk->av, N);
+    TAKE(wk->S, N); TAKE(wk->Sp, N); TAKE(wk->ud, N); TAKE(wk->vv, N); TAKE(wk->av, N);
     TAKE(wk->bv, N); TAKE(wk->uu, N); TAKE(wk->p0, N); TAKE(wk->p1, N); TAKE(wk->p2, N); TAKE(wk->p3, N);
     TAKE(wk->p4, N);
     TAKE(wk->links, 3 * 6 * E36);
@@ -142,8 +142,16 @@ static void configuration(const DrcPlantModel *m, const Trig *t, int order, doub
     }
 }
 
+/* out[6 j + i] = out[6 i + j] for i < j: the lower triangle of symmetric 6 x 6 matrices */
+static void mirror6(double *out, int count) {
+    for (int c = 0; c < count; ++c, out += E36)
+        for (int i = 1; i < 6; ++i)
+            for (int j = 0; j < i; ++j) out[6 * i + j] = out[6 * j + i];
+}
+
 /* per link: the element matrices (global axes) and their q-derivatives of orders 0..orders-1:
- * links[(6 l + k) * 36]: k = 0, 1, 2 mass, 3, 4, 5 stiffness */
+ * links[(6 l + k) * 36]: k = 0, 1, 2 mass, 3, 4, 5 stiffness. The terms are those on and above the
+ * diagonal (the matrices are symmetric); the lower triangle is mirrored. */
 static void element_matrices(const DrcPlantModel *m, double r[3][3][NCOEF], int orders, double *links) {
     for (int l = 0; l < 3; ++l) {
         for (int kind = 0; kind < 2; ++kind) {
@@ -170,6 +178,7 @@ static void element_matrices(const DrcPlantModel *m, double r[3][3][NCOEF], int 
                         out[2 * E36 + k] += t2 * c;
                     }
             }
+            mirror6(out, orders);
         }
     }
 }
@@ -256,7 +265,7 @@ static void assemble_ee(const DrcPlantModel *m, const double *links, int which, 
 /* ------------------------------------------------------------------ geometric stiffness */
 
 /* local = Lambda(phi) global for one element's six DOFs */
-static void to_local(double c, double s, const double *b, double *d) {
+static inline void to_local(double c, double s, const double *b, double *d) {
     for (int o = 0; o < 6; o += 3) {
         d[o] = c * b[o] + s * b[o + 1];
         d[o + 1] = c * b[o + 1] - s * b[o];
@@ -316,17 +325,13 @@ static void geometric_element(const double G[4][4], double c, double s, double e
     for (int i = 0; i < 4; ++i) g[wp[i]] = N * GW[i];
     *dphi += g[0] * d[1] - g[1] * d[0] + g[3] * d[4] - g[4] * d[3];
     memcpy(t, g, sizeof t);
-    double GWd[4] = {0.0, 0.0, 0.0, 0.0}, rate = 0.0;
+    double Wd[4] = {0.0, 0.0, 0.0, 0.0}, rate = 0.0;
     if (lam != 0.0) {
         double dd[6];
         to_local(c, s, bd, dd);
-        double Wd[4] = {dd[1], dd[2], dd[4], dd[5]}, sdot = 0.0;
-        for (int i = 0; i < 4; ++i) {
-            double sum = 0.0;
-            for (int j = 0; j < 4; ++j) sum += G[i][j] * Wd[j];
-            GWd[i] = sum;
-            sdot += GW[i] * Wd[i];
-        }
+        double sdot = 0.0;
+        Wd[0] = dd[1]; Wd[1] = dd[2]; Wd[2] = dd[4]; Wd[3] = dd[5];
+        for (int i = 0; i < 4; ++i) sdot += GW[i] * Wd[i];
         rate = ea_l * (dd[3] - dd[0] + sdot);
         t[3] += lam * (ea_l * sdot);
         t[0] -= lam * (ea_l * sdot);
@@ -368,7 +373,12 @@ static void geometric_element(const double G[4][4], double c, double s, double e
         memset(cmat, 0, 36 * sizeof(double));
         return;
     }
-    double D[6][6] = {{0.0}};
+    double D[6][6] = {{0.0}}, GWd[4];
+    for (int i = 0; i < 4; ++i) {   /* G W' (the tangent only) */
+        double sum = 0.0;
+        for (int j = 0; j < 4; ++j) sum += G[i][j] * Wd[j];
+        GWd[i] = sum;
+    }
     for (int i = 0; i < 4; ++i) {
         double cross = ea_l * GW[i], crossd = ea_l * GWd[i];
         for (int j = 0; j < 4; ++j) {
@@ -384,10 +394,10 @@ static void geometric_element(const double G[4][4], double c, double s, double e
     rotate6(D, c, s, cmat);
 }
 
-/* The geometric stiffness over every element: res[free] -= dV/du + lam D(u) u' (u' = v[0..e-1]), returns
+/* The geometric stiffness over every element: res[free] -= dV/du + lam D(u) u' (u, u' zero-padded to N), returns
  * dV/dq (FourBar.evaluate); with the tangent (refresh), also gee += d2V/du2 + lam dD/du u',
  * gc += lam D, gq += d2V/du dq, *kqq += d2V/dq2 (FourBar.tangent) */
-static double geometric_terms(const DrcPlantModel *m, const Trig *t, const double *uu, const double *v, double *res,
+static double geometric_terms(const DrcPlantModel *m, const Trig *t, const double *uu, const double *ud, double *res,
                               double *gee, double *gc, double *gq, double *kqq) {
     int32_t e = m->n_free;
     double dq = 0.0, qq = 0.0, lam = m->lam;
@@ -399,7 +409,7 @@ static double geometric_terms(const DrcPlantModel *m, const Trig *t, const doubl
         for (int32_t k = 0; k < m->n_elements[l]; ++k) {
             const int32_t *idx = nodes + 3 * k;
             double b[6], bd[6], force[6] = {0.0}, hess[36], mixed[6], cmat[36];
-            for (int j = 0; j < 6; ++j) { b[j] = uu[idx[j]]; bd[j] = idx[j] < e ? v[idx[j]] : 0.0; }
+            for (int j = 0; j < 6; ++j) { b[j] = uu[idx[j]]; bd[j] = ud[idx[j]]; }
             geometric_element(G, c, s, ea_l, lam, b, bd, force, &dphi, gee ? hess : NULL, cmat, mixed, &hpp);
             for (int i = 0; i < 6; ++i) {
                 int32_t r = idx[i];
@@ -445,6 +455,7 @@ static int32_t residual(const DrcPlantModel *m, Work *wk, const double *x, const
         wk->av[i] = g[i] - y1 - w;
         wk->bv[i] = u + m->lam * ud;
         wk->uu[i] = u;
+        wk->ud[i] = ud;
         wk->p0[i] = m->lumped[i] * wk->av[i];
         wk->p1[i] = wk->p2[i] = wk->p3[i] = wk->p4[i] = 0.0;
     }
@@ -458,7 +469,7 @@ static int32_t residual(const DrcPlantModel *m, Work *wk, const double *x, const
     }
     for (int32_t i = 0; i < e; ++i) uq += wk->uu[i] * (wk->p2[i] - 0.5 * wk->p4[i]);
     res[e] = sq + 0.5 * vq + uq + load_q;
-    if (m->geometric) res[e] -= geometric_terms(m, &t, wk->uu, v, res, NULL, NULL, NULL, NULL);
+    if (m->geometric) res[e] -= geometric_terms(m, &t, wk->uu, wk->ud, res, NULL, NULL, NULL, NULL);
     return DRC_PLANT_OK;
 }
 
@@ -506,7 +517,7 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
         memset(gee, 0, ee * sizeof(double));
         memset(gc, 0, ee * sizeof(double));
         memset(gq, 0, (size_t)N * sizeof(double));
-        geometric_terms(m, &t, uu, v, NULL, gee, gc, gq, &kqq);
+        geometric_terms(m, &t, uu, ud, NULL, gee, gc, gq, &kqq);
     }
 
     double am = m->alpha_m, af = m->alpha_f;

@@ -16,7 +16,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define DRC_PLANT_ABI 3
+#define DRC_PLANT_ABI 4
 
 /* halvings of a step whose Newton iterations fail: h, h/2, ..., h/16 */
 #define DRC_PLANT_LEVELS 5
@@ -52,8 +52,9 @@ typedef struct {
     int32_t geometric;           /* 1: the links' geometric stiffness (FourBarParams.geometric_stiffness) */
     /* The element matrix of a link in global axes (6 x 6, the same for its elements) is
      * sum_j t_j(phi) C_j, t = (1, cos phi, sin phi, cos 2phi, sin 2phi). Per link, for mass (0)
-     * and stiffness (1), the non-zero entries of the C_j: entries term_start[j] .. term_start[j+1]-1
-     * of term_entry (6 row + column) and term_value belong to C_j. */
+     * and stiffness (1), the non-zero entries of the C_j on and above the diagonal (the C_j are
+     * symmetric): entries term_start[j] .. term_start[j+1]-1 of term_entry (6 row + column) and
+     * term_value belong to C_j. */
     int32_t term_start[3][2][6];
     const int32_t *nodes[3];     /* per link (n_elements + 1) x 3 global indices (x, y, theta) */
     const int32_t *term_entry[3][2];
