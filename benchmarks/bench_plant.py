@@ -108,9 +108,11 @@ def construction(repeat: int) -> dict:
     return {"empty_cache_ms": _round(cold * 1e3), "cached_ms": _round(warm * 1e3), "ratio": _round(cold / warm)}
 
 
-def callgrind_instructions(mesh, steps: int, geometric: bool = True) -> float:
+def callgrind_instructions(mesh, steps: int, geometric: bool = True, profile: dict | None = None) -> float:
     """Instructions per step in the compiled step (libffi's call into it, inclusive), by callgrind;
-    ``geometric=False``: the plant without geometric stiffness (what the term costs)."""
+    ``geometric=False``: the plant without geometric stiffness (what the term costs). `profile`, if
+    given, receives the kernel library's functions' own instructions per step (the compiler's
+    inlining decides which functions appear: e.g. ``advance`` holds the integrator and the solves)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "callgrind.out"
         cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
@@ -118,6 +120,13 @@ def callgrind_instructions(mesh, steps: int, geometric: bool = True) -> float:
         subprocess.run(cmd, check=True, capture_output=True)
         text = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out)],
                               check=True, capture_output=True, text=True).stdout
+        if profile is not None:
+            own = subprocess.run(["callgrind_annotate", "--threshold=100", str(out)],
+                                 check=True, capture_output=True, text=True).stdout
+            for count, name in re.findall(r"^\s*([\d,]+) .*?:([\w.]+) \[\S*drc_plant-", own, re.MULTILINE):
+                value = int(count.replace(",", "")) / steps
+                if value >= 100:
+                    profile[name.split(".")[0]] = round(profile.get(name.split(".")[0], 0) + value)
     found = re.search(r"^\s*([\d,]+) .*:ffi_call ", text, re.MULTILINE)
     if not found:
         raise RuntimeError("callgrind saw no call into the compiled step")
@@ -279,7 +288,8 @@ def main(argv=None):
             entry[name] = {"us_per_step": _round(cost * 1e6), "x_real_time": _round(STEP / cost),
                            "python_ratio": _round(python / cost)}
         if args.callgrind:
-            c_step = callgrind_instructions(mesh, 1500)
+            profile = {}
+            c_step = callgrind_instructions(mesh, 1500, profile=profile)
             modes = ("python", "dict", "vector") + (("fmu",) if args.fmu else ())
             counts = {mode: total_instructions(mesh, mode, fmu=args.fmu) for mode in modes}
             c_linear = callgrind_instructions(mesh, 1500, geometric=False)
@@ -288,6 +298,7 @@ def main(argv=None):
                 {"dict": "kernel", "vector": "kernel_vector", "fmu": "fmu_fmpy"}.get(m, m): round(c)
                 for m, c in counts.items()}}
             entry["instructions_per_step"]["python_ratio"] = _round(counts["python"] / counts["vector"])
+            entry["c_step_profile"] = dict(sorted(profile.items(), key=lambda kv: -kv[1]))
             print(f"{text:9s} instructions per step: C step {c_step:.0f} ({c_linear:.0f} without geometric "
                   "stiffness); whole call: " + ", ".join(
                 f"{m} {c:.0f}" for m, c in counts.items()) + f" (python/vector {counts['python'] / counts['vector']:.1f})")

@@ -34,8 +34,10 @@ SOURCES = (NATIVE_DIR / "plant_step.c", NATIVE_DIR / "plant_step.h")
 
 STEM = "drc_plant"
 FLAGS = ("-ftree-vectorize", "-fvect-cost-model=cheap", "-funroll-loops")
-"""Beyond `drc_fmu.native.CFLAGS`: vectorize the element products and the substitutions (no
-reassociation: the results are those of the scalar code); about 25 % fewer instructions per step."""
+"""Beyond `drc_fmu.native.CFLAGS` (``-O2 -ffp-contract=off``): vectorize the element products and the
+inverse's application (no reassociation: the results are those of the scalar code); about 25 % fewer
+instructions per step. ``-O3`` was measured at 8 % more instructions per step (callgrind, (1, 2, 7));
+``-march=native`` is left out because a prebuilt library (a wheel, the plant FMU) must run on any x86-64."""
 ABI = 4
 LEVELS = 5            # h and four halvings (Plant's step halving down to h / 16)
 DRIVE_N = 12
