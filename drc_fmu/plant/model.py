@@ -267,6 +267,7 @@ class Plant:
                 self._kernel = _kernel.Kernel(None, self.integrator, self.servo if self.servo_on else None,
                                               tables=tables)
             k = self._kernel
+            self._kernel_call = (k.call, k._step, k._call)
             for name, array in zip(_INTEGRATOR_ARRAYS, self.integrator.state()[:5]):
                 k.views[name][:] = array
             k.servo_view[:] = self.servo.state()
@@ -428,9 +429,11 @@ class Plant:
         disturbance = float(torque_disturbance)
         if not math.isfinite(disturbance):
             raise ValueError(f"torque_disturbance = {disturbance!r} N.m must be a finite number")
-        k = self._kernel
-        if k is not None:
-            code = k.advance(q_ref, disturbance)
+        if self._kernel is not None:   # Kernel.advance inlined: one Python frame less per step
+            call, step, arg = self._kernel_call
+            call.q_ref_end = q_ref
+            call.disturbance = disturbance
+            code = step(arg)
             if code:
                 self._raise(code)
         else:
