@@ -8,9 +8,16 @@ the paper's experiment, ``study`` the comparison study and ``cli`` the ``drc-cos
 The co-simulation library the FMUs run in is the separate package ``drc_cosim``.
 """
 
-from importlib import metadata as _metadata
 
-try:
-    __version__ = _metadata.version("drc-cosim")
-except _metadata.PackageNotFoundError:  # a source tree on sys.path without an install
-    __version__ = "0+unknown"
+
+def __getattr__(name: str):
+    # the version is looked up when asked for: importlib.metadata costs ~0.1 s CPU at import, paid by
+    # every process that imports the package (an FMU instance, each CLI run) and almost none asks
+    if name == "__version__":
+        from importlib import metadata
+
+        try:
+            return metadata.version("drc-cosim")
+        except metadata.PackageNotFoundError:  # a source tree on sys.path without an install
+            return "0+unknown"
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,10 +8,19 @@ built.
 
 import fcntl
 import json
+import os
 import sys
 from pathlib import Path
 
 import pytest
+
+# Python's default bytecode caching for the test run, whatever the environment says: the suite starts some
+# hundred interpreters (FMU instances, CLI runs, README steps, pytest in subprocesses) and with
+# PYTHONDONTWRITEBYTECODE set each one recompiles every module it imports from source and each pytest
+# process re-rewrites the asserts of every test module (collection alone 10.6 s CPU without caches, 5.3 s
+# with them). The workers and every subprocess inherit the environment set here.
+if os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None:
+    sys.dont_write_bytecode = False
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests import helpers
 

@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 DEFAULT_POINTS = 201
 """Grid points of a derived table (the four-bar's: 0.026 rad spacing over its range)."""
@@ -308,6 +307,8 @@ def _loaded_sensitivities(model, q: float):
     m_gen, f0 = model.evaluate(q, 0.0, u0, zero)
     _, f1 = model.evaluate(q, 1.0, u0, zero)             # f_e is quadratic in qd at u' = 0
     _, kt = model.tangent(q, 0.0, u0, zero)
+    import scipy.linalg  # here, not at the top: the DRC law imports this module and never solves (0.5 s per process)
+
     du = scipy.linalg.solve(kt[:e, :e], np.column_stack([-m_gen[:e, e], f1[:e] - f0[:e]]))
     rows = model.strain_rows(q)
     return rows @ u0, rows @ du[:, 0], rows @ du[:, 1]
