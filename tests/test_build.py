@@ -41,6 +41,15 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
     assert {n for n in names if n.endswith(".c")} == {f"resources/{package}/plant/native/plant_step.c"}
     assert any(n.startswith(f"resources/{package}/plant/drc_plant-") and n.endswith(".so") for n in names)
     assert "numpy" in requirements and "scipy" in requirements
+    # every module with bytecode for this interpreter that Python accepts by its source's hash (an extraction
+    # does not keep file times): flags 0b11 = hash-based and checked, then the hash of the source's bytes
+    import importlib.util
+    with zipfile.ZipFile(second[0]) as z:
+        for name, source in copy.items():
+            cached = z.read(importlib.util.cache_from_source(name))
+            assert cached[:4] == importlib.util.MAGIC_NUMBER, name
+            assert int.from_bytes(cached[4:8], "little") == 0b11, name
+            assert cached[8:16] == importlib.util.source_hash(source), name
     assert "Caracciolo" in index and "<td>" in index and "Linux" in index
 
 

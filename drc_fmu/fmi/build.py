@@ -14,7 +14,8 @@ name of their own (``drc_fmu_<content hash>``): every module of the package impo
 relatively, so the copy needs no rewriting, and an importer that has another `drc_fmu` loaded (a
 working tree, another version) neither shadows it nor is shadowed. A script outside the package
 (a test's or a user's own model) is copied beside it and imports `drc_fmu` by that name.
-``resources/requirements.txt`` names the numeric packages the model needs. The binary links the
+Each module travels with its hash-checked bytecode (:func:`_bytecode`: an instance then imports without
+compiling). ``resources/requirements.txt`` names the numeric packages the model needs. The binary links the
 running Python's ``libpython`` as an auxiliary dependency, -z nodelete (:func:`link_flags` says
 why); it is built for Linux only: the plant FMU is a Linux FMU (no win64 binary).
 
@@ -34,6 +35,7 @@ import html
 import importlib
 import importlib.util
 import os
+import py_compile
 import re
 import shutil
 import subprocess
@@ -336,6 +338,8 @@ def build_python_fmu(source: str | Path, fmu: Path, model: str | None = None, fo
             target = resources / alias / path.relative_to(PACKAGE_DIR)
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(path, target)
+            if target.suffix == ".py":
+                _bytecode(target, resources)
         for name in kernel_modules({_module_name(p): p for p in files if p.suffix == ".py"}):
             # prebuilt next to the module, where its load() looks first: nothing compiles at run time
             kernel = importlib.import_module(name)
@@ -344,6 +348,7 @@ def build_python_fmu(source: str | Path, fmu: Path, model: str | None = None, fo
             module = alias + source[len(PACKAGE):]
         else:
             shutil.copyfile(script, resources / script.name)
+            _bytecode(resources / script.name, resources)
             module = script.stem
         (resources / "slavemodule.txt").write_text(module + "\n", encoding="utf-8")
         (resources / "requirements.txt").write_text("\n".join(REQUIREMENTS) + "\n", encoding="utf-8")
@@ -360,6 +365,20 @@ def build_python_fmu(source: str | Path, fmu: Path, model: str | None = None, fo
     if not quiet:
         print(f"built {fmu}", file=sys.stderr)
     return fmu
+
+
+def _bytecode(source: Path, resources: Path) -> None:
+    """Write `source`'s bytecode beside it (``__pycache__``), valid by the source's hash.
+
+    An importer extracts the FMU afresh for every instance (FMPy's ``simulate_fmu``, the ``fmpy`` CLI):
+    without bytecode each instance compiles the model's modules from source first (0.25 s CPU for the
+    plant's). The binary links this interpreter, so its cache tag is the one the FMU runs with;
+    hash-checked, not timestamped, because an extraction does not keep the files' times, and a source
+    edited inside the FMU is still seen (its hash no longer matches, Python compiles it).
+    """
+    py_compile.compile(str(source), cfile=importlib.util.cache_from_source(str(source)),
+                       dfile=source.relative_to(resources).as_posix(), doraise=True,
+                       invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
 
 
 def _python_binary(spec: describe.FmuSpec, cache: Path) -> Path:
