@@ -4,6 +4,8 @@ quasi-static peak floor. Each is checked against what its physics says it must d
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,15 +131,29 @@ def test_quasi_static_floor_is_what_the_plant_does_on_a_slow_move():
 
 
 def test_the_conditions_first_modes_are_as_docs_comparison_states():
-    """docs/comparison.md: the first mode at 0.35 rad and at the end posture against the design mode."""
+    """docs/comparison.md's conditions table, read from the doc: each condition's first mode at 0.35 rad and at
+    the end posture in % of the nominal design mode, which its header states in rad/s."""
+    from docs_markers import markdown_tables
+
     from drc_fmu.control.shapers import closed_loop_first_mode
     from drc_fmu.study.conditions import CONDITIONS
 
+    text = (Path(__file__).resolve().parents[1] / "docs" / "comparison.md").read_text(encoding="utf-8")
+    (table,) = [t for t in markdown_tables(text) if t[0][:1] == ["condition"] and "first mode" in t[0][-1]]
     design = closed_loop_first_mode()[0]
-    stated = {"nominal": (0, 5), "payload_20": (-20, -14), "EI_-20": (-9, -5), "EI_+20": (8, 14),
-              "EI_-10": (-4, 0), "EI_+10": (4, 10), "payload_10": (-12, -6)}
-    for name, (mid, end) in stated.items():
-        c = CONDITIONS[name]
-        got = [100 * (closed_loop_first_mode(c.four_bar_params(), c.servo_gains(), q)[0] / design - 1)
-               for q in (0.35, 0.7)]
-        assert round(got[0]) == mid and round(got[1]) == end, name
+    assert f"{design:.2f} rad/s" in table[0][2], (design, table[0][2])
+    checked = 0
+    for row in (r for r in table[1:] if r != [""]):
+        names = row[0].split(", ")
+        stated = [(int(a), int(b)) for a, b in re.findall(r"([-+]?\d+) % / ([-+]?\d+) %", row[2])]
+        if not stated:   # "nominal", "as their plant": no mode of their own
+            assert row[2] in ("nominal", "as their plant"), row
+            continue
+        assert len(stated) == len(names), row
+        for name, (mid, end) in zip(names, stated):
+            c = CONDITIONS[name]
+            got = [100 * (closed_loop_first_mode(c.four_bar_params(), c.servo_gains(), q)[0] / design - 1)
+                   for q in (0.35, 0.7)]
+            assert (round(got[0]), round(got[1])) == (mid, end), (name, got)
+            checked += 1
+    assert checked >= 9   # nominal, two payloads, four EI errors, two servo errors
