@@ -138,6 +138,61 @@ class _PythonPort:
         except Exception as e:  # noqa: BLE001
             raise PortFailure(self.name, e) from e
 
+    def stepper(self, gather) -> Callable:
+        """``f(t, h, values, row) -> tuple``: the loop's gather and this block's step in one frame (the
+        Jacobi fast path: two Python calls fewer per block and step than ``step(t, h, gather(...))``).
+
+        The same operations as :meth:`step` in the same order; as there, a failure of the gather is the
+        loop's and a failure of the block is this block's (`PortFailure`).
+        """
+        name = self.name
+        source = getattr(gather, "source", None)
+        if source is not None:
+            ci, pick_in = source
+            inputs = lambda values, row, t: pick_in(values[ci])  # noqa: E731
+        else:
+            inputs = gather
+        if self.step == self._step_vector:
+            full, slots, vector, pick = self._full, self._slots, self._vector, self._pick
+            if source is not None and len(slots) == 1:   # e.g. a plant driven by one reference
+                (j,) = slots
+
+                def step(t, h, values, row):
+                    (value,) = pick_in(values[ci])
+                    try:
+                        full[j] = value
+                        return pick(vector(t, h, *full).tolist())
+                    except Exception as e:  # noqa: BLE001
+                        raise PortFailure(name, e) from e
+                return step
+
+            def step(t, h, values, row):
+                u = inputs(values, row, t)
+                try:
+                    for j, value in zip(slots, u):
+                        full[j] = value
+                    return pick(vector(t, h, *full).tolist())
+                except Exception as e:  # noqa: BLE001
+                    raise PortFailure(name, e) from e
+            return step
+        block_step, driven, pick_dict = self.block.step, self.driven, self._pick_dict
+        if not driven:   # an open-loop reference: no inputs
+
+            def step(t, h, values, row):
+                try:
+                    return pick_dict(block_step(t, h, {}))
+                except Exception as e:  # noqa: BLE001
+                    raise PortFailure(name, e) from e
+            return step
+
+        def step(t, h, values, row):
+            u = inputs(values, row, t)
+            try:
+                return pick_dict(block_step(t, h, dict(zip(driven, u))))
+            except Exception as e:  # noqa: BLE001
+                raise PortFailure(name, e) from e
+        return step
+
     def timed(self, tm: dict) -> Callable:
         step, clock, key = self.step, time.perf_counter, self.name
         tm["doStep"].setdefault(key, 0.0)

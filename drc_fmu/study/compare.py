@@ -32,7 +32,15 @@ from pathlib import Path
 from . import analysis, design, figures
 from .analysis import METRICS, RESIDUAL, SHORT
 from .methods import label
-from .sweep import read_records, run_sweep
+from .sweep import dask_client, read_records, run_sweep
+
+
+class _no_client:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
 
 REFERENCE_METHODS = ("trapezoid T=0.60", "trapezoid T=0.72", "cycloidal T=0.64", "zv T=0.60", "zvd T=0.60",
                      "ei T=0.60", "si-band T=0.60", "cycloidal+si-band T=0.60", "drc a", "drc b", "drc c", "drc tuned")
@@ -108,8 +116,13 @@ def command_of(s: design.Study, out: Path) -> str:
     return f"drc-cosim compare -o {out} --study {s.name}"
 
 
-def analyse(records, s: design.Study, out: Path, selected: dict | None = None, command: str | None = None) -> dict:
-    """Write every table and figure of study `s` from `records`; return the headline numbers."""
+def analyse(records, s: design.Study, out: Path, selected: dict | None = None, command: str | None = None,
+            client=None) -> dict:
+    """Write every table and figure of study `s` from `records`; return the headline numbers.
+
+    With a Dask `client` the figures are drawn on its workers, one task per figure
+    (`drc_fmu.study.figures.draw`: the same PNG files as drawn here).
+    """
     out.mkdir(parents=True, exist_ok=True)
     command = command or command_of(s, out)
     records = design.resolve(records, s)
@@ -149,10 +162,12 @@ def analyse(records, s: design.Study, out: Path, selected: dict | None = None, c
     tcols = [("condition", "condition", 1), ("method", "method", 1), ("added_time", "added time [s]", 1),
              ("peak_tau", "peak tau [s]", 1)] + [(k, f"{SHORT[k]} [µε]", 1e6) for k in METRICS]
     write_table(table_rows, tcols, out / "table", "Reference methods under every condition", command)
-    pngs = [figures.pareto_figure(records, c, out, highlight=labels) for c in s.all_conditions]
+    jobs = [("pareto", [r for r in records if r["condition"] == c], c, labels) for c in s.all_conditions]
     curves_needed = ("nominal", "payload_20", "EI_-20", "EI_+20")
     if all(c in s.conditions for c in curves_needed):
-        pngs.append(figures.robustness_figure(records, list(REFERENCE_METHODS[:8]) + labels, out))
+        methods = list(REFERENCE_METHODS[:8]) + labels
+        jobs.append(("robustness", [r for r in records if r["label"] in methods], methods, None))
+    pngs = figures.draw(jobs, out, client)
     head = headline(selected)
     summary = {"command": command, "study": s.name, "selection": list(s.selection), "report": list(s.report),
                "headline": head, "selected": {f: {"label": v["label"], "method": v["method"],
@@ -219,7 +234,8 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
     Returns
     -------
     dict
-        ``runs`` (how many points), ``ran`` (run by this call), ``failed``, ``wall`` [s], ``verdict``
+        ``runs`` (how many points), ``ran`` (run by this call), ``failed``, ``wall`` [s] (the sweeps and
+        the selection), ``analysed`` [s] (tables and figures), ``verdict``
         ``lines`` (what the command prints: counts, run rate, the verdict, where the tables are) and
         the `analyse` result.
     """
@@ -236,29 +252,34 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
     stop = s.stop_time if stop_time is None else float(stop_time)
     before = len(read_records(results))
     t0 = time.perf_counter()
-    kw = dict(scheduler=scheduler, workers=workers, stop_time=stop, quiet=quiet, plain=plain)
-    one = design.stage_one(s)
-    records = run_sweep(one, results, **kw)
-    curves = analysis.Curves(design.resolve(records, s))
-    selected = analysis.select(candidates(design.resolve(records, s), s), s.selection, curves)
-    selected.update(fixed(s))
-    two = design.stage_two(s, selected)
-    records = records + run_sweep(two, results, **kw)
-    wall = time.perf_counter() - t0
-    ran = len(read_records(results)) - before
-    for r in records:   # labels from the method itself, so an old results file reads the same
-        r["label"] = label(r["method"])
-    unique = {r["id"]: r for r in records}
-    records = list(unique.values())
-    result = analyse(records, s, out, selected)
+    # one cluster for both stages and the figures: its workers keep their imports and per-condition tables
+    with (_no_client() if plain else dask_client(scheduler, workers)) as client:
+        kw = dict(stop_time=stop, quiet=quiet, plain=plain, client=client)
+        one = design.stage_one(s)
+        records = run_sweep(one, results, **kw)
+        curves = analysis.Curves(design.resolve(records, s))
+        selected = analysis.select(candidates(design.resolve(records, s), s), s.selection, curves)
+        selected.update(fixed(s))
+        two = design.stage_two(s, selected)
+        records = records + run_sweep(two, results, **kw)
+        wall = time.perf_counter() - t0
+        ran = len(read_records(results)) - before
+        for r in records:   # labels from the method itself, so an old results file reads the same
+            r["label"] = label(r["method"])
+        unique = {r["id"]: r for r in records}
+        records = list(unique.values())
+        t1 = time.perf_counter()
+        result = analyse(records, s, out, selected, client=client)
+        analysed = time.perf_counter() - t1
     failed = [r for r in records if r.get("error")]
     text = verdict(result, s)
     lines = [f"compare: {len(unique)} runs ({len(failed)} failed); this call ran {ran} in {wall:.1f} s"
              + (f" = {ran / wall:.2f} runs/s" if ran else f" (all were in {results})"), *text.splitlines(),
              f"tables: {out / 'goal.md'}, {out / 'selection.md'}, {out / 'conditions.md'}, {out / 'table.md'}; "
-             f"{len(result['figures'])} figures"]
+             f"{len(result['figures'])} figures (tables and figures in {analysed:.1f} s)"]
     lines += [f"  failed: {r['label']} under {r['condition']}: {r['error']}" for r in failed[:5]]
-    return {"runs": len(unique), "ran": ran, "failed": failed, "wall": wall, "verdict": text, "lines": lines,
+    return {"runs": len(unique), "ran": ran, "failed": failed, "wall": wall, "analysed": analysed,
+            "verdict": text, "lines": lines,
             "study": s, **result}
 
 

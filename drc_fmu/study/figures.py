@@ -1,4 +1,5 @@
-"""Figures of the comparison study (matplotlib, Agg): Pareto fronts and robustness curves."""
+"""Figures of the comparison study (matplotlib, Agg): Pareto fronts and robustness curves, drawn here or
+on Dask workers (:func:`draw`)."""
 
 from __future__ import annotations
 
@@ -120,3 +121,39 @@ def robustness_figure(records, methods: list[str], out: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _render(job) -> tuple[str, bytes]:
+    """Draw one figure job (see :func:`draw`) into a scratch folder; return its file name and bytes."""
+    import tempfile
+
+    kind, records, what, highlight = job
+    with tempfile.TemporaryDirectory() as tmp:
+        if kind == "pareto":
+            path = pareto_figure(records, what, Path(tmp), highlight=highlight)
+        else:
+            path = robustness_figure(records, what, Path(tmp))
+        return path.name, path.read_bytes()
+
+
+def draw(jobs, out: Path, client=None) -> list[Path]:
+    """Draw figure `jobs` into `out`; return their paths, in the order of `jobs`.
+
+    A job is ``("pareto", records, condition, highlight)`` (:func:`pareto_figure`) or
+    ``("robustness", records, methods, None)`` (:func:`robustness_figure`). With a Dask `client`
+    each job is a task on its workers, which return the PNG's bytes (so a remote cluster works
+    too) and this process writes them: the same files as drawn here, a figure per core at a time
+    (each costs seconds: the quasi-static floor's solves and matplotlib's rendering).
+    """
+    out = Path(out)
+    if client is None:
+        done = [_render(job) for job in jobs]
+    else:
+        futures = client.map(_render, jobs, pure=False)
+        done = client.gather(futures)
+    paths = []
+    for name, data in done:
+        path = out / name
+        path.write_bytes(data)
+        paths.append(path)
+    return paths

@@ -40,23 +40,43 @@ def quasi_static_strain(law, params=None, samples: int = SAMPLES):
 
     `law` is a `MotionLaw` (positions, speeds and accelerations in its time); `params` a
     `FourBarParams` (default nominal).
-    """
-    from drc_fmu.mechanics.fourbar import FourBar
 
-    model = FourBar(params=params)
-    e = model.n_elastic
+    The samples are at the same fractions i / (samples - 1) of every move, so the crank angles are the
+    law's, whatever its duration: what depends on the angle alone (the stiffness K_ff, the static
+    deflection, the gauge rows) is computed once per law shape and end points (`_at_angles`) at the
+    angles of the unit-duration law, and a duration costs one evaluation of the loads and one solve per
+    sample. (The angles of a law of another duration differ from those by rounding, < 1e-13 relative.)
+    """
     t = np.linspace(law.t_start, law.t_end, samples)
-    q, qd, qdd = law.evaluate(t)
+    _, qd, qdd = law.evaluate(t)
+    model, q, k_ff, u_static, rows = _at_angles(replace(law, t_start=0.0, t_motion=1.0), params, samples)
+    e = model.n_elastic
     zero = np.zeros(e)
     out = np.empty((samples, 3))
     for i in range(samples):
         m_gen, f = model.evaluate(q[i], qd[i], zero, zero)
-        _, kt = model.tangent(q[i], 0.0, zero, zero)
-        k_ff = kt[:e, :e]
-        u = np.linalg.solve(k_ff, f[:e] - m_gen[:e, e] * qdd[i])
-        u_static = np.linalg.solve(k_ff, model.evaluate(q[i], 0.0, zero, zero)[1][:e])
-        out[i] = model.strain_rows(q[i]) @ (u - u_static)
+        u = np.linalg.solve(k_ff[i], f[:e] - m_gen[:e, e] * qdd[i])
+        out[i] = rows[i] @ (u - u_static[i])
     return t, out
+
+
+@lru_cache(maxsize=32)
+def _at_angles(unit, params, samples: int):
+    """(model, crank angles [rad], K_ff, static deflection, gauge rows) at the `samples` angles of the
+    move `unit` (a `MotionLaw` from t = 0 over 1 s)."""
+    from drc_fmu.mechanics.fourbar import FourBar
+
+    q = unit.evaluate(np.linspace(0.0, 1.0, samples))[0]
+    model = FourBar(params=params)
+    e = model.n_elastic
+    zero = np.zeros(e)
+    k_ff, u_static, rows = [], [], []
+    for qi in q:
+        _, kt = model.tangent(qi, 0.0, zero, zero)
+        k_ff.append(kt[:e, :e])
+        u_static.append(np.linalg.solve(k_ff[-1], model.evaluate(qi, 0.0, zero, zero)[1][:e]))
+        rows.append(model.strain_rows(qi))
+    return model, q, k_ff, u_static, rows
 
 
 @lru_cache(maxsize=None)

@@ -16,6 +16,9 @@ the static strain of the condition's own plant at the measured angle):
   the planned end; ``arrived`` False when the run ends outside the band (a stall);
 - ``peak_tau`` [s], ``peak_torque`` [N.m], and ``peak_dq`` [rad] (the reference correction's
   largest |dq|) when the reference block outputs ``dq``.
+
+Besides the metrics a record holds ``wall`` and ``cpu`` [s]: the run's wall time and the CPU time of
+the thread that ran it (what a run costs, apart from the time it waited for a core).
 """
 
 from __future__ import annotations
@@ -79,9 +82,22 @@ def _static_tables(cond: Condition, q_lo: float, q_hi: float):
     return static_strain_tables(q_grid=grid, params=cond.four_bar_params())
 
 
-def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_TIME) -> dict:
+def static_tables(condition: str | Condition) -> dict:
+    """The static gravity strain of each gauge of `condition`'s plant over its move's angles (+-0.1 rad).
+
+    ``{gauge: (q [rad], strain [1])}`` (`drc_fmu.paper.job.static_strain_tables`), what a run's dynamic
+    strain subtracts; cached per process. About a second of static solves per condition: a sweep
+    computes each condition's once and hands it to its runs (`drc_fmu.study.sweep`).
+    """
+    cond = condition_of(condition)
+    move = cond.move_law(paper_move())
+    return _static_tables(cond, min(move.q_start, move.q_end), max(move.q_start, move.q_end))
+
+
+def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_TIME, tables: dict | None = None) -> dict:
     """Simulate `method` under `condition` (a name of `CONDITIONS` or a Condition); return a flat record.
 
+    `tables` are the condition's `static_tables` when the caller has them (default: computed here).
     A run that fails (the plant's Newton iterations diverge, a controller refusing its input) is a
     record with ``"error"`` set and no metrics, never an exception: a sweep goes on.
     """
@@ -90,7 +106,7 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
     cond = condition_of(condition)
     record = {"id": point_id(method, cond), "condition": cond.name, "method": method,
               "family": method["family"], "label": label(method), "error": None}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     try:
         move = cond.move_law(paper_move())
         reference, feedback, planner = reference_block(method, move=move)
@@ -98,7 +114,7 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
         res = run_loop(reference, plant, feedback, stop_time, inputs=inputs(cond),
                        transforms=transforms(cond), planner=planner)
         t, q = res["time"], res["plant.q"]
-        tables = _static_tables(cond, min(move.q_start, move.q_end), max(move.q_start, move.q_end))
+        tables = static_tables(cond) if tables is None else tables
         arrival = arrival_time(t, q, move.q_end, DEFAULT_BAND)
         start = window_start(cond)
         period = first_mode_period()
@@ -120,6 +136,7 @@ def run_point(method: dict, condition: str | Condition, stop_time: float = STOP_
     except Exception as e:  # noqa: BLE001 - one diverging point must not stop a sweep; it is recorded
         record["error"] = f"{type(e).__name__}: {e}"
     record["wall"] = time.perf_counter() - t0
+    record["cpu"] = time.thread_time() - c0
     return record
 
 

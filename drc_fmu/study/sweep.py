@@ -7,6 +7,12 @@ cluster with ``scheduler="tcp://host:8786"``. Each finished record is appended t
 file and flushed at once, so an interrupted sweep loses only the runs in flight; run the same
 sweep again with the same file and only the missing points run (matched by
 `drc_fmu.study.runner.point_id`).
+
+A LocalCluster started here runs with `CLUSTER_CONFIG`: `distributed`'s own periodic work (the
+statistical profiler sampling the task thread every 10 ms, the event-loop tick monitor every 20 ms
+in every process, the memory and system monitors) cost 0.35 of a core on an idle two-worker
+cluster with the defaults, about 0.05 without them (benchmarks/bench_study.py measures both): on a
+two-core machine that is a sixth of the sweep.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from .runner import point_id, run_point
+from .runner import condition_of, point_id, run_point, static_tables
 
 
 def read_records(path: Path) -> list[dict]:
@@ -35,8 +41,8 @@ def read_records(path: Path) -> list[dict]:
 
 
 def _task(point):
-    method, condition, stop_time = point
-    return run_point(method, condition, stop_time)
+    method, condition, stop_time, *tables = point
+    return run_point(method, condition, stop_time, *tables)
 
 
 def run_sweep(points, results: Path, *, scheduler: str | None = None, workers: int | None = None,
@@ -113,10 +119,21 @@ class _borrowed:
         return False
 
 
+CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,          # the sampling profiler (10 ms) of the dashboard
+    "distributed.admin.tick.interval": "1s",              # blocked-event-loop check, 20 ms by default
+    "distributed.admin.system-monitor.interval": "5s",    # CPU/memory/network history of the dashboard
+    "distributed.worker.memory.monitor-interval": "1s",   # the memory limits, checked at 100 ms by default
+}
+"""Dask settings of a LocalCluster started by :class:`dask_client` (an existing scheduler keeps its own)."""
+
+
 class dask_client:
     """``with dask_client(scheduler, workers) as client``: an existing scheduler or a LocalCluster.
 
-    LocalCluster: `workers` single-threaded worker processes (default: every core), dashboard on a free port.
+    LocalCluster: `workers` single-threaded worker processes (default: every core), dashboard on a free port,
+    `CLUSTER_CONFIG` (the settings are read when the scheduler, nannies and workers start: a worker
+    process gets its nanny's configuration).
     """
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None):
@@ -129,9 +146,13 @@ class dask_client:
         if self.scheduler:
             self.client = Client(self.scheduler)
         else:
+            import dask
+
             n = self.workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
-            self.client = Client(self.cluster)
+            with dask.config.set(CLUSTER_CONFIG):
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                            dashboard_address=":0")
+                self.client = Client(self.cluster)
         return self.client
 
     def __exit__(self, *exc):
@@ -141,9 +162,19 @@ class dask_client:
         return False
 
 
+_TABLES: dict = {}
+"""`drc_fmu.study.runner.static_tables` of the conditions swept from this process, by Condition (a frozen
+dataclass: equal definitions share an entry)."""
+
+
 def _run_on_dask(todo, keep, client) -> None:
     from dask.distributed import as_completed
 
+    # each condition's static tables once on the cluster (not once per worker), kept here for the next sweep
+    # of this process (a study's second stage), handed to its runs
+    missing = [c for c in dict.fromkeys(condition_of(c) for _, c, _ in todo) if c not in _TABLES]
+    _TABLES.update(zip(missing, client.gather(client.map(static_tables, missing, pure=False))))
+    todo = [(m, c, stop, _TABLES[condition_of(c)]) for m, c, stop in todo]
     futures = client.map(_task, todo, pure=False)
     for k, future in enumerate(as_completed(futures), 1):
         keep(future.result(), k)
