@@ -4,8 +4,10 @@
 
 A seeded sample of the default study's stage-one points (open-loop families, feedback families
 and conditions mixed as in the study) runs through `drc_fmu.study.sweep.run_sweep` three ways,
-each into a fresh results file: a plain loop in this process (``plain=True``), a one-worker
-LocalCluster and a `--workers` LocalCluster. Before each timed sweep every process that runs
+each into a fresh results file: a plain loop in this process (``plain=True``, with one BLAS thread
+as in a worker), a one-worker LocalCluster and a `--workers` LocalCluster with the study's Dask
+settings (`drc_fmu.study.sweep.CLUSTER_CONFIG`), and a `--workers` LocalCluster with Dask's
+defaults; the CPU that each idle cluster burns by itself is measured too. Before each timed sweep every process that runs
 points has run one point of each condition of the sample (the per-condition static tables and
 the imports are paid there, and reported apart as the "cold" cost), so the timed sweeps compare
 the steady state a 3000-run study is in.
@@ -20,18 +22,23 @@ printed with it: seconds on a shared machine are only comparable within one run 
 
 from __future__ import annotations
 
-import argparse
 import os
+
+# the plain loop in the workers' conditions: a Nanny starts its worker with one BLAS/OpenMP thread
+for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import argparse  # noqa: E402
 import random
 import tempfile
 import time
 from pathlib import Path
 
-import psutil
+import psutil  # noqa: E402
 
-from drc_fmu.study import design
-from drc_fmu.study.runner import run_point
-from drc_fmu.study.sweep import dask_client, run_sweep
+from drc_fmu.study import design  # noqa: E402
+from drc_fmu.study.runner import run_point  # noqa: E402
+from drc_fmu.study.sweep import CLUSTER_CONFIG, dask_client, run_sweep  # noqa: E402
 
 
 def sample(n: int, seed: int) -> list:
@@ -60,7 +67,20 @@ def _cpu(procs) -> float:
     return total
 
 
-def timed(points, client=None, workers=None):
+def idle(client, seconds: float = 5.0) -> dict:
+    """CPU [s per wall s] of this process, the workers and the nannies while the cluster waits for work."""
+    me = psutil.Process()
+    workers = [psutil.Process(pid) for pid in client.run(os.getpid).values()]
+    nannies = [p.parent() for p in workers]
+    before = (_cpu([me]), _cpu(workers), _cpu(nannies))
+    t0 = time.perf_counter()
+    time.sleep(seconds)
+    wall = time.perf_counter() - t0
+    return dict(zip(("main", "workers", "nannies"),
+                    ((a - b) / wall for a, b in zip((_cpu([me]), _cpu(workers), _cpu(nannies)), before))))
+
+
+def timed(points, client=None):
     me = psutil.Process()
     worker_procs, nanny_procs = [], []
     if client is not None:
@@ -94,22 +114,30 @@ def main(argv=None):
     load0 = os.getloadavg()[0]
     cold = warm(pts)
     rows = [("plain loop", timed(pts))]
-    for n in (1, args.workers):
-        with dask_client(workers=n) as client:
+    idles = []
+    for n, config, tag in ((1, None, ""), (args.workers, None, ""), (args.workers, {}, ", Dask defaults")):
+        with dask_client(workers=n, config=config) as client:
             client.run(warm, pts)
-            rows.append((f"LocalCluster, {n} worker{'s' if n > 1 else ''}", timed(pts, client)))
+            time.sleep(1.0)
+            idles.append((f"{n} workers{tag}", idle(client)))
+            rows.append((f"LocalCluster, {n} worker{'s' if n > 1 else ''}{tag}", timed(pts, client)))
     load1 = os.getloadavg()[0]
     print(f"cold: one run per condition in this process {cold:.1f} s CPU "
           f"({cold / len({c.name for _, c in pts}):.2f} s per condition: imports, static tables)")
     head = ("path", "wall [s]", "runs/s", "run wall", "run CPU", "workers CPU", "main CPU", "nannies CPU",
             "wall/plain", "CPU/plain")
-    print(f"{head[0]:24s}" + "".join(f"{h:>12s}" for h in head[1:]))
+    print(f"{head[0]:40s}" + "".join(f"{h:>12s}" for h in head[1:]))
     base = rows[0][1]
     for name, r in rows:
-        print(f"{name:24s}{r['wall']:12.2f}{args.runs / r['wall']:12.2f}{r['run_wall']:12.3f}{r['run_cpu']:12.3f}"
+        print(f"{name:40s}{r['wall']:12.2f}{args.runs / r['wall']:12.2f}{r['run_wall']:12.3f}{r['run_cpu']:12.3f}"
               f"{r['worker_cpu']:12.3f}{r['main_cpu']:12.3f}{r['nanny_cpu']:12.3f}"
               f"{r['run_wall'] / base['run_wall']:12.2f}{r['run_cpu'] / base['run_cpu']:12.2f}")
     print("per-run columns in s per run; 'workers CPU' is the worker processes' CPU (the plain loop: this process's)")
+    print("an idle cluster's own CPU [s per wall s] (this process with the scheduler and client, workers, nannies):")
+    for name, r in idles:
+        print(f"  {name:28s} main {r['main']:.3f}  workers {r['workers']:.3f}  nannies {r['nannies']:.3f}  "
+              f"total {sum(r.values()):.3f} of {os.cpu_count()} cores")
+    print(f"(the study's clusters run with {CLUSTER_CONFIG})")
     print(f"load average (1 min): {load0:.2f} before, {load1:.2f} after; {os.cpu_count()} cores")
 
 

@@ -132,12 +132,13 @@ class dask_client:
     """``with dask_client(scheduler, workers) as client``: an existing scheduler or a LocalCluster.
 
     LocalCluster: `workers` single-threaded worker processes (default: every core), dashboard on a free port,
-    `CLUSTER_CONFIG` (the settings are read when the scheduler, nannies and workers start: a worker
-    process gets its nanny's configuration).
+    Dask settings `config` (default `CLUSTER_CONFIG`; ``{}``: distributed's own. They are read when the
+    scheduler, nannies and workers start: a worker process gets its nanny's configuration).
     """
 
-    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, config: dict | None = None):
         self.scheduler, self.workers = scheduler, workers
+        self.config = CLUSTER_CONFIG if config is None else config
         self.cluster = self.client = None
 
     def __enter__(self):
@@ -149,7 +150,7 @@ class dask_client:
             import dask
 
             n = self.workers or os.cpu_count() or 1
-            with dask.config.set(CLUSTER_CONFIG):
+            with dask.config.set(self.config):
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                             dashboard_address=":0")
                 self.client = Client(self.cluster)
