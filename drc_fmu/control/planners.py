@@ -25,7 +25,7 @@ import math
 from dataclasses import replace
 from typing import Mapping
 
-from .motion import MotionLaw
+from .motion import MotionLaw, _shape_scalar
 from .shapers import Shaper
 
 OUTPUTS = ("q_ref", "qd_ref", "tau", "l", "beta")
@@ -119,6 +119,10 @@ class ShapedReference(_SampledReference):
         self.law = law
         self.shaper = shaper
         self._pulses = tuple(zip(map(float, shaper.amplitudes), map(float, shaper.times)))
+        if type(law) is MotionLaw:   # `MotionLaw.at` written out per impulse: the same operations, no call
+            self._law = (law.t_start, law.t_motion, law.q_start, law.q_end, law._dq, law._kind, law._a,
+                         law._vmax, law._amax)
+            self._at = self._at_inline
         super().__init__(sample_period, t0)
 
     def _at(self, t):
@@ -127,6 +131,21 @@ class ShapedReference(_SampledReference):
             qi, qdi = self.law.at(t - delay)
             q += a * qi
             qd += a * qdi
+        return q, qd
+
+    def _at_inline(self, t):
+        t_start, t_motion, q_start, q_end, dq, kind, acc, vmax, amax = self._law
+        q = qd = 0.0
+        for a, delay in self._pulses:
+            u = (t - delay - t_start) / t_motion
+            if u <= 0.0:
+                q += a * q_start   # the speed term a * 0.0 would leave qd as it is (qd is never -0.0)
+            elif u >= 1.0:
+                q += a * q_end
+            else:
+                sh, dsh = _shape_scalar(kind, u, acc, vmax, amax)
+                q += a * (q_start + dq * sh)
+                qd += a * (dq * dsh / t_motion)
         return q, qd
 
     @property
