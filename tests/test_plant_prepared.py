@@ -106,7 +106,7 @@ def test_changed_gains_q0_or_step_are_not_served_from_the_cache():
     slow = Plant(params=FourBarParams(elements=MESH), servo=ServoGains(Kpv=9.0)).servo
     h = 1e-3
     assert servo.coefficients(h) is not slow.coefficients(h)
-    assert servo.coefficients(h).p10 != slow.coefficients(h).p10
+    assert servo.coefficients(h).t_e1 != slow.coefficients(h).t_e1      # the speed-error gain is Kpv's
     assert servo.coefficients(h) is not servo.coefficients(h / 2)
 
 
