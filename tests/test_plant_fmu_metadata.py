@@ -42,3 +42,24 @@ def test_default_experiment_and_the_rows_fmpy_writes(plant_fmu, tmp_path):
         data = np.genfromtxt(out, delimiter=",", names=True)
         assert np.allclose(np.diff(data["time"]), interval) and data["time"][-1] == pytest.approx(2.5)
         assert abs(data["q"][-1] - 0.7) < 1e-3            # the example is the paper's move
+
+
+@pytest.mark.parametrize("model", ["DelayedReferenceControl", "FlexibleFourBar"])
+def test_released_variables_keep_their_value_references(fmu_dir, model):
+    """A tool that wired an FMU by valueReference (an SSP, a libcosim config, a C host) keeps working after
+    an update: every variable of `tests/data/fmu_value_references.json` (the released FMUs' table) has the
+    same valueReference, type and causality in the FMU built now. New variables are fine; they take the
+    numbers after the released ones, so a new parameter is declared after the existing ones (the
+    generator numbers variables in declaration order). Changing a released number is a breaking change for
+    the CHANGELOG, and then this table is rewritten from the new build."""
+    import json
+    from pathlib import Path
+
+    released = json.loads((Path(__file__).resolve().parent / "data" / "fmu_value_references.json")
+                          .read_text(encoding="utf-8"))[model]
+    built = {v.name: [int(v.valueReference), v.type, v.causality]
+             for v in read_model_description(str(fmu_dir / f"{model}.fmu")).modelVariables}
+    moved = {name: (was, built.get(name)) for name, was in released.items() if built.get(name) != was}
+    assert not moved, f"{model}: released variables changed (released, now): {moved}"
+    new = sorted(v[0] for n, v in built.items() if n not in released)
+    assert not new or new[0] > max(v[0] for v in released.values()), f"{model}: new variables numbered among the released"
