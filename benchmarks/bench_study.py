@@ -14,8 +14,9 @@ the steady state a 3000-run study is in.
 
 Per path it prints: the wall time and runs/s; per run, the mean wall of a run as the record has
 it, the CPU time of the thread that ran it (``cpu``), the CPU of the worker processes (the task
-thread plus the worker's event loop and monitors), of this process (the client, the scheduler of
-a LocalCluster, the results file) and of the nannies; and the ratios of run wall and run CPU to
+thread plus the worker's event loop and monitors), of this process (the client, a LocalCluster's
+scheduler and nannies, the results file) and of nanny processes (a cluster started elsewhere); and
+the ratios of run wall and run CPU to
 the plain loop's, measured in this same process. The 1-minute load average before and after is
 printed with it: seconds on a shared machine are only comparable within one run of this script.
 """
@@ -70,8 +71,7 @@ def _cpu(procs) -> float:
 def idle(client, seconds: float = 5.0) -> dict:
     """CPU [s per wall s] of this process, the workers and the nannies while the cluster waits for work."""
     me = psutil.Process()
-    workers = [psutil.Process(pid) for pid in client.run(os.getpid).values()]
-    nannies = [p.parent() for p in workers]
+    workers, nannies = _processes(client)
     before = (_cpu([me]), _cpu(workers), _cpu(nannies))
     t0 = time.perf_counter()
     time.sleep(seconds)
@@ -80,12 +80,18 @@ def idle(client, seconds: float = 5.0) -> dict:
                     ((a - b) / wall for a, b in zip((_cpu([me]), _cpu(workers), _cpu(nannies)), before))))
 
 
+def _processes(client) -> tuple[list, list]:
+    """The worker processes and their nanny processes (a LocalCluster's nannies live in this process: none)."""
+    workers = [psutil.Process(pid) for pid in client.run(os.getpid).values()]
+    nannies = {p.parent().pid: p.parent() for p in workers if p.parent().pid != os.getpid()}
+    return workers, list(nannies.values())
+
+
 def timed(points, client=None):
     me = psutil.Process()
     worker_procs, nanny_procs = [], []
     if client is not None:
-        worker_procs = [psutil.Process(pid) for pid in client.run(os.getpid).values()]
-        nanny_procs = [p.parent() for p in worker_procs]
+        worker_procs, nanny_procs = _processes(client)
     before = (_cpu([me]), _cpu(worker_procs), _cpu(nanny_procs))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -133,7 +139,7 @@ def main(argv=None):
               f"{r['worker_cpu']:12.3f}{r['main_cpu']:12.3f}{r['nanny_cpu']:12.3f}"
               f"{r['run_wall'] / base['run_wall']:12.2f}{r['run_cpu'] / base['run_cpu']:12.2f}")
     print("per-run columns in s per run; 'workers CPU' is the worker processes' CPU (the plain loop: this process's)")
-    print("an idle cluster's own CPU [s per wall s] (this process with the scheduler and client, workers, nannies):")
+    print("an idle cluster's own CPU [s per wall s] (this process with the scheduler, nannies and client; workers):")
     for name, r in idles:
         print(f"  {name:28s} main {r['main']:.3f}  workers {r['workers']:.3f}  nannies {r['nannies']:.3f}  "
               f"total {sum(r.values()):.3f} of {os.cpu_count()} cores")

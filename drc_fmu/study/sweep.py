@@ -10,9 +10,9 @@ sweep again with the same file and only the missing points run (matched by
 
 A LocalCluster started here runs with `CLUSTER_CONFIG`: `distributed`'s own periodic work (the
 statistical profiler sampling the task thread every 10 ms, the event-loop tick monitor every 20 ms
-in every process, the memory and system monitors) cost 0.35 of a core on an idle two-worker
-cluster with the defaults, about 0.05 without them (benchmarks/bench_study.py measures both): on a
-two-core machine that is a sixth of the sweep.
+in every event loop, the memory and system monitors) costs about 0.18 of a core on an idle
+two-worker cluster with the defaults, about 0.02 without it (benchmarks/bench_study.py measures
+both): on a two-core machine a tenth of the sweep.
 """
 
 from __future__ import annotations
@@ -177,6 +177,8 @@ def _run_on_dask(todo, keep, client) -> None:
     _TABLES.update(zip(missing, client.gather(client.map(static_tables, missing, pure=False))))
     todo = [(m, c, stop, _TABLES[condition_of(c)]) for m, c, stop in todo]
     futures = client.map(_task, todo, pure=False)
-    for k, future in enumerate(as_completed(futures), 1):
-        keep(future.result(), k)
+    # results fetched by as_completed in the background, not one round trip per future.result(): the
+    # calling process (with a LocalCluster's scheduler in it) spends about a quarter less CPU per run
+    for k, (future, record) in enumerate(as_completed(futures, with_results=True), 1):
+        keep(record, k)
         future.release()
