@@ -109,6 +109,28 @@ def test_a_failing_point_is_recorded_not_raised():
     assert "peak_crank" not in r
 
 
+@pytest.mark.parametrize("method", [{"family": "drc", "t_motion": 0.6, "preset": "b"},
+                                    {"family": "corr-cycloidal", "t_motion": 0.7, "dq_gain_crank": 20.0},
+                                    {"family": "drc-zvd", "t_motion": 0.6, "preset": "b"}],
+                         ids=lambda m: m["family"])
+def test_the_studys_c_law_gives_the_python_laws_records(method, monkeypatch):
+    """The study runs its DRC controllers with the C law (`loop.drc_block`); a run's record is the Python
+    law's bit for bit (every metric), here under gauge noise and model error, where the correction acts."""
+    from drc_fmu.control.drc import DelayedReferenceControl
+    from drc_fmu.control.native_law import NativeControl
+    from drc_fmu.study import loop
+    from drc_fmu.study.methods import reference_block
+
+    fast = run_point(method, "EI_-20+noise")
+    block, _, _ = reference_block(method)
+    assert isinstance(block, NativeControl)
+    monkeypatch.setattr(loop, "drc_block", DelayedReferenceControl)
+    oracle = run_point(method, "EI_-20+noise")
+    assert fast["error"] is None and oracle["error"] is None, (fast["error"], oracle["error"])
+    metrics = [k for k in oracle if k not in ("wall", "cpu")]
+    assert len(metrics) > 15 and {k: fast[k] for k in metrics} == {k: oracle[k] for k in metrics}
+
+
 def test_study_plant_is_the_plant_fmu(fmu_dir):
     """The sweep's plain-Python plant vs the plant FMU driven step by step through FMPy's FMU2Slave
     with the same reference: the FMU runs the same Python, so they are bit-identical. (The DRC FMU

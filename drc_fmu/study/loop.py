@@ -13,6 +13,7 @@ co-simulation master evaluates a scenario's ``[inputs]`` and ``[transforms]``.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 
 from drc_cosim.blocks import interconnect
@@ -32,10 +33,30 @@ def plant_block(params=None, servo=None):
     return Plant(params=params, servo=servo)
 
 
+_NATIVE_UNAVAILABLE: list[str] = []
+
+
 def drc_block(params):
-    """`DelayedReferenceControl(params)`, a Block (inputs ``strain_<gauge>`` [, ``q_plan``, ``qd_plan``])."""
+    """The DRC controller for `params`, a Block (inputs ``strain_<gauge>`` [, ``q_plan``, ``qd_plan``]).
+
+    The C law through ctypes (`drc_fmu.control.native_law.NativeControl`, the FMU's law): the same
+    numbers as the Python `DelayedReferenceControl` bit for bit (tests/test_native_xval.py; a study's
+    records with either are identical, tests/test_study.py) at a third of a DRC run's CPU time. Where the
+    C law cannot be compiled (no C compiler) the Python law runs, with one warning per process, as the
+    plant falls back to its Python model.
+    """
     from drc_fmu.control.drc import DelayedReferenceControl
 
+    if not _NATIVE_UNAVAILABLE:
+        from drc_fmu.control.native_law import NativeControl
+        from drc_fmu.native import NativeBuildError
+
+        try:
+            return NativeControl(params)
+        except NativeBuildError as exc:
+            _NATIVE_UNAVAILABLE.append(str(exc))
+            warnings.warn(f"the C control law is unavailable ({exc}); the study runs the Python law",
+                          RuntimeWarning, stacklevel=2)
     return DelayedReferenceControl(params)
 
 
