@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import resource
+import shlex
 import shutil
 import subprocess
 import sys
@@ -43,7 +44,8 @@ def timed(cmd: list[str], cwd: Path, env: dict) -> dict:
     wall, cpu = time.perf_counter() - start, _children_cpu() - cpu
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} exited {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
-    return {"command": " ".join(cmd), "wall_seconds": round(wall, 1), "cpu_seconds": round(cpu, 1)}
+    shown = [Path(w).name if os.path.isabs(w) else (shlex.quote(w) if " " in w else w) for w in cmd]
+    return {"command": " ".join(shown), "wall_seconds": round(wall, 1), "cpu_seconds": round(cpu, 1)}
 
 
 def measure() -> dict:
