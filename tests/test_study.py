@@ -79,10 +79,19 @@ def test_interrupted_sweep_resumes_only_the_missing_runs(tiny, tmp_path):
     assert len(read_records(partial)) == len(points)
 
 
-def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys, tmp_path):
+def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys, tmp_path, monkeypatch):
+    """Resuming every run: the analysis, its tables and the two figures, drawn in this process (no cluster is
+    started for a call with nothing to run and two figures) and the same PNG bytes as the shared run's."""
     import shutil
 
+    import dask.distributed
+
     from drc_fmu.cli import main
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a LocalCluster was started although every run was in the results file")
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", no_cluster)
 
     shared, result, rec = tiny
     out = tmp_path / "study"   # the shared folder is only read: the command resumes a copy of its runs
@@ -101,6 +110,8 @@ def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys, tmp_p
     assert summary["selection"] == ["nominal"] and summary["report"] == ["EI_-20"]
     for name in ("pareto_nominal.png", "pareto_EI_-20.png", "table.csv", "conditions.csv", "selection.csv"):
         assert (out / name).stat().st_size > 1000 or name.endswith(".csv")
+    for name in ("pareto_nominal.png", "pareto_EI_-20.png"):
+        assert (out / name).read_bytes() == (shared / name).read_bytes(), name   # the shared run drew it on workers
 
 
 def test_a_failing_point_is_recorded_not_raised():

@@ -253,7 +253,7 @@ def run_study(study: str | design.Study = "default", out: Path | str = Path("out
     before = len(read_records(results))
     t0 = time.perf_counter()
     # one cluster for both stages and the figures: its workers keep their imports and per-condition tables
-    with (_no_client() if plain else dask_client(scheduler, workers)) as client:
+    with (_no_client() if plain else dask_client(scheduler, workers, lazy=True)) as client:
         kw = dict(stop_time=stop, quiet=quiet, plain=plain, client=client)
         one = design.stage_one(s)
         records = run_sweep(one, results, **kw)

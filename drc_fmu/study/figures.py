@@ -136,6 +136,11 @@ def _render(job) -> tuple[str, bytes]:
         return path.name, path.read_bytes()
 
 
+IN_PROCESS = 2
+"""Figures drawn here rather than on a cluster not yet started (`drc_fmu.study.sweep.dask_client`'s lazy
+client): starting one costs more than drawing two."""
+
+
 def draw(jobs, out: Path, client=None) -> list[Path]:
     """Draw figure `jobs` into `out`; return their paths, in the order of `jobs`.
 
@@ -146,7 +151,7 @@ def draw(jobs, out: Path, client=None) -> list[Path]:
     (each costs seconds: the quasi-static floor's solves and matplotlib's rendering).
     """
     out = Path(out)
-    if client is None:
+    if client is None or (len(jobs) <= IN_PROCESS and not getattr(client, "started", True)):
         done = [_render(job) for job in jobs]
     else:
         futures = client.map(_render, jobs, pure=False)

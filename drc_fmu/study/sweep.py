@@ -134,14 +134,23 @@ class dask_client:
     LocalCluster: `workers` single-threaded worker processes (default: every core), dashboard on a free port,
     Dask settings `config` (default `CLUSTER_CONFIG`; ``{}``: distributed's own. They are read when the
     scheduler, nannies and workers start: a worker process gets its nanny's configuration).
+
+    With ``lazy=True`` the client is a stand-in that connects (or starts the LocalCluster) on first use, and
+    `started` tells whether it has: a call that finds every run in its results file and draws a figure or two
+    here starts no cluster (two worker processes importing the project cost ~10 s of CPU).
     """
 
-    def __init__(self, scheduler: str | None = None, workers: int | None = None, config: dict | None = None):
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, config: dict | None = None,
+                 lazy: bool = False):
         self.scheduler, self.workers = scheduler, workers
         self.config = CLUSTER_CONFIG if config is None else config
+        self.lazy = lazy
         self.cluster = self.client = None
 
     def __enter__(self):
+        return _LazyClient(self._open) if self.lazy else self._open()
+
+    def _open(self):
         from dask.distributed import Client, LocalCluster
 
         if self.scheduler:
@@ -157,10 +166,27 @@ class dask_client:
         return self.client
 
     def __exit__(self, *exc):
-        self.client.close()
+        if self.client is not None:
+            self.client.close()
         if self.cluster is not None:
             self.cluster.close()
         return False
+
+
+class _LazyClient:
+    """A Dask client that `start` makes on first use (:class:`dask_client` with ``lazy=True``)."""
+
+    def __init__(self, start):
+        self._start, self._client = start, None
+
+    @property
+    def started(self) -> bool:
+        return self._client is not None
+
+    def __getattr__(self, name):
+        if self._client is None:
+            self._client = self._start()
+        return getattr(self._client, name)
 
 
 _TABLES: dict = {}
