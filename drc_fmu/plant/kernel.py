@@ -281,32 +281,13 @@ class Kernel:
         """Forget cached factorizations (after the iteration matrix in `state` was replaced)."""
         self.lib.drc_plant_invalidate(self._ptrs[1])
 
-    def step(self, q_start: float, q_end: float, disturbance: float, h: float, count: int) -> int:
-        """One communication step of `count` internal steps of `h` [s]; outputs in `out`; return code."""
-        call = self.call
-        if h != self.h:
-            self.set_step(h)
-            call.h = h
-        call.count = count
-        call.q_ref_start = q_start
-        call.q_ref_end = q_end
-        call.disturbance = disturbance
-        return self._step(self._call)
-
     def set_split(self, h: float, count: int) -> None:
-        """The internal step `h` [s] and the internal steps per communication step of `advance`."""
+        """The internal step `h` [s] and how many of them make one call of the C step (`Plant.step_vector`
+        sets only the reference's end and the disturbance per call; the C step carries the start on)."""
         if h != self.h:
             self.set_step(h)
             self.call.h = h
         self.call.count = count
-
-    def advance(self, q_end: float, disturbance: float) -> int:
-        """`step` from the last reference (``call.q_ref_start``, which the C step moves on to `q_end`
-        when it succeeds) with the split of `set_split`: two fields set per call."""
-        call = self.call
-        call.q_ref_end = q_end
-        call.disturbance = disturbance
-        return self._step(self._call)
 
     def residual(self, x, v, acc, load_q: float = 0.0) -> np.ndarray:
         """Newton residual ``f + b load_q - M_gen acc`` at (x, v) (a test entry point)."""

@@ -429,7 +429,7 @@ class Plant:
         disturbance = float(torque_disturbance)
         if not math.isfinite(disturbance):
             raise ValueError(f"torque_disturbance = {disturbance!r} N.m must be a finite number")
-        if self._kernel is not None:   # Kernel.advance inlined: one Python frame less per step
+        if self._kernel is not None:   # the C step called here, not through a Kernel method: one frame less per step
             call, step, arg = self._kernel_call
             call.q_ref_end = q_ref
             call.disturbance = disturbance
