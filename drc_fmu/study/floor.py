@@ -64,10 +64,12 @@ def quasi_static_strain(law, params=None, samples: int = SAMPLES):
 def _at_angles(unit, params, samples: int):
     """(model, crank angles [rad], K_ff, static deflection, gauge rows) at the `samples` angles of the
     move `unit` (a `MotionLaw` from t = 0 over 1 s)."""
-    from drc_fmu.mechanics.fourbar import FourBar
+    from drc_fmu.mechanics.fourbar_params import FourBarParams
+    from drc_fmu.plant import prepared
 
     q = unit.evaluate(np.linspace(0.0, 1.0, samples))[0]
-    model = FourBar(params=params)
+    # the plants' own (shared, read-only) model of these parameters, not another copy of it
+    model = prepared.four_bar(prepared.validated(params or FourBarParams()))
     e = model.n_elastic
     zero = np.zeros(e)
     k_ff, u_static, rows = [], [], []
