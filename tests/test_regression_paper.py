@@ -109,8 +109,9 @@ def assert_matches(name: str, got: dict, want: dict, rtol: float, atol_of=None, 
     assert not bad, f"{name}: " + "; ".join(bad)
 
 
-PARAMS = FourBarParams(elements=PAPER_ELEMENTS, geometric_stiffness=False)
-"""v0.1's plant: its mesh and no geometric stiffness (linear elasticity about the rigid linkage)."""
+PARAMS = FourBarParams(elements=PAPER_ELEMENTS, geometric_stiffness=False, curvature_stiffening=False)
+"""v0.1's plant: its mesh, no geometric stiffness and no curvature stiffening (linear elasticity about the
+rigid linkage)."""
 
 
 @pytest.fixture(scope="module")
@@ -144,7 +145,7 @@ def test_geometric_stiffness_moves_the_v01_summary_by_a_few_percent():
     (measured) the crank's peak strain moves by +0.3 %, the follower's by -1.0 %, the crank's residual
     vibration (a phase-sensitive figure) by +3 %: a different model, far outside the Newton resolution
     (1e-9) at which the flag off reproduces v0.1 above."""
-    params = replace(PARAMS, geometric_stiffness=True)
+    params = replace(PARAMS, geometric_stiffness=True)      # curvature stiffening off: its own test below
     preset, enabled = RUNS["inner"]
     res = simulate(replace(parameter_set(preset), drc_enabled=enabled), Plant(params=params, kernel=True),
                    stop_time=STOP_TIME, h=STEP)
@@ -174,10 +175,11 @@ def read_record(path: Path) -> dict[str, np.ndarray]:
 @pytest.mark.fmu
 def test_fmu_path_reproduces_the_v01_summary(fmu_dir, tmp_path, tables):
     """The four paper scenarios through the FMPy master and both FMUs, the plant set to v0.1's: mesh
-    (1, 2, 2), no geometric stiffness."""
+    (1, 2, 2), no geometric stiffness, no curvature stiffening."""
     mesh = [f"--set=components.plant.start.elements_{link}={n}"
             for link, n in zip(("crank", "coupler", "follower"), PAPER_ELEMENTS)]
     mesh.append("--set=components.plant.start.geometric_stiffness=false")
+    mesh.append("--set=components.plant.start.curvature_stiffening=false")
     want = baseline()
     for run in RUNS:
         scenario = SCENARIOS / f"paper_{run.removeprefix('drc_')}.toml"

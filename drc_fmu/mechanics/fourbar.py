@@ -11,7 +11,10 @@ with Rayleigh damping ``-(eta M + lam K) E u'`` applied by virtual work and the
 motor torque acting on ``q``.  ``V_G`` is the links' geometric stiffness (the
 axial force's effect on bending, cubic and quartic in u; `drc_fmu.mechanics.geometric`),
 present when ``FourBarParams.geometric_stiffness`` is true, with its share of the
-stiffness-proportional damping.  Lagrange's equations give
+stiffness-proportional damping, and ``V_C`` the links' curvature stiffening (the bending energy's
+``EI/2 int w''^2 w'^2`` term, quartic in u; `drc_fmu.mechanics.curvature`), present when
+``FourBarParams.curvature_stiffening`` is true (``V`` then includes ``+ V_C(q, u)``).  Lagrange's
+equations give
 
     M_gen(q) x'' = f(x, x') + b * torque,   b = (0, ..., 0, 1).
 
@@ -34,6 +37,7 @@ import scipy.linalg
 
 from . import fem
 from . import fourbar_assembly as asm
+from .curvature import CurvatureStiffening
 from .geometric import GeometricStiffness
 from .fourbar_params import PAPER_Q_E, FourBarParams
 from .kinematics import AssemblyError, Kinematics, link_trig, solve
@@ -154,6 +158,8 @@ class FourBar:
         # None skips the term entirely: geometric_stiffness=False is the earlier model bit for bit
         self._geo = (GeometricStiffness(lay.link_nodes, lengths, p.EA, n_full, e)
                      if p.geometric_stiffness else None)
+        self._curv = (CurvatureStiffening(lay.link_nodes, lengths, p.EI, n_full, e)
+                      if p.curvature_stiffening else None)
         gauges = ((0, p.gauge_crank), (2, p.gauge_follower), (1, p.gauge_coupler))
         self._gauge_links = tuple(g[0] for g in gauges)
         self._gauge_stack = np.stack([
@@ -180,7 +186,8 @@ class FourBar:
             ``sensitivity_map`` (N, 9); ``gravity`` (N,) [m/s2]; ``gauges`` (3, 3, e) [1/m];
             ``gauge_links`` (3 ints); link lengths ``frame``, ``crank``, ``coupler``, ``follower``
             [m]; ``eta`` [1/s], ``lam`` [s]; ``geometric`` (bool, `FourBarParams.geometric_stiffness`),
-            ``EA`` [N] and ``element_lengths`` (3,) [m] for the geometric stiffness.
+            ``EA`` [N] and ``element_lengths`` (3,) [m] for the geometric stiffness; ``curvature``
+            (bool, `FourBarParams.curvature_stiffening`) and ``EI`` [N.m2] for the curvature stiffening.
         """
         lay, p = self._layout, self.params
 
@@ -199,6 +206,7 @@ class FourBar:
             "gauge_links": self._gauge_links, "frame": p.frame, "crank": p.crank, "coupler": p.coupler,
             "follower": p.follower, "eta": p.eta, "lam": p.lam,
             "geometric": bool(p.geometric_stiffness), "EA": p.EA,
+            "curvature": bool(p.curvature_stiffening), "EI": p.EI,
             "element_lengths": tuple(L / n for L, n in zip((p.crank, p.coupler, p.follower), p.elements)),
         }
 
@@ -311,6 +319,10 @@ class FourBar:
             force, dphi = self._geo.forces(trig[0:6:2], trig[1:6:2], u, ud, p.lam)
             f[:e] -= force
             f[e] -= dphi[0] + dphi[1] * trig[6] + dphi[2] * trig[7]
+        if self._curv is not None:
+            force, dphi = self._curv.gradient(trig[0:6:2], trig[1:6:2], u)
+            f[:e] -= force
+            f[e] -= dphi[0] + dphi[1] * trig[6] + dphi[2] * trig[7]
         return m_gen, f
 
     def tangent(self, q, qd, u, ud) -> tuple[np.ndarray, np.ndarray]:
@@ -367,12 +379,19 @@ class FourBar:
             kt[e, :e] += kuq
             kt[:e, e] += kuq
             kt[e, e] += kqq
+        if self._curv is not None:
+            kuu, kuq, kqq = self._geometric_tangent(q, u, self._curv)
+            kt[:e, :e] += kuu
+            kt[e, :e] += kuq
+            kt[:e, e] += kuq
+            kt[e, e] += kqq
         return ct, kt
 
-    def _geometric_tangent(self, q, u):
-        """Hessian of V_G in x = [u; q]: (e, e), (e,) u-q column, q-q entry (chain rule through phi(q))."""
+    def _geometric_tangent(self, q, u, term=None):
+        """Hessian of V_G (or of the element energy ``term``, e.g. V_C) in x = [u; q]: (e, e), (e,) u-q
+        column, q-q entry (chain rule through phi(q))."""
         c1, s1, c2, s2, c3, s3, w2, w3, a2, a3 = link_trig(q, *self._geom)[:10]
-        kuu, kuphi, kpp, dphi = self._geo.hessian((c1, c2, c3), (s1, s2, s3), u)
+        kuu, kuphi, kpp, dphi = (term or self._geo).hessian((c1, c2, c3), (s1, s2, s3), u)
         w, a = np.array([1.0, w2, w3]), np.array([0.0, a2, a3])
         return kuu, kuphi @ w, float(kpp @ (w * w) + dphi @ a)
 
@@ -405,6 +424,8 @@ class FourBar:
         v_rig = p.gravity * (m1 * 0.5 * by + m2 * (by + 0.5 * (cy - by)) + m3 * 0.5 * cy
                              + p.mass_B * by + (p.mass_C + p.payload_mass) * cy)
         v_g = self._geo.energy((c1, c2, c3), (s1, s2, s3), u) if self._geo is not None else 0.0
+        if self._curv is not None:
+            v_g += self._curv.energy((c1, c2, c3), (s1, s2, s3), u)
         return float(0.5 * v @ mm @ v + 0.5 * u @ kk[0] @ u + v_rig - mg[0][:e] @ u + v_g)
 
     # ------------------------------------------------------------------ outputs
@@ -438,10 +459,10 @@ class FourBar:
     def static_equilibrium(self, q) -> tuple[np.ndarray, float]:
         """Static deflection under gravity and the holding torque at ``q``.
 
-        Linear (one solve) without geometric stiffness; with it the elastic equations are
-        nonlinear in u and are solved by Newton from the linear deflection, to rounding (until
-        the correction stops shrinking, below `STATIC_FLOOR` of the deflection; about five
-        iterations).
+        Linear (one solve) without geometric stiffness and curvature stiffening; with either the
+        elastic equations are nonlinear in u and are solved by Newton from the linear deflection,
+        to rounding (until the correction stops shrinking, below `STATIC_FLOOR` of the deflection;
+        about five iterations).
 
         Returns
         -------
@@ -460,12 +481,15 @@ class FourBar:
         u_s = scipy.linalg.solve(kk[0], mg[0][:e], assume_a="pos")
         S = self._s_pair(c, s, w, a)[:, 0]
         f_q = S @ mg[0] - 0.5 * (u_s @ kk[1] @ u_s) + mg[1][:e] @ u_s
-        if self._geo is None:
+        terms = [t for t in (self._geo, self._curv) if t is not None]
+        if not terms:
             return u_s, float(-f_q)
         previous = size = np.inf
         for _ in range(self.STATIC_MAX_ITER):
-            grad, _ = self._geo.gradient(c, s, u_s)
-            kuu, _, _, _ = self._geo.hessian(c, s, u_s)
+            grad, kuu = 0.0, 0.0
+            for term in terms:
+                grad = grad + term.gradient(c, s, u_s)[0]
+                kuu = kuu + term.hessian(c, s, u_s)[0]
             du = np.linalg.solve(kk[0] + kuu, kk[0] @ u_s + grad - mg[0][:e])
             u_s = u_s - du
             size, floor = np.abs(du).max(), self.STATIC_FLOOR * np.abs(u_s).max()
@@ -476,7 +500,9 @@ class FourBar:
             if not size <= floor:
                 raise RuntimeError(f"static equilibrium at q = {q!r} rad: Newton did not converge "
                                    f"(last correction {size:.3g} m; a load beyond the links' buckling load?)")
-        _, dphi = self._geo.gradient(c, s, u_s)
+        dphi = 0.0
+        for term in terms:
+            dphi = dphi + term.gradient(c, s, u_s)[1]
         f_q = (S @ mg[0] - 0.5 * (u_s @ kk[1] @ u_s) + mg[1][:e] @ u_s
                - (dphi[0] + dphi[1] * w[1] + dphi[2] * w[2]))
         return u_s, float(-f_q)
@@ -505,8 +531,9 @@ class FourBar:
     def clamped_crank_frequencies(self, q=PAPER_Q_E, n=6) -> np.ndarray:
         """Lowest ``n`` natural frequencies [rad/s] with q held: eig(K_EE, M_EE).
 
-        With geometric stiffness, K_EE is the tangent stiffness at the static equilibrium under
-        gravity (the loaded structure's frequencies); without, the linear K_ff(q).
+        With geometric stiffness or curvature stiffening, K_EE is the tangent stiffness at the
+        static equilibrium under gravity (the loaded structure's frequencies); without, the linear
+        K_ff(q).
         """
         if not 1 <= int(n) <= self.n_elastic:
             raise ValueError(f"n must be in [1, {self.n_elastic}], got {n!r}")
@@ -514,8 +541,11 @@ class FourBar:
         c, s, w, a = self._trig(float(q))
         mm, kk, _ = self._matrices(asm.trig_rows(c, s, w, a, 1))
         stiffness = kk[0]
-        if self._geo is not None:
-            stiffness = stiffness + self._geo.hessian(c, s, self.static_equilibrium(q)[0])[0]
+        terms = [t for t in (self._geo, self._curv) if t is not None]
+        if terms:
+            u_s = self.static_equilibrium(q)[0]
+            for term in terms:
+                stiffness = stiffness + term.hessian(c, s, u_s)[0]
         lam = scipy.linalg.eigh(stiffness, mm[:e, :e], eigvals_only=True,
                                 subset_by_index=[0, int(n) - 1])
         return np.sqrt(np.abs(lam))

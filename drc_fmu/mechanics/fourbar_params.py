@@ -82,6 +82,11 @@ class FourBarParams:
         "geometric (stress) stiffness of the links: each element's axial force, from gravity and inertia, "
         "changes its bending stiffness (tension stiffens, compression softens), from the second-order axial "
         "strain (a2 - a1)/L + mean(w'^2)/2; false: linear elasticity about the rigid linkage (earlier releases)"))
+    # False is the bending energy of earlier releases (EI/2 int w''^2), kept bit for bit
+    curvature_stiffening: bool = spec(True, description=(
+        "curvature stiffening of the links: the bending energy of an inextensible beam to fourth order in "
+        "its elastic slope, EI/2 int w''^2 (1 + w'^2) dx in each link's ERLS axes (the slope's share of the "
+        "curvature; ~0.02 % on the loaded first mode); false: EI/2 int w''^2 dx (earlier releases)"))
 
     # ---- derived section properties -------------------------------------
     @property

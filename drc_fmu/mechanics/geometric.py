@@ -37,8 +37,13 @@ from . import fem
 W_POS = np.array([1, 2, 4, 5])      # (w1, th1, w2, th2) within the local DOFs (a1, w1, th1, a2, w2, th2)
 
 
-class GeometricStiffness:
-    """The links' geometric-stiffness energy, its gradient and Hessian, all elements at once.
+class LinkElements:
+    """The links' frame elements in their ERLS axes: DOF indices, rotations and assembly.
+
+    Shared by the element-wise nonlinear elastic terms (`GeometricStiffness`,
+    `drc_fmu.mechanics.curvature.CurvatureStiffening`): each maps the full nodal vector to the
+    element's local DOFs ``d = Lambda(phi) b_e`` and assembles ``Lambda^T`` of local vectors and
+    matrices back.
 
     Parameters
     ----------
@@ -46,26 +51,21 @@ class GeometricStiffness:
         Per link, (n_el + 1, 3) global indices of its nodes (`fourbar_assembly.Layout.link_nodes`).
     lengths : sequence of float
         Link lengths (crank, coupler, follower) [m].
-    ea : float
-        Axial stiffness E A [N].
     n_full, n_free : int
         Size of the full nodal vector and number of free DOFs.
     """
 
-    def __init__(self, link_nodes, lengths, ea: float, n_full: int, n_free: int):
-        idx, link, ea_l, g = [], [], [], []
+    def __init__(self, link_nodes, lengths, n_full: int, n_free: int):
+        idx, link, le = [], [], []
         for l, (nodes, length) in enumerate(zip(link_nodes, lengths)):
             n_el = len(nodes) - 1
-            le = length / n_el
             for k in range(n_el):
                 idx.append(np.concatenate([nodes[k], nodes[k + 1]]))
                 link.append(l)
-                ea_l.append(ea / le)
-                g.append(fem.bending_geometric_local(le))
+                le.append(length / n_el)
         self.idx = np.array(idx, dtype=int)            # (m, 6) global DOFs of each element
         self.link = np.array(link, dtype=int)          # (m,) link of each element
-        self.ea_l = np.array(ea_l)                     # (m,) EA / L_e [N/m]
-        self.g = np.array(g)                           # (m, 4, 4)
+        self.le = np.array(le)                         # (m,) element lengths [m]
         self.n_full, self.n_free = n_full, n_free
         m = len(link)
         # scatter indices for np.bincount (far faster than np.add.at): vectors, (N, N) matrices, (N, 3)
@@ -74,8 +74,8 @@ class GeometricStiffness:
         self._flat_link = (self.idx * 3 + self.link[:, None]).ravel()
         self._m = m
 
-    def _local(self, c, s, u):
-        """Per element: Lambda (m, 6, 6), local DOFs d (m, 6), W (m, 4), G W, W^T G W, N."""
+    def _frames(self, c, s, u):
+        """Per element: Lambda (m, 6, 6) and the local DOFs d (m, 6) of the free displacements u."""
         b = np.zeros(self.n_full)
         b[:self.n_free] = u
         ce, se = np.asarray(c)[self.link], np.asarray(s)[self.link]
@@ -86,19 +86,7 @@ class GeometricStiffness:
             lam[:, o + 1, o] = -se
             lam[:, o + 2, o + 2] = 1.0
         d = (lam @ b[self.idx][:, :, None])[:, :, 0]
-        W = d[:, W_POS]
-        GW = (self.g @ W[:, :, None])[:, :, 0]
-        wgw = (W * GW).sum(axis=1)
-        N = self.ea_l * (d[:, 3] - d[:, 0] + 0.5 * wgw)      # from the element's mean strain
-        return lam, d, W, GW, wgw, N
-
-    def _grad_local(self, GW, wgw, N):
-        """g = dV/dd (m, 6)."""
-        g = np.zeros((self._m, 6))
-        g[:, 3] = 0.5 * self.ea_l * wgw
-        g[:, 0] = -g[:, 3]
-        g[:, W_POS] = N[:, None] * GW
-        return g
+        return lam, d
 
     def _vector(self, lam, loc):
         """(e,) assembled Lambda^T applied to local (m, 6) vectors."""
@@ -119,6 +107,64 @@ class GeometricStiffness:
         out[:, [0, 3]] = d[:, [1, 4]]
         out[:, [1, 4]] = -d[:, [0, 3]]
         return out
+
+    def _phi_terms(self, lam, d, g, H):
+        """The link-angle derivatives of an element energy V(d), d = Lambda(phi) b (module docstring).
+
+        Returns
+        -------
+        (H_uu, H_uphi, H_phiphi, dV_dphi)
+            (e, e), (e, 3), (3,), (3,) from the local gradient ``g`` (m, 6) and Hessian ``H`` (m, 6, 6).
+        """
+        jd = self._j(d)
+        jtg = np.zeros_like(g)                       # J^T g per node: (-g_w, g_a, 0)
+        jtg[:, [0, 3]] = -g[:, [1, 4]]
+        jtg[:, [1, 4]] = g[:, [0, 3]]
+        hjd = (H @ jd[:, :, None])[:, :, 0]
+        mixed = ((jtg + hjd)[:, None, :] @ lam)[:, 0, :]
+        n, e = self.n_full, self.n_free
+        h_uphi = np.bincount(self._flat_link, weights=mixed.ravel(), minlength=3 * n).reshape(n, 3)[:e]
+        h_pp = np.bincount(self.link, weights=(jd * hjd).sum(axis=1) + (g * self._j(jd)).sum(axis=1), minlength=3)
+        dphi = np.bincount(self.link, weights=(g * jd).sum(axis=1), minlength=3)
+        return self._matrix(lam, H), h_uphi, h_pp, dphi
+
+
+class GeometricStiffness(LinkElements):
+    """The links' geometric-stiffness energy, its gradient and Hessian, all elements at once.
+
+    Parameters
+    ----------
+    link_nodes : sequence of numpy.ndarray
+        Per link, (n_el + 1, 3) global indices of its nodes (`fourbar_assembly.Layout.link_nodes`).
+    lengths : sequence of float
+        Link lengths (crank, coupler, follower) [m].
+    ea : float
+        Axial stiffness E A [N].
+    n_full, n_free : int
+        Size of the full nodal vector and number of free DOFs.
+    """
+
+    def __init__(self, link_nodes, lengths, ea: float, n_full: int, n_free: int):
+        super().__init__(link_nodes, lengths, n_full, n_free)
+        self.ea_l = ea / self.le                       # (m,) EA / L_e [N/m]
+        self.g = np.array([fem.bending_geometric_local(le) for le in self.le])   # (m, 4, 4)
+
+    def _local(self, c, s, u):
+        """Per element: Lambda (m, 6, 6), local DOFs d (m, 6), W (m, 4), G W, W^T G W, N."""
+        lam, d = self._frames(c, s, u)
+        W = d[:, W_POS]
+        GW = (self.g @ W[:, :, None])[:, :, 0]
+        wgw = (W * GW).sum(axis=1)
+        N = self.ea_l * (d[:, 3] - d[:, 0] + 0.5 * wgw)      # from the element's mean strain
+        return lam, d, W, GW, wgw, N
+
+    def _grad_local(self, GW, wgw, N):
+        """g = dV/dd (m, 6)."""
+        g = np.zeros((self._m, 6))
+        g[:, 3] = 0.5 * self.ea_l * wgw
+        g[:, 0] = -g[:, 3]
+        g[:, W_POS] = N[:, None] * GW
+        return g
 
     def energy(self, c, s, u) -> float:
         """V_G [J] at link cos/sin ``c, s`` (3 each) and free displacements ``u`` (e,)."""
@@ -231,14 +277,4 @@ class GeometricStiffness:
         H[:, W_POS[:, None], W_POS[None, :]] = N[:, None, None] * self.g + cross[:, :, None] * GW[:, None, :]
         H[:, 3, W_POS] = H[:, W_POS, 3] = cross
         H[:, 0, W_POS] = H[:, W_POS, 0] = -cross
-        jd = self._j(d)
-        jtg = np.zeros_like(g)                       # J^T g per node: (-g_w, g_a, 0)
-        jtg[:, [0, 3]] = -g[:, [1, 4]]
-        jtg[:, [1, 4]] = g[:, [0, 3]]
-        hjd = (H @ jd[:, :, None])[:, :, 0]
-        mixed = ((jtg + hjd)[:, None, :] @ lam)[:, 0, :]
-        n, e = self.n_full, self.n_free
-        h_uphi = np.bincount(self._flat_link, weights=mixed.ravel(), minlength=3 * n).reshape(n, 3)[:e]
-        h_pp = np.bincount(self.link, weights=(jd * hjd).sum(axis=1) + (g * self._j(jd)).sum(axis=1), minlength=3)
-        dphi = np.bincount(self.link, weights=(g * jd).sum(axis=1), minlength=3)
-        return self._matrix(lam, H), h_uphi, h_pp, dphi
+        return self._phi_terms(lam, d, g, H)

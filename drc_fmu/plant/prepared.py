@@ -105,8 +105,9 @@ def four_bar(params, key: tuple | None = None):
     def make():
         model = FourBar(params=params)
         _freeze(model)
-        if model._geo is not None:
-            _freeze(model._geo)
+        for term in (model._geo, model._curv):
+            if term is not None:
+                _freeze(term)
         return model
 
     return MODELS.get(key or value_key(params), make)
