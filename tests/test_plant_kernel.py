@@ -78,7 +78,8 @@ def states(draw):
     """A mesh and a plausible state: crank angle in the working range, elastic displacements and
     rates of the size a violent move produces, accelerations up to those of the stiff modes."""
     mesh = draw(MESHES)
-    plant = Plant(params=FourBarParams(elements=mesh, geometric_stiffness=draw(st.booleans())), kernel=True)
+    plant = Plant(params=FourBarParams(elements=mesh, geometric_stiffness=draw(st.booleans()),
+                                       curvature_stiffening=draw(st.booleans())), kernel=True)
     n = plant.model.n_dof
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     x = plant.get_state()["x"].copy()
@@ -104,15 +105,17 @@ def test_model_evaluation_agrees_with_the_python_model(case, load, h):
     assert relative(matrix, k.iteration_matrix(x, v, h)) < 1e-12
 
 
+@pytest.mark.parametrize("term", ["geometric_stiffness", "curvature_stiffening"])
 @SETTINGS
 @given(mesh=MESHES, seed=st.integers(0, 2**32 - 1), q=st.floats(-2.5, 2.5), scale=st.floats(-6, -3))
-def test_the_geometric_stiffness_terms_agree_on_their_own_scale(mesh, seed, q, scale):
-    """The geometric terms are small beside the largest entries of the residual and the iteration
-    matrix (1e-4 of them at the paper's deflections), so `test_model_evaluation_agrees_with_the_python_model`
-    cannot see a wrong one: here the difference between the model with and without them, kernel
-    against oracle, relative to that difference itself."""
+def test_the_nonlinear_elastic_terms_agree_on_their_own_scale(term, mesh, seed, q, scale):
+    """The geometric terms (1e-4 of the largest entries of the residual and the iteration matrix at the
+    paper's deflections) and the curvature stiffening (~1e-4 of the bending stiffness) are small, so
+    `test_model_evaluation_agrees_with_the_python_model` cannot see a wrong one: here the difference
+    between the model with and without one of them (the other on), kernel against oracle, relative to
+    that difference itself."""
     rng = np.random.default_rng(seed)
-    pair = [Plant(params=FourBarParams(elements=mesh, geometric_stiffness=flag), kernel=True) for flag in (True, False)]
+    pair = [Plant(params=FourBarParams(elements=mesh, **{term: flag}), kernel=True) for flag in (True, False)]
     n = pair[0].model.n_dof
     x = pair[0].get_state()["x"].copy()
     x[:-1] += rng.normal(size=n - 1) * 10.0 ** scale
@@ -130,7 +133,7 @@ def test_the_geometric_stiffness_terms_agree_on_their_own_scale(mesh, seed, q, s
         kmats.append(plant._kernel.iteration_matrix(x, v, 1e-3))
     want = oracle[0] - oracle[1]
     assert np.abs(want).max() > 0.0
-    # the residuals differ by the geometric force alone; rounding of the whole residual (1e-16 of it)
+    # the residuals differ by the term's force alone; rounding of the whole residual (1e-16 of it)
     # shows in the difference at ~1e-16 * |residual| / |difference|
     floor = 1e-14 * np.abs(oracle[0]).max()
     assert np.abs((kernel_[0] - kernel_[1]) - want).max() <= 1e-9 * np.abs(want).max() + floor
@@ -148,7 +151,7 @@ def step_cases(draw, violent=False):
     jumps of up to 0.3 rad per step into a torque limit near the gravity load (2.5 N.m),
     or no servo at all (the crank released from its holding torque, whipping at ~6e3 rad/s^2)."""
     mesh = draw(MESHES if violent else WORKING_MESHES)
-    geometric = draw(st.booleans())
+    geometric = (draw(st.booleans()), draw(st.booleans()))   # geometric stiffness, curvature stiffening
     gains = ServoGains(feedforward=draw(st.booleans()), encoder_lines=draw(st.sampled_from([0, 20000, 500])),
                        ripple_amplitude=draw(st.sampled_from([0.0, 0.05])), ripple_periods=6.0,
                        torque_limit=draw(st.sampled_from([10.0, 2.5] if violent else [10.0])))
@@ -176,8 +179,8 @@ def one_step_agreement(case, rtol, acc_rtol, same_path=True):
     path (iterations, refreshes, halvings); a violent step may not (`same_path=False`), and then
     agrees to the integrator's accuracy only (a halved step is another discretization)."""
     (mesh, geometric), servo, q0, steps, warm = case
-    oracle, compiled = plant_pair(params=FourBarParams(elements=mesh, geometric_stiffness=geometric), servo=servo,
-                                  q0=q0)
+    oracle, compiled = plant_pair(params=FourBarParams(elements=mesh, geometric_stiffness=geometric[0],
+                                                       curvature_stiffening=geometric[1]), servo=servo, q0=q0)
     law = MotionLaw(q_start=q0, q_end=q0 + 0.5, t_start=0.0, t_motion=0.2)
     for k in range(warm):   # a state in motion, with an iteration matrix
         oracle.step(k * 1e-3, 1e-3, {"q_ref": law.at(k * 1e-3)[0]})

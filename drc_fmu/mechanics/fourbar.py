@@ -37,6 +37,7 @@ import scipy.linalg
 
 from . import fem
 from . import fourbar_assembly as asm
+from . import curvature
 from .curvature import CurvatureStiffening
 from .geometric import GeometricStiffness
 from .fourbar_params import PAPER_Q_E, FourBarParams
@@ -187,7 +188,9 @@ class FourBar:
             ``gauge_links`` (3 ints); link lengths ``frame``, ``crank``, ``coupler``, ``follower``
             [m]; ``eta`` [1/s], ``lam`` [s]; ``geometric`` (bool, `FourBarParams.geometric_stiffness`),
             ``EA`` [N] and ``element_lengths`` (3,) [m] for the geometric stiffness; ``curvature``
-            (bool, `FourBarParams.curvature_stiffening`) and ``EI`` [N.m2] for the curvature stiffening.
+            (bool, `FourBarParams.curvature_stiffening`) and per link ``curvature_rows`` (w' rows (k, 4)
+            [1], w'' rows (k, 4) [1/m], EI * weight * element length (k,) [N.m3] at the k Gauss points
+            of `drc_fmu.mechanics.curvature`) for the curvature stiffening.
         """
         lay, p = self._layout, self.params
 
@@ -196,6 +199,7 @@ class FourBar:
             return np.ascontiguousarray(0.5 * (coef + coef.transpose(0, 2, 1)))
 
         m_loc, k_loc = self._element_locals
+        xi, wg = curvature.gauss_rule()
         return {
             "n_full": lay.n_full, "n_free": lay.n_free,
             "nodes": tuple(np.ascontiguousarray(nodes, dtype=np.int32) for nodes in lay.link_nodes),
@@ -206,7 +210,9 @@ class FourBar:
             "gauge_links": self._gauge_links, "frame": p.frame, "crank": p.crank, "coupler": p.coupler,
             "follower": p.follower, "eta": p.eta, "lam": p.lam,
             "geometric": bool(p.geometric_stiffness), "EA": p.EA,
-            "curvature": bool(p.curvature_stiffening), "EI": p.EI,
+            "curvature": bool(p.curvature_stiffening), "curvature_rows": tuple(
+                (*curvature.hermite_derivatives(le, xi), p.EI * wg * le)
+                for le in (L / n for L, n in zip((p.crank, p.coupler, p.follower), p.elements))),
             "element_lengths": tuple(L / n for L, n in zip((p.crank, p.coupler, p.follower), p.elements)),
         }
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..mechanics.curvature import GAUSS_POINTS
 from .integrators import REFRESH_REACH
 
 try:
@@ -38,7 +39,8 @@ FLAGS = ("-ftree-vectorize", "-fvect-cost-model=cheap", "-funroll-loops")
 inverse's application (no reassociation: the results are those of the scalar code); about 25 % fewer
 instructions per step. ``-O3`` was measured at 8 % more instructions per step (callgrind, (1, 2, 7));
 ``-march=native`` is left out because a prebuilt library (a wheel, the plant FMU) must run on any x86-64."""
-ABI = 4
+ABI = 5
+GAUSS = GAUSS_POINTS  # DRC_PLANT_GAUSS: curvature stiffening's points per element (`load` checks the struct size)
 LEVELS = 5            # h and four halvings (Plant's step halving down to h / 16)
 DRIVE_N = 12
 INFO = 8
@@ -57,12 +59,15 @@ class Model(ctypes.Structure):
     _fields_ = [
         ("n_full", ctypes.c_int32), ("n_free", ctypes.c_int32), ("n_elements", ctypes.c_int32 * 3),
         ("gauge_links", ctypes.c_int32 * 3), ("servo_on", ctypes.c_int32), ("feedforward", ctypes.c_int32),
-        ("max_iter", ctypes.c_int32), ("geometric", ctypes.c_int32), ("term_start", ((ctypes.c_int32 * 6) * 2) * 3),
+        ("max_iter", ctypes.c_int32), ("geometric", ctypes.c_int32), ("curvature", ctypes.c_int32),
+        ("term_start", ((ctypes.c_int32 * 6) * 2) * 3),
         ("nodes", _ip * 3), ("term_entry", (_ip * 2) * 3), ("term_value", (_dp * 2) * 3),
         ("lumped", _dp), ("sens_index", _ip), ("sens_value", _dp), ("gravity", _dp), ("gauges", _dp),
         *((name, ctypes.c_double) for name in (
             "frame", "crank", "coupler", "follower", "eta", "lam", "EA")),
         ("element_length", ctypes.c_double * 3),
+        ("curv_d1", ((ctypes.c_double * 4) * GAUSS) * 3), ("curv_d2", ((ctypes.c_double * 4) * GAUSS) * 3),
+        ("curv_weight", (ctypes.c_double * GAUSS) * 3),
         *((name, ctypes.c_double) for name in (
             "alpha_m", "alpha_f", "gamma", "beta",
             "tol", "refresh_ratio", "extrapolate", "refresh_reach", "Kpp", "T_ff", "torque_limit", "count",
@@ -203,6 +208,15 @@ def model_tables(structure: dict) -> tuple[Model, list]:
     m.geometric = bool(s["geometric"])
     m.EA = float(s["EA"])
     m.element_length[:] = [float(v) for v in s["element_lengths"]]
+    m.curvature = bool(s["curvature"])
+    for link, (d1, d2, weight) in enumerate(s["curvature_rows"]):
+        if np.shape(d1) != (GAUSS, 4) or np.shape(d2) != (GAUSS, 4) or np.shape(weight) != (GAUSS,):
+            raise ValueError(f"curvature_rows of link {link}: expected ({GAUSS}, 4), ({GAUSS}, 4), ({GAUSS},) arrays "
+                             f"(the kernel's Gauss points), got {np.shape(d1)}, {np.shape(d2)}, {np.shape(weight)}")
+        for p in range(GAUSS):
+            m.curv_d1[link][p][:] = [float(v) for v in d1[p]]
+            m.curv_d2[link][p][:] = [float(v) for v in d2[p]]
+        m.curv_weight[link][:] = [float(v) for v in weight]
     return m, keep
 
 

@@ -432,6 +432,95 @@ static double geometric_terms(const DrcPlantModel *m, const Trig *t, const doubl
     return dq;
 }
 
+/* ---------------------------------------------------------------- curvature stiffening */
+
+enum { GP = DRC_PLANT_GAUSS };
+
+/* CurvatureStiffening (drc_fmu/mechanics/curvature.py) for one element of a link at angle (c, s), b (6)
+ * its global nodal displacements: V_C = 1/2 sum_p weight_p w''_p^2 w'_p^2 with w'_p = d1[p] . W,
+ * w''_p = d2[p] . W at the Gauss points. Adds dV_C/db (global) to force and dV_C/dphi to *dphi; with
+ * hess, also d2V_C/db2 (6 x 6) into hess, d2V_C/db dphi (6) into mixed and d2V_C/dphi2 into *hpp.
+ * The gradient needs only w', w'' at the points (the residual's cost: ~100 multiply-adds). */
+static void curvature_element(const double d1[GP][4], const double d2[GP][4], const double *weight, double c,
+                              double s, const double *b, double *force, double *dphi, double *hess, double *mixed,
+                              double *hpp) {
+    double d[6];
+    to_local(c, s, b, d);
+    double W[4] = {d[1], d[2], d[4], d[5]}, gW[4] = {0.0, 0.0, 0.0, 0.0}, w1[GP], w2[GP];
+    for (int p = 0; p < GP; ++p) {
+        double a1 = 0.0, a2 = 0.0;
+        for (int k = 0; k < 4; ++k) { a1 += d1[p][k] * W[k]; a2 += d2[p][k] * W[k]; }
+        w1[p] = a1;
+        w2[p] = a2;
+        double ww = weight[p] * a2, alpha = ww * a1 * a1, beta = ww * a2 * a1;
+        for (int k = 0; k < 4; ++k) gW[k] += alpha * d2[p][k] + beta * d1[p][k];
+    }
+    /* g = dV_C/dd = (0, gW0, gW1, 0, gW2, gW3); Lambda^T g; g . J d = -(g_w1 a1 + g_w2 a2) */
+    force[0] -= s * gW[0]; force[1] += c * gW[0]; force[2] += gW[1];
+    force[3] -= s * gW[2]; force[4] += c * gW[2]; force[5] += gW[3];
+    *dphi -= gW[0] * d[0] + gW[2] * d[3];
+    if (!hess) return;
+    static const int wp[4] = {1, 2, 4, 5};
+    double H[6][6] = {{0.0}};
+    for (int p = 0; p < GP; ++p) {
+        double a = weight[p] * w1[p] * w1[p], bb = weight[p] * w2[p] * w2[p], x = 2.0 * weight[p] * w1[p] * w2[p];
+        for (int i = 0; i < 4; ++i)
+            for (int j = 0; j < 4; ++j)
+                H[wp[i]][wp[j]] += a * d2[p][i] * d2[p][j] + bb * d1[p][i] * d1[p][j]
+                                   + x * (d2[p][i] * d1[p][j] + d1[p][i] * d2[p][j]);
+    }
+    /* the phi terms as geometric_element's, with g_a = 0: J d = (w, -a, 0), J^T g = (-g_w, 0, 0) per node */
+    double jd[6] = {d[1], -d[0], 0.0, d[4], -d[3], 0.0}, hjd[6], pp = 0.0;
+    for (int i = 0; i < 6; ++i) {
+        double sum = 0.0;
+        for (int j = 0; j < 6; ++j) sum += H[i][j] * jd[j];
+        hjd[i] = sum;
+        pp += jd[i] * sum;
+    }
+    pp -= gW[0] * d[1] + gW[2] * d[4];   /* g . J J d */
+    *hpp += pp;
+    double loc[6] = {-gW[0] + hjd[0], hjd[1], hjd[2], -gW[2] + hjd[3], hjd[4], hjd[5]};
+    for (int o = 0; o < 6; o += 3) {
+        mixed[o] = c * loc[o] - s * loc[o + 1];
+        mixed[o + 1] = s * loc[o] + c * loc[o + 1];
+        mixed[o + 2] = loc[o + 2];
+    }
+    rotate6(H, c, s, hess);
+}
+
+/* The curvature stiffening over every element: res[free] -= dV_C/du (u zero-padded to N), returns dV_C/dq
+ * (FourBar.evaluate); with the tangent (refresh), also gee += d2V_C/du2, gq += d2V_C/du dq, *kqq +=
+ * d2V_C/dq2 (FourBar.tangent) */
+static double curvature_terms(const DrcPlantModel *m, const Trig *t, const double *uu, double *res, double *gee,
+                              double *gq, double *kqq) {
+    int32_t e = m->n_free;
+    double dq = 0.0, qq = 0.0;
+    for (int l = 0; l < 3; ++l) {
+        const int32_t *nodes = m->nodes[l];
+        double c = t->c[l], s = t->s[l], wl = t->w[l], dphi = 0.0, hpp = 0.0;
+        for (int32_t k = 0; k < m->n_elements[l]; ++k) {
+            const int32_t *idx = nodes + 3 * k;
+            double b[6], force[6] = {0.0}, hess[36], mixed[6];
+            for (int j = 0; j < 6; ++j) b[j] = uu[idx[j]];
+            curvature_element(m->curv_d1[l], m->curv_d2[l], m->curv_weight[l], c, s, b, force, &dphi,
+                              gee ? hess : NULL, mixed, &hpp);
+            for (int i = 0; i < 6; ++i) {
+                int32_t r = idx[i];
+                if (r >= e) continue;
+                if (res) res[r] -= force[i];
+                if (!gee) continue;
+                gq[r] += wl * mixed[i];
+                for (int j = 0; j < 6; ++j)
+                    if (idx[j] < e) gee[(size_t)r * e + idx[j]] += hess[6 * i + j];
+            }
+        }
+        dq += dphi * wl;
+        qq += hpp * (wl * wl) + dphi * t->a[l];
+    }
+    if (kqq) *kqq = qq;
+    return dq;
+}
+
 /* --------------------------------------------------------------------------- the model */
 
 /* FourBar.evaluate with the Newton residual: res = f + load - M_gen acc at x, v (n each) */
@@ -470,6 +559,7 @@ static int32_t residual(const DrcPlantModel *m, Work *wk, const double *x, const
     for (int32_t i = 0; i < e; ++i) uq += wk->uu[i] * (wk->p2[i] - 0.5 * wk->p4[i]);
     res[e] = sq + 0.5 * vq + uq + load_q;
     if (m->geometric) res[e] -= geometric_terms(m, &t, wk->uu, wk->ud, res, NULL, NULL, NULL, NULL);
+    if (m->curvature) res[e] -= curvature_terms(m, &t, wk->uu, res, NULL, NULL, NULL);
     return DRC_PLANT_OK;
 }
 
@@ -512,13 +602,17 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
     for (int32_t i = 0; i < e; ++i) wk->mee[(size_t)i * e + i] += m->lumped[i];
     assemble_ee(m, wk->links, 1, wk->mpee);
     assemble_ee(m, wk->links, 3, wk->kee);
-    double kqq = 0.0, *gee = wk->gee, *gc = wk->gc, *gq = wk->gq;
-    if (m->geometric) {
+    double kqq = 0.0, kqq_c = 0.0, *gee = wk->gee, *gc = wk->gc, *gq = wk->gq;
+    int nonlinear = m->geometric || m->curvature;   /* gee, gq: the sum of both terms' */
+    if (nonlinear) {
         memset(gee, 0, ee * sizeof(double));
-        memset(gc, 0, ee * sizeof(double));
         memset(gq, 0, (size_t)N * sizeof(double));
+    }
+    if (m->geometric) {
+        memset(gc, 0, ee * sizeof(double));
         geometric_terms(m, &t, uu, ud, NULL, gee, gc, gq, &kqq);
     }
+    if (m->curvature) curvature_terms(m, &t, uu, NULL, gee, gq, &kqq_c);
 
     double am = m->alpha_m, af = m->alpha_f;
     double scale = (1.0 - af) / (1.0 - am);
@@ -529,7 +623,8 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
             size_t k = (size_t)i * e + j;
             double ct = (qd * wk->mpee[k] + eta * wk->mee[k]) + lam * wk->kee[k];
             double kt = wk->kee[k];
-            if (m->geometric) { ct += gc[k]; kt += gee[k]; }
+            if (m->geometric) ct += gc[k];
+            if (nonlinear) kt += gee[k];
             matrix[(size_t)i * n + j] = wk->mee[k] + cg * ct + cb * kt;
         }
     }
@@ -543,7 +638,7 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
         double ct_row = qd * mps[i] - mpv[i] + eta * ms[i];
         double kt_row = kpu[i] - mpg[i];
         double kt_col = kt_row + lam * kpud[i] + eta * mpeud;
-        if (m->geometric) { kt_row += gq[i]; kt_col += gq[i]; }
+        if (nonlinear) { kt_row += gq[i]; kt_col += gq[i]; }
         matrix[(size_t)i * n + e] = ms[i] + cg * ct_col + cb * kt_col;
         matrix[(size_t)e * n + i] = ms[i] + cg * ct_row + cb * kt_row;
     }
@@ -556,6 +651,7 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
     for (int32_t i = 0; i < e; ++i) c += uu[i] * (mppg[i] - 0.5 * kppu[i]);
     kt_last = -(a + b + c);
     if (m->geometric) kt_last += kqq;
+    if (m->curvature) kt_last += kqq_c;
     matrix[(size_t)e * n + e] = sms + cg * ct_last + cb * kt_last;
     *state_h = h;
     drc_plant_invalidate(wk->base);

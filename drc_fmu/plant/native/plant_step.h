@@ -16,7 +16,10 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define DRC_PLANT_ABI 4
+#define DRC_PLANT_ABI 5
+
+/* Gauss points per element of the curvature stiffening (exact for its degree-6 integrands) */
+#define DRC_PLANT_GAUSS 4
 
 /* halvings of a step whose Newton iterations fail: h, h/2, ..., h/16 */
 #define DRC_PLANT_LEVELS 5
@@ -50,6 +53,7 @@ typedef struct {
     int32_t feedforward;         /* velocity feed-forward on */
     int32_t max_iter;            /* Newton iterations before a refresh */
     int32_t geometric;           /* 1: the links' geometric stiffness (FourBarParams.geometric_stiffness) */
+    int32_t curvature;           /* 1: the links' curvature stiffening (FourBarParams.curvature_stiffening) */
     /* The element matrix of a link in global axes (6 x 6, the same for its elements) is
      * sum_j t_j(phi) C_j, t = (1, cos phi, sin phi, cos 2phi, sin 2phi). Per link, for mass (0)
      * and stiffness (1), the non-zero entries of the C_j on and above the diagonal (the C_j are
@@ -68,6 +72,9 @@ typedef struct {
     double eta, lam;             /* Rayleigh damping [1/s], [s] */
     double EA;                   /* axial stiffness [N] (geometric stiffness) */
     double element_length[3];    /* per link [m] (geometric stiffness) */
+    /* curvature stiffening, per link (drc_fmu.mechanics.curvature): rows of w' [1] and w'' [1/m] of the
+     * element's (w1, th1, w2, th2) at its Gauss points, and EI * weight * element length [N.m3] */
+    double curv_d1[3][DRC_PLANT_GAUSS][4], curv_d2[3][DRC_PLANT_GAUSS][4], curv_weight[3][DRC_PLANT_GAUSS];
     double alpha_m, alpha_f, gamma, beta;     /* generalized-alpha coefficients */
     double tol, refresh_ratio, extrapolate;   /* Newton: position tolerance [m], refresh ratio, predictor */
     double refresh_reach;        /* farthest iterate from the step start to refresh at [m or rad] */
