@@ -108,15 +108,18 @@ def construction(repeat: int) -> dict:
     return {"empty_cache_ms": _round(cold * 1e3), "cached_ms": _round(warm * 1e3), "ratio": _round(cold / warm)}
 
 
-def callgrind_instructions(mesh, steps: int, geometric: bool = True, profile: dict | None = None) -> float:
+def callgrind_instructions(mesh, steps: int, geometric: bool = True, profile: dict | None = None,
+                           curvature: bool = True) -> float:
     """Instructions per step in the compiled step (libffi's call into it, inclusive), by callgrind;
-    ``geometric=False``: the plant without geometric stiffness (what the term costs). `profile`, if
+    ``geometric=False``: the plant without geometric stiffness, ``curvature=False`` without curvature
+    stiffening (what each term costs). `profile`, if
     given, receives the kernel library's functions' own instructions per step (the compiler's
     inlining decides which functions appear: e.g. ``advance`` holds the integrator and the solves)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "callgrind.out"
         cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, __file__,
-               "--driver", ",".join(map(str, mesh)), str(steps), "vector", "", "1" if geometric else "0"]
+               "--driver", ",".join(map(str, mesh)), str(steps), "vector", "", "1" if geometric else "0",
+               "1" if curvature else "0"]
         subprocess.run(cmd, check=True, capture_output=True)
         text = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out)],
                               check=True, capture_output=True, text=True).stdout
@@ -144,16 +147,18 @@ def total_instructions(mesh, mode: str, steps: tuple[int, int] = (200, 700), fmu
     return (counts[1] - counts[0]) / (steps[1] - steps[0])
 
 
-def driver(mesh: str, steps: int, mode: str = "vector", fmu: str = "", geometric: str = "1") -> None:
+def driver(mesh: str, steps: int, mode: str = "vector", fmu: str = "", geometric: str = "1",
+           curvature: str = "1") -> None:
     """What --callgrind runs: `steps` steps of the move (``vector``: compiled step_vector, ``dict``:
     compiled step, ``python``: the oracle's step, ``fmu``: the plant FMU at `fmu` through FMPy);
-    ``geometric`` "0": without geometric stiffness."""
+    ``geometric`` "0": without geometric stiffness, ``curvature`` "0": without curvature stiffening."""
     elements = tuple(int(n) for n in mesh.split(","))
     refs = references(steps * STEP)
     if mode == "fmu":
         fmu_steps(Path(fmu), elements, refs)
         return
-    plant = Plant(params=FourBarParams(elements=elements, geometric_stiffness=geometric != "0"),
+    plant = Plant(params=FourBarParams(elements=elements, geometric_stiffness=geometric != "0",
+                                       curvature_stiffening=curvature != "0"),
                   kernel=mode != "python")
     if mode == "vector":
         for k, q in enumerate(refs):

@@ -188,9 +188,10 @@ class FourBar:
             ``gauge_links`` (3 ints); link lengths ``frame``, ``crank``, ``coupler``, ``follower``
             [m]; ``eta`` [1/s], ``lam`` [s]; ``geometric`` (bool, `FourBarParams.geometric_stiffness`),
             ``EA`` [N] and ``element_lengths`` (3,) [m] for the geometric stiffness; ``curvature``
-            (bool, `FourBarParams.curvature_stiffening`) and per link ``curvature_rows`` (w' rows (k, 4)
-            [1], w'' rows (k, 4) [1/m], EI * weight * element length (k,) [N.m3] at the k Gauss points
-            of `drc_fmu.mechanics.curvature`) for the curvature stiffening.
+            (bool, `FourBarParams.curvature_stiffening`), ``curvature_points`` (k,) (the Gauss points
+            of `drc_fmu.mechanics.curvature` as fractions of an element's length) and
+            ``curvature_weights`` (3, k) (per link EI * weight * element length [N.m3]) for the
+            curvature stiffening.
         """
         lay, p = self._layout, self.params
 
@@ -210,9 +211,9 @@ class FourBar:
             "gauge_links": self._gauge_links, "frame": p.frame, "crank": p.crank, "coupler": p.coupler,
             "follower": p.follower, "eta": p.eta, "lam": p.lam,
             "geometric": bool(p.geometric_stiffness), "EA": p.EA,
-            "curvature": bool(p.curvature_stiffening), "curvature_rows": tuple(
-                (*curvature.hermite_derivatives(le, xi), p.EI * wg * le)
-                for le in (L / n for L, n in zip((p.crank, p.coupler, p.follower), p.elements))),
+            "curvature": bool(p.curvature_stiffening), "curvature_points": xi,
+            "curvature_weights": np.array([p.EI * wg * le for le in (
+                L / n for L, n in zip((p.crank, p.coupler, p.follower), p.elements))]),
             "element_lengths": tuple(L / n for L, n in zip((p.crank, p.coupler, p.follower), p.elements)),
         }
 

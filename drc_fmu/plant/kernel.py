@@ -66,8 +66,7 @@ class Model(ctypes.Structure):
         *((name, ctypes.c_double) for name in (
             "frame", "crank", "coupler", "follower", "eta", "lam", "EA")),
         ("element_length", ctypes.c_double * 3),
-        ("curv_d1", ((ctypes.c_double * 4) * GAUSS) * 3), ("curv_d2", ((ctypes.c_double * 4) * GAUSS) * 3),
-        ("curv_weight", (ctypes.c_double * GAUSS) * 3),
+        ("curv_xi", ctypes.c_double * GAUSS), ("curv_weight", (ctypes.c_double * GAUSS) * 3),
         *((name, ctypes.c_double) for name in (
             "alpha_m", "alpha_f", "gamma", "beta",
             "tol", "refresh_ratio", "extrapolate", "refresh_reach", "Kpp", "T_ff", "torque_limit", "count",
@@ -209,14 +208,13 @@ def model_tables(structure: dict) -> tuple[Model, list]:
     m.EA = float(s["EA"])
     m.element_length[:] = [float(v) for v in s["element_lengths"]]
     m.curvature = bool(s["curvature"])
-    for link, (d1, d2, weight) in enumerate(s["curvature_rows"]):
-        if np.shape(d1) != (GAUSS, 4) or np.shape(d2) != (GAUSS, 4) or np.shape(weight) != (GAUSS,):
-            raise ValueError(f"curvature_rows of link {link}: expected ({GAUSS}, 4), ({GAUSS}, 4), ({GAUSS},) arrays "
-                             f"(the kernel's Gauss points), got {np.shape(d1)}, {np.shape(d2)}, {np.shape(weight)}")
-        for p in range(GAUSS):
-            m.curv_d1[link][p][:] = [float(v) for v in d1[p]]
-            m.curv_d2[link][p][:] = [float(v) for v in d2[p]]
-        m.curv_weight[link][:] = [float(v) for v in weight]
+    points, weights = np.asarray(s["curvature_points"], dtype=float), np.asarray(s["curvature_weights"], dtype=float)
+    if points.shape != (GAUSS,) or weights.shape != (3, GAUSS):
+        raise ValueError(f"curvature_points {points.shape} / curvature_weights {weights.shape}: expected ({GAUSS},) "
+                         f"and (3, {GAUSS}) (the kernel's Gauss points per element)")
+    m.curv_xi[:] = points.tolist()
+    for link in range(3):
+        m.curv_weight[link][:] = weights[link].tolist()
     return m, keep
 
 

@@ -19,6 +19,15 @@
 
 enum { NCOEF = 5, E36 = 36 };
 
+/* the residual's element loops, specialized per term by inlining (GCC and Clang; a hint elsewhere): without
+ * it the compiler keeps geometric_element out of line and the flags as run-time tests, ~2 % more
+ * instructions per step */
+#if defined(__GNUC__)
+#define HOT_INLINE inline __attribute__((always_inline))
+#else
+#define HOT_INLINE inline
+#endif
+
 /* ---------------------------------------------------------------- sizes and workspace layout */
 
 size_t drc_plant_state_size(int32_t e) { size_t n = (size_t)e + 1; return 5 * n + DRC_PLANT_SERVO_FIELDS + 1 + n * n; }
@@ -300,17 +309,16 @@ static void rotate6(double H[6][6], double c, double s, double *out) {
 }
 
 /* GeometricStiffness (drc_fmu/mechanics/geometric.py) for one element of a link at angle (c, s), G its
- * geometric matrix, b and bd (6) its global nodal displacements and velocities: adds dV/db + lam D bd
+ * geometric matrix, d (6) its local displacements Lambda b (b the global nodal displacements) and bd
+ * (6) its global nodal velocities: adds dV/db + lam D bd
  * (global; the damping of the second-order axial strain rate when lam != 0) to force and dV/dphi to
  * *dphi; with hess, also d2V/db2 + lam dD/db bd into hess, lam D into cmat (6 x 6 each), d2V/db dphi
  * (6) into mixed and d2V/dphi2 into *hpp. Local DOFs d = (a1, w1, th1, a2, w2, th2) = Lambda b,
  * W = (w1, th1, w2, th2). One pass: the local displacements and G W serve every term. */
-static void geometric_element(const double G[4][4], double c, double s, double ea_l, double lam, const double *b,
+static HOT_INLINE void geometric_element(const double G[4][4], double c, double s, double ea_l, double lam, const double *d,
                               const double *bd, double *force, double *dphi, double *hess, double *cmat,
                               double *mixed, double *hpp) {
     static const int wp[4] = {1, 2, 4, 5};
-    double d[6];
-    to_local(c, s, b, d);
     double W[4] = {d[1], d[2], d[4], d[5]}, GW[4], wgw = 0.0;
     for (int i = 0; i < 4; ++i) {
         double sum = 0.0;
@@ -394,80 +402,75 @@ static void geometric_element(const double G[4][4], double c, double s, double e
     rotate6(D, c, s, cmat);
 }
 
-/* The geometric stiffness over every element: res[free] -= dV/du + lam D(u) u' (u, u' zero-padded to N), returns
- * dV/dq (FourBar.evaluate); with the tangent (refresh), also gee += d2V/du2 + lam dD/du u',
- * gc += lam D, gq += d2V/du dq, *kqq += d2V/dq2 (FourBar.tangent) */
-static double geometric_terms(const DrcPlantModel *m, const Trig *t, const double *uu, const double *ud, double *res,
-                              double *gee, double *gc, double *gq, double *kqq) {
-    int32_t e = m->n_free;
-    double dq = 0.0, qq = 0.0, lam = m->lam;
-    for (int l = 0; l < 3; ++l) {
-        const int32_t *nodes = m->nodes[l];
-        double L = m->element_length[l], ea_l = m->EA / L, c = t->c[l], s = t->s[l];
-        double dphi = 0.0, hpp = 0.0, wl = t->w[l], G[4][4];
-        geometric_matrix(L, G);
-        for (int32_t k = 0; k < m->n_elements[l]; ++k) {
-            const int32_t *idx = nodes + 3 * k;
-            double b[6], bd[6], force[6] = {0.0}, hess[36], mixed[6], cmat[36];
-            for (int j = 0; j < 6; ++j) { b[j] = uu[idx[j]]; bd[j] = ud[idx[j]]; }
-            geometric_element(G, c, s, ea_l, lam, b, bd, force, &dphi, gee ? hess : NULL, cmat, mixed, &hpp);
-            for (int i = 0; i < 6; ++i) {
-                int32_t r = idx[i];
-                if (r >= e) continue;
-                if (res) res[r] -= force[i];
-                if (!gee) continue;
-                gq[r] += wl * mixed[i];
-                for (int j = 0; j < 6; ++j) {
-                    int32_t col = idx[j];
-                    if (col >= e) continue;
-                    gee[(size_t)r * e + col] += hess[6 * i + j];
-                    gc[(size_t)r * e + col] += cmat[6 * i + j];
-                }
-            }
-        }
-        dq += dphi * wl;
-        qq += hpp * (wl * wl) + dphi * t->a[l];
-    }
-    if (kqq) *kqq = qq;
-    return dq;
-}
-
 /* ---------------------------------------------------------------- curvature stiffening */
 
 enum { GP = DRC_PLANT_GAUSS };
 
-/* CurvatureStiffening (drc_fmu/mechanics/curvature.py) for one element of a link at angle (c, s), b (6)
- * its global nodal displacements: V_C = 1/2 sum_p weight_p w''_p^2 w'_p^2 with w'_p = d1[p] . W,
- * w''_p = d2[p] . W at the Gauss points. Adds dV_C/db (global) to force and dV_C/dphi to *dphi; with
- * hess, also d2V_C/db2 (6 x 6) into hess, d2V_C/db dphi (6) into mixed and d2V_C/dphi2 into *hpp.
- * The gradient needs only w', w'' at the points (the residual's cost: ~100 multiply-adds). */
-static void curvature_element(const double d1[GP][4], const double d2[GP][4], const double *weight, double c,
-                              double s, const double *b, double *force, double *dphi, double *hess, double *mixed,
-                              double *hpp) {
-    double d[6];
-    to_local(c, s, b, d);
-    double W[4] = {d[1], d[2], d[4], d[5]}, gW[4] = {0.0, 0.0, 0.0, 0.0}, w1[GP], w2[GP];
+/* dV_C/dW of one element, W = (w1, th1, w2, th2) = (d[1], d[2], d[4], d[5]) its local transverse DOFs
+ * (dV_C/dw2 = -dV_C/dw1: returns g_w1, g_th1, g_th2), V_C = 1/2 sum_p weight_p w''_p^2 w'_p^2 at the
+ * Gauss points xi_p. The residual's part of the term, so it goes through the polynomial coefficients of
+ * w' (~100 flops per element instead of the ~150 of the shape-function rows): w' = p0 + p1 x + p2 x^2
+ * with p0 = th1, p1 = 6 D - 4 th1 - 2 th2, p2 = -6 D + 3 th1 + 3 th2, D = (w2 - w1) / L, and
+ * L w'' = p1 + 2 p2 x; `scaled` = weight / L^2, so that V_C = 1/2 sum_p scaled_p w'_p^2 (L w''_p)^2. */
+static HOT_INLINE void curvature_gradient(const double *xi, const double *scaled, double inv, const double *d,
+                                      double g[3]) {
+    double D = (d[4] - d[1]) * inv;
+    double p0 = d[2], p1 = 6.0 * D - 4.0 * d[2] - 2.0 * d[5], p2 = -6.0 * D + 3.0 * d[2] + 3.0 * d[5];
+    double g0 = 0.0, g1 = 0.0, g2 = 0.0;
     for (int p = 0; p < GP; ++p) {
-        double a1 = 0.0, a2 = 0.0;
-        for (int k = 0; k < 4; ++k) { a1 += d1[p][k] * W[k]; a2 += d2[p][k] * W[k]; }
-        w1[p] = a1;
-        w2[p] = a2;
-        double ww = weight[p] * a2, alpha = ww * a1 * a1, beta = ww * a2 * a1;
-        for (int k = 0; k < 4; ++k) gW[k] += alpha * d2[p][k] + beta * d1[p][k];
+        double x = xi[p];
+        double w1 = p0 + x * (p1 + x * p2), w2 = p1 + 2.0 * x * p2;   /* w', L w'' */
+        double f = scaled[p] * (w1 * w2);
+        double a = f * w1, b = f * w2;    /* dV_C/d(L w''), dV_C/dw' */
+        double bx = b * x;
+        g0 += b;
+        g1 += bx + a;
+        g2 += (bx + 2.0 * a) * x;
     }
-    /* g = dV_C/dd = (0, gW0, gW1, 0, gW2, gW3); Lambda^T g; g . J d = -(g_w1 a1 + g_w2 a2) */
-    force[0] -= s * gW[0]; force[1] += c * gW[0]; force[2] += gW[1];
-    force[3] -= s * gW[2]; force[4] += c * gW[2]; force[5] += gW[3];
-    *dphi -= gW[0] * d[0] + gW[2] * d[3];
-    if (!hess) return;
+    g[0] = -6.0 * inv * (g1 - g2);        /* dV_C/dw1 (dV_C/dw2 = -it) */
+    g[1] = g0 - 4.0 * g1 + 3.0 * g2;      /* dV_C/dth1 */
+    g[2] = -2.0 * g1 + 3.0 * g2;          /* dV_C/dth2 */
+}
+
+/* adds Lambda^T g (global) of g = dV_C/dd = (0, g_w1, g_th1, 0, -g_w1, g_th2) to force, g . J d to *dphi */
+static inline void curvature_force(const double g[3], double c, double s, const double *d, double *force,
+                                   double *dphi) {
+    force[0] -= s * g[0]; force[1] += c * g[0]; force[2] += g[1];
+    force[3] += s * g[0]; force[4] -= c * g[0]; force[5] += g[2];
+    *dphi -= g[0] * (d[0] - d[3]);
+}
+
+/* curvature.hermite_derivatives: rows of w' [1] and w'' [1/m] of (w1, th1, w2, th2) at x = xi L */
+static void hermite_rows(double L, double xi, double d1[4], double d2[4]) {
+    double x = xi, xx = x * x;
+    d1[0] = (-6.0 * x + 6.0 * xx) / L; d1[1] = 1.0 - 4.0 * x + 3.0 * xx;
+    d1[2] = (6.0 * x - 6.0 * xx) / L; d1[3] = -2.0 * x + 3.0 * xx;
+    d2[0] = (-6.0 + 12.0 * x) / (L * L); d2[1] = (-4.0 + 6.0 * x) / L;
+    d2[2] = (6.0 - 12.0 * x) / (L * L); d2[3] = (-2.0 + 6.0 * x) / L;
+}
+
+/* CurvatureStiffening (drc_fmu/mechanics/curvature.py) for one element of a link at angle (c, s), length L,
+ * d (6) its local displacements, for the tangent: adds dV_C/db (global) to force, dV_C/dphi to *dphi,
+ * d2V_C/dphi2 to *hpp, and d2V_C/db2 (6 x 6) and d2V_C/db dphi (6) into hess and mixed (added to what
+ * is there when `add`, else written). */
+static void curvature_element(const double *xi, const double *weight, double L, double c, double s, const double *d,
+                              double *force, double *dphi, double *hess, double *mixed, double *hpp, int add) {
+    double inv = 1.0 / L, scaled[GP], g[3];
+    for (int p = 0; p < GP; ++p) scaled[p] = weight[p] * inv * inv;
+    curvature_gradient(xi, scaled, inv, d, g);
+    curvature_force(g, c, s, d, force, dphi);
+    double gW[4] = {g[0], g[1], -g[0], g[2]}, W[4] = {d[1], d[2], d[4], d[5]}, w1[GP], w2[GP];
     static const int wp[4] = {1, 2, 4, 5};
     double H[6][6] = {{0.0}};
     for (int p = 0; p < GP; ++p) {
+        double r1[4], r2[4];
+        hermite_rows(L, xi[p], r1, r2);
+        w1[p] = r1[0] * W[0] + r1[1] * W[1] + r1[2] * W[2] + r1[3] * W[3];
+        w2[p] = r2[0] * W[0] + r2[1] * W[1] + r2[2] * W[2] + r2[3] * W[3];
         double a = weight[p] * w1[p] * w1[p], bb = weight[p] * w2[p] * w2[p], x = 2.0 * weight[p] * w1[p] * w2[p];
         for (int i = 0; i < 4; ++i)
             for (int j = 0; j < 4; ++j)
-                H[wp[i]][wp[j]] += a * d2[p][i] * d2[p][j] + bb * d1[p][i] * d1[p][j]
-                                   + x * (d2[p][i] * d1[p][j] + d1[p][i] * d2[p][j]);
+                H[wp[i]][wp[j]] += a * r2[i] * r2[j] + bb * r1[i] * r1[j] + x * (r2[i] * r1[j] + r1[i] * r2[j]);
     }
     /* the phi terms as geometric_element's, with g_a = 0: J d = (w, -a, 0), J^T g = (-g_w, 0, 0) per node */
     double jd[6] = {d[1], -d[0], 0.0, d[4], -d[3], 0.0}, hjd[6], pp = 0.0;
@@ -477,48 +480,98 @@ static void curvature_element(const double d1[GP][4], const double d2[GP][4], co
         hjd[i] = sum;
         pp += jd[i] * sum;
     }
-    pp -= gW[0] * d[1] + gW[2] * d[4];   /* g . J J d */
+    pp -= gW[0] * (d[1] - d[4]);   /* g . J J d */
     *hpp += pp;
     double loc[6] = {-gW[0] + hjd[0], hjd[1], hjd[2], -gW[2] + hjd[3], hjd[4], hjd[5]};
+    double rot[6], global[36];
     for (int o = 0; o < 6; o += 3) {
-        mixed[o] = c * loc[o] - s * loc[o + 1];
-        mixed[o + 1] = s * loc[o] + c * loc[o + 1];
-        mixed[o + 2] = loc[o + 2];
+        rot[o] = c * loc[o] - s * loc[o + 1];
+        rot[o + 1] = s * loc[o] + c * loc[o + 1];
+        rot[o + 2] = loc[o + 2];
     }
-    rotate6(H, c, s, hess);
+    rotate6(H, c, s, global);
+    for (int i = 0; i < 6; ++i) mixed[i] = add ? mixed[i] + rot[i] : rot[i];
+    for (int i = 0; i < 36; ++i) hess[i] = add ? hess[i] + global[i] : global[i];
 }
 
-/* The curvature stiffening over every element: res[free] -= dV_C/du (u zero-padded to N), returns dV_C/dq
- * (FourBar.evaluate); with the tangent (refresh), also gee += d2V_C/du2, gq += d2V_C/du dq, *kqq +=
- * d2V_C/dq2 (FourBar.tangent) */
-static double curvature_terms(const DrcPlantModel *m, const Trig *t, const double *uu, double *res, double *gee,
-                              double *gq, double *kqq) {
+/* The geometric stiffness and the curvature stiffening over every element for the tangent (refresh), in
+ * one pass (the element's local displacements serve both): gee += d2V/du2 + lam dD/du u', gc += lam D,
+ * gq += d2V/du dq, *kqq = d2V/dq2 (FourBar.tangent), V = V_G + V_C, each term present per its flag. */
+static void elastic_terms(const DrcPlantModel *m, const Trig *t, const double *uu, const double *ud, double *gee,
+                          double *gc, double *gq, double *kqq) {
     int32_t e = m->n_free;
-    double dq = 0.0, qq = 0.0;
+    int geometric = m->geometric, curvature = m->curvature;
+    double qq = 0.0, lam = m->lam;
     for (int l = 0; l < 3; ++l) {
         const int32_t *nodes = m->nodes[l];
-        double c = t->c[l], s = t->s[l], wl = t->w[l], dphi = 0.0, hpp = 0.0;
+        double L = m->element_length[l], ea_l = m->EA / L, c = t->c[l], s = t->s[l];
+        double dphi = 0.0, hpp = 0.0, wl = t->w[l], G[4][4];
+        if (geometric) geometric_matrix(L, G);
         for (int32_t k = 0; k < m->n_elements[l]; ++k) {
             const int32_t *idx = nodes + 3 * k;
-            double b[6], force[6] = {0.0}, hess[36], mixed[6];
-            for (int j = 0; j < 6; ++j) b[j] = uu[idx[j]];
-            curvature_element(m->curv_d1[l], m->curv_d2[l], m->curv_weight[l], c, s, b, force, &dphi,
-                              gee ? hess : NULL, mixed, &hpp);
+            double b[6], bd[6], d[6], force[6] = {0.0}, hess[36], mixed[6], cmat[36];
+            for (int j = 0; j < 6; ++j) { b[j] = uu[idx[j]]; bd[j] = ud[idx[j]]; }
+            to_local(c, s, b, d);
+            if (geometric) geometric_element(G, c, s, ea_l, lam, d, bd, force, &dphi, hess, cmat, mixed, &hpp);
+            if (curvature)
+                curvature_element(m->curv_xi, m->curv_weight[l], L, c, s, d, force, &dphi, hess, mixed, &hpp,
+                                  geometric);
             for (int i = 0; i < 6; ++i) {
                 int32_t r = idx[i];
                 if (r >= e) continue;
-                if (res) res[r] -= force[i];
-                if (!gee) continue;
                 gq[r] += wl * mixed[i];
-                for (int j = 0; j < 6; ++j)
-                    if (idx[j] < e) gee[(size_t)r * e + idx[j]] += hess[6 * i + j];
+                for (int j = 0; j < 6; ++j) {
+                    int32_t col = idx[j];
+                    if (col >= e) continue;
+                    gee[(size_t)r * e + col] += hess[6 * i + j];
+                    if (geometric) gc[(size_t)r * e + col] += cmat[6 * i + j];
+                }
             }
         }
-        dq += dphi * wl;
         qq += hpp * (wl * wl) + dphi * t->a[l];
     }
-    if (kqq) *kqq = qq;
+    *kqq = qq;
+}
+
+/* The residual's part of elastic_terms: res[free] -= dV/du + lam D(u) u' (u, u' zero-padded to N), returns
+ * dV/dq (FourBar.evaluate); for constant flags, so that the compiler specializes each call of
+ * elastic_forces (the residual's hot loop) for its terms */
+static HOT_INLINE double force_pass(const DrcPlantModel *m, const Trig *t, const double *uu, const double *ud, double *res,
+                                int geometric, int curvature) {
+    int32_t e = m->n_free;
+    double dq = 0.0, lam = m->lam;
+    for (int l = 0; l < 3; ++l) {
+        const int32_t *nodes = m->nodes[l];
+        double L = m->element_length[l], ea_l = m->EA / L, c = t->c[l], s = t->s[l];
+        double dphi = 0.0, hpp = 0.0, G[4][4], inv = 1.0 / L, scaled[GP];
+        if (geometric) geometric_matrix(L, G);
+        if (curvature)
+            for (int p = 0; p < GP; ++p) scaled[p] = m->curv_weight[l][p] * inv * inv;
+        for (int32_t k = 0; k < m->n_elements[l]; ++k) {
+            const int32_t *idx = nodes + 3 * k;
+            double b[6], bd[6], d[6], force[6] = {0.0};
+            for (int j = 0; j < 6; ++j) { b[j] = uu[idx[j]]; bd[j] = ud[idx[j]]; }
+            to_local(c, s, b, d);
+            if (geometric) geometric_element(G, c, s, ea_l, lam, d, bd, force, &dphi, NULL, NULL, NULL, &hpp);
+            if (curvature) {
+                double g[3];
+                curvature_gradient(m->curv_xi, scaled, inv, d, g);
+                curvature_force(g, c, s, d, force, &dphi);
+            }
+            for (int i = 0; i < 6; ++i) {
+                int32_t r = idx[i];
+                if (r < e) res[r] -= force[i];
+            }
+        }
+        dq += dphi * t->w[l];
+    }
     return dq;
+}
+
+static double elastic_forces(const DrcPlantModel *m, const Trig *t, const double *uu, const double *ud, double *res) {
+    if (m->geometric && m->curvature) return force_pass(m, t, uu, ud, res, 1, 1);
+    if (m->geometric) return force_pass(m, t, uu, ud, res, 1, 0);
+    return force_pass(m, t, uu, ud, res, 0, 1);
 }
 
 /* --------------------------------------------------------------------------- the model */
@@ -558,8 +611,7 @@ static int32_t residual(const DrcPlantModel *m, Work *wk, const double *x, const
     }
     for (int32_t i = 0; i < e; ++i) uq += wk->uu[i] * (wk->p2[i] - 0.5 * wk->p4[i]);
     res[e] = sq + 0.5 * vq + uq + load_q;
-    if (m->geometric) res[e] -= geometric_terms(m, &t, wk->uu, wk->ud, res, NULL, NULL, NULL, NULL);
-    if (m->curvature) res[e] -= curvature_terms(m, &t, wk->uu, res, NULL, NULL, NULL);
+    if (m->geometric || m->curvature) res[e] -= elastic_forces(m, &t, wk->uu, wk->ud, res);
     return DRC_PLANT_OK;
 }
 
@@ -602,17 +654,14 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
     for (int32_t i = 0; i < e; ++i) wk->mee[(size_t)i * e + i] += m->lumped[i];
     assemble_ee(m, wk->links, 1, wk->mpee);
     assemble_ee(m, wk->links, 3, wk->kee);
-    double kqq = 0.0, kqq_c = 0.0, *gee = wk->gee, *gc = wk->gc, *gq = wk->gq;
-    int nonlinear = m->geometric || m->curvature;   /* gee, gq: the sum of both terms' */
+    double kqq = 0.0, *gee = wk->gee, *gc = wk->gc, *gq = wk->gq;
+    int nonlinear = m->geometric || m->curvature;   /* gee, gq, kqq: the sum of both terms' */
     if (nonlinear) {
         memset(gee, 0, ee * sizeof(double));
-        memset(gq, 0, (size_t)N * sizeof(double));
-    }
-    if (m->geometric) {
         memset(gc, 0, ee * sizeof(double));
-        geometric_terms(m, &t, uu, ud, NULL, gee, gc, gq, &kqq);
+        memset(gq, 0, (size_t)N * sizeof(double));
+        elastic_terms(m, &t, uu, ud, gee, gc, gq, &kqq);
     }
-    if (m->curvature) curvature_terms(m, &t, uu, NULL, gee, gq, &kqq_c);
 
     double am = m->alpha_m, af = m->alpha_f;
     double scale = (1.0 - af) / (1.0 - am);
@@ -650,8 +699,7 @@ static int32_t refresh(const DrcPlantModel *m, Work *wk, const double *x, const 
     }
     for (int32_t i = 0; i < e; ++i) c += uu[i] * (mppg[i] - 0.5 * kppu[i]);
     kt_last = -(a + b + c);
-    if (m->geometric) kt_last += kqq;
-    if (m->curvature) kt_last += kqq_c;
+    if (nonlinear) kt_last += kqq;
     matrix[(size_t)e * n + e] = sms + cg * ct_last + cb * kt_last;
     *state_h = h;
     drc_plant_invalidate(wk->base);

@@ -72,9 +72,9 @@ typedef struct {
     double eta, lam;             /* Rayleigh damping [1/s], [s] */
     double EA;                   /* axial stiffness [N] (geometric stiffness) */
     double element_length[3];    /* per link [m] (geometric stiffness) */
-    /* curvature stiffening, per link (drc_fmu.mechanics.curvature): rows of w' [1] and w'' [1/m] of the
-     * element's (w1, th1, w2, th2) at its Gauss points, and EI * weight * element length [N.m3] */
-    double curv_d1[3][DRC_PLANT_GAUSS][4], curv_d2[3][DRC_PLANT_GAUSS][4], curv_weight[3][DRC_PLANT_GAUSS];
+    /* curvature stiffening (drc_fmu.mechanics.curvature): the Gauss points as fractions of the element
+     * length, and per link EI * weight * element length [N.m3] */
+    double curv_xi[DRC_PLANT_GAUSS], curv_weight[3][DRC_PLANT_GAUSS];
     double alpha_m, alpha_f, gamma, beta;     /* generalized-alpha coefficients */
     double tol, refresh_ratio, extrapolate;   /* Newton: position tolerance [m], refresh ratio, predictor */
     double refresh_reach;        /* farthest iterate from the step start to refresh at [m or rad] */
