@@ -327,8 +327,9 @@ def test_a_linkage_that_stops_assembling_is_an_assembly_error():
     """Servo off and a huge torque: the crank is driven through the toggle within the step. Without geometric
     stiffness: with it, the links' axial forces near the toggle (strains of 0.7 %, far beyond the material's)
     can hold the crank just short of it, which is not the path under test. Without curvature stiffening:
-    400 N.m bends the crank root to slopes of radians, where the fourth-order term dominates and Newton
-    fails within two steps (a ConvergenceError, oracle and kernel alike), before any toggle."""
+    400 N.m whips the links into elastic slopes far beyond the model's validity, where the fourth-order
+    term dominates and Newton fails within two steps (a ConvergenceError, oracle and kernel alike), before
+    any toggle."""
     plant = Plant(params=FourBarParams(geometric_stiffness=False, curvature_stiffening=False), servo=False,
                   kernel=True)
     with pytest.raises(ValueError, match="does not assemble|toggle|converge|diverged"):

@@ -156,6 +156,39 @@ def test_geometric_stiffness_moves_the_v01_summary_by_a_few_percent():
     assert 1e-2 < change["residual_crank"] < 6e-2, change
 
 
+CURVATURE_CHANGE = {
+    "v0.1 plant": {"rise_time": 6.7e-6, "settling_time": 1.5e-4, "peak_tau": 4.4e-4, "peak_torque": 2.7e-5,
+                   "peak_crank": 5.1e-4, "rms_crank": 5.7e-4, "residual_crank": 6.2e-4, "peak_follower": 1.9e-4,
+                   "rms_follower": 3.6e-4, "residual_follower": 5.0e-4},
+    "geometric stiffness on": {"rise_time": 7.2e-6, "settling_time": 1.5e-4, "peak_tau": 4.0e-4,
+                               "peak_torque": 2.3e-5, "peak_crank": 5.1e-4, "rms_crank": 5.9e-4,
+                               "residual_crank": 1.2e-3, "peak_follower": 2.8e-4, "rms_follower": 3.8e-4,
+                               "residual_follower": 6.4e-4},
+}
+"""Measured: the largest relative change over the four runs of each summary number when curvature stiffening
+is switched on (compiled plant, each model with its own static strain tables), on v0.1's plant and on it with
+geometric stiffness; final_error moves by at most 8e-9 rad (encoder count 7.9e-5 rad), peak_tau of the inner
+loop is 0 in both. Strains fall by a few 1e-4 (the loaded links are ~2e-4 stiffer in bending)."""
+
+
+def test_curvature_stiffening_moves_the_v01_summary_by_a_few_1e_4():
+    """The v0.1 plant with curvature stiffening on against v0.1 (what the flag off reproduces above to 1e-9):
+    the inner loop's and DRC b's strains drop by 5e-5 .. 2e-3 relative, times and torques move by < 5e-4
+    (`CURVATURE_CHANGE`): a real, small change of the model, far above the Newton resolution."""
+    params = replace(PARAMS, curvature_stiffening=True)
+    tables = static_tables(params)
+    for run in ("inner", "drc_b"):
+        preset, enabled = RUNS[run]
+        res = simulate(replace(parameter_set(preset), drc_enabled=enabled), Plant(params=params, kernel=True),
+                       stop_time=STOP_TIME, h=STEP)
+        got, want = metrics_of(res, tables), baseline()[run]
+        for key in ("peak_crank", "rms_crank", "rms_follower"):
+            assert -2e-3 < got[key] / want[key] - 1.0 < -5e-5, (run, key, got[key] / want[key] - 1.0)
+        for key in ("rise_time", "settling_time", "peak_torque"):
+            assert abs(got[key] / want[key] - 1.0) < 5e-4, (run, key)
+        assert abs(got["final_error"] - want["final_error"]) < 2e-8
+
+
 def test_baseline_is_the_whole_table():
     """The reference itself: four runs, every column, and what the paper claims (DRC lowers the peaks)."""
     rows = baseline()
