@@ -9,6 +9,9 @@ built.
 import fcntl
 import json
 import os
+import re
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -26,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests import helpers
 
 # --suite-record PATH: every test's wall and CPU seconds, the record the README's slowest-tests table quotes
 # and the order the files run in under xdist (longest first, by that record)
+from helpers import README_COMPARE, README_PAPER  # noqa: E402
 from suite_record import (pytest_addoption, pytest_collection_modifyitems,  # noqa: E402,F401 (hooks)
                           pytest_configure, pytest_runtest_call, pytest_runtest_makereport, pytest_runtest_setup,
                           pytest_runtest_teardown, pytest_sessionfinish)
@@ -99,23 +103,55 @@ def export_cache(fmu_dir) -> Path:
     return fmu_dir / ".build"
 
 
+def _readme_command(folder: Path, fmu_dir: Path | None, command: str, name: str) -> None:
+    """Run `command` (a README command) with bash in `folder` as a user runs it there: the session's FMUs in
+    ``./fmus`` when `fmu_dir` is given (up to date, so nothing is built), an empty preset folder of its own,
+    no FMU folder from the environment; what it prints is kept in ``<name>.stdout``; a non-zero exit fails."""
+    if fmu_dir is not None:
+        (folder / "fmus").mkdir(exist_ok=True)
+        for fmu in fmu_dir.glob("*.fmu"):
+            shutil.copy2(fmu, folder / "fmus" / fmu.name)
+    env = {k: v for k, v in os.environ.items() if k != "DRC_COSIM_FMU_DIR"}
+    env.update(MPLBACKEND="Agg", DRC_COSIM_PRESETS=str(folder / ".presets"))
+    proc = subprocess.run(["bash", "-c", command], cwd=folder, env=env, capture_output=True, text=True, timeout=1800)
+    (folder / f"{name}.stdout").write_text(proc.stdout, encoding="utf-8")
+    assert proc.returncode == 0, f"{command} exited {proc.returncode}:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+
+
+@pytest.fixture(scope="session")
+def paper_job(request, fmu_dir) -> Path:
+    """Folder in which the README's paper job ran once per test run: :data:`README_PAPER` from a folder
+    whose ``fmus/`` holds the session's FMUs, as a user runs it after ``drc-cosim build``.
+
+    ``results/paper`` holds what the job wrote, ``paper.stdout`` what it printed. The job is deterministic
+    (about 20 s of CPU): tests/test_paper_cosim.py checks its files against its own CSVs, and
+    tests/test_readme_commands.py's step for the same command takes a copy of them (the markers of README.md
+    and docs/reproduction.md then check their numbers) instead of running it a second time. Tests only read
+    the folder (each copies what it changes).
+    """
+    return once_per_run(request, "paper_job", lambda out: _readme_command(out, fmu_dir, README_PAPER, "paper"))
+
+
 @pytest.fixture(scope="session")
 def tiny_study(request) -> Path:
-    """Folder of the tiny comparison study (17 closed-loop runs on a two-worker Dask LocalCluster), run
-    once per test run: ``drc_fmu.study.compare.run_study("tiny", folder, workers=2)``, the call behind
-    ``drc-cosim compare -o folder --study tiny``.
+    """Folder of the tiny comparison study (17 closed-loop runs on a two-worker Dask LocalCluster, the
+    analysis, its tables and figures drawn on the workers), run once per test run by the README's command
+    :data:`README_COMPARE` (``drc_fmu.study.compare.run_study("tiny", ...)`` behind it) from an empty folder.
 
     Its runs are deterministic, and ``runs.jsonl`` is resumed by the next call on the same study, so
-    tests/test_study.py checks these runs' numbers and tests/test_readme_commands.py runs the README's
-    ``drc-cosim compare`` on a copy of this ``runs.jsonl``: the command, its analysis, tables and
-    figures run there, the 17 simulations once. ``result.json`` holds what ``run_study`` returned
-    (the counts and the selection). Tests only read the folder (each copies what it changes).
+    tests/test_study.py checks these runs' numbers and resumes copies of them, and
+    tests/test_readme_commands.py's step for the same command takes a copy of this folder instead of
+    running it a second time. ``result.json`` (beside the folder) holds what the command reported: the
+    counts, from its first line, and the selection, from ``summary.json``. Tests only read the folder
+    (each copies what it changes).
     """
     def make(out: Path) -> None:
-        from drc_fmu.study.compare import run_study
+        _readme_command(out, None, README_COMPARE, "compare")
+        first = (out / "compare.stdout").read_text(encoding="utf-8").splitlines()[0]
+        m = re.match(r"compare: (\d+) runs \((\d+) failed\); this call ran (\d+) ", first)
+        assert m, f"{README_COMPARE}: unexpected first line {first!r}"
+        summary = json.loads((out / "out" / "study" / "summary.json").read_text(encoding="utf-8"))
+        (out / "result.json").write_text(json.dumps({"runs": int(m[1]), "failed": int(m[2]), "ran": int(m[3]),
+                                                     "selected": summary["selected"]}), encoding="utf-8")
 
-        result = run_study("tiny", out, workers=2, quiet=True)
-        (out / "result.json").write_text(json.dumps({k: result[k] for k in ("runs", "ran", "failed", "selected")},
-                                                    default=str), encoding="utf-8")
-
-    return once_per_run(request, "tiny_study", make)
+    return once_per_run(request, "tiny_study", make) / "out" / "study"

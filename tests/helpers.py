@@ -10,6 +10,11 @@ from pathlib import Path
 
 PROJECT = Path(__file__).resolve().parents[1]
 
+README_PAPER = "drc-cosim paper -o results/paper"
+"""The README's paper job (its first command after the install), run once per test run by `paper_job`."""
+README_COMPARE = "drc-cosim compare -o out/study --study tiny"
+"""The README's comparison study command, run once per test run by `tiny_study`."""
+
 
 def fmpy_cli_command(python, *args: str) -> list[str]:
     """`python -m fmpy ARGS`: fmpy's own command line, exactly as a user runs it (exit code and output

@@ -95,22 +95,22 @@ def test_master_equals_the_python_closed_loop(fmus, tmp_path):
 
 
 @pytest.mark.fmu
-def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
+def test_paper_job_summary_matches_its_own_csvs(paper_job):
+    """The README's paper job (``drc-cosim paper -o results/paper``, run once per test run by conftest's
+    ``paper_job``; its full 4 s, the numbers the README and docs/reproduction.md quote): every metric of its
+    summary is the metric of the run's own CSV, and the runs are ordered as the paper's controllers."""
     import csv
 
     from drc_fmu.paper.job import load_paper, run_metrics_of
 
-    out = tmp_path / "paper"
-    proc = subprocess.run([sys.executable, "-m", "drc_fmu.cli", "paper", "-o", str(out), "--fmu-dir", str(fmus),
-                           "--stop-time", "2.0"], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = paper_job / "results" / "paper"
     job, tables = load_paper(), static_strain_tables()
     with open(out / "summary.csv") as f:
         rows = {r["run"]: r for r in csv.DictReader(f)}
     assert list(rows) == ["inner", "drc_a", "drc_b", "drc_c", "drc_tuned"]
     for name, row in rows.items():
         res = read_csv(out / f"{name}.csv")
-        assert res.time[-1] == 2.0
+        assert res.time[-1] == 4.0   # the paper scenarios' stop time (paper_base.toml)
         again = run_metrics_of(res, job, tables)
         for key in ("rise_time", "peak_tau", "peak_crank", "rms_follower", "final_error"):
             assert float(row[key]) == again[key], (name, key)
@@ -136,6 +136,19 @@ def test_paper_job_summary_matches_its_own_csvs(fmus, tmp_path):
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     assert "| inner loop alone |" in (out / "summary.md").read_text()
     assert "| DRC b | yes |" in (out / "eigenvalues.md").read_text()
+
+
+def test_paper_command_passes_its_fmu_folder_and_stop_time_to_the_job(tmp_path, monkeypatch):
+    """``drc-cosim paper --fmu-dir DIR --stop-time T`` hands both to the job (the shared run above uses the
+    default folder ./fmus and the scenarios' stop time, as the README does; tests/test_install.py runs the job
+    with --stop-time in a fresh venv)."""
+    import drc_fmu.paper.job
+    from drc_fmu.cli import main
+
+    seen = {}
+    monkeypatch.setattr(drc_fmu.paper.job, "run_paper", lambda **kwargs: seen.update(kwargs) or 0)
+    assert main(["paper", "-o", str(tmp_path / "p"), "--fmu-dir", str(tmp_path / "f"), "--stop-time", "2", "-q"]) == 0
+    assert seen["fmu_dir"] == tmp_path / "f" and seen["stop_time"] == 2.0 and seen["out"] == tmp_path / "p"
 
 
 # Two conditions of the comparison study, as the scenario data the study itself produces

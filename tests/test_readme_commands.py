@@ -56,6 +56,7 @@ import pytest
 
 import docs_markers
 from docs_markers import half_unit, matches
+from helpers import README_COMPARE, README_PAPER
 
 REPO = Path(__file__).resolve().parents[1]
 README = Path(os.environ.get("DRC_README", REPO / "README.md"))
@@ -100,14 +101,44 @@ def _check_install(args: str, cwd: Path, env: dict) -> list[str]:
     return problems
 
 
-def _compare_on_the_shared_runs(args: str, cwd: Path, env: dict) -> str:
-    """Instead of ``drc-cosim compare ARGS``: the same command on the tiny study, its -o folder holding
-    a copy of the runs of the tiny study this test run already ran (``env["DRC_TEST_TINY_STUDY"]``, the
-    ``runs.jsonl`` of conftest's ``tiny_study``, which `test_readme_step` puts there)."""
-    out = cwd / (written_paths("drc-cosim compare" + args) or ["out/study"])[0]
+def _shared_run(command: str, shared: str, env: dict, cwd: Path) -> str | None:
+    """Instead of README command `command` when conftest ran exactly it once for this test run (`shared`: the
+    name of the session fixture, :data:`SHARED`): copy what it wrote into the working copy and return a
+    command that prints what it printed. Another command (the README changed) returns None: it runs as written.
+    """
+    fixture, wanted = SHARED[shared]
+    if command != wanted or f"DRC_TEST_SHARED_{shared}" not in env:
+        return None
+    folder = Path(env[f"DRC_TEST_SHARED_{shared}"])
+    for path in written_paths(command):
+        shutil.copytree(folder / path, cwd / path, dirs_exist_ok=True)
+    return f"cat {shlex.quote(str(folder / f'{shared}.stdout'))}"
+
+
+def _paper_from_the_shared_run(args: str, cwd: Path, env: dict) -> str:
+    """Instead of ``drc-cosim paper ARGS``: a copy of the same command's run of this test run (conftest
+    ``paper_job``), or the command itself if the README's arguments differ from that run's."""
+    return _shared_run("drc-cosim paper" + args, "paper", env, cwd) or "drc-cosim paper" + args
+
+
+def _compare_from_the_shared_run(args: str, cwd: Path, env: dict) -> str:
+    """Instead of ``drc-cosim compare ARGS``: a copy of the same command's run of this test run (conftest
+    ``tiny_study``), or, for other arguments, the command on the tiny study (``--study tiny`` appended; the
+    default study takes up to 10 min on 2 cores) resuming a copy of that run's ``runs.jsonl``."""
+    command = "drc-cosim compare" + args
+    done = _shared_run(command, "compare", env, cwd)
+    if done:
+        return done
+    out = cwd / (written_paths(command) or ["out/study"])[0]
     out.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(Path(env["DRC_TEST_TINY_STUDY"]), out / "runs.jsonl")
-    return f"drc-cosim compare{args} --study tiny"
+    shutil.copy2(Path(env["DRC_TEST_SHARED_compare"]) / "out" / "study" / "runs.jsonl", out / "runs.jsonl")
+    return f"{command} --study tiny"
+
+
+SHARED = {"paper": ("paper_job", README_PAPER), "compare": ("tiny_study", README_COMPARE)}
+"""README commands that conftest runs once per test run (name: (session fixture, the command)): their step
+copies what that run wrote (`_shared_run`). Each is deterministic and a few dozen seconds of CPU; other tests
+check the same run's files (tests/test_paper_cosim.py, tests/test_study.py)."""
 
 
 SUBSTITUTIONS = [
@@ -122,10 +153,15 @@ SUBSTITUTIONS = [
      "the collection's CPU time); the suite's own run rewrites them"),
     (r"^drc-cosim tune\b(?P<args>.*)$", r"drc-cosim tune\g<args> --quick",
      "the full search takes minutes on 2 shared cores; --quick runs the same code from one grid point"),
-    (r"^drc-cosim compare\b(?P<args>.*)$", _compare_on_the_shared_runs,
-     "the default study takes up to 10 min on 2 cores; the tiny one runs the same code and writes the same files. Its "
-     "17 runs are deterministic and run once per test run (tests/conftest.py tiny_study, whose numbers test_study "
-     "checks): the command resumes them from a copy of their runs.jsonl and runs its analysis, tables and figures"),
+    (r"^drc-cosim paper\b(?P<args>.*)$", _paper_from_the_shared_run,
+     "the paper job is deterministic and runs once per test run, exactly this command from a folder holding the "
+     "session's FMUs in ./fmus (tests/conftest.py paper_job, whose files test_paper_cosim checks): the step copies "
+     "what it wrote and printed, and the markers check its numbers"),
+    (r"^drc-cosim compare\b(?P<args>.*)$", _compare_from_the_shared_run,
+     "the tiny study is deterministic and runs once per test run, exactly this command from an empty folder "
+     "(tests/conftest.py tiny_study: 17 runs on a LocalCluster, analysis, tables, figures; test_study checks its "
+     "numbers and resumes it): the step copies what it wrote and printed. The default study takes up to 10 min "
+     "on 2 cores: a README command on it runs on the tiny study, resuming a copy of its runs"),
 ]
 
 
@@ -376,8 +412,10 @@ def test_readme_has_commands_to_check():
 @pytest.mark.parametrize("step", CHECKED, ids=[_step_id(s) for s in CHECKED])
 def test_readme_step(step, work, request):
     root, env = work
-    if isinstance(step, Block) and step.lang == "bash" and re.search(r"^\s*drc-cosim compare\b", step.text, re.M):
-        env = dict(env, DRC_TEST_TINY_STUDY=str(request.getfixturevalue("tiny_study") / "runs.jsonl"))
+    for name, (fixture, command) in SHARED.items():
+        if isinstance(step, Block) and step.lang == "bash" and re.search(rf"\b{re.escape(' '.join(command.split()[:2]))}\b", step.text):
+            folder = request.getfixturevalue(fixture)
+            env = dict(env, **{f"DRC_TEST_SHARED_{name}": str(folder.parents[1] if name == "compare" else folder)})
     if not isinstance(step, Block):
         problems = docs_markers.check(step, root)
         assert not problems, "\n".join(problems)

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.fmu   # Dask worker processes, and an FMU in the last t
 
 @pytest.fixture(scope="module")
 def tiny(tiny_study):
-    result = json.loads((tiny_study / "result.json").read_text())
+    result = json.loads((tiny_study.parents[1] / "result.json").read_text())   # beside out/study: conftest
     records = read_records(tiny_study / "runs.jsonl")
     return tiny_study, result, {(r["label"], r["condition"]): r for r in records}
 
@@ -100,7 +100,7 @@ def test_compare_command_writes_tables_figures_and_a_verdict(tiny, capsys, tmp_p
     assert main(["compare", "-o", str(out), "--study", "tiny", "--workers", "1", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert f"compare: {len(rec)} runs (0 failed); this call ran 0" in text
-    assert result["ran"] == len(rec) and result["failed"] == []   # the shared run ran them all
+    assert result["ran"] == len(rec) and result["failed"] == 0   # the shared run ran them all
     # one report condition and no noise or pulse conditions: the verdict must not pass for the goal's
     assert "PARTIAL study (no model_noisy, initial_vibration, disturbance, noise_floor" in text
     assert "headline (best on the selection set nominal): drc " in text
