@@ -53,8 +53,14 @@ def test_two_builds_in_one_process_leave_nothing_stale_behind(tmp_path):
     assert "Caracciolo" in index and "<td>" in index and "Linux" in index
 
 
-def test_up_to_date_fmus_are_not_rebuilt_and_a_content_change_is_seen(tmp_path, monkeypatch):
-    (fmu,) = build(tmp_path, force=True, only=["FlexibleFourBar"])
+def test_up_to_date_fmus_are_not_rebuilt_and_a_content_change_is_seen(tmp_path, monkeypatch, fmu_dir):
+    """The session's build of the plant FMU (conftest ``fmu_dir``: ``build(force=True)`` of the same sources),
+    copied into a folder of its own, is up to date there; the copy saves a third build of the plant (the test
+    above builds it twice), and what "up to date" is checked against is the FMU's content, not its folder."""
+    import shutil
+
+    fmu = tmp_path / "FlexibleFourBar.fmu"
+    shutil.copy2(fmu_dir / fmu.name, fmu)
     stamp, guid = fmu.stat().st_mtime_ns, built_guid(fmu)
     os.utime(fmu, (1, 1))                      # an old file time: content, not time, decides
     build(tmp_path, only=["FlexibleFourBar"])
