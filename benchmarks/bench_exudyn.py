@@ -29,6 +29,11 @@ What each side solves:
   Why not the project's Radau reference: at rtol 1e-9 it takes ~600 right-hand-side calls per
   1 ms sample (70 s CPU for 0.2 s at (1, 2, 7)), out of reach on a converged mesh.
 
+Readings besides the default model (geometric stiffness and curvature stiffening on): without curvature
+stiffening, and without both (the model of earlier releases); the same comparison at half the step
+(0.5 ms, both codes: at 1 ms both carry an integration error of ~0.26 % of the peak that no mesh removes,
+the gravity-free runs show it), and the target asked again there.
+
 Crank strain error: max over the 1 ms samples of |strain - reference| / max |reference - reference at
 rest| (the strain change the move causes; and the RMS ratio). Times are process CPU time of the stepping only (model building, Exudyn's static
 solve and assembly excluded), best of ``--repeat``, in this one process. Without exudyn the
@@ -90,9 +95,11 @@ def strain_error(strain: np.ndarray, reference: np.ndarray) -> dict:
 
 # -- the project ------------------------------------------------------------------------------------
 
-def run_project(seconds: float, repeat: int, mesh=PROJECT_MESH, params: FourBarParams = PARAMS) -> tuple[dict, float]:
-    """Crank angle, speed and strain at the 1 ms instants (from t = 0); CPU seconds per plant step."""
-    plant = Plant(params=FourBarParams(**{**params.__dict__, "elements": tuple(mesh)}), kernel=True)
+def run_project(seconds: float, repeat: int, mesh=PROJECT_MESH, params: FourBarParams = PARAMS,
+                h: float = STEP) -> tuple[dict, float]:
+    """Crank angle, speed and strain at the 1 ms instants (from t = 0); CPU seconds per 1 ms step (the plant's
+    internal step `h`: servo sample and generalized-alpha step, ``STEP / h`` of them per 1 ms)."""
+    plant = Plant(params=FourBarParams(**{**params.__dict__, "elements": tuple(mesh)}), kernel=True, h=h)
     steps = int(round(seconds / STEP))
     refs = [reference_angle(k * STEP) for k in range(1, steps + 1)]
     best, record = math.inf, None
@@ -310,7 +317,9 @@ def first_modes(elements: int = 16, n: int = 2) -> dict:
 
     They tell a difference of mass or stiffness (all would differ) from the geometric stiffness of the
     links' axial forces, which the geometrically exact cable has and the ERLS model has with
-    ``geometric_stiffness`` (its figures are then about its own loaded static state) and lacks without.
+    ``geometric_stiffness`` (its figures are then about its own loaded static state) and lacks without; and
+    the slope's share of the curvature (``curvature_stiffening``), ~0.02 % of the loaded first mode. The
+    ``without_geometric_stiffness`` figures are the model of earlier releases (both terms off).
     """
     import dataclasses
 
@@ -320,18 +329,20 @@ def first_modes(elements: int = 16, n: int = 2) -> dict:
         if loaded:
             model._initial()
         values = model.mbs.ComputeODE2Eigenvalues(useAbsoluteValues=True)[0]
-        return [round(float(w), 3) for w in np.sort(np.sqrt(np.abs(np.asarray(values))))[:n]]
+        return [round(float(w), 5) for w in np.sort(np.sqrt(np.abs(np.asarray(values))))[:n]]
 
-    def erls(mesh, geometric):
-        model = FourBar(params=FourBarParams(**{**PARAMS.__dict__, "elements": mesh,
-                                                "geometric_stiffness": geometric}))
-        return [round(float(w), 3) for w in model.clamped_crank_frequencies(0.0, n)]
+    def erls(mesh, geometric, curvature=True):
+        model = FourBar(params=FourBarParams(**{**PARAMS.__dict__, "elements": mesh, "geometric_stiffness": geometric,
+                                                "curvature_stiffening": curvature}))
+        return [round(float(w), 5) for w in model.clamped_crank_frequencies(0.0, n)]
 
     return {"exudyn_gravity_loaded": exudyn_modes(PARAMS, True),
             "exudyn_unloaded": exudyn_modes(dataclasses.replace(PARAMS, gravity=0.0), False),
             "erls_6_8_21": erls((6, 8, 21), True), "erls_1_2_7": erls(PROJECT_MESH, True),
-            "erls_6_8_21_without_geometric_stiffness": erls((6, 8, 21), False),
-            "erls_1_2_7_without_geometric_stiffness": erls(PROJECT_MESH, False),
+            "erls_6_8_21_without_curvature_stiffening": erls((6, 8, 21), True, False),
+            "erls_1_2_7_without_curvature_stiffening": erls(PROJECT_MESH, True, False),
+            "erls_6_8_21_without_geometric_stiffness": erls((6, 8, 21), False, False),
+            "erls_1_2_7_without_geometric_stiffness": erls(PROJECT_MESH, False, False),
             "exudyn_elements_per_link": elements}
 
 
@@ -376,15 +387,17 @@ def main(argv=None):
           f"{load_start[0]:.1f} on {os.cpu_count()} cores")
     record = {"command": "python benchmarks/bench_exudyn.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "move": {"q_end_rad": LAW.q_end, "t_motion_s": LAW.t_motion, "seconds": args.seconds, "step_s": STEP},
-              "params": "FourBarParams() with eta = 0, inertia_D = 0 (geometric_stiffness true unless said)",
+              "params": "FourBarParams() with eta = 0, inertia_D = 0 (geometric_stiffness and curvature_stiffening "
+                        "true unless said; 'without_geometric_stiffness': both false, the model of earlier releases)",
               "error": "max |strain - reference| / max |reference - reference at rest| (RMS likewise)"}
     meshes = [tuple(int(n) for n in text.split(",")) for text in args.project_meshes]
     if PROJECT_MESH not in meshes:
         meshes.insert(0, PROJECT_MESH)
     import dataclasses
 
-    linear_params = dataclasses.replace(PARAMS, geometric_stiffness=False)
-    runs, project, linear_runs, linear = {}, {}, {}, {}
+    linear_params = dataclasses.replace(PARAMS, geometric_stiffness=False, curvature_stiffening=False)
+    flat_params = dataclasses.replace(PARAMS, curvature_stiffening=False)
+    runs, project, linear_runs, linear, flat_runs, flat = {}, {}, {}, {}, {}, {}
     for mesh in meshes:
         runs[mesh], cost = run_project(args.seconds, args.repeat, mesh)
         key = ",".join(map(str, mesh))
@@ -395,7 +408,12 @@ def main(argv=None):
         linear[key] = {"us_per_step": round(cost * 1e6, 2), "x_real_time": round(STEP / cost, 1),
                        "static_crank_strain": static_crank_strain_erls(mesh, linear_params)}
         print(f"project {key:8s} without geometric stiffness: {cost * 1e6:8.2f} us/step")
+        flat_runs[mesh], cost = run_project(args.seconds, args.repeat, mesh, flat_params)
+        flat[key] = {"us_per_step": round(cost * 1e6, 2), "x_real_time": round(STEP / cost, 1),
+                     "static_crank_strain": static_crank_strain_erls(mesh, flat_params)}
+        print(f"project {key:8s} without curvature stiffening: {cost * 1e6:8.2f} us/step")
     record["project"] = project
+    record["project_without_curvature_stiffening"] = flat
     record["project_without_geometric_stiffness"] = linear
     try:
         import exudyn
@@ -418,6 +436,10 @@ def main(argv=None):
         linear[key].update(_errors(linear_runs[mesh]["strain_crank"], own))
         print(f"project {key:8s} without geometric stiffness: {linear[key]['max_error_of_peak'] * 100:6.2f} % "
               f"of peak (RMS {linear[key]['rms_error_of_rms'] * 100:.2f} %)")
+        own, _, _ = exudyn_run(fine, crank_angle_of(flat_runs[mesh]), STEP / factor, args.seconds, 1, True, 1e-7)
+        flat[key].update(_errors(flat_runs[mesh]["strain_crank"], own))
+        print(f"project {key:8s} without curvature stiffening: {flat[key]['max_error_of_peak'] * 100:6.2f} % "
+              f"of peak (RMS {flat[key]['rms_error_of_rms'] * 100:.2f} %)")
     # the other reading: the project against its own finest mesh (its own model converged in space)
     finest = meshes[-1]
     for mesh in meshes[:-1]:
@@ -443,7 +465,9 @@ def main(argv=None):
           f"{modes['exudyn_unloaded']}; ERLS (6,8,21) {modes['erls_6_8_21']} (without geometric stiffness "
           f"{modes['erls_6_8_21_without_geometric_stiffness']}), (1,2,7) {modes['erls_1_2_7']}")
     record["reference"]["loaded_first_mode_difference"] = round(
-        modes["erls_6_8_21"][0] / modes["exudyn_gravity_loaded"][0] - 1.0, 6)
+        modes["erls_6_8_21"][0] / modes["exudyn_gravity_loaded"][0] - 1.0, 7)
+    record["reference"]["loaded_first_mode_difference_without_curvature_stiffening"] = round(
+        modes["erls_6_8_21_without_curvature_stiffening"][0] / modes["exudyn_gravity_loaded"][0] - 1.0, 7)
     free = record["reference"]["without_gravity"] = without_gravity(args.seconds, (PROJECT_MESH, meshes[-1]), fine)
     print("without gravity on both sides, project crank strain error: " + ", ".join(
         f"{key} {value['max_error_of_peak'] * 100:.2f} %" for key, value in free.items() if key != "newton"))
@@ -469,6 +493,25 @@ def main(argv=None):
               f"peak (RMS {ex['rms_error_of_rms'] * 100:.2f} %)")
     record["exudyn"] = {"version": exudyn.__version__, "element": "ANCFCable2D", "step_s": STEP,
                         "meshes": exudyn_record}
+    # The step floor: at 1 ms both codes carry an O(h^2) integration error of ~0.26 % of the peak (the
+    # gravity-free project runs above show it), which no mesh removes. The same readings at half the step,
+    # both codes, tell a discretization in space from the step's share.
+    floor_project = {}
+    for mesh in meshes:
+        key = ",".join(map(str, mesh))
+        run, cost = run_project(args.seconds, args.repeat, mesh, h=STEP / 2)
+        own, _, _ = exudyn_run(fine, crank_angle_of(run), STEP / factor, args.seconds, 1, True, 1e-7)
+        floor_project[key] = {"us_per_step": round(cost * 1e6, 2), **_errors(run["strain_crank"], own)}
+        print(f"project {key:8s} at 0.5 ms: {cost * 1e6:8.2f} us per 1 ms, crank strain error "
+              f"{floor_project[key]['max_error_of_peak'] * 100:6.2f} % of peak")
+    solver = exudyn_record[str(args.elements)]["solver"] == "sparse"
+    strain, cost, _ = exudyn_run(args.elements, angle, STEP / 2, args.seconds, args.repeat, solver)
+    floor_exudyn = {"elements_per_link": args.elements, "us_per_step": round(cost * 2e6, 1), **_errors(strain, ref_strain)}
+    print(f"exudyn {args.elements:2d}/link at 0.5 ms: {cost * 2e6:8.1f} us per 1 ms, crank strain error "
+          f"{floor_exudyn['max_error_of_peak'] * 100:6.2f} % of peak")
+    record["half_step"] = {"what": "both codes at 0.5 ms (the project's internal step, Exudyn's step), same move, "
+                                   "against the same converged reference; us_per_step per 1 ms of simulated time",
+                           "step_s": STEP / 2, "project": floor_project, "exudyn": floor_exudyn}
     ours, theirs = project[",".join(map(str, PROJECT_MESH))], exudyn_record[str(args.elements)]
     speedup = theirs["us_per_step"] / ours["us_per_step"]
     no_worse = ours["max_error_of_peak"] <= theirs["max_error_of_peak"]
@@ -492,6 +535,14 @@ def main(argv=None):
             "mesh": key, "speedup": round(theirs["us_per_step"] / project[key]["us_per_step"], 1)}
     else:
         record["target"]["accuracy_met_at_mesh"] = None
+    # the same question at half the step, where the step's own error is a quarter: the coarsest project mesh
+    # at Exudyn's accuracy there and the speed ratio (both at 0.5 ms)
+    half = record["half_step"]
+    met = [m for m in meshes if half["project"][",".join(map(str, m))]["max_error_of_peak"]
+           <= half["exudyn"]["max_error_of_peak"]]
+    record["target"]["half_step_accuracy_met_at_mesh"] = None if not met else {
+        "mesh": ",".join(map(str, met[0])),
+        "speedup": round(half["exudyn"]["us_per_step"] / half["project"][",".join(map(str, met[0]))]["us_per_step"], 1)}
     t = record["target"]
     print(f"target: (1,2,7) {speedup:.1f}x faster than Exudyn {args.elements}/link (>= 10: {t['speed']}), error "
           f"{ours['max_error_of_peak'] * 100:.2f} % vs {theirs['max_error_of_peak'] * 100:.2f} % ({t['accuracy']}): "
@@ -505,6 +556,12 @@ def main(argv=None):
               f"{t['accuracy_met_at_mesh']['speedup']:.1f}x faster there")
     else:
         print(f"no project mesh reaches Exudyn {args.elements}/link's accuracy")
+    if t["half_step_accuracy_met_at_mesh"]:
+        print(f"at 0.5 ms: Exudyn {args.elements}/link's accuracy met from mesh "
+              f"{t['half_step_accuracy_met_at_mesh']['mesh']}, {t['half_step_accuracy_met_at_mesh']['speedup']:.1f}x "
+              "faster there")
+    else:
+        print(f"at 0.5 ms: no project mesh reaches Exudyn {args.elements}/link's accuracy")
     _write(args, record, load_start)
 
 

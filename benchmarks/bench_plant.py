@@ -15,7 +15,8 @@ and the ratio python / kernel. Times are process CPU time (``time.process_time``
 are the comparable figures. ``--fmu`` adds the plant FMU through FMPy's FMU2Slave (setReal,
 doStep, getReal per step). ``--callgrind`` runs the compiled step under ``valgrind --tool=callgrind``
 and prints the instructions per step spent in the C library and in the whole call (Python and C,
-from two runs of different lengths), a measure that neighbours on the machine do not change.
+from two runs of different lengths), a measure that neighbours on the machine do not change; the C step
+also without curvature stiffening, and without it and geometric stiffness (the model of earlier releases).
 ``--reference-seconds`` > 0 adds the scipy Radau reference (rtol 1e-9) over that much of the move.
 Always: the cost of building a plant (``Plant(params, servo)``, two ``reset()``, the first step) with
 the per-parameter cache (`drc_fmu.plant.prepared`) empty and served from it.
@@ -297,15 +298,17 @@ def main(argv=None):
             c_step = callgrind_instructions(mesh, 1500, profile=profile)
             modes = ("python", "dict", "vector") + (("fmu",) if args.fmu else ())
             counts = {mode: total_instructions(mesh, mode, fmu=args.fmu) for mode in modes}
-            c_linear = callgrind_instructions(mesh, 1500, geometric=False)
+            c_flat = callgrind_instructions(mesh, 1500, curvature=False)
+            c_linear = callgrind_instructions(mesh, 1500, geometric=False, curvature=False)
             entry["instructions_per_step"] = {"c_step": round(c_step),
+                                              "c_step_without_curvature_stiffening": round(c_flat),
                                               "c_step_without_geometric_stiffness": round(c_linear), **{
                 {"dict": "kernel", "vector": "kernel_vector", "fmu": "fmu_fmpy"}.get(m, m): round(c)
                 for m, c in counts.items()}}
             entry["instructions_per_step"]["python_ratio"] = _round(counts["python"] / counts["vector"])
             entry["c_step_profile"] = dict(sorted(profile.items(), key=lambda kv: -kv[1]))
-            print(f"{text:9s} instructions per step: C step {c_step:.0f} ({c_linear:.0f} without geometric "
-                  "stiffness); whole call: " + ", ".join(
+            print(f"{text:9s} instructions per step: C step {c_step:.0f} ({c_flat:.0f} without curvature "
+                  f"stiffening, {c_linear:.0f} without it and geometric stiffness); whole call: " + ", ".join(
                 f"{m} {c:.0f}" for m, c in counts.items()) + f" (python/vector {counts['python'] / counts['vector']:.1f})")
     built = construction(max(args.repeat, 5))
     print(f"Plant(params, servo) + 2 reset() + first step: {built['empty_cache_ms']} ms with the parameter cache "
