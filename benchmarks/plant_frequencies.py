@@ -7,8 +7,9 @@ on the paper's mesh (no servo, gravity stiffness K_RR only), and the imaginary
 parts of the paper's Table 2 (closed loop with servo and DRC "b", so only
 roughly comparable).
 
-With the default plant (geometric stiffness on) the clamped-crank stiffness is the tangent at the
-gravity-loaded static equilibrium; ``--without-geometric-stiffness`` gives the linear model's.
+With the default plant (geometric stiffness and curvature stiffening on) the clamped-crank stiffness is
+the tangent at the gravity-loaded static equilibrium; ``--without-geometric-stiffness`` gives the linear
+model's (both terms off).
 
 Usage: python benchmarks/plant_frequencies.py [--q ANGLE] [--without-geometric-stiffness]
 """
@@ -38,10 +39,12 @@ def main():
     ap.add_argument("--without-geometric-stiffness", action="store_true")
     args = ap.parse_args()
     geometric = not args.without_geometric_stiffness
-    table = {m: FourBar(elements=m, geometric_stiffness=geometric).clamped_crank_frequencies(args.q, 6) for m in MESHES}
-    free, lam = free_crank_frequencies(FourBar(elements=PAPER_ELEMENTS, geometric_stiffness=geometric), args.q)
+    terms = {"geometric_stiffness": geometric, "curvature_stiffening": geometric}
+    table = {m: FourBar(elements=m, **terms).clamped_crank_frequencies(args.q, 6) for m in MESHES}
+    free, lam = free_crank_frequencies(FourBar(elements=PAPER_ELEMENTS, **terms), args.q)
     head = " ".join(f"{'/'.join(map(str, m)):>10s}" for m in MESHES)
-    print(f"clamped-crank frequencies at q = {args.q} rad [rad/s], geometric stiffness {'on' if geometric else 'off'}")
+    print(f"clamped-crank frequencies at q = {args.q} rad [rad/s], geometric stiffness and curvature "
+          f"stiffening {'on' if geometric else 'off'}")
     print(f"mode {head} {'paper T2':>10s} {'1/2/2 / T2':>10s} {'free crank':>10s}")
     for i in range(6):
         row = " ".join(f"{table[m][i]:10.1f}" for m in MESHES)
