@@ -261,8 +261,9 @@ def quasi_static_strain(model, q: float, qdd: float = 0.0, qd: float = 0.0, gaug
 
     The reference the maps are checked against (and derived from): exact for the model's
     elastic equations with u' = u'' = 0 (`FourBar.evaluate`, `FourBar.tangent`). They are linear
-    in u without geometric stiffness (one solve); with it (`FourBarParams.geometric_stiffness`) the
-    axial forces make them cubic (`quasi_static_deflection`).
+    in u without geometric and curvature stiffening (one solve); with either
+    (`FourBarParams.geometric_stiffness`, `FourBarParams.curvature_stiffening`) they are cubic in u
+    (`quasi_static_deflection`).
     """
     return model.strains(q, quasi_static_deflection(model, q, qdd, qd))[list(gauges)]
 
@@ -270,8 +271,8 @@ def quasi_static_strain(model, q: float, qdd: float = 0.0, qd: float = 0.0, gaug
 def quasi_static_deflection(model, q: float, qdd: float = 0.0, qd: float = 0.0) -> np.ndarray:
     """Elastic deflection u [m, rad] with f_e(q, qd, u) = M_ER(q) qdd and u' = u'' = 0.
 
-    Without geometric stiffness one solve with K(q). With it, Newton iterations from the linear
-    deflection with the tangent stiffness of each iterate (a fixed matrix does not do: the follower
+    Linear elasticity (neither geometric nor curvature stiffening) is one solve with K(q). Otherwise
+    Newton iterations from the linear deflection with the tangent stiffness of each iterate (a fixed matrix does not do: the follower
     root's rotation is soft enough that a per-mille change of the stiffness moves it by tens of
     per cent), to rounding (`QUASI_STATIC_RTOL`).
     """
@@ -281,7 +282,7 @@ def quasi_static_deflection(model, q: float, qdd: float = 0.0, qd: float = 0.0) 
     load = m_gen[:e, e] * qdd
     _, kt = model.tangent(q, 0.0, zero, zero)
     u = np.linalg.solve(kt[:e, :e], f[:e] - load)
-    if not model.params.geometric_stiffness:
+    if not (model.params.geometric_stiffness or model.params.curvature_stiffening):
         return u
     for _ in range(QUASI_STATIC_MAX_ITER):
         _, f = model.evaluate(q, qd, u, zero)

@@ -9,6 +9,20 @@ from ...plant.servo import ServoGains
 from ..glue import WARNING, FmuModel, Var
 from ..variables import parameter_vars
 
+ADDED_PARAMETERS = ("curvature_stiffening",)
+"""Parameters declared after the first release, in the order they were added. The FMU numbers them after
+every released variable, whatever their place in their dataclass (declared where they belong, beside their
+kin): a tool that wired the FMU by valueReference (an SSP, a libcosim configuration, a C host) keeps
+working (tests/data/fmu_value_references.json)."""
+
+
+def _parameters():
+    declared_order = parameter_vars(FourBarParams, ServoGains, PlantOptions)
+    added = {var.name: var for var in declared_order if var.name in ADDED_PARAMETERS}
+    return (*(var for var in declared_order if var.name not in added),
+            *(added[name] for name in ADDED_PARAMETERS if name in added))
+
+
 # the link lengths, named in the message of a linkage that does not assemble
 _GEOMETRY = tuple(p.name for p in declared(FourBarParams) if p.unit == "m")
 
@@ -37,11 +51,11 @@ class FlexibleFourBar(FmuModel):
 
     # Every variable comes from its declaration (docs/design.md §4): the plant block's signals
     # (drc_fmu.plant.model.INPUT_SIGNALS / OUTPUT_SIGNALS) and the parameters of FourBarParams,
-    # ServoGains and PlantOptions.
+    # ServoGains and PlantOptions (those added since the first release last: `ADDED_PARAMETERS`).
     VARIABLES = (
         *(Var.from_param(p, "input") for p in INPUT_SIGNALS),
         *(Var.from_param(p, "output") for p in OUTPUT_SIGNALS),
-        *parameter_vars(FourBarParams, ServoGains, PlantOptions),
+        *_parameters(),
     )
 
     # The paper's maneuver with its settling, at the paper's 1 kHz communication step. FMPy reads
