@@ -121,4 +121,4 @@ def test_the_plants_own_block_gives_the_filtered_loop_and_tends_to_the_ideal_one
     near = slow(eigen.sorted_eigenvalues(hand_built_filtered(lin, fast, K, beta, params.I_cut)))
     np.testing.assert_allclose(near, ideal, rtol=1e-4)
     report = eigen.eigen_report(feedforward_filter=True)
-    assert "velocity feed-forward filtered (T_ff = 0.002 s)" in report and "-8.1171 ± 45.061i" in report
+    assert "velocity feed-forward filtered (T_ff = 0.002 s)" in report and "-8.1188 ± 45.068i" in report

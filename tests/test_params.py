@@ -116,9 +116,14 @@ def test_plant_fmu_variables_come_from_the_declarations():
 
     cls = _load_class(FMUS["FlexibleFourBar"], "FlexibleFourBar")
     by_name = {v.name: v for v in cls.VARIABLES}
+    # parameters in declaration order, except those added since the first release: after all others, in
+    # the order they were added (their valueReferences stay clear of the released ones)
+    added = ["curvature_stiffening"]
+    parameters = parameter_vars(FourBarParams, ServoGains, PlantOptions)
     expected = [*(Var.from_param(p, "input") for p in INPUT_SIGNALS),
                 *(Var.from_param(p, "output") for p in OUTPUT_SIGNALS),
-                *parameter_vars(FourBarParams, ServoGains, PlantOptions)]
+                *(v for v in parameters if v.name not in added),
+                *sorted((v for v in parameters if v.name in added), key=lambda v: added.index(v.name))]
     assert list(cls.VARIABLES) == expected
     assert len(by_name) == len(cls.VARIABLES)     # no name twice
     mesh = by_name["elements_follower"]
