@@ -50,3 +50,9 @@ def drive_scenario(module: str, fmu, scenario: str, timeout: float = 600, **args
     """Run scenario `scenario` of the driver module ``tests/drivers/<module>.py`` on `fmu` with
     keyword arguments `args` (JSON); return the scenario's result (see `fmu_session.scenario_main`)."""
     return driver_json(module, str(fmu), scenario, "--args", json.dumps(args), timeout=timeout)
+
+
+def drive_scenario_cases(module: str, fmu, scenario: str, cases: list[dict], timeout: float = 600) -> list:
+    """Like `drive_scenario`, for several cases of one scenario in one fresh interpreter (``--cases``): each
+    case on a session of its own (its own unzipped copy and instances); the results in the order of `cases`."""
+    return driver_json(module, str(fmu), scenario, "--cases", json.dumps(cases), timeout=timeout)

@@ -7,6 +7,7 @@ tests run a few representative ones.
 """
 
 import csv
+import json
 import os
 import shutil
 import subprocess
@@ -17,7 +18,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from helpers import DRIVERS, PROJECT, drive_scenario, fmpy_cli
+from helpers import DRIVERS, PROJECT, drive_scenario, drive_scenario_cases, fmpy_cli
 
 pytestmark = pytest.mark.fmu
 
@@ -35,6 +36,31 @@ def fmu(fmu_dir):
 def drive(fmu, scenario, **args):
     """A scenario of tests/drivers/plant_scenarios.py, in a fresh interpreter."""
     return drive_scenario("plant_scenarios", fmu, scenario, **args)
+
+
+BAD_PARAMETERS = [("coupler", 0.1), ("mass_B", -0.1), ("EI", -20.0), ("integration_step", 0.0)]
+NON_FINITE = ["nan", "inf"]
+HUGE_STEPS = [(1e300, 1e-3), (1e-3, 1e-300), (2000.0, 1e-3)]
+CASES = {"bad_parameter": [{"name": n, "value": v} for n, v in BAD_PARAMETERS],
+         "non_finite_reference": [{"value": v} for v in NON_FINITE],
+         "huge_step": [{"h": h, "integration_step": i} for h, i in HUGE_STEPS]}
+"""The cases of each refusal scenario the parametrized tests below check: all cases of one scenario run in one
+fresh interpreter (the start of an interpreter with fmpy, numpy and scipy is most of a case's time), each on an
+FMU instance of its own from its own unzipped copy, one after the other, as a master retrying with other values
+does; each scenario keeps its own interpreter."""
+
+
+@pytest.fixture(scope="module")
+def refusals(fmu):
+    """scenario -> {case (JSON) -> result}, each scenario of `CASES` run on first use."""
+    done = {}
+
+    def result(scenario, **args):
+        if scenario not in done:
+            results = drive_scenario_cases("plant_scenarios", fmu, scenario, CASES[scenario])
+            done[scenario] = {json.dumps(c, sort_keys=True): r for c, r in zip(CASES[scenario], results)}
+        return done[scenario][json.dumps(args, sort_keys=True)]
+    return result
 
 
 def test_validates_and_declares_units(fmu):
@@ -83,29 +109,28 @@ def test_an_unset_reference_is_its_declared_start_and_the_servo_follows_it(fmu):
     assert any("q_ref = 0 rad differs from q0 = 0.3 rad" in m for m in out["warnings"]), out["warnings"]
 
 
-@pytest.mark.parametrize("name, value", [("coupler", 0.1), ("mass_B", -0.1), ("EI", -20.0),
-                                         ("integration_step", 0.0)])
-def test_bad_parameters_are_refused_with_a_message_naming_them(fmu, name, value):
-    out = drive(fmu, "bad_parameter", name=name, value=value)
+@pytest.mark.parametrize("name, value", BAD_PARAMETERS)
+def test_bad_parameters_are_refused_with_a_message_naming_them(refusals, name, value):
+    out = refusals("bad_parameter", name=name, value=value)
     messages = out["set"][1] + out["exit"][1] + out["step"][1]
     assert any(name in m for m in messages), messages
     assert out["step"][0] == ERROR
     assert np.isfinite(out["q"])
 
 
-@pytest.mark.parametrize("value", ["nan", "inf"])
-def test_non_finite_reference_is_refused(fmu, value):
-    out = drive(fmu, "non_finite_reference", value=value)
+@pytest.mark.parametrize("value", NON_FINITE)
+def test_non_finite_reference_is_refused(refusals, value):
+    out = refusals("non_finite_reference", value=value)
     assert any("q_ref" in m for m in out["set"][1]), out["set"]
     assert out["step"][0] == ERROR and out["zero_step"][0] == ERROR
     assert np.all(np.isfinite(out["outputs"]))
 
 
-@pytest.mark.parametrize("h, integration_step", [(1e300, 1e-3), (1e-3, 1e-300), (2000.0, 1e-3)])
-def test_a_step_of_more_than_a_million_internal_steps_is_refused_at_once(fmu, h, integration_step):
+@pytest.mark.parametrize("h, integration_step", HUGE_STEPS)
+def test_a_step_of_more_than_a_million_internal_steps_is_refused_at_once(refusals, h, integration_step):
     """A host's doStep(0, 1e300), or an integration_step of 1e-300 s (inside its declared range), would
     run for ages: refused with fmi2Error naming communicationStepSize, in well under a second."""
-    out = drive(fmu, "huge_step", h=h, integration_step=integration_step)
+    out = refusals("huge_step", h=h, integration_step=integration_step)
     status, messages = out["step"]
     assert status == ERROR, out
     assert any("communicationStepSize" in m and "at most 1000000 per fmi2DoStep" in m for m in messages), messages

@@ -30,7 +30,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import DRIVERS, PROJECT, drive_scenario
+from helpers import DRIVERS, PROJECT, drive_scenario, drive_scenario_cases
 
 pytestmark = pytest.mark.fmu
 
@@ -74,10 +74,29 @@ def declared_range(fmu, name):
 # ------------------------------------------------------------------- bad values mid-run
 
 
-@pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
-def test_non_finite_input_mid_run_is_rejected_then_recovers(model, bad):
+NON_FINITE = ["nan", "inf", "-inf"]
+
+
+@pytest.fixture(scope="module")
+def non_finite_runs(fmu_dir):
+    """model name -> {bad value -> result}: the three cases of one model run in one fresh interpreter (its start
+    is most of a case's time), each on an instance of its own from its own unzipped copy, one after the other."""
+    done = {}
+
+    def result(name, bad):
+        if name not in done:
+            m = MODELS[name]
+            cases = [dict(input=m["input"], ok=m["ok"], watch=m["watch"], bad=b) for b in NON_FINITE]
+            done[name] = dict(zip(NON_FINITE, drive_scenario_cases("rough_scenarios", fmu_dir / f"{name}.fmu",
+                                                                   "non_finite_input", cases)))
+        return done[name][bad]
+    return result
+
+
+@pytest.mark.parametrize("bad", NON_FINITE)
+def test_non_finite_input_mid_run_is_rejected_then_recovers(model, bad, non_finite_runs):
     name, fmu, m = model
-    out = drive(fmu, "non_finite_input", m, bad=bad)
+    out = non_finite_runs(name, bad)
     status, messages = out["set"]
     assert status == ERROR and any(m["input"] in msg and "rejected" in msg for msg in messages), messages
     status, messages = out["step"]

@@ -101,12 +101,20 @@ def scenario_main(scenarios: dict, argv=None, description: str = "") -> int:
 
     Opens the session on FMU, calls ``scenarios[SCENARIO](session, **args)`` and prints its
     result as one JSON document (NaN and infinities as JSON's NaN/Infinity, which Python reads).
+    ``--cases JSON`` runs the scenario once per case in this process, each on a session of its own.
     """
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("fmu")
     parser.add_argument("scenario", choices=sorted(scenarios))
     parser.add_argument("--args", default="{}", help="keyword arguments of the scenario, a JSON object")
+    parser.add_argument("--cases", default=None,
+                        help="instead of --args: a JSON list of keyword-argument objects; the scenario runs once per "
+                             "case, each on a session of its own (its own unzipped copy and instances), and the "
+                             "results are printed as one JSON list in the same order")
     args = parser.parse_args(argv)
+    if args.cases is not None:
+        print(json.dumps([scenarios[args.scenario](open_fmu(args.fmu), **case) for case in json.loads(args.cases)]))
+        return 0
     print(json.dumps(scenarios[args.scenario](open_fmu(args.fmu), **json.loads(args.args))))
     return 0
 
