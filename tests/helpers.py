@@ -10,6 +10,11 @@ from pathlib import Path
 
 PROJECT = Path(__file__).resolve().parents[1]
 
+README_PAPER = "drc-cosim paper -o results/paper"
+"""The README's paper job (its first command after the install), run once per test run by `paper_job`."""
+README_COMPARE = "drc-cosim compare -o out/study --study tiny"
+"""The README's comparison study command, run once per test run by `tiny_study`."""
+
 
 def fmpy_cli_command(python, *args: str) -> list[str]:
     """`python -m fmpy ARGS`: fmpy's own command line, exactly as a user runs it (exit code and output
@@ -45,3 +50,9 @@ def drive_scenario(module: str, fmu, scenario: str, timeout: float = 600, **args
     """Run scenario `scenario` of the driver module ``tests/drivers/<module>.py`` on `fmu` with
     keyword arguments `args` (JSON); return the scenario's result (see `fmu_session.scenario_main`)."""
     return driver_json(module, str(fmu), scenario, "--args", json.dumps(args), timeout=timeout)
+
+
+def drive_scenario_cases(module: str, fmu, scenario: str, cases: list[dict], timeout: float = 600) -> list:
+    """Like `drive_scenario`, for several cases of one scenario in one fresh interpreter (``--cases``): each
+    case on a session of its own (its own unzipped copy and instances); the results in the order of `cases`."""
+    return driver_json(module, str(fmu), scenario, "--cases", json.dumps(cases), timeout=timeout)
